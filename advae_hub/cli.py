@@ -1,0 +1,111 @@
+"""`advae-hub` command line: thin wrappers that parse arguments and call the Python API."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+
+
+def _shard(text: str) -> tuple[int, int]:
+    try:
+        i, n = (int(x) for x in text.split("/"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--shard takes I/N such as 0/4, got {text!r}") from None
+    if not (n >= 1 and 0 <= i < n):
+        raise argparse.ArgumentTypeError(f"--shard I/N needs 0 <= I < N, got {text!r}")
+    return i, n
+
+
+def cmd_doctor(args) -> int:
+    from .doctor import report
+
+    text, ok = report()
+    print(text)
+    return 0 if ok else 1
+
+
+def cmd_datasets(args) -> int:
+    from .data.registry import get_dataset_entry, list_datasets
+
+    for key in list_datasets():
+        e = get_dataset_entry(key)
+        r = e.recipe
+        print(f"{key:45s} {r.n_scenes:5d} scenes  {r.scene.image_size}px  {r.description}")
+    return 0
+
+
+def cmd_render(args) -> int:
+    from .data.writer import render_dataset
+
+    path = render_dataset(args.name, args.version, root=args.root, shard=args.shard)
+    if path is None:
+        print(f"shard {args.shard[0]}/{args.shard[1]} finished; the last shard to finish merges the dataset")
+    else:
+        print(f"dataset ready at {path}")
+    return 0
+
+
+def cmd_summary(args) -> int:
+    from .data.loading import load_dataset
+    from .data.summary import summarize
+
+    ds = load_dataset(args.name, args.version, root=args.root)
+    text = summarize(ds, args.out)
+    print(text)
+    return 0
+
+
+def cmd_cards(args) -> int:
+    from pathlib import Path
+
+    from .data.card import dataset_card
+    from .data.registry import get_dataset_entry, list_datasets
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    for key in list_datasets():
+        e = get_dataset_entry(key)
+        if e.card:
+            (out / e.card).write_text(dataset_card(e))
+            print(f"wrote {out / e.card}")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="advae-hub", description=__doc__)
+    sub = p.add_subparsers(dest="command", required=True)
+    sub.add_parser("doctor", help="versions, render device, and what to install").set_defaults(func=cmd_doctor)
+    sub.add_parser("datasets", help="list registered datasets").set_defaults(func=cmd_datasets)
+    r = sub.add_parser("render", help="render a registered dataset (resumable, shardable)")
+    r.add_argument("name")
+    r.add_argument("--version", default=None)
+    r.add_argument("--root", default=None, help="dataset directory (default: the advae_hub cache)")
+    r.add_argument("--shard", type=_shard, default=(0, 1), metavar="I/N")
+    r.set_defaults(func=cmd_render)
+    s = sub.add_parser("summary", help="load (rendering if needed) a dataset, print and plot a summary")
+    s.add_argument("name", nargs="?", default="advae-hub/tabletop-relations-mini")
+    s.add_argument("--version", default=None)
+    s.add_argument("--root", default=None)
+    s.add_argument("--out", default="outputs/summary", help="folder for the summary PNGs")
+    s.set_defaults(func=cmd_summary)
+    c = sub.add_parser("cards", help="write the registered datasets' cards")
+    c.add_argument("--out", default="dataset_cards")
+    c.set_defaults(func=cmd_cards)
+    args = p.parse_args(argv)
+    # LeRobot logs every aggregation step on the root logger; keep ours at INFO and theirs at WARNING.
+    logging.basicConfig(level=logging.WARNING, format="%(message)s")
+    logging.getLogger("advae_hub").setLevel(logging.INFO)
+    from .data.writer import DatasetIntegrityError
+    from .sim.device import RenderDeviceError
+
+    try:
+        return args.func(args)
+    except (RenderDeviceError, DatasetIntegrityError, KeyError, ValueError) as e:
+        msg = e.args[0] if isinstance(e, KeyError) and e.args else e
+        print(f"advae-hub {args.command}: error: {msg}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

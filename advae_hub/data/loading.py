@@ -1,0 +1,254 @@
+"""Load a dataset by name and version: local cache -> Hub -> render from the recipe, then verify.
+
+``load_dataset`` returns a ``TabletopRelations``: the LeRobot dataset (``.lerobot``) plus torch views
+that yield the paper's training tuples ``(o_i, o_j, p_ij, labels)``. Crops are derived on load from the
+stored full images and boxes (RoIAlign, a few seconds for the full dataset) rather than stored, so the crop
+size, margin and aspect handling stay a choice of the consumer.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import shutil
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch.utils.data import Dataset
+from tqdm.auto import tqdm
+
+from ..sim.catalog import Catalog, ObjectSpec
+from ..sim.layout import RELATIONS
+from . import schema
+from .crops import CropConfig, scene_crops
+from .registry import SCHEMA_VERSION, DatasetEntry, get_dataset_entry
+from .writer import MANIFEST, DatasetIntegrityError, default_root, is_complete, read_geometry, render_dataset
+
+log = logging.getLogger(__name__)
+SOURCES = ("auto", "local", "hub", "render")
+
+
+def _catalog_from_manifest(manifest: dict) -> Catalog:
+    cat = manifest["recipe"]["scene"]["catalog"]
+    objs = tuple(ObjectSpec(**{**o, "size": tuple(o["size"]), "color": tuple(o["color"])}) for o in cat["objects"])
+    return Catalog(name=cat["name"], objects=objs)
+
+
+def verify_dataset(root: Path, entry: DatasetEntry) -> dict:
+    """Check a finished dataset against its registry entry; return its manifest. Raises DatasetIntegrityError
+    naming what differs and how to fix it."""
+    root = Path(root)
+    fix = f"delete {root} and run `advae-hub render {entry.name} --version {entry.version}`"
+    if not is_complete(root):
+        build = root.with_name(root.name + ".build")
+        hint = f"a partial render is at {build}: rerun `advae-hub render {entry.name}` to resume it" if build.exists() else fix
+        raise DatasetIntegrityError(f"{root} is not a finished advae_hub dataset (no {MANIFEST}); {hint}")
+    manifest = json.loads((root / MANIFEST).read_text())
+    if manifest.get("name") != entry.name:
+        raise DatasetIntegrityError(
+            f"{root} holds dataset {manifest.get('name')!r}, not {entry.name!r}: pass the matching name or root"
+        )
+    if manifest.get("version") != entry.version:
+        raise DatasetIntegrityError(
+            f"{root} holds {entry.name} version {manifest.get('version')!r}, not {entry.version!r}: pass "
+            f"version={manifest.get('version')!r} or point root at the {entry.version} copy"
+        )
+    if manifest.get("schema_version") != SCHEMA_VERSION:
+        raise DatasetIntegrityError(
+            f"{root} uses dataset schema {manifest.get('schema_version')}, this advae_hub reads schema "
+            f"{SCHEMA_VERSION}: {fix}, or install the advae_hub release that wrote it"
+        )
+    info = json.loads((root / "meta" / "info.json").read_text())
+    want = schema.features(entry.recipe.scene.n_objects, entry.recipe.scene.image_size)
+    have = info.get("features", {})
+    bad = [
+        k
+        for k, spec in want.items()
+        if k not in have or have[k]["dtype"] != spec["dtype"] or tuple(have[k]["shape"]) != tuple(spec["shape"])
+    ]
+    if bad:
+        raise DatasetIntegrityError(f"{root}: features {bad} are missing or differ from the registry's schema; {fix}")
+    checksum = schema.geometry_checksum(read_geometry(root))
+    if checksum != manifest.get("checksum"):
+        raise DatasetIntegrityError(
+            f"{root}: stored geometry was modified (checksum {checksum} != manifest {manifest.get('checksum')}); {fix}"
+        )
+    if entry.checksum is not None and checksum != entry.checksum:
+        raise DatasetIntegrityError(
+            f"{root}: geometry checksum {checksum} differs from the registry's {entry.checksum} for "
+            f"{entry.name}@{entry.version}; {fix}"
+        )
+    return manifest
+
+
+def _hub_offline() -> bool:
+    from huggingface_hub import constants
+
+    return bool(constants.HF_HUB_OFFLINE)
+
+
+def _download(entry: DatasetEntry, root: Path) -> bool:
+    """Fetch the dataset from the Hub at revision ``version`` into ``root``. False when unreachable."""
+    if _hub_offline():
+        return False
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    tmp = root.with_name(f".{root.name}.hub-{os.getpid()}")
+    try:
+        LeRobotDataset(entry.name, root=tmp, revision=entry.version)
+        from huggingface_hub import hf_hub_download
+
+        hf_hub_download(entry.name, MANIFEST, repo_type="dataset", revision=entry.version, local_dir=tmp)
+        verify_dataset(tmp, entry)
+        root.parent.mkdir(parents=True, exist_ok=True)
+        os.rename(tmp, root)
+        return True
+    except DatasetIntegrityError:
+        raise
+    except Exception as e:  # network, auth, missing repo: fall back to rendering
+        log.info("could not fetch %s@%s from the Hub (%s); rendering it locally", entry.name, entry.version, e)
+        return False
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def load_dataset(
+    name: str,
+    version: str | None = None,
+    root: str | Path | None = None,
+    source: str = "auto",
+    progress: bool = True,
+) -> "TabletopRelations":
+    """Load a registered dataset by name (``"advae-hub/tabletop-relations-mini"``, optionally ``name@version``).
+
+    Args:
+        version: registry version; default the newest.
+        root: the dataset directory; default ``<cache>/datasets/<name>/<version>`` (set ADVAE_HUB_CACHE).
+        source: ``auto`` (local, then Hub, then render), or only ``local``, ``hub`` or ``render``.
+    """
+    if source not in SOURCES:
+        raise ValueError(f"source must be one of {SOURCES}, got {source!r}")
+    entry = get_dataset_entry(name, version)
+    root = Path(root) if root is not None else default_root(entry.name, entry.version)
+    if not is_complete(root):
+        if source == "local":
+            raise DatasetIntegrityError(
+                f"{entry.name}@{entry.version} is not at {root}; run `advae-hub render {entry.name}` or use source='auto'"
+            )
+        fetched = source in ("auto", "hub") and _download(entry, root)
+        if not fetched:
+            if source == "hub":
+                raise DatasetIntegrityError(f"{entry.name}@{entry.version} could not be fetched from the Hub")
+            render_dataset(entry.name, entry.version, root=root, progress=progress)
+    return TabletopRelations(root, entry)
+
+
+@dataclass
+class TabletopRelations:
+    """A verified relation dataset on disk."""
+
+    root: Path
+    entry: DatasetEntry
+
+    def __post_init__(self):
+        self.root = Path(self.root)
+        self.manifest = verify_dataset(self.root, self.entry)
+        self.catalog = _catalog_from_manifest(self.manifest)
+        self.n_objects = self.entry.recipe.scene.n_objects
+        self._lerobot = None
+        self._geometry = None
+
+    @property
+    def name(self) -> str:
+        return self.entry.name
+
+    @property
+    def version(self) -> str:
+        return self.entry.version
+
+    @property
+    def lerobot(self):
+        """The underlying ``LeRobotDataset`` (frames = arrangements)."""
+        if self._lerobot is None:
+            from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+            self._lerobot = LeRobotDataset(self.entry.name, root=self.root)
+        return self._lerobot
+
+    def __len__(self) -> int:
+        return self.entry.recipe.n_scenes
+
+    def geometry(self) -> dict[str, np.ndarray]:
+        """All geometry and labels in scene order, per-object keys shaped (scenes, N, ...)."""
+        if self._geometry is None:
+            cols = read_geometry(self.root)
+            order = np.argsort(cols["scene.index"].reshape(-1), kind="stable")
+            self._geometry = {k: schema.unflatten(k, v[order], self.n_objects) for k, v in cols.items()}
+        return self._geometry
+
+    def images(self, scenes: np.ndarray | list[int] | None = None, batch: int = 64, progress: bool = False):
+        """Yield (scene indices, float images (B, 3, H, W) in [0, 1]) in scene order."""
+        hf = self.lerobot.hf_dataset.select_columns([schema.IMAGE_KEY, "scene.index"])
+        row_of = {int(s): r for r, s in enumerate(np.asarray(hf["scene.index"]).reshape(-1))}
+        wanted = np.arange(len(self)) if scenes is None else np.asarray(scenes)
+        for start in tqdm(range(0, len(wanted), batch), desc="decode images", disable=not progress):
+            idx = wanted[start : start + batch]
+            rows = hf.select([row_of[int(s)] for s in idx])
+            yield idx, torch.stack(list(rows[schema.IMAGE_KEY]))
+
+    def crops(
+        self, crop: CropConfig = CropConfig(), scenes=None, progress: bool = True
+    ) -> tuple[torch.Tensor, torch.Tensor, np.ndarray]:
+        """Object crops (S, N, 3, s, s) and pair crops (S, N - 1, 3, s, s) as uint8, with their scene indices."""
+        boxes = torch.from_numpy(self.geometry()["objects.box"])
+        objs, pairs, order = [], [], []
+        for idx, images in self.images(scenes, progress=progress):
+            o, p = scene_crops(images, boxes[idx], crop)
+            objs.append((o.clamp(0, 1) * 255).round().to(torch.uint8))
+            pairs.append((p.clamp(0, 1) * 255).round().to(torch.uint8))
+            order.append(idx)
+        return torch.cat(objs), torch.cat(pairs), np.concatenate(order)
+
+    def pairs(self, crop: CropConfig = CropConfig(), scenes=None, progress: bool = True) -> "RelationPairs":
+        """Torch view over (reference, object) pairs: items are ``(o_i, o_j, p_ij, labels)``."""
+        return RelationPairs(self, crop, scenes, progress)
+
+
+class RelationPairs(Dataset):
+    """One item per (scene, non-reference object): o_i is the reference crop, o_j the object crop, p_ij the
+    pair crop (float32 CHW in [0, 1]); labels are ground truth for evaluation only."""
+
+    def __init__(self, ds: TabletopRelations, crop: CropConfig, scenes=None, progress: bool = True):
+        self.crop = crop
+        self.objects, self.pair_crops, self.scenes = ds.crops(crop, scenes, progress)
+        g = ds.geometry()
+        s = self.scenes
+        n = ds.n_objects
+        self.n_pairs_per_scene = n - 1
+        targets = g["relation.target"][s]  # (S, 4) object index within the scene
+        obj_idx = np.arange(1, n)[None, :]
+        self.labels = {
+            "scene": np.repeat(s, n - 1),
+            "object_index": np.tile(np.arange(1, n), len(s)),
+            "catalog_id": g["objects.catalog_id"][s, 1:].reshape(-1),
+            "relation": g["objects.relation"][s, 1:].reshape(-1),
+            "axis": g["objects.axis"][s, 1:].reshape(-1),
+            "pixel_angle_deg": g["objects.pixel_angle_deg"][s, 1:].reshape(-1),
+            "displacement": (g["objects.pixel_center"][s, 1:] - g["objects.pixel_center"][s, :1]).reshape(-1, 2),
+            "is_target": (targets[:, None, :] == obj_idx[:, :, None]).reshape(-1, len(RELATIONS)),
+        }
+        self.labels = {k: v.astype(np.float32) if v.dtype.kind == "f" else v for k, v in self.labels.items()}
+
+    def __len__(self) -> int:
+        return self.pair_crops.shape[0] * self.n_pairs_per_scene
+
+    def __getitem__(self, k: int):
+        if not 0 <= k < len(self):
+            raise IndexError(k)
+        s, j = divmod(k, self.n_pairs_per_scene)
+        f = lambda t: t.to(torch.float32) / 255.0  # noqa: E731
+        labels = {key: torch.as_tensor(v[k]) for key, v in self.labels.items()}
+        return f(self.objects[s, 0]), f(self.objects[s, j + 1]), f(self.pair_crops[s, j]), labels

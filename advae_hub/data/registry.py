@@ -1,0 +1,164 @@
+"""The registry of named, versioned datasets: plain data mapping (name, version) to a recipe and a checksum.
+
+The checksum covers every scene's geometry (boxes, poses, angles, labels, seeds): the same name and version
+always give the same geometry, and it is verified after rendering and on load.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+
+from ..sim.catalog import get_catalog
+from ..sim.layout import SceneConfig
+
+SCHEMA_VERSION = 1  # bump when the stored features change
+
+
+@dataclass(frozen=True)
+class DatasetRecipe:
+    """How to render one dataset version.
+
+    Attributes:
+        name: repo id, e.g. ``advae-hub/tabletop-relations``.
+        version: dataset version, also the Hub revision (git tag) it is published under.
+        scene: scene config (catalog, camera, image size, layout rules).
+        n_scenes: number of table arrangements.
+        seed: base seed; scene i uses the stream (seed, i, attempt).
+        chunk_size: scenes per atomically written chunk, the unit of resume and of sharding.
+        fps: nominal LeRobot frame rate (the frames are independent arrangements, not a trajectory).
+        description: one line for listings and the card.
+    """
+
+    name: str
+    version: str
+    scene: SceneConfig
+    n_scenes: int
+    seed: int
+    chunk_size: int = 100
+    fps: int = 10
+    description: str = ""
+
+    def validate(self) -> None:
+        self.scene.validate()
+        if self.n_scenes < 1:
+            raise ValueError(f"n_scenes must be >= 1, got {self.n_scenes}")
+        if self.chunk_size < 1:
+            raise ValueError(f"chunk_size must be >= 1, got {self.chunk_size}")
+
+    @property
+    def n_chunks(self) -> int:
+        return -(-self.n_scenes // self.chunk_size)
+
+    def chunk_range(self, chunk: int) -> range:
+        return range(chunk * self.chunk_size, min(self.n_scenes, (chunk + 1) * self.chunk_size))
+
+    def to_dict(self) -> dict:
+        d = dataclasses.asdict(self)
+        d["scene"]["catalog"]["objects"] = [dataclasses.asdict(o) for o in self.scene.catalog.objects]
+        return d
+
+
+@dataclass(frozen=True)
+class DatasetEntry:
+    recipe: DatasetRecipe
+    checksum: str | None  # None: not yet pinned (user datasets); verified when set
+    card: str = ""  # file name under dataset_cards/
+
+    @property
+    def name(self) -> str:
+        return self.recipe.name
+
+    @property
+    def version(self) -> str:
+        return self.recipe.version
+
+
+_REGISTRY: dict[str, dict[str, DatasetEntry]] = {}
+
+
+def register_dataset(entry: DatasetEntry, overwrite: bool = False) -> DatasetEntry:
+    """Add a dataset version (for example one rendered from your own catalog) to the registry."""
+    entry.recipe.validate()
+    versions = _REGISTRY.setdefault(entry.name, {})
+    if entry.version in versions and not overwrite:
+        raise ValueError(f"{entry.name}@{entry.version} is already registered; pass overwrite=True to replace it")
+    versions[entry.version] = entry
+    return entry
+
+
+def list_datasets() -> list[str]:
+    """Registered dataset names as ``name@version``, newest version last per name."""
+    return [f"{n}@{v}" for n in sorted(_REGISTRY) for v in _REGISTRY[n]]
+
+
+def get_dataset_entry(name: str, version: str | None = None) -> DatasetEntry:
+    if "@" in name and version is None:
+        name, version = name.split("@", 1)
+    if name not in _REGISTRY:
+        raise KeyError(f"unknown dataset {name!r}; registered: {list_datasets()} (or register_dataset() your own)")
+    versions = _REGISTRY[name]
+    if version is None:
+        return versions[list(versions)[-1]]
+    if version not in versions:
+        raise KeyError(f"{name} has no version {version!r}; available versions: {list(versions)}")
+    return versions[version]
+
+
+def _builtin() -> None:
+    paper = SceneConfig(catalog=get_catalog("paper"))
+    register_dataset(
+        DatasetEntry(
+            DatasetRecipe(
+                name="advae-hub/tabletop-relations",
+                version="v1.0",
+                scene=paper,
+                n_scenes=2000,
+                seed=2023,
+                chunk_size=100,
+                description="Paper-sized: 2000 arrangements of the paper's five objects (10,000 object and 8,000 pair crops)",
+            ),
+            checksum=PINNED["advae-hub/tabletop-relations@v1.0"],
+            card="tabletop-relations.md",
+        )
+    )
+    register_dataset(
+        DatasetEntry(
+            DatasetRecipe(
+                name="advae-hub/tabletop-relations-mini",
+                version="v1.0",
+                scene=paper,
+                n_scenes=240,
+                seed=7,
+                chunk_size=40,
+                description="Mini: 240 arrangements of the paper's objects, for tests and the quickstart",
+            ),
+            checksum=PINNED["advae-hub/tabletop-relations-mini@v1.0"],
+            card="tabletop-relations-mini.md",
+        )
+    )
+    register_dataset(
+        DatasetEntry(
+            DatasetRecipe(
+                name="advae-hub/tabletop-relations-novel",
+                version="v1.0",
+                scene=SceneConfig(catalog=get_catalog("novel")),
+                n_scenes=400,
+                seed=11,
+                chunk_size=50,
+                description="Unseen shapes and colours around the same green cube, for fine-tuning recipes",
+            ),
+            checksum=PINNED["advae-hub/tabletop-relations-novel@v1.0"],
+            card="tabletop-relations-novel.md",
+        )
+    )
+
+
+# Geometry checksums measured by rendering each recipe (`advae-hub render NAME`, then `advae-hub checksum`).
+PINNED: dict[str, str | None] = {
+    "advae-hub/tabletop-relations@v1.0": "2dc119e431e586019bc0a9f6692338ac81436fa71fa5c05d95dcad52031499c8",
+    "advae-hub/tabletop-relations-mini@v1.0": "54aec800e4d27aa094a55b67556bd4a60052bddd6de8985ac7614cb7e56f91f8",
+    "advae-hub/tabletop-relations-novel@v1.0": "91c7834f908232304261eac1f7a50eec439b6f86355ddefcffb372817f595ea7",
+}
+
+_builtin()

@@ -1,0 +1,284 @@
+"""Render a registered recipe into a LeRobot v3.0 dataset: chunked, shardable, resumable, atomic.
+
+Layout on disk, for a final directory ``D`` (``<cache>/datasets/<name>/<version>`` by default):
+
+    D.build/recipe.json               the recipe being built (a different recipe there is an error)
+    D.build/chunks/chunk-00007/       a finished chunk: a complete LeRobot dataset of ``chunk_size`` scenes
+    D.build/chunks/chunk-00008.tmp-*  a chunk in progress (deleted and redone after a crash)
+    D/                                the merged dataset, moved into place only after it verified
+
+A kill -9 loses at most the chunk in progress; a rerun skips finished chunks. ``shard=(i, n)`` renders chunks
+``c`` with ``c % n == i``, so n processes (or machines sharing the folder) split the work; whichever finishes
+the last chunk merges with LeRobot's own ``aggregate_datasets``. Single-process rendering takes the same
+path, so a sharded render equals a single-process one.
+"""
+
+from __future__ import annotations
+
+import fcntl
+import json
+import logging
+import os
+import shutil
+import time
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from tqdm.auto import tqdm
+
+from ..paths import datasets_dir
+from ..sim.layout import Layout, compute_relations, sample_layout, scene_rng
+from ..sim.renderer import RenderedScene, SceneRenderer
+from . import schema
+from .registry import SCHEMA_VERSION, DatasetRecipe, get_dataset_entry
+
+log = logging.getLogger(__name__)
+MANIFEST = "meta/advae_hub.json"
+
+
+class DatasetIntegrityError(RuntimeError):
+    """A dataset on disk does not match what the registry says it should be."""
+
+
+def default_root(name: str, version: str) -> Path:
+    return datasets_dir() / name / version
+
+
+def is_complete(root: Path) -> bool:
+    return (Path(root) / MANIFEST).is_file()
+
+
+@dataclass
+class Scene:
+    """One generated arrangement: its layout, rendering and ground truth, ready to store."""
+
+    index: int
+    attempt: int
+    layout: Layout
+    rendered: RenderedScene
+
+    def frame(self, recipe: DatasetRecipe) -> dict:
+        rel = compute_relations(recipe.scene, self.layout)
+        lay, r = self.layout, self.rendered
+        f32 = lambda a: np.asarray(a, dtype=np.float32).reshape(-1)  # noqa: E731
+        i64 = lambda a: np.asarray(a, dtype=np.int64).reshape(-1)  # noqa: E731
+        return {
+            schema.IMAGE_KEY: r.image,
+            "objects.catalog_id": i64(lay.object_ids),
+            "objects.box": f32(r.boxes),
+            "objects.visible_px": i64(r.visible_px),
+            "objects.position": f32(lay.positions),
+            "objects.quaternion": f32(lay.quaternions()),
+            "objects.world_angle_deg": f32(lay.world_angle_deg),
+            "objects.world_distance": f32(lay.world_distance),
+            "objects.pixel_center": f32(rel.image_center),
+            "objects.pixel_angle_deg": f32(rel.image_angle_deg),
+            "objects.pixel_distance": f32(rel.image_distance_px),
+            "objects.relation": i64(rel.relation),
+            "objects.axis": i64(rel.axis),
+            "scene.index": i64([self.index]),
+            "scene.seed": i64([recipe.seed]),
+            "scene.attempt": i64([self.attempt]),
+            "relation.target": i64(rel.target),
+            "task": schema.TASK,
+        }
+
+
+MIN_VISIBLE_PX = 40
+
+
+def generate_scene(recipe: DatasetRecipe, index: int, renderer: SceneRenderer) -> Scene:
+    """Scene ``index`` of a recipe. A layout in which some object is (nearly) hidden behind another is
+    redrawn from the next attempt's stream, so the result stays a pure function of (recipe, index)."""
+    for attempt in range(100):
+        layout = sample_layout(recipe.scene, scene_rng(recipe.seed, index, attempt))
+        rendered = renderer.render(layout)
+        if rendered.visible_px.min() >= MIN_VISIBLE_PX:
+            return Scene(index, attempt, layout, rendered)
+    raise RuntimeError(f"scene {index}: every attempt left an object hidden; spread the objects further apart")
+
+
+def _write_chunk(recipe: DatasetRecipe, chunk: int, out: Path, renderer: SceneRenderer, bar) -> None:
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    feats = schema.features(recipe.scene.n_objects, recipe.scene.image_size)
+    ds = LeRobotDataset.create(recipe.name, recipe.fps, feats, root=out, use_videos=False)
+    for index in recipe.chunk_range(chunk):
+        ds.add_frame(generate_scene(recipe, index, renderer).frame(recipe))
+        bar.update(1)
+    # One episode per chunk: LeRobot's save_episode costs ~0.1 s, 8x a scene's rendering, so one episode per
+    # arrangement would dominate. Frames are independent arrangements; `scene.index` identifies each.
+    ds.save_episode()
+    ds.finalize()
+
+
+@contextmanager
+def _lock(path: Path):
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path, "w") as fh:
+        fcntl.flock(fh, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(fh, fcntl.LOCK_UN)
+
+
+def _chunk_dirs(build: Path) -> dict[int, Path]:
+    out = {}
+    for p in (build / "chunks").glob("chunk-*"):
+        if p.is_dir() and ".tmp" not in p.name:
+            out[int(p.name.split("-")[1])] = p
+    return out
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def _clear_stale(build: Path, chunk: int) -> None:
+    for p in (build / "chunks").glob(f"chunk-{chunk:05d}.tmp-*"):
+        pid = int(p.name.rsplit("-", 1)[1])
+        if pid == os.getpid() or not _pid_alive(pid):
+            shutil.rmtree(p, ignore_errors=True)
+
+
+def _check_build_recipe(build: Path, recipe: DatasetRecipe) -> None:
+    path = build / "recipe.json"
+    want = json.dumps(recipe.to_dict(), sort_keys=True)
+    if path.exists():
+        if path.read_text() != want:
+            raise DatasetIntegrityError(
+                f"{build} holds a partial build of a different recipe for {recipe.name}@{recipe.version}; "
+                f"delete {build} to start over"
+            )
+        return
+    build.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(f".tmp{os.getpid()}")
+    tmp.write_text(want)
+    os.replace(tmp, path)
+
+
+def _quiet_datasets() -> None:
+    # LeRobot's writes print a `datasets` progress bar per chunk; ours already counts scenes.
+    import datasets
+
+    datasets.disable_progress_bars()
+
+
+def read_geometry(root: Path) -> dict[str, np.ndarray]:
+    """The geometry columns of a stored dataset, straight from its parquet files (no image decoding)."""
+    import pyarrow.parquet as pq
+
+    files = sorted((Path(root) / "data").glob("chunk-*/file-*.parquet"))
+    if not files:
+        raise DatasetIntegrityError(f"{root} has no data files under data/; it is not a LeRobot v3.0 dataset")
+    tables = [pq.read_table(f, columns=schema.GEOMETRY_KEYS) for f in files]
+    cols = {}
+    for key in schema.GEOMETRY_KEYS:
+        cols[key] = np.concatenate([np.asarray(t.column(key).to_pylist()) for t in tables])
+    return cols
+
+
+def _merge(recipe: DatasetRecipe, build: Path, final: Path, expected: str | None) -> Path:
+    from lerobot.datasets.aggregate import aggregate_datasets
+
+    chunks = _chunk_dirs(build)
+    merged = build / f"merged.tmp-{os.getpid()}"
+    shutil.rmtree(merged, ignore_errors=True)
+    order = sorted(chunks)
+    aggregate_datasets(
+        repo_ids=[recipe.name] * len(order),
+        aggr_repo_id=recipe.name,
+        roots=[chunks[c] for c in order],
+        aggr_root=merged,
+    )
+    checksum = schema.geometry_checksum(read_geometry(merged))
+    if expected is not None and checksum != expected:
+        raise DatasetIntegrityError(
+            f"rendered {recipe.name}@{recipe.version} has geometry checksum {checksum}, but the registry pins "
+            f"{expected}. The renderer or a dependency changed the geometry (kept for inspection at {merged}). "
+            "Report it, or render under a new version."
+        )
+    manifest = {
+        "name": recipe.name,
+        "version": recipe.version,
+        "schema_version": SCHEMA_VERSION,
+        "checksum": checksum,
+        "n_scenes": recipe.n_scenes,
+        "recipe": recipe.to_dict(),
+        "created_unix": int(time.time()),
+    }
+    (merged / MANIFEST).write_text(json.dumps(manifest, indent=2))
+    from .card import dataset_card
+    from .registry import DatasetEntry
+
+    (merged / "README.md").write_text(dataset_card(DatasetEntry(recipe, checksum)))
+    final.parent.mkdir(parents=True, exist_ok=True)
+    os.rename(merged, final)  # atomic: `final` never exists half-written
+    shutil.rmtree(build, ignore_errors=True)
+    return final
+
+
+def render_dataset(
+    name: str | DatasetRecipe,
+    version: str | None = None,
+    root: str | Path | None = None,
+    shard: tuple[int, int] = (0, 1),
+    progress: bool = True,
+    renderer: SceneRenderer | None = None,
+) -> Path | None:
+    """Render a registered dataset (or a ``DatasetRecipe``) into ``root``.
+
+    Returns the finished dataset's path, or None when this shard is done but others are still rendering.
+    Safe to interrupt and rerun at any point.
+    """
+    if isinstance(name, DatasetRecipe):
+        recipe, expected = name, None
+    else:
+        entry = get_dataset_entry(name, version)
+        recipe, expected = entry.recipe, entry.checksum
+    recipe.validate()
+    i, n = shard
+    if not (n >= 1 and 0 <= i < n):
+        raise ValueError(f"shard must be I/N with 0 <= I < N, got {i}/{n}")
+    final = Path(root) if root is not None else default_root(recipe.name, recipe.version)
+    if is_complete(final):
+        return final
+    if final.exists() and any(final.iterdir()):
+        raise DatasetIntegrityError(
+            f"{final} exists but is not a finished advae_hub dataset (no {MANIFEST}); move it away or pick another root"
+        )
+    if final.exists():
+        final.rmdir()  # an empty directory left by a failed Hub download
+    build = final.with_name(final.name + ".build")
+    _check_build_recipe(build, recipe)
+    mine = [c for c in range(recipe.n_chunks) if c % n == i]
+    todo = [c for c in mine if c not in _chunk_dirs(build)]
+    _quiet_datasets()
+    if todo:
+        renderer = renderer or SceneRenderer(recipe.scene)
+        total = sum(len(recipe.chunk_range(c)) for c in todo)
+        desc = f"render {recipe.name.split('/')[-1]}@{recipe.version}" + (f" shard {i}/{n}" if n > 1 else "")
+        with tqdm(total=total, desc=desc, unit="scene", disable=not progress) as bar:
+            for c in todo:
+                _clear_stale(build, c)
+                tmp = build / "chunks" / f"chunk-{c:05d}.tmp-{os.getpid()}"
+                _write_chunk(recipe, c, tmp, renderer, bar)
+                os.rename(tmp, build / "chunks" / f"chunk-{c:05d}")
+    with _lock(final.with_name(f".{final.name}.lock")):
+        if is_complete(final):
+            return final
+        done = _chunk_dirs(build)
+        missing = [c for c in range(recipe.n_chunks) if c not in done]
+        if missing:
+            log.info("shard %d/%d done; %d chunks still to render by other shards", i, n, len(missing))
+            return None
+        return _merge(recipe, build, final, expected)

@@ -1,0 +1,22 @@
+"""Where advae_hub keeps its files. Override with ADVAE_HUB_CACHE."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+
+def cache_dir() -> Path:
+    env = os.environ.get("ADVAE_HUB_CACHE")
+    if env:
+        return Path(env).expanduser()
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base) / "advae_hub"
+
+
+def datasets_dir() -> Path:
+    return cache_dir() / "datasets"
+
+
+def models_dir() -> Path:
+    return cache_dir() / "models"

@@ -1,0 +1,171 @@
+"""Object catalogs: what can appear on the table.
+
+A catalog is plain data (shapes, sizes in metres, colours) with exactly one reference object, the green
+cube in the paper. New object sets for fine-tuning are new catalogs: new colours, primitive shapes, or
+OBJ meshes.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+SHAPES = ("box", "cylinder", "half_sphere", "sphere", "mesh")
+
+
+@dataclass(frozen=True)
+class ObjectSpec:
+    """One object type.
+
+    Attributes:
+        name: unique name, e.g. ``"red_cube"``.
+        shape: one of ``box``, ``cylinder``, ``half_sphere``, ``sphere``, ``mesh``.
+        size: shape parameters in metres. box: half extents ``(hx, hy, hz)``; cylinder: ``(radius,
+            half_height)``; half_sphere and sphere: ``(radius,)``; mesh: uniform ``(scale,)``.
+        color: RGBA in [0, 1].
+        shape_class: identity label of the shape used for evaluation splits ("boxy", "round").
+        color_name: identity label of the colour.
+        mesh_path: OBJ file for ``shape="mesh"`` (faces consistently oriented).
+        reference: True for the reference object (exactly one per catalog).
+    """
+
+    name: str
+    shape: str
+    size: tuple[float, ...]
+    color: tuple[float, float, float, float]
+    shape_class: str = ""
+    color_name: str = ""
+    mesh_path: str | None = None
+    reference: bool = False
+
+    def validate(self) -> None:
+        if self.shape not in SHAPES:
+            raise ValueError(f"object {self.name!r}: unknown shape {self.shape!r}; use one of {SHAPES}")
+        want = {"box": 3, "cylinder": 2, "half_sphere": 1, "sphere": 1, "mesh": 1}[self.shape]
+        if len(self.size) != want:
+            raise ValueError(f"object {self.name!r}: shape {self.shape!r} takes {want} size values, got {self.size}")
+        if any(not (s > 0 and math.isfinite(s)) for s in self.size):
+            raise ValueError(f"object {self.name!r}: sizes must be positive metres, got {self.size} (zero-size object)")
+        if len(self.color) != 4 or any(not 0 <= c <= 1 for c in self.color):
+            raise ValueError(f"object {self.name!r}: color must be RGBA in [0, 1], got {self.color}")
+        if self.shape == "mesh":
+            if not self.mesh_path or not Path(self.mesh_path).is_file():
+                raise ValueError(f"object {self.name!r}: mesh_path {self.mesh_path!r} is not a file")
+            if Path(self.mesh_path).suffix.lower() != ".obj":
+                raise ValueError(f"object {self.name!r}: only .obj meshes are supported, convert {self.mesh_path}")
+
+    def half_extents(self) -> tuple[float, float, float]:
+        """Axis-aligned half extents (x, y, z) of the object in its own frame, resting on z = 0 at its base."""
+        s = self.size
+        if self.shape == "box":
+            return (s[0], s[1], s[2])
+        if self.shape == "cylinder":
+            return (s[0], s[0], s[1])
+        if self.shape == "half_sphere":
+            return (s[0], s[0], s[0] / 2)
+        if self.shape == "sphere":
+            return (s[0], s[0], s[0])
+        lo, hi = _obj_bounds(self.mesh_path)
+        return tuple(float((h - l) / 2 * s[0]) for l, h in zip(lo, hi))  # type: ignore[return-value]
+
+    def footprint_radius(self) -> float:
+        """Radius of a vertical cylinder around the object's centre axis that contains it (any yaw)."""
+        hx, hy, _ = self.half_extents()
+        return math.hypot(hx, hy)
+
+    def height(self) -> float:
+        return 2 * self.half_extents()[2]
+
+
+def _obj_bounds(path: str | None) -> tuple[list[float], list[float]]:
+    verts = []
+    for line in Path(path).read_text().splitlines():  # type: ignore[arg-type]
+        if line.startswith("v "):
+            verts.append([float(x) for x in line.split()[1:4]])
+    if not verts:
+        raise ValueError(f"mesh {path} has no vertices")
+    lo = [min(v[k] for v in verts) for k in range(3)]
+    hi = [max(v[k] for v in verts) for k in range(3)]
+    return lo, hi
+
+
+@dataclass(frozen=True)
+class Catalog:
+    """An ordered set of object types with exactly one reference object."""
+
+    name: str
+    objects: tuple[ObjectSpec, ...] = field(default_factory=tuple)
+
+    def validate(self) -> None:
+        if not self.objects:
+            raise ValueError(f"catalog {self.name!r} is empty; add a reference object and at least one other")
+        for o in self.objects:
+            o.validate()
+        names = [o.name for o in self.objects]
+        if len(set(names)) != len(names):
+            raise ValueError(f"catalog {self.name!r}: object names must be unique, got {names}")
+        refs = [o.name for o in self.objects if o.reference]
+        if len(refs) != 1:
+            raise ValueError(
+                f"catalog {self.name!r} has {len(refs)} reference objects ({refs}); mark exactly one ObjectSpec "
+                "with reference=True (the paper's green cube)"
+            )
+        if len(self.objects) < 2:
+            raise ValueError(f"catalog {self.name!r} needs at least one object besides the reference")
+
+    @property
+    def reference_index(self) -> int:
+        return next(i for i, o in enumerate(self.objects) if o.reference)
+
+    @property
+    def others(self) -> list[int]:
+        return [i for i, o in enumerate(self.objects) if not o.reference]
+
+    def index(self, name: str) -> int:
+        for i, o in enumerate(self.objects):
+            if o.name == name:
+                return i
+        raise KeyError(f"no object {name!r} in catalog {self.name!r}; have {[o.name for o in self.objects]}")
+
+
+GREEN = (0.1, 0.75, 0.2, 1.0)
+
+
+def paper_catalog() -> Catalog:
+    """The paper's objects (section 4.1): green reference cube, red cube, blue cylinder, yellow
+    rectangular prism and pink half-sphere, at PandaGym-like tabletop sizes (4-6 cm)."""
+    return Catalog(
+        name="paper",
+        objects=(
+            ObjectSpec("green_cube", "box", (0.02, 0.02, 0.02), GREEN, "boxy", "green", reference=True),
+            ObjectSpec("red_cube", "box", (0.02, 0.02, 0.02), (0.85, 0.1, 0.1, 1.0), "boxy", "red"),
+            ObjectSpec("blue_cylinder", "cylinder", (0.02, 0.022), (0.1, 0.25, 0.9, 1.0), "round", "blue"),
+            ObjectSpec("yellow_prism", "box", (0.032, 0.016, 0.016), (0.95, 0.85, 0.1, 1.0), "boxy", "yellow"),
+            ObjectSpec("pink_half_sphere", "half_sphere", (0.026,), (0.95, 0.45, 0.75, 1.0), "round", "pink"),
+        ),
+    )
+
+
+def novel_catalog() -> Catalog:
+    """A catalog of unseen colours and shapes around the same reference, for fine-tuning recipes."""
+    return Catalog(
+        name="novel",
+        objects=(
+            ObjectSpec("green_cube", "box", (0.02, 0.02, 0.02), GREEN, "boxy", "green", reference=True),
+            ObjectSpec("orange_sphere", "sphere", (0.02,), (1.0, 0.55, 0.05, 1.0), "round", "orange"),
+            ObjectSpec("purple_cylinder", "cylinder", (0.016, 0.03), (0.55, 0.2, 0.8, 1.0), "round", "purple"),
+            ObjectSpec("cyan_slab", "box", (0.03, 0.025, 0.01), (0.1, 0.8, 0.85, 1.0), "boxy", "cyan"),
+            ObjectSpec("white_cube", "box", (0.017, 0.017, 0.017), (0.92, 0.92, 0.92, 1.0), "boxy", "white"),
+        ),
+    )
+
+
+CATALOGS = {"paper": paper_catalog, "novel": novel_catalog}
+
+
+def get_catalog(name: str) -> Catalog:
+    try:
+        return CATALOGS[name]()
+    except KeyError:
+        raise KeyError(f"unknown catalog {name!r}; built-in catalogs: {sorted(CATALOGS)}") from None

@@ -1,0 +1,61 @@
+"""Finding a Vulkan device for SAPIEN, and saying exactly what to install when there is none."""
+
+from __future__ import annotations
+
+import glob
+import os
+import shutil
+import subprocess
+
+LAVAPIPE_ICD = "/usr/share/vulkan/icd.d/lvp_icd.json"
+_ICD_DIRS = ("/usr/share/vulkan/icd.d", "/etc/vulkan/icd.d", "/usr/local/share/vulkan/icd.d")
+
+
+def installed_icds() -> list[str]:
+    return sorted(p for d in _ICD_DIRS for p in glob.glob(os.path.join(d, "*.json")))
+
+
+def gpu_icds() -> list[str]:
+    return [p for p in installed_icds() if "nvidia" in os.path.basename(p).lower()]
+
+
+def configure_vulkan_env() -> None:
+    """Point the Vulkan loader at lavapipe unless a GPU driver is there or the user chose an ICD already."""
+    if os.environ.get("VK_ICD_FILENAMES") or os.environ.get("VK_DRIVER_FILES"):
+        return
+    if not gpu_icds() and os.path.exists(LAVAPIPE_ICD):
+        os.environ["VK_ICD_FILENAMES"] = LAVAPIPE_ICD
+
+
+def mesa_version() -> str | None:
+    if not shutil.which("dpkg-query"):
+        return None
+    out = subprocess.run(
+        ["dpkg-query", "-W", "-f=${Version}", "mesa-vulkan-drivers"], capture_output=True, text=True
+    )
+    return out.stdout.strip() or None
+
+
+def no_device_message(original: BaseException | None = None) -> str:
+    mesa = mesa_version()
+    lines = [
+        "SAPIEN found no Vulkan rendering device, so nothing can be rendered.",
+        f"  Vulkan ICDs installed: {installed_icds() or 'none'}",
+        f"  mesa-vulkan-drivers: {mesa or 'not installed'}"
+        + ("  (too old: SAPIEN needs Mesa >= 23 lavapipe)" if mesa and mesa.split('.')[0].split(':')[-1] < "23" else ""),
+        f"  VK_ICD_FILENAMES={os.environ.get('VK_ICD_FILENAMES', '')!r}",
+        "To fix it, either:",
+        "  - run `bash scripts/setup.sh` from the advae_hub repository (installs everything below), or",
+        "  - Debian 12: enable the bookworm-backports suite, then",
+        "      apt-get install -t bookworm-backports mesa-vulkan-drivers libvulkan1",
+        "  - Ubuntu >= 23.04 / Debian >= 13: apt-get install mesa-vulkan-drivers libvulkan1",
+        "  - a machine with an NVIDIA GPU: install the NVIDIA driver with its Vulkan ICD.",
+        f"Then, without a GPU, export VK_ICD_FILENAMES={LAVAPIPE_ICD}. `advae-hub doctor` checks the result.",
+    ]
+    if original is not None:
+        lines.append(f"(SAPIEN said: {original})")
+    return "\n".join(lines)
+
+
+class RenderDeviceError(RuntimeError):
+    """Raised by every rendering entry point when no usable Vulkan device exists."""

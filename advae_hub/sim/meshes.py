@@ -1,0 +1,50 @@
+"""Meshes that SAPIEN has no primitive for, written once as OBJ files with outward-facing triangles."""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import os
+from pathlib import Path
+
+
+def half_sphere_obj(rings: int = 12, segments: int = 32) -> str:
+    """A closed unit hemisphere (dome over z >= 0, flat disk at z = 0), counter-clockwise faces seen from outside."""
+    verts: list[tuple[float, float, float]] = [(0.0, 0.0, 1.0)]  # pole
+    for r in range(1, rings + 1):
+        theta = (math.pi / 2) * r / rings  # polar angle from the pole
+        for s in range(segments):
+            phi = 2 * math.pi * s / segments
+            verts.append((math.sin(theta) * math.cos(phi), math.sin(theta) * math.sin(phi), math.cos(theta)))
+    centre = len(verts)
+    verts.append((0.0, 0.0, 0.0))
+    faces: list[tuple[int, int, int]] = []
+
+    def ring(r: int, s: int) -> int:
+        return 1 + (r - 1) * segments + (s % segments)
+
+    for s in range(segments):
+        faces.append((0, ring(1, s), ring(1, s + 1)))
+    for r in range(1, rings):
+        for s in range(segments):
+            a, b, c, d = ring(r, s), ring(r + 1, s), ring(r + 1, s + 1), ring(r, s + 1)
+            faces += [(a, b, c), (a, c, d)]
+    for s in range(segments):  # the base disk faces down
+        faces.append((centre, ring(rings, s + 1), ring(rings, s)))
+    lines = [f"v {x:.6f} {y:.6f} {z:.6f}" for x, y, z in verts]
+    lines += [f"f {a + 1} {b + 1} {c + 1}" for a, b, c in faces]
+    return "\n".join(lines) + "\n"
+
+
+def cached_mesh(name: str, text: str) -> Path:
+    """Write a generated mesh once into the user cache (content-addressed, atomic) and return its path."""
+    from ..paths import cache_dir
+
+    digest = hashlib.sha256(text.encode()).hexdigest()[:12]
+    path = cache_dir() / "meshes" / f"{name}-{digest}.obj"
+    if not path.exists():
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(f".tmp{os.getpid()}")
+        tmp.write_text(text)
+        os.replace(tmp, path)
+    return path

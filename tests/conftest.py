@@ -1,0 +1,39 @@
+"""Session fixtures: one SAPIEN renderer per session, one mini dataset rendered once, the Hub offline."""
+
+import os
+
+os.environ.setdefault("HF_HUB_OFFLINE", "1")  # tests never touch the network
+
+import pytest
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _isolated_cache(tmp_path_factory):
+    cache = tmp_path_factory.mktemp("advae_cache")
+    old = os.environ.get("ADVAE_HUB_CACHE")
+    os.environ["ADVAE_HUB_CACHE"] = str(cache)
+    yield cache
+    if old is None:
+        os.environ.pop("ADVAE_HUB_CACHE", None)
+    else:
+        os.environ["ADVAE_HUB_CACHE"] = old
+
+
+@pytest.fixture(scope="session")
+def renderer():
+    from advae_hub.sim.layout import SceneConfig
+    from advae_hub.sim.renderer import SceneRenderer
+
+    return SceneRenderer(SceneConfig())
+
+
+@pytest.fixture(scope="session")
+def mini(renderer, _isolated_cache):
+    """The registered mini dataset, rendered once through the public loader (offline, cache empty)."""
+    from advae_hub.data.writer import render_dataset
+    from advae_hub import load_dataset
+
+    from .helpers import MINI
+
+    render_dataset(MINI, renderer=renderer, progress=False)
+    return load_dataset(MINI)
