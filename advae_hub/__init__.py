@@ -6,10 +6,18 @@ from .data.registry import DatasetEntry, DatasetRecipe, get_dataset_entry, list_
 from .data.writer import DatasetIntegrityError, render_dataset
 from .sim.catalog import Catalog, ObjectSpec, get_catalog
 from .sim.layout import SceneConfig
+from .models import ADVAE, DVAE, VAE, ADVAEConfig, PretrainedLoadError, build_zoo_model, list_models
 
 __version__ = "0.1.0"
 
 __all__ = [
+    "ADVAE",
+    "ADVAEConfig",
+    "DVAE",
+    "PretrainedLoadError",
+    "VAE",
+    "build_zoo_model",
+    "list_models",
     "Catalog",
     "CropConfig",
     "DatasetEntry",
@@ -25,3 +33,10 @@ __all__ = [
     "register_dataset",
     "render_dataset",
 ]
+
+
+def load_model(name_or_path, revision=None):
+    """Load any VAE / DVAE / ADVAE checkpoint; the class comes from its config.json."""
+    from .models.modeling_advae import RelationAutoencoder
+
+    return RelationAutoencoder.from_pretrained(name_or_path, revision=revision)

@@ -72,6 +72,53 @@ def cmd_cards(args) -> int:
     return 0
 
 
+def _train_config(args, **extra):
+    from .train.trainer import TrainConfig
+
+    return TrainConfig(
+        model=args.model, recipe=args.recipe, dataset=args.dataset, dataset_version=args.version,
+        output_dir=args.output_dir, seed=args.seed, epochs=args.epochs, batch_size=args.batch_size,
+        max_steps=args.max_steps, **extra,
+    )
+
+
+def cmd_train(args) -> int:
+    from .train.trainer import train
+
+    print(f"model saved to {train(_train_config(args))}")
+    return 0
+
+
+def cmd_finetune(args) -> int:
+    from .models.modeling_advae import RelationAutoencoder
+    from .train.trainer import train
+
+    args.model = RelationAutoencoder.from_pretrained(args.init_from).config.model_type
+    print(f"fine-tuned model saved to {train(_train_config(args, init_from=args.init_from))}")
+    return 0
+
+
+def cmd_zoo(args) -> int:
+    from .models.zoo import build_zoo_model, get_zoo_entry, list_models
+
+    if args.action == "list":
+        for name in list_models():
+            e = get_zoo_entry(name)
+            print(f"{name:16s} {e.config.model_type:6s} recipe={e.recipe or '-':6s} {e.dataset}@{e.dataset_version}  {e.description}")
+        return 0
+    if not args.name:
+        raise ValueError(f"zoo {args.action} needs a NAME; one of {list_models()}")
+    if args.action == "build":
+        print(f"installed {args.name} at {build_zoo_model(args.name, seed=args.seed)}")
+        return 0
+    from .models.modeling_advae import RelationAutoencoder
+
+    entry = get_zoo_entry(args.name)
+    model = RelationAutoencoder.from_pretrained(args.name)
+    print(model.push_to_hub(args.repo_id or entry.hub_repo_id))
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="advae-hub", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True)
@@ -92,16 +139,38 @@ def main(argv: list[str] | None = None) -> int:
     c = sub.add_parser("cards", help="write the registered datasets' cards")
     c.add_argument("--out", default="dataset_cards")
     c.set_defaults(func=cmd_cards)
+    for name, helptext in (("train", "train VAE / DVAE / ADVAE"), ("finetune", "continue training a pretrained model on a new dataset")):
+        t = sub.add_parser(name, help=helptext)
+        if name == "train":
+            t.add_argument("--model", choices=["vae", "dvae", "advae"], default="advae")
+        else:
+            t.add_argument("--from", dest="init_from", required=True, help="directory, Hub repo id or zoo name")
+        t.add_argument("--recipe", choices=["quick", "paper"], default="quick")
+        t.add_argument("--dataset", default=None if name == "train" else "advae-hub/tabletop-relations-novel")
+        t.add_argument("--version", default=None)
+        t.add_argument("--output-dir", default=f"outputs/{name}")
+        t.add_argument("--seed", type=int, default=0)
+        t.add_argument("--epochs", type=int, default=None)
+        t.add_argument("--batch-size", type=int, default=None)
+        t.add_argument("--max-steps", type=int, default=None)
+        t.set_defaults(func=cmd_train if name == "train" else cmd_finetune)
+    z = sub.add_parser("zoo", help="list, build (train and install locally) or push zoo models")
+    z.add_argument("action", choices=["list", "build", "push"])
+    z.add_argument("name", nargs="?")
+    z.add_argument("--seed", type=int, default=0)
+    z.add_argument("--repo-id", default=None)
+    z.set_defaults(func=cmd_zoo)
     args = p.parse_args(argv)
     # LeRobot logs every aggregation step on the root logger; keep ours at INFO and theirs at WARNING.
     logging.basicConfig(level=logging.WARNING, format="%(message)s")
     logging.getLogger("advae_hub").setLevel(logging.INFO)
     from .data.writer import DatasetIntegrityError
+    from .models._hub import PretrainedLoadError
     from .sim.device import RenderDeviceError
 
     try:
         return args.func(args)
-    except (RenderDeviceError, DatasetIntegrityError, KeyError, ValueError) as e:
+    except (RenderDeviceError, DatasetIntegrityError, PretrainedLoadError, KeyError, ValueError, RuntimeError) as e:
         msg = e.args[0] if isinstance(e, KeyError) and e.args else e
         print(f"advae-hub {args.command}: error: {msg}", file=sys.stderr)
         return 2

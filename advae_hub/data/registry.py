@@ -156,9 +156,9 @@ def _builtin() -> None:
 
 # Geometry checksums measured by rendering each recipe (`advae-hub render NAME`, then `advae-hub checksum`).
 PINNED: dict[str, str | None] = {
-    "advae-hub/tabletop-relations@v1.0": "2dc119e431e586019bc0a9f6692338ac81436fa71fa5c05d95dcad52031499c8",
-    "advae-hub/tabletop-relations-mini@v1.0": "54aec800e4d27aa094a55b67556bd4a60052bddd6de8985ac7614cb7e56f91f8",
-    "advae-hub/tabletop-relations-novel@v1.0": "91c7834f908232304261eac1f7a50eec439b6f86355ddefcffb372817f595ea7",
+    "advae-hub/tabletop-relations@v1.0": "fe35a4b8a7586b7f27e5699e6e2903bff5055025cf2cca0c943742382b661c0b",
+    "advae-hub/tabletop-relations-mini@v1.0": "2b9b9b55eba3b428fa01a4e0a9d8093c0fa6b602142c6bc75ac0e73f8ebf92ff",
+    "advae-hub/tabletop-relations-novel@v1.0": "13de8af12c17b5274e88fa1be21eb95ba43d9c4bbbea0a8f451d9047072ec007",
 }
 
 _builtin()

@@ -39,7 +39,7 @@ def test_unused_objects_are_out_of_view(renderer):
 
     r = SceneRenderer(cfg)
     out = r.render(sample_layout(cfg, scene_rng(0, 0)))
-    seg_ids = set(np.unique(r.camera.get_picture("Segmentation")[..., 1]).tolist())
+    seg_ids = set(np.unique(r.camera.get_picture("PositionSegmentation")[..., 3]).tolist())
     used = sample_layout(cfg, scene_rng(0, 0)).object_ids
     hidden = [r.actors[k].per_scene_id for k in range(len(cfg.catalog.objects)) if k not in used]
     assert not seg_ids & set(hidden)

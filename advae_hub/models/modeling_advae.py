@@ -1,0 +1,165 @@
+"""VAE, DVAE and ADVAE (sections 3.3-3.5): an object autoencoder (f_o, g_o) and a pair autoencoder
+(f_p, g_p), optionally a pair generator conditioned on the object embeddings, and the adversary d_psi."""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from ._hub import HubMixin
+from ._inputs import check_images
+from .configuration_advae import ADVAEConfig
+
+
+class Encoder(nn.Module):
+    """Five Conv2D(k=3, s=2, p=1) + BatchNorm + ReLU blocks, then linear layers to mean and log-variance."""
+
+    def __init__(self, cfg: ADVAEConfig):
+        super().__init__()
+        layers, c = [], cfg.in_channels
+        for h in cfg.hidden_dims:
+            layers += [nn.Conv2d(c, h, 3, 2, 1), nn.BatchNorm2d(h), nn.ReLU(inplace=True)]
+            c = h
+        self.features = nn.Sequential(*layers)
+        side = cfg.image_size // 2 ** len(cfg.hidden_dims)
+        self.flat = c * side * side
+        self.fc_mu = nn.Linear(self.flat, cfg.latent_dim)
+        self.fc_logvar = nn.Linear(self.flat, cfg.latent_dim)
+
+    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        h = self.features(x).flatten(1)
+        return self.fc_mu(h), self.fc_logvar(h)
+
+
+class Decoder(nn.Module):
+    """The encoder's mirror with transposed convolutions; ``in_dim`` latents in, ``out_channels`` image out."""
+
+    def __init__(self, cfg: ADVAEConfig, in_dim: int, out_channels: int):
+        super().__init__()
+        dims = list(reversed(cfg.hidden_dims))
+        self.side = cfg.image_size // 2 ** len(dims)
+        self.first = dims[0]
+        self.fc = nn.Linear(in_dim, dims[0] * self.side * self.side)
+        layers = []
+        for a, b in zip(dims[:-1], dims[1:]):
+            layers += [nn.ConvTranspose2d(a, b, 3, 2, 1, output_padding=1), nn.BatchNorm2d(b), nn.ReLU(inplace=True)]
+        layers += [
+            nn.ConvTranspose2d(dims[-1], dims[-1], 3, 2, 1, output_padding=1),
+            nn.BatchNorm2d(dims[-1]),
+            nn.ReLU(inplace=True),
+            nn.Conv2d(dims[-1], out_channels, 3, padding=1),
+            nn.Sigmoid(),  # images live in [0, 1]
+        ]
+        self.net = nn.Sequential(*layers)
+
+    def forward(self, z: torch.Tensor) -> torch.Tensor:
+        return self.net(self.fc(z).view(-1, self.first, self.side, self.side))
+
+
+def reparameterize(mu: torch.Tensor, logvar: torch.Tensor) -> torch.Tensor:
+    return mu + torch.randn_like(mu) * torch.exp(0.5 * logvar)
+
+
+def kld(mu: torch.Tensor, logvar: torch.Tensor) -> torch.Tensor:
+    return torch.mean(-0.5 * torch.sum(1 + logvar - mu**2 - logvar.exp(), dim=1))
+
+
+class RelationAutoencoder(HubMixin, nn.Module):
+    """Base of VAE, DVAE and ADVAE. Inputs are float32 (B, 3, 64, 64) crops in [0, 1]."""
+
+    model_type: str = ""
+
+    def __init__(self, config: ADVAEConfig | None = None, **overrides):
+        super().__init__()
+        config = config or ADVAEConfig(model_type=self.model_type, **overrides)
+        if self.model_type and config.model_type != self.model_type:
+            raise ValueError(
+                f"{type(self).__name__} needs model_type={self.model_type!r}, the config says {config.model_type!r}; "
+                f"load it with {config.model_type.upper()}.from_pretrained or advae_hub.load_model"
+            )
+        self.config = config
+        d = config.latent_dim
+        self.object_encoder = Encoder(config)  # f_o
+        self.object_decoder = Decoder(config, d, config.in_channels)  # g_o
+        self.pair_encoder = Encoder(config)  # f_p
+        conditioned = config.model_type in ("dvae", "advae")
+        self.pair_decoder = Decoder(config, 3 * d if conditioned else d, config.in_channels)  # g_p
+        if config.model_type == "advae":
+            self.adversary = Decoder(config, d, 2 * config.in_channels)  # d_psi: e_ij -> (o_i, o_j)
+
+    # ---- public inference API -------------------------------------------------------------------------
+    @torch.no_grad()
+    def embed_objects(self, images: torch.Tensor, sample: bool = False) -> torch.Tensor:
+        """e_i for object crops (B, 3, H, W) in [0, 1]; the posterior mean unless ``sample``."""
+        mu, logvar = self.object_encoder(check_images(images, self.config, "images"))
+        return reparameterize(mu, logvar) if sample else mu
+
+    @torch.no_grad()
+    def embed_pairs(self, pair_images: torch.Tensor, sample: bool = False) -> torch.Tensor:
+        """e_ij for pair crops (B, 3, H, W) in [0, 1]; the posterior mean unless ``sample``."""
+        mu, logvar = self.pair_encoder(check_images(pair_images, self.config, "pair_images"))
+        return reparameterize(mu, logvar) if sample else mu
+
+    @torch.no_grad()
+    def reconstruct(self, o_i: torch.Tensor, o_j: torch.Tensor, p_ij: torch.Tensor) -> dict[str, torch.Tensor]:
+        """Mean reconstructions of the three crops (and the adversary's guess of (o_i, o_j) for ADVAE)."""
+        out = self.forward(o_i, o_j, p_ij, sample=False)
+        return {k: v for k, v in out.items() if k.startswith("recon") or k == "adv_recon"}
+
+    def transforms(self):
+        """Preprocessing the weights expect: crops from a ``TabletopRelations`` dataset with this CropConfig."""
+        from ..data.crops import CropConfig
+
+        return CropConfig(size=self.config.image_size)
+
+    # ---- training -------------------------------------------------------------------------------------
+    def forward(self, o_i, o_j, p_ij, sample: bool = True) -> dict[str, torch.Tensor]:
+        b = o_i.shape[0]
+        objs = torch.cat([o_i, o_j])  # one encoder call for both objects keeps BatchNorm statistics shared
+        mu_o, lv_o = self.object_encoder(objs)
+        z_o = reparameterize(mu_o, lv_o) if sample else mu_o
+        mu_p, lv_p = self.pair_encoder(p_ij)
+        z_p = reparameterize(mu_p, lv_p) if sample else mu_p
+        out = {"mu_o": mu_o, "logvar_o": lv_o, "mu_p": mu_p, "logvar_p": lv_p, "z_p": z_p}
+        out["recon_objects"] = self.object_decoder(z_o)
+        if self.config.model_type == "vae":
+            out["recon_pair"] = self.pair_decoder(z_p)
+        else:
+            out["recon_pair"] = self.pair_decoder(torch.cat([z_p, z_o[:b], z_o[b:]], dim=1))
+        if self.config.model_type == "advae":
+            out["adv_recon"] = self.adversary(z_p)
+        return out
+
+    def vae_loss(self, out, o_i, o_j, p_ij) -> dict[str, torch.Tensor]:
+        """L_VAE: reconstruction (MSE, as PyTorch-VAE) plus kld_weight * KL, for objects and pairs."""
+        objs = torch.cat([o_i, o_j])
+        rec_o = F.mse_loss(out["recon_objects"], objs)
+        rec_p = F.mse_loss(out["recon_pair"], p_ij)
+        kl = kld(out["mu_o"], out["logvar_o"]) + kld(out["mu_p"], out["logvar_p"])
+        return {"rec_objects": rec_o, "rec_pair": rec_p, "kld": kl, "vae": rec_o + rec_p + self.config.kld_weight * kl}
+
+    def adversary_loss(self, z_p: torch.Tensor, o_i, o_j) -> torch.Tensor:
+        """L_ADV: how well d_psi regenerates both object crops from e_ij."""
+        return F.mse_loss(self.adversary(z_p), torch.cat([o_i, o_j], dim=1))
+
+    def generator_parameters(self):
+        return [p for n, p in self.named_parameters() if not n.startswith("adversary.")]
+
+    def adversary_parameters(self):
+        return list(self.adversary.parameters()) if hasattr(self, "adversary") else []
+
+
+class VAE(RelationAutoencoder):
+    model_type = "vae"
+
+
+class DVAE(RelationAutoencoder):
+    model_type = "dvae"
+
+
+class ADVAE(RelationAutoencoder):
+    model_type = "advae"
+
+
+MODEL_CLASSES = {"vae": VAE, "dvae": DVAE, "advae": ADVAE}

@@ -1,0 +1,230 @@
+"""The trainer: VAE / DVAE / ADVAE on a relation dataset's pair crops.
+
+- Deterministic order: epoch e visits samples in the permutation drawn from (seed, e), so a resumed run
+  replays exactly what the uninterrupted one would have (model, optimizers, schedulers and RNG restored).
+- Atomic checkpoints every ``checkpoint_every`` steps and at each epoch end under ``out/checkpoint``.
+- Data parallel over torch.distributed (launch with ``torchrun --nproc-per-node N``; gloo on CPU, NCCL on
+  GPUs): each rank takes a slice of every global batch and gradients are averaged across ranks.
+- ADVAE alternates: the generator (theta, phi) minimises L_VAE - lambda * min(L_ADV, blind), then the
+  adversary (psi) minimises L_ADV on the detached pair embedding. ``blind`` is the error of predicting the
+  batch-mean object image: pushing the adversary past a blind guess removes nothing more and only hurts.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import os
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.distributed as dist
+import torch.nn.functional as F
+from tqdm.auto import tqdm
+
+from ..models.configuration_advae import ADVAEConfig
+from ..models.modeling_advae import MODEL_CLASSES, RelationAutoencoder
+from .checkpoint import load_checkpoint, save_checkpoint
+from .recipes import TrainRecipe, get_recipe
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class TrainConfig:
+    """One training run.
+
+    Attributes:
+        model: ``vae``, ``dvae`` or ``advae``.
+        recipe: ``quick`` or ``paper`` (see advae_hub.train.recipes).
+        dataset: registered dataset name (default: the recipe's).
+        dataset_version: its version (default: newest).
+        output_dir: where checkpoints, curves, grids and the final model go.
+        seed: controls initialisation, sample order and sampling noise.
+        epochs / batch_size / lr: override the recipe.
+        max_steps: stop after this many steps in total (for smoke runs); the run can be resumed later.
+        checkpoint_every: steps between checkpoints.
+        init_from: start from pretrained weights (a directory, Hub id or zoo name) to fine-tune.
+        model_overrides: architecture fields (e.g. ``{"hidden_dims": [8, 16, 32, 32, 32]}`` for tests).
+        progress: show progress bars.
+    """
+
+    model: str = "advae"
+    recipe: str = "quick"
+    dataset: str | None = None
+    dataset_version: str | None = None
+    output_dir: str = "outputs/train"
+    seed: int = 0
+    epochs: int | None = None
+    batch_size: int | None = None
+    lr: float | None = None
+    max_steps: int | None = None
+    checkpoint_every: int = 50
+    init_from: str | None = None
+    model_overrides: dict = field(default_factory=dict)
+    progress: bool = True
+
+
+def _dist():
+    if dist.is_available() and dist.is_initialized():
+        return dist.get_rank(), dist.get_world_size()
+    if int(os.environ.get("WORLD_SIZE", "1")) > 1:
+        dist.init_process_group("nccl" if torch.cuda.is_available() else "gloo")
+        return dist.get_rank(), dist.get_world_size()
+    return 0, 1
+
+
+def _average_grads(params, world: int) -> None:
+    if world == 1:
+        return
+    for p in params:
+        if p.grad is not None:
+            dist.all_reduce(p.grad, op=dist.ReduceOp.SUM)
+            p.grad /= world
+
+
+def _sync_buffers(model, world: int) -> None:
+    if world == 1:
+        return
+    for b in model.buffers():
+        dist.broadcast(b, 0)
+
+
+def build_model(cfg: TrainConfig, recipe: TrainRecipe, dataset) -> RelationAutoencoder:
+    if cfg.init_from:
+        model = MODEL_CLASSES[cfg.model].from_pretrained(cfg.init_from).train()
+        return model
+    conf = ADVAEConfig(
+        model_type=cfg.model,
+        kld_weight=recipe.kld_weight,
+        adv_weight=recipe.adv_weight,
+        **cfg.model_overrides,
+    )
+    return MODEL_CLASSES[cfg.model](conf)
+
+
+def _gen_step(model, batch, opts, world):
+    o_i, o_j, p_ij = batch
+    out = model(o_i, o_j, p_ij)
+    losses = model.vae_loss(out, o_i, o_j, p_ij)
+    total = losses["vae"]
+    if model.config.model_type == "advae":
+        for p in model.adversary_parameters():
+            p.requires_grad_(False)
+        adv = model.adversary_loss(out["z_p"], o_i, o_j)
+        objs = torch.cat([o_i, o_j], dim=1)
+        blind = F.mse_loss(objs.mean(0, keepdim=True).expand_as(objs), objs).detach()
+        bounded = torch.minimum(adv, blind) if model.config.adv_bound else adv
+        total = total - model.config.adv_weight * bounded
+        losses.update(adv_gen=adv.detach(), blind=blind)
+        for p in model.adversary_parameters():
+            p.requires_grad_(True)
+    opts["gen"].zero_grad(set_to_none=True)
+    total.backward()
+    _average_grads(model.generator_parameters(), world)
+    opts["gen"].step()
+    losses["gen"] = total.detach()
+    if model.config.model_type == "advae":
+        adv_loss = model.adversary_loss(out["z_p"].detach(), o_i, o_j)
+        opts["adv"].zero_grad(set_to_none=True)
+        adv_loss.backward()
+        _average_grads(model.adversary_parameters(), world)
+        opts["adv"].step()
+        losses["adv"] = adv_loss.detach()
+    return {k: float(v.detach()) for k, v in losses.items()}
+
+
+def train(cfg: TrainConfig, dataset=None) -> Path:
+    """Train (or resume) and return the directory of the saved model (``output_dir/model``)."""
+    from ..data.loading import load_dataset
+
+    rank, world = _dist()
+    recipe = get_recipe(cfg.recipe)
+    epochs = cfg.epochs or recipe.epochs
+    batch_size = cfg.batch_size or recipe.batch_size
+    lr = cfg.lr or recipe.lr
+    if batch_size % world:
+        raise ValueError(f"batch_size {batch_size} must be divisible by the number of processes {world}")
+    out = Path(cfg.output_dir)
+    ds_name = cfg.dataset or recipe.dataset
+    dataset = dataset or load_dataset(ds_name, cfg.dataset_version, progress=cfg.progress and rank == 0)
+    pairs = dataset.pairs(progress=cfg.progress and rank == 0)
+    n = len(pairs)
+    torch.manual_seed(cfg.seed)
+    model = build_model(cfg, recipe, dataset)
+    model.config.dataset, model.config.dataset_version, model.config.recipe = dataset.name, dataset.version, recipe.name
+    fmt = torch.channels_last if recipe.channels_last else torch.contiguous_format
+    model = model.to(memory_format=fmt).train()
+    opts = {"gen": torch.optim.Adam(model.generator_parameters(), lr=lr)}
+    if model.config.model_type == "advae":
+        opts["adv"] = torch.optim.Adam(model.adversary_parameters(), lr=lr)
+    scheds = {k: torch.optim.lr_scheduler.ExponentialLR(o, gamma=recipe.gamma) for k, o in opts.items()}
+    steps_per_epoch = n // batch_size
+    if steps_per_epoch == 0:
+        raise ValueError(f"batch_size {batch_size} is larger than the dataset's {n} pairs")
+    state = {"epoch": 0, "step_in_epoch": 0, "global_step": 0, "history": [], "train_seconds": 0.0, "config": asdict(cfg)}
+    ckpt = out / "checkpoint"
+    if (ckpt / "state.json").exists():
+        state = load_checkpoint(ckpt, model, opts, scheds)
+        if rank == 0:
+            log.info("resuming from %s at epoch %d step %d", ckpt, state["epoch"], state["step_in_epoch"])
+    _sync_buffers(model, world)
+    if world > 1:
+        for p in model.parameters():
+            dist.broadcast(p.data, 0)
+    per_rank = batch_size // world
+    total_steps = epochs * steps_per_epoch
+    bar = tqdm(total=total_steps, initial=state["global_step"], desc=f"train {cfg.model}", unit="step", disable=not (cfg.progress and rank == 0))
+    t0 = time.perf_counter()
+    stopped = False
+    while state["epoch"] < epochs and not stopped:
+        g = torch.Generator().manual_seed(cfg.seed * 100003 + state["epoch"])
+        perm = torch.randperm(n, generator=g)
+        for step in range(state["step_in_epoch"], steps_per_epoch):
+            idx = perm[step * batch_size : (step + 1) * batch_size][rank * per_rank : (rank + 1) * per_rank]
+            items = [pairs[int(k)] for k in idx]
+            batch = [torch.stack([it[m] for it in items]).contiguous(memory_format=fmt) for m in range(3)]
+            losses = _gen_step(model, batch, opts, world)
+            state["history"].append({"step": state["global_step"], "epoch": state["epoch"], **losses})
+            state["global_step"] += 1
+            state["step_in_epoch"] = step + 1
+            bar.update(1)
+            bar.set_postfix(vae=f"{losses['vae']:.4f}", **({"adv": f"{losses['adv']:.4f}"} if "adv" in losses else {}))
+            last = state["step_in_epoch"] == steps_per_epoch
+            if last:
+                for s in scheds.values():
+                    s.step()
+                state["epoch"] += 1
+                state["step_in_epoch"] = 0
+            if cfg.max_steps is not None and state["global_step"] >= cfg.max_steps:
+                stopped = True
+            if rank == 0 and (state["global_step"] % cfg.checkpoint_every == 0 or last or stopped):
+                state["train_seconds"] += time.perf_counter() - t0
+                t0 = time.perf_counter()
+                _sync_buffers(model, world)
+                save_checkpoint(ckpt, model, opts, scheds, state)
+            if last or stopped:
+                break
+    bar.close()
+    state["train_seconds"] += time.perf_counter() - t0
+    if world > 1:
+        dist.barrier()
+    final = out / "model"
+    if rank == 0:
+        hist = state["history"]
+        tail = hist[-max(1, steps_per_epoch) :]
+        metrics = {k: float(np.mean([h[k] for h in tail])) for k in tail[0] if k not in ("step", "epoch")}
+        metrics["train_samples_per_s"] = state["global_step"] * batch_size / max(state["train_seconds"], 1e-9)
+        metrics["epochs"] = state["epoch"]
+        model.config.metrics = {f"final_{k}" if not k.startswith(("train", "epochs")) else k: v for k, v in metrics.items()}
+        model.to(memory_format=torch.contiguous_format).eval().save_pretrained(final)
+        (out / "history.json").write_text(json.dumps(hist))
+        from .plots import plot_history, plot_reconstructions
+
+        plot_history(hist, out / "loss_curves.png", title=f"{cfg.model.upper()} ({recipe.name})")
+        plot_reconstructions(model, pairs, out / "reconstructions.png")
+    return final

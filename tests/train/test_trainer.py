@@ -1,0 +1,163 @@
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import torch
+from safetensors.torch import load_file
+
+from advae_hub import ADVAE, VAE
+from advae_hub.train.trainer import TrainConfig, train
+
+REPO = Path(__file__).resolve().parents[2]
+SMALL = {"hidden_dims": [8, 16, 16, 32, 32], "latent_dim": 16}
+
+
+def _cfg(out, **kw):
+    base = dict(model="advae", recipe="quick", batch_size=8, epochs=2, seed=3, checkpoint_every=1,
+                model_overrides=SMALL, output_dir=str(out), progress=False)
+    base.update(kw)
+    return TrainConfig(**base)
+
+
+def test_training_logs_losses_and_saves_a_hub_checkpoint(tmp_path, mini):
+    final = train(_cfg(tmp_path / "run", max_steps=12), dataset=mini)
+    hist = json.loads((tmp_path / "run" / "history.json").read_text())
+    assert len(hist) == 12
+    assert {"vae", "rec_objects", "rec_pair", "kld", "adv", "adv_gen", "blind", "gen"} <= set(hist[0])
+    assert hist[-1]["vae"] < hist[0]["vae"]  # it learns
+    for png in ("loss_curves.png", "reconstructions.png"):
+        assert (tmp_path / "run" / png).stat().st_size > 1000
+    m = ADVAE.from_pretrained(final)
+    assert m.config.dataset == mini.name and m.config.recipe == "quick"
+    assert m.config.metrics["final_vae"] > 0 and "train_samples_per_s" in m.config.metrics
+
+
+def test_exact_resume_after_kill_9(tmp_path, mini):
+    steps = 60
+    ref = train(_cfg(tmp_path / "ref", max_steps=steps, epochs=10), dataset=mini)
+    out = tmp_path / "killed"
+    code = (
+        "import sys; sys.path.insert(0, %r)\n"
+        "from advae_hub.train.trainer import TrainConfig, train\n"
+        "train(TrainConfig(model='advae', recipe='quick', batch_size=8, epochs=10, seed=3, checkpoint_every=1,"
+        " model_overrides=%r, output_dir=%r, progress=False, max_steps=%d))\n"
+    ) % (str(REPO), SMALL, str(out), steps)
+    proc = subprocess.Popen([sys.executable, "-c", code], env=os.environ.copy(), stderr=subprocess.PIPE)
+    state = out / "checkpoint" / "state.json"
+    deadline = time.time() + 300
+    while time.time() < deadline:
+        if state.exists():
+            try:
+                if json.loads(state.read_text())["trainer"]["global_step"] >= 5:
+                    break
+            except (json.JSONDecodeError, FileNotFoundError):
+                pass
+        assert proc.poll() is None, proc.stderr.read().decode()[-2000:]
+        time.sleep(0.02)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    killed_at = json.loads(state.read_text())["trainer"]["global_step"]
+    assert 5 <= killed_at < steps
+    assert not (out / "model").exists()
+    resumed = train(_cfg(out, max_steps=steps, epochs=10), dataset=mini)
+    a, b = load_file(str(ref / "model.safetensors")), load_file(str(resumed / "model.safetensors"))
+    assert a.keys() == b.keys()
+    for k in a:
+        assert torch.equal(a[k], b[k]), k
+    ha = json.loads((tmp_path / "ref" / "history.json").read_text())
+    hb = json.loads((out / "history.json").read_text())
+    assert ha == hb
+
+
+def test_two_process_data_parallel_gloo(tmp_path, mini):
+    out = tmp_path / "ddp"
+    code = (
+        "import sys, os, hashlib; sys.path.insert(0, %r)\n"
+        "import torch, torch.distributed as dist\n"
+        "from advae_hub.train.trainer import TrainConfig, train\n"
+        "train(TrainConfig(model='dvae', recipe='quick', batch_size=8, epochs=1, seed=1, checkpoint_every=100,"
+        " model_overrides=%r, output_dir=%r, progress=False, max_steps=4))\n"
+        "from advae_hub.models.modeling_advae import DVAE\n"
+    ) % (str(REPO), SMALL, str(out))
+    script = tmp_path / "ddp.py"
+    script.write_text(code)
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    res = subprocess.run(
+        [sys.executable, "-m", "torch.distributed.run", "--nproc-per-node", "2", "--master-port", "29533", str(script)],
+        env=env, capture_output=True, text=True, timeout=600,
+    )
+    assert res.returncode == 0, res.stderr[-3000:]
+    hist = json.loads((out / "history.json").read_text())
+    assert len(hist) == 4 and all(torch.isfinite(torch.tensor(h["vae"])) for h in hist)
+    assert (out / "model" / "model.safetensors").exists()
+
+
+def test_gradient_sync_keeps_ranks_identical(tmp_path, mini):
+    """Each rank sees a different half of every batch; averaged gradients keep their weights equal."""
+    code = (
+        "import sys, os, hashlib; sys.path.insert(0, %r)\n"
+        "import torch, torch.distributed as dist\n"
+        "from advae_hub.train import trainer\n"
+        "from advae_hub.data.loading import load_dataset\n"
+        "ds = load_dataset('advae-hub/tabletop-relations-mini', progress=False)\n"
+        "orig = trainer.save_checkpoint\n"
+        "def spy(path, model, *a):\n"
+        "    h = hashlib.sha256(b''.join(p.detach().numpy().tobytes() for p in model.generator_parameters())).hexdigest()\n"
+        "    open(os.path.join(%r, 'rank%%s.txt' %% dist.get_rank()), 'w').write(h)\n"
+        "    return orig(path, model, *a)\n"
+        "trainer.save_checkpoint = spy\n"
+        "dist.init_process_group('gloo')\n"
+        "if dist.get_rank() == 1:\n"
+        "    trainer.save_checkpoint = lambda *a: None\n"
+        "    spy(None, type('M', (), {'generator_parameters': lambda self: []})())  # placeholder replaced below\n"
+    )
+    # simpler and explicit: run two steps, then every rank writes its own weight hash
+    code = (
+        "import sys, os, hashlib; sys.path.insert(0, %r)\n"
+        "import torch, torch.distributed as dist\n"
+        "from advae_hub.train import trainer\n"
+        "dist.init_process_group('gloo')\n"
+        "captured = {}\n"
+        "real_step = trainer._gen_step\n"
+        "def step(model, batch, opts, world):\n"
+        "    out = real_step(model, batch, opts, world)\n"
+        "    captured['h'] = hashlib.sha256(b''.join(p.detach().contiguous().numpy().tobytes() for p in model.generator_parameters())).hexdigest()\n"
+        "    captured['b'] = hashlib.sha256(batch[2].numpy().tobytes()).hexdigest()\n"
+        "    return out\n"
+        "trainer._gen_step = step\n"
+        "trainer.train(trainer.TrainConfig(model='vae', recipe='quick', batch_size=8, epochs=1, seed=2, checkpoint_every=100,"
+        " model_overrides=%r, output_dir=%r, progress=False, max_steps=3))\n"
+        "open(os.path.join(%r, 'rank%%d.txt' %% dist.get_rank()), 'w').write(captured['h'] + ' ' + captured['b'])\n"
+    ) % (str(REPO), SMALL, str(tmp_path / "run"), str(tmp_path))
+    script = tmp_path / "sync.py"
+    script.write_text(code)
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    res = subprocess.run(
+        [sys.executable, "-m", "torch.distributed.run", "--nproc-per-node", "2", "--master-port", "29534", str(script)],
+        env=env, capture_output=True, text=True, timeout=600,
+    )
+    assert res.returncode == 0, res.stderr[-3000:]
+    w0, b0 = (tmp_path / "rank0.txt").read_text().split()
+    w1, b1 = (tmp_path / "rank1.txt").read_text().split()
+    assert b0 != b1  # different data on each rank
+    assert w0 == w1  # identical weights
+
+
+def test_finetune_and_random_init_zoo_entry(tmp_path, mini):
+    from advae_hub.models.zoo import build_zoo_model, calibrate_batchnorm
+
+    base = train(_cfg(tmp_path / "base", model="vae", max_steps=3), dataset=mini)
+    tuned = train(_cfg(tmp_path / "tuned", model="vae", max_steps=3, init_from=str(base)), dataset=mini)
+    a, b = VAE.from_pretrained(base), VAE.from_pretrained(tuned)
+    assert a.config.hidden_dims == b.config.hidden_dims
+    assert not torch.equal(a.pair_encoder.fc_mu.weight, b.pair_encoder.fc_mu.weight)
+    path = build_zoo_model("random-init", progress=False)
+    m = ADVAE.from_pretrained("random-init")
+    bn = m.pair_encoder.features[1]
+    assert int(bn.num_batches_tracked) > 0 and not torch.allclose(bn.running_mean, torch.zeros_like(bn.running_mean))
+    assert path.name == "random-init"
