@@ -202,11 +202,12 @@ def train(cfg: TrainConfig, dataset=None) -> Path:
                 state["step_in_epoch"] = 0
             if cfg.max_steps is not None and state["global_step"] >= cfg.max_steps:
                 stopped = True
-            if rank == 0 and (state["global_step"] % cfg.checkpoint_every == 0 or last or stopped):
-                state["train_seconds"] += time.perf_counter() - t0
-                t0 = time.perf_counter()
-                _sync_buffers(model, world)
-                save_checkpoint(ckpt, model, opts, scheds, state)
+            if state["global_step"] % cfg.checkpoint_every == 0 or last or stopped:
+                _sync_buffers(model, world)  # a collective: every rank takes part, rank 0 writes
+                if rank == 0:
+                    state["train_seconds"] += time.perf_counter() - t0
+                    t0 = time.perf_counter()
+                    save_checkpoint(ckpt, model, opts, scheds, state)
             if last or stopped:
                 break
     bar.close()

@@ -126,7 +126,6 @@ def test_hub_repo_id_resolves_from_offline_cache(tmp_path):
 def test_zoo_registry_and_unbuilt_entry_message():
     names = advae_hub.list_models()
     assert {"advae-tabletop", "dvae-tabletop", "vae-tabletop", "random-init"} <= set(names)
-    e = advae_hub.get_zoo_entry("advae-tabletop") if hasattr(advae_hub, "get_zoo_entry") else None
     from advae_hub.models.zoo import get_zoo_entry
 
     e = get_zoo_entry("advae-tabletop")

@@ -82,7 +82,6 @@ def test_two_process_data_parallel_gloo(tmp_path, mini):
         "from advae_hub.train.trainer import TrainConfig, train\n"
         "train(TrainConfig(model='dvae', recipe='quick', batch_size=8, epochs=1, seed=1, checkpoint_every=100,"
         " model_overrides=%r, output_dir=%r, progress=False, max_steps=4))\n"
-        "from advae_hub.models.modeling_advae import DVAE\n"
     ) % (str(REPO), SMALL, str(out))
     script = tmp_path / "ddp.py"
     script.write_text(code)
@@ -99,24 +98,7 @@ def test_two_process_data_parallel_gloo(tmp_path, mini):
 
 def test_gradient_sync_keeps_ranks_identical(tmp_path, mini):
     """Each rank sees a different half of every batch; averaged gradients keep their weights equal."""
-    code = (
-        "import sys, os, hashlib; sys.path.insert(0, %r)\n"
-        "import torch, torch.distributed as dist\n"
-        "from advae_hub.train import trainer\n"
-        "from advae_hub.data.loading import load_dataset\n"
-        "ds = load_dataset('advae-hub/tabletop-relations-mini', progress=False)\n"
-        "orig = trainer.save_checkpoint\n"
-        "def spy(path, model, *a):\n"
-        "    h = hashlib.sha256(b''.join(p.detach().numpy().tobytes() for p in model.generator_parameters())).hexdigest()\n"
-        "    open(os.path.join(%r, 'rank%%s.txt' %% dist.get_rank()), 'w').write(h)\n"
-        "    return orig(path, model, *a)\n"
-        "trainer.save_checkpoint = spy\n"
-        "dist.init_process_group('gloo')\n"
-        "if dist.get_rank() == 1:\n"
-        "    trainer.save_checkpoint = lambda *a: None\n"
-        "    spy(None, type('M', (), {'generator_parameters': lambda self: []})())  # placeholder replaced below\n"
-    )
-    # simpler and explicit: run two steps, then every rank writes its own weight hash
+    # run a few steps, then every rank writes the hash of its weights and of its last batch
     code = (
         "import sys, os, hashlib; sys.path.insert(0, %r)\n"
         "import torch, torch.distributed as dist\n"
