@@ -105,56 +105,25 @@ def get_dataset_entry(name: str, version: str | None = None) -> DatasetEntry:
     return versions[version]
 
 
+# name, catalog, arrangements, seed, chunk size, card, description
+_BUILTIN = [
+    ("advae-hub/tabletop-relations", "paper", 2000, 2023, 100, "tabletop-relations.md",
+     "Paper-sized: 2000 arrangements of the paper's five objects (10,000 object and 8,000 pair crops)"),
+    ("advae-hub/tabletop-relations-mini", "paper", 240, 7, 40, "tabletop-relations-mini.md",
+     "Mini: 240 arrangements of the paper's objects, for tests and the quickstart"),
+    ("advae-hub/tabletop-relations-novel", "novel", 400, 11, 50, "tabletop-relations-novel.md",
+     "Unseen shapes and colours around the same green cube, for fine-tuning recipes"),
+]
+
+
 def _builtin() -> None:
-    paper = SceneConfig(catalog=get_catalog("paper"))
-    register_dataset(
-        DatasetEntry(
-            DatasetRecipe(
-                name="advae-hub/tabletop-relations",
-                version="v1.0",
-                scene=paper,
-                n_scenes=2000,
-                seed=2023,
-                chunk_size=100,
-                description="Paper-sized: 2000 arrangements of the paper's five objects (10,000 object and 8,000 pair crops)",
-            ),
-            checksum=PINNED["advae-hub/tabletop-relations@v1.0"],
-            card="tabletop-relations.md",
-        )
-    )
-    register_dataset(
-        DatasetEntry(
-            DatasetRecipe(
-                name="advae-hub/tabletop-relations-mini",
-                version="v1.0",
-                scene=paper,
-                n_scenes=240,
-                seed=7,
-                chunk_size=40,
-                description="Mini: 240 arrangements of the paper's objects, for tests and the quickstart",
-            ),
-            checksum=PINNED["advae-hub/tabletop-relations-mini@v1.0"],
-            card="tabletop-relations-mini.md",
-        )
-    )
-    register_dataset(
-        DatasetEntry(
-            DatasetRecipe(
-                name="advae-hub/tabletop-relations-novel",
-                version="v1.0",
-                scene=SceneConfig(catalog=get_catalog("novel")),
-                n_scenes=400,
-                seed=11,
-                chunk_size=50,
-                description="Unseen shapes and colours around the same green cube, for fine-tuning recipes",
-            ),
-            checksum=PINNED["advae-hub/tabletop-relations-novel@v1.0"],
-            card="tabletop-relations-novel.md",
-        )
-    )
+    for name, catalog, n, seed, chunk, card, desc in _BUILTIN:
+        recipe = DatasetRecipe(name=name, version="v1.0", scene=SceneConfig(catalog=get_catalog(catalog)),
+                               n_scenes=n, seed=seed, chunk_size=chunk, description=desc)
+        register_dataset(DatasetEntry(recipe, checksum=PINNED[f"{name}@v1.0"], card=card))
 
 
-# Geometry checksums measured by rendering each recipe (`advae-hub render NAME`, then `advae-hub checksum`).
+# Geometry checksums measured by rendering each recipe with `advae-hub render NAME` (see meta/advae_hub.json).
 PINNED: dict[str, str | None] = {
     "advae-hub/tabletop-relations@v1.0": "fe35a4b8a7586b7f27e5699e6e2903bff5055025cf2cca0c943742382b661c0b",
     "advae-hub/tabletop-relations-mini@v1.0": "2b9b9b55eba3b428fa01a4e0a9d8093c0fa6b602142c6bc75ac0e73f8ebf92ff",

@@ -24,6 +24,17 @@ def _cfg(out, **kw):
     return TrainConfig(**base)
 
 
+def _torchrun(script: Path, code: str, port: int) -> None:
+    """Run ``code`` in two CPU processes (gloo) with torch's own launcher."""
+    script.write_text(code)
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    res = subprocess.run(
+        [sys.executable, "-m", "torch.distributed.run", "--nproc-per-node", "2", "--master-port", str(port), str(script)],
+        env=env, capture_output=True, text=True, timeout=600,
+    )
+    assert res.returncode == 0, res.stderr[-3000:]
+
+
 def test_training_logs_losses_and_saves_a_hub_checkpoint(tmp_path, mini):
     final = train(_cfg(tmp_path / "run", max_steps=12), dataset=mini)
     hist = json.loads((tmp_path / "run" / "history.json").read_text())
@@ -83,14 +94,7 @@ def test_two_process_data_parallel_gloo(tmp_path, mini):
         "train(TrainConfig(model='dvae', recipe='quick', batch_size=8, epochs=1, seed=1, checkpoint_every=100,"
         " model_overrides=%r, output_dir=%r, progress=False, max_steps=4))\n"
     ) % (str(REPO), SMALL, str(out))
-    script = tmp_path / "ddp.py"
-    script.write_text(code)
-    env = {**os.environ, "OMP_NUM_THREADS": "1"}
-    res = subprocess.run(
-        [sys.executable, "-m", "torch.distributed.run", "--nproc-per-node", "2", "--master-port", "29533", str(script)],
-        env=env, capture_output=True, text=True, timeout=600,
-    )
-    assert res.returncode == 0, res.stderr[-3000:]
+    _torchrun(tmp_path / "ddp.py", code, 29533)
     hist = json.loads((out / "history.json").read_text())
     assert len(hist) == 4 and all(torch.isfinite(torch.tensor(h["vae"])) for h in hist)
     assert (out / "model" / "model.safetensors").exists()
@@ -116,14 +120,7 @@ def test_gradient_sync_keeps_ranks_identical(tmp_path, mini):
         " model_overrides=%r, output_dir=%r, progress=False, max_steps=3))\n"
         "open(os.path.join(%r, 'rank%%d.txt' %% dist.get_rank()), 'w').write(captured['h'] + ' ' + captured['b'])\n"
     ) % (str(REPO), SMALL, str(tmp_path / "run"), str(tmp_path))
-    script = tmp_path / "sync.py"
-    script.write_text(code)
-    env = {**os.environ, "OMP_NUM_THREADS": "1"}
-    res = subprocess.run(
-        [sys.executable, "-m", "torch.distributed.run", "--nproc-per-node", "2", "--master-port", "29534", str(script)],
-        env=env, capture_output=True, text=True, timeout=600,
-    )
-    assert res.returncode == 0, res.stderr[-3000:]
+    _torchrun(tmp_path / "sync.py", code, 29534)
     w0, b0 = (tmp_path / "rank0.txt").read_text().split()
     w1, b1 = (tmp_path / "rank1.txt").read_text().split()
     assert b0 != b1  # different data on each rank
