@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 import logging
 import sys
 
@@ -57,8 +58,6 @@ def cmd_summary(args) -> int:
 
 
 def cmd_cards(args) -> int:
-    from pathlib import Path
-
     from .data.card import dataset_card
     from .data.registry import get_dataset_entry, list_datasets
 
@@ -105,6 +104,8 @@ def cmd_zoo(args) -> int:
         for name in list_models():
             e = get_zoo_entry(name)
             print(f"{name:16s} {e.config.model_type:6s} recipe={e.recipe or '-':6s} {e.dataset}@{e.dataset_version}  {e.description}")
+            if e.metrics:
+                print(" " * 17 + "measured: " + ", ".join(f"{k}={v:g}" for k, v in e.metrics.items()))
         return 0
     if not args.name:
         raise ValueError(f"zoo {args.action} needs a NAME; one of {list_models()}")
@@ -116,6 +117,56 @@ def cmd_zoo(args) -> int:
     entry = get_zoo_entry(args.name)
     model = RelationAutoencoder.from_pretrained(args.name)
     print(model.push_to_hub(args.repo_id or entry.hub_repo_id))
+    return 0
+
+
+def _model_groups(specs: list[str]) -> dict[str, list]:
+    """``LABEL=SPEC[,SPEC...]`` or ``SPEC`` (a zoo name, directory or Hub id; label = the spec) -> loaded groups."""
+    from . import load_model
+
+    groups: dict[str, list] = {}
+    for spec in specs:
+        label, _, paths = spec.rpartition("=") if "=" in spec else (spec, "", spec)
+        groups.setdefault(label, []).extend(load_model(p) for p in paths.split(",") if p)
+    return groups
+
+
+def cmd_eval(args) -> int:
+    from .eval.evaluate import EvalConfig, evaluate
+
+    cfg = EvalConfig(dataset=args.dataset, dataset_version=args.version, output_dir=args.output_dir,
+                     relation=args.relation, conditions=tuple(args.conditions), finetune=not args.no_finetune,
+                     max_train_scenes=args.max_train_scenes, max_test_scenes=args.max_test_scenes)
+    evaluate(_model_groups(args.models), cfg)
+    print(f"wrote {Path(args.output_dir) / 'report.md'} and results.json")
+    return 0
+
+
+def cmd_reproduce(args) -> int:
+    from .reproduce import reproduce
+
+    reproduce(args.recipe, args.output_dir)
+    print(f"report: {Path(args.output_dir) / 'eval' / 'report.md'}")
+    return 0
+
+
+def cmd_fetch_robot(args) -> int:
+    from .robot.assets import fetch_panda
+
+    print(f"Panda description at {fetch_panda(force=args.force)}")
+    return 0
+
+
+def cmd_record(args) -> int:
+    from .robot.episodes import list_episode_datasets, load_episodes
+
+    if args.name is None:
+        print("\n".join(list_episode_datasets()))
+        return 0
+    ep = load_episodes(args.name, args.version, root=args.root)
+    rate = ep.manifest["expert_success_rate"]
+    print(f"{ep.root}: {ep.manifest['n_episodes']} {ep.manifest['kind']} episodes"
+          + (f", expert success {100 * rate:.1f} %" if rate is not None else ""))
     return 0
 
 
@@ -154,6 +205,30 @@ def main(argv: list[str] | None = None) -> int:
         t.add_argument("--batch-size", type=int, default=None)
         t.add_argument("--max-steps", type=int, default=None)
         t.set_defaults(func=cmd_train if name == "train" else cmd_finetune)
+    e = sub.add_parser("eval", help="relation selection, k-NN probes, leakage and t-SNE for trained encoders")
+    e.add_argument("--models", nargs="+", required=True, metavar="[LABEL=]SPEC[,SPEC...]",
+                   help="zoo names, directories or Hub ids; comma-separated specs under one label are seeds")
+    e.add_argument("--dataset", default="advae-hub/tabletop-relations")
+    e.add_argument("--version", default=None)
+    e.add_argument("--output-dir", default="outputs/eval")
+    e.add_argument("--relation", default="top", choices=["left", "right", "top", "bottom"])
+    e.add_argument("--conditions", type=int, nargs="+", default=[0, 1, 2], choices=[0, 1, 2])
+    e.add_argument("--no-finetune", action="store_true", help="frozen heads only (much faster)")
+    e.add_argument("--max-train-scenes", type=int, default=400)
+    e.add_argument("--max-test-scenes", type=int, default=600)
+    e.set_defaults(func=cmd_eval)
+    rp = sub.add_parser("reproduce", help="render -> train (all variants, 3 seeds) -> evaluate, in one command")
+    rp.add_argument("--recipe", choices=["quick", "paper"], default="quick")
+    rp.add_argument("--output-dir", default="outputs/reproduce")
+    rp.set_defaults(func=cmd_reproduce)
+    fr = sub.add_parser("fetch-robot", help="install the Franka Panda description from its registry wheel (once)")
+    fr.add_argument("--force", action="store_true")
+    fr.set_defaults(func=cmd_fetch_robot)
+    rc = sub.add_parser("record", help="record (or list) robot interaction episode datasets with the scripted expert")
+    rc.add_argument("name", nargs="?", help="e.g. advae-hub/tabletop-pick; omit to list")
+    rc.add_argument("--version", default=None)
+    rc.add_argument("--root", default=None)
+    rc.set_defaults(func=cmd_record)
     z = sub.add_parser("zoo", help="list, build (train and install locally) or push zoo models")
     z.add_argument("action", choices=["list", "build", "push"])
     z.add_argument("name", nargs="?")

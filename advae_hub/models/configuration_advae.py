@@ -22,8 +22,8 @@ class ADVAEConfig:
     Loss:
         kld_weight: weight of the KL term (0.00025 in the paper, as PyTorch-VAE's M_N).
         adv_weight: lambda of L_GEN = L_VAE - lambda * L_ADV (ADVAE only; 0 gives DVAE with an idle adversary).
-        adv_bound: bound the adversarial term at the blind baseline (the error of always predicting the batch
-            mean object image): past it the adversary learns nothing from e_ij, so pushing further only
+        adv_bound: bound the adversarial term at the blind baseline (the error of predicting each object image by
+            the mean of the rest of the batch): past it the adversary learns nothing from e_ij, so pushing further only
             destabilises training.
     Provenance (filled by training, written into the model card):
         dataset, dataset_version, recipe, metrics.

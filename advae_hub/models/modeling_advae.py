@@ -62,6 +62,7 @@ def reparameterize(mu: torch.Tensor, logvar: torch.Tensor) -> torch.Tensor:
 
 
 def kld(mu: torch.Tensor, logvar: torch.Tensor) -> torch.Tensor:
+    mu, logvar = mu.float(), logvar.float()  # sums of 128 terms lose too much in bf16 under autocast
     return torch.mean(-0.5 * torch.sum(1 + logvar - mu**2 - logvar.exp(), dim=1))
 
 
@@ -134,14 +135,14 @@ class RelationAutoencoder(HubMixin, nn.Module):
     def vae_loss(self, out, o_i, o_j, p_ij) -> dict[str, torch.Tensor]:
         """L_VAE: reconstruction (MSE, as PyTorch-VAE) plus kld_weight * KL, for objects and pairs."""
         objs = torch.cat([o_i, o_j])
-        rec_o = F.mse_loss(out["recon_objects"], objs)
-        rec_p = F.mse_loss(out["recon_pair"], p_ij)
+        rec_o = F.mse_loss(out["recon_objects"].float(), objs)
+        rec_p = F.mse_loss(out["recon_pair"].float(), p_ij)
         kl = kld(out["mu_o"], out["logvar_o"]) + kld(out["mu_p"], out["logvar_p"])
         return {"rec_objects": rec_o, "rec_pair": rec_p, "kld": kl, "vae": rec_o + rec_p + self.config.kld_weight * kl}
 
     def adversary_loss(self, z_p: torch.Tensor, o_i, o_j) -> torch.Tensor:
         """L_ADV: how well d_psi regenerates both object crops from e_ij."""
-        return F.mse_loss(self.adversary(z_p), torch.cat([o_i, o_j], dim=1))
+        return F.mse_loss(self.adversary(z_p).float(), torch.cat([o_i, o_j], dim=1))
 
     def generator_parameters(self):
         return [p for n, p in self.named_parameters() if not n.startswith("adversary.")]

@@ -33,6 +33,20 @@ class ZooEntry:
 _MINI = "advae-hub/tabletop-relations-mini"
 _ZOO: dict[str, ZooEntry] = {}
 
+# Measured on a 2-core CPU machine (seed 0): training figures from `advae-hub zoo build NAME`, the others from
+# `advae-hub eval --models vae-tabletop dvae-tabletop advae-tabletop random-init --no-finetune` on
+# advae-hub/tabletop-relations@v1.0 (frozen relation-selection test accuracy per Table 2 condition; k-NN
+# identity accuracy of pair embeddings, chance 0.25). See the README for the seed-averaged evaluation.
+MEASURED: dict[str, dict] = {
+    "vae-tabletop": {"final_vae_loss": 0.0205, "train_samples_per_s": 102.2, "selection_c0": 0.945, "selection_c1": 0.717,
+                     "selection_c2": 0.702, "knn_identity": 0.949},
+    "dvae-tabletop": {"final_vae_loss": 0.0185, "train_samples_per_s": 75.2, "selection_c0": 0.965, "selection_c1": 0.972,
+                      "selection_c2": 0.897, "knn_identity": 0.888},
+    "advae-tabletop": {"final_vae_loss": 0.0194, "train_samples_per_s": 70.0, "selection_c0": 0.965, "selection_c1": 0.970,
+                       "selection_c2": 0.927, "knn_identity": 0.756},
+    "random-init": {"selection_c0": 0.900, "selection_c1": 0.552, "selection_c2": 0.522, "knn_identity": 0.964},
+}
+
 
 def _register(entry: ZooEntry) -> None:
     _ZOO[entry.name] = entry
@@ -51,6 +65,7 @@ for _type, _desc in (
             dataset=_MINI,
             dataset_version="v1.0",
             hub_repo_id=f"advae-hub/{_type}-tabletop",
+            metrics=MEASURED[f"{_type}-tabletop"],
             description=_desc + " (quick recipe on the mini dataset)",
         )
     )
@@ -62,6 +77,7 @@ _register(
         dataset=_MINI,
         dataset_version="v1.0",
         hub_repo_id="advae-hub/random-init",
+        metrics=MEASURED["random-init"],
         description="Baseline: ADVAE architecture, random weights, batch-norm statistics calibrated on the dataset",
     )
 )
@@ -100,8 +116,9 @@ def build_zoo_model(name: str, output_dir: str | Path | None = None, seed: int =
         torch.manual_seed(seed)
         config = dataclasses.replace(entry.config, dataset=ds.name, dataset_version=ds.version, recipe=None)
         model = MODEL_CLASSES[config.model_type](config)
-        calibrate_batchnorm(model, ds.pairs(entry.transforms, progress=progress))
-        model.config.metrics = {"calibration_pairs": len(ds.pairs(entry.transforms, progress=False))}
+        pairs = ds.pairs(entry.transforms, progress=progress)
+        calibrate_batchnorm(model, pairs)
+        model.config.metrics = {"calibration_pairs": len(pairs)}
         return model.eval().save_pretrained(dest)
     from ..train.trainer import TrainConfig, train
 
@@ -126,9 +143,7 @@ def calibrate_batchnorm(model, pairs, batches: int = 20, batch_size: int = 64) -
     perm = torch.randperm(len(pairs), generator=g)
     with torch.no_grad():
         for b in range(min(batches, len(pairs) // batch_size or 1)):
-            items = [pairs[int(k)] for k in perm[b * batch_size : (b + 1) * batch_size]]
-            o_i, o_j, p_ij = (torch.stack([it[m] for it in items]) for m in range(3))
-            model(o_i, o_j, p_ij, sample=False)
+            model(*pairs.batch(perm[b * batch_size : (b + 1) * batch_size]), sample=False)
     for m in bns:
         m.momentum = 0.1
     model.eval()

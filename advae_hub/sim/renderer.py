@@ -1,6 +1,6 @@
 """SAPIEN rendering of a layout: colour image, per-object masks and exact pixel boxes.
 
-SAPIEN is imported here and nowhere else in the package. Pipeline compilation makes the first frame of a
+SAPIEN is imported here and in advae_hub.robot (the arm scene) only. Pipeline compilation makes the first frame of a
 process take 10-25 s on lavapipe, so one ``SceneRenderer`` (one scene with every catalog object built once)
 is created per process and reused; objects not in the current layout are parked out of view.
 """

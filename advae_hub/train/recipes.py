@@ -18,7 +18,9 @@ class TrainRecipe:
         gamma: ExponentialLR decay per epoch.
         kld_weight: KL weight of L_VAE.
         adv_weight: lambda of L_GEN = L_VAE - lambda * L_ADV (ADVAE).
-        channels_last: NHWC memory format (about 17 % faster convs on CPU).
+        channels_last: NHWC memory format (about 10 % faster convs on CPU).
+        precision: ``fp32`` or ``bf16`` (autocast; about 1.7x faster on CPUs with AMX/AVX512-BF16, and on GPUs).
+            Falls back to fp32 with a warning where the hardware has no bf16 kernels.
         dataset: default training dataset.
     """
 
@@ -30,12 +32,13 @@ class TrainRecipe:
     kld_weight: float = 0.00025
     adv_weight: float = 1.0
     channels_last: bool = True
+    precision: str = "bf16"
     dataset: str = "advae-hub/tabletop-relations-mini"
 
 
 RECIPES = {
-    "paper": TrainRecipe("paper", epochs=150, batch_size=4, lr=3e-4, channels_last=False, dataset="advae-hub/tabletop-relations"),
-    "quick": TrainRecipe("quick", epochs=10, batch_size=32, lr=1e-3),
+    "paper": TrainRecipe("paper", epochs=150, batch_size=4, lr=3e-4, channels_last=False, precision="fp32", dataset="advae-hub/tabletop-relations"),
+    "quick": TrainRecipe("quick", epochs=10, batch_size=16, lr=2e-3),
 }
 
 

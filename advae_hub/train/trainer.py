@@ -6,8 +6,9 @@
 - Data parallel over torch.distributed (launch with ``torchrun --nproc-per-node N``; gloo on CPU, NCCL on
   GPUs): each rank takes a slice of every global batch and gradients are averaged across ranks.
 - ADVAE alternates: the generator (theta, phi) minimises L_VAE - lambda * min(L_ADV, blind), then the
-  adversary (psi) minimises L_ADV on the detached pair embedding. ``blind`` is the error of predicting the
-  batch-mean object image: pushing the adversary past a blind guess removes nothing more and only hurts.
+  adversary (psi) minimises L_ADV on the detached pair embedding. ``blind`` is the error of predicting each
+  object image by the mean of the rest of the batch: pushing the adversary past a blind guess removes nothing
+  more and only hurts.
 """
 
 from __future__ import annotations
@@ -50,6 +51,8 @@ class TrainConfig:
         checkpoint_every: steps between checkpoints.
         init_from: start from pretrained weights (a directory, Hub id or zoo name) to fine-tune.
         model_overrides: architecture fields (e.g. ``{"hidden_dims": [8, 16, 32, 32, 32]}`` for tests).
+        precision: override the recipe's ``fp32`` / ``bf16``.
+        device: ``auto`` (the local rank's GPU when there is one, else CPU), ``cpu`` or ``cuda[:N]``.
         progress: show progress bars.
     """
 
@@ -66,6 +69,8 @@ class TrainConfig:
     checkpoint_every: int = 50
     init_from: str | None = None
     model_overrides: dict = field(default_factory=dict)
+    precision: str | None = None
+    device: str = "auto"
     progress: bool = True
 
 
@@ -98,38 +103,70 @@ def build_model(cfg: TrainConfig, recipe: TrainRecipe, dataset) -> RelationAutoe
     if cfg.init_from:
         model = MODEL_CLASSES[cfg.model].from_pretrained(cfg.init_from).train()
         return model
-    conf = ADVAEConfig(
-        model_type=cfg.model,
-        kld_weight=recipe.kld_weight,
-        adv_weight=recipe.adv_weight,
-        **cfg.model_overrides,
-    )
+    fields = {"kld_weight": recipe.kld_weight, "adv_weight": recipe.adv_weight, **cfg.model_overrides}
+    conf = ADVAEConfig(model_type=cfg.model, **fields)
     return MODEL_CLASSES[cfg.model](conf)
 
 
-def _gen_step(model, batch, opts, world):
+def resolve_device(spec: str) -> torch.device:
+    if spec != "auto":
+        return torch.device(spec)
+    if torch.cuda.is_available():
+        return torch.device("cuda", int(os.environ.get("LOCAL_RANK", "0")))
+    return torch.device("cpu")
+
+
+def autocast_dtype(precision: str, device: torch.device) -> torch.dtype | None:
+    """The autocast dtype for ``precision`` on ``device``, or None for plain fp32."""
+    if precision == "fp32":
+        return None
+    if precision != "bf16":
+        raise ValueError(f"precision must be 'fp32' or 'bf16', got {precision!r}")
+    if device.type == "cpu" and not torch.ops.mkldnn._is_mkldnn_bf16_supported():
+        log.warning("this CPU has no bf16 kernels (AVX512-BF16/AMX); training in fp32 instead")
+        return None
+    return torch.bfloat16
+
+
+def blind_error(objs: torch.Tensor) -> torch.Tensor:
+    """MSE of a guess that knows no embedding: each sample predicted by the mean of the *other* samples of the
+    batch. (The plain batch mean is fitted in-sample and beats any out-of-sample predictor by about
+    (B+1)/(B-1), which at batch 16 no adversary ever reaches: the bounded term then has no gradient.)"""
+    b = objs.shape[0]
+    if b < 2:
+        raise ValueError("the adversarial bound needs batches of at least 2 samples per process")
+    loo = (objs.sum(0, keepdim=True) - objs) / (b - 1)
+    return F.mse_loss(loo, objs).detach()
+
+
+def _gen_step(model, batch, opts, world, amp_dtype=None):
     o_i, o_j, p_ij = batch
-    out = model(o_i, o_j, p_ij)
-    losses = model.vae_loss(out, o_i, o_j, p_ij)
-    total = losses["vae"]
-    if model.config.model_type == "advae":
-        for p in model.adversary_parameters():
-            p.requires_grad_(False)
-        adv = model.adversary_loss(out["z_p"], o_i, o_j)
-        objs = torch.cat([o_i, o_j], dim=1)
-        blind = F.mse_loss(objs.mean(0, keepdim=True).expand_as(objs), objs).detach()
-        bounded = torch.minimum(adv, blind) if model.config.adv_bound else adv
-        total = total - model.config.adv_weight * bounded
-        losses.update(adv_gen=adv.detach(), blind=blind)
-        for p in model.adversary_parameters():
-            p.requires_grad_(True)
+    advae = model.config.model_type == "advae"
+    # Adversary weights are frozen for the generator step; its output still carries gradients to e_ij, and
+    # reusing the forward pass's adv_recon saves a decoder pass per step.
+    for p in model.adversary_parameters():
+        p.requires_grad_(False)
+    with torch.autocast(o_i.device.type, dtype=amp_dtype or torch.bfloat16, enabled=amp_dtype is not None):
+        out = model(o_i, o_j, p_ij)
+        losses = model.vae_loss(out, o_i, o_j, p_ij)
+        total = losses["vae"]
+        if advae:
+            objs = torch.cat([o_i, o_j], dim=1)
+            adv = F.mse_loss(out["adv_recon"].float(), objs)
+            blind = blind_error(objs)
+            bounded = torch.minimum(adv, blind) if model.config.adv_bound else adv
+            total = total - model.config.adv_weight * bounded
+            losses.update(adv_gen=adv.detach(), blind=blind)
+    for p in model.adversary_parameters():
+        p.requires_grad_(True)
     opts["gen"].zero_grad(set_to_none=True)
     total.backward()
     _average_grads(model.generator_parameters(), world)
     opts["gen"].step()
     losses["gen"] = total.detach()
-    if model.config.model_type == "advae":
-        adv_loss = model.adversary_loss(out["z_p"].detach(), o_i, o_j)
+    if advae:
+        with torch.autocast(o_i.device.type, dtype=amp_dtype or torch.bfloat16, enabled=amp_dtype is not None):
+            adv_loss = model.adversary_loss(out["z_p"].detach(), o_i, o_j)
         opts["adv"].zero_grad(set_to_none=True)
         adv_loss.backward()
         _average_grads(model.adversary_parameters(), world)
@@ -158,7 +195,9 @@ def train(cfg: TrainConfig, dataset=None) -> Path:
     model = build_model(cfg, recipe, dataset)
     model.config.dataset, model.config.dataset_version, model.config.recipe = dataset.name, dataset.version, recipe.name
     fmt = torch.channels_last if recipe.channels_last else torch.contiguous_format
-    model = model.to(memory_format=fmt).train()
+    device = resolve_device(cfg.device)
+    amp_dtype = autocast_dtype(cfg.precision or recipe.precision, device)
+    model = model.to(device=device, memory_format=fmt).train()
     opts = {"gen": torch.optim.Adam(model.generator_parameters(), lr=lr)}
     if model.config.model_type == "advae":
         opts["adv"] = torch.optim.Adam(model.adversary_parameters(), lr=lr)
@@ -186,9 +225,8 @@ def train(cfg: TrainConfig, dataset=None) -> Path:
         perm = torch.randperm(n, generator=g)
         for step in range(state["step_in_epoch"], steps_per_epoch):
             idx = perm[step * batch_size : (step + 1) * batch_size][rank * per_rank : (rank + 1) * per_rank]
-            items = [pairs[int(k)] for k in idx]
-            batch = [torch.stack([it[m] for it in items]).contiguous(memory_format=fmt) for m in range(3)]
-            losses = _gen_step(model, batch, opts, world)
+            batch = [t.to(device).contiguous(memory_format=fmt) for t in pairs.batch(idx)]
+            losses = _gen_step(model, batch, opts, world, amp_dtype)
             state["history"].append({"step": state["global_step"], "epoch": state["epoch"], **losses})
             state["global_step"] += 1
             state["step_in_epoch"] = step + 1
@@ -222,7 +260,7 @@ def train(cfg: TrainConfig, dataset=None) -> Path:
         metrics["train_samples_per_s"] = state["global_step"] * batch_size / max(state["train_seconds"], 1e-9)
         metrics["epochs"] = state["epoch"]
         model.config.metrics = {f"final_{k}" if not k.startswith(("train", "epochs")) else k: v for k, v in metrics.items()}
-        model.to(memory_format=torch.contiguous_format).eval().save_pretrained(final)
+        model.to(device="cpu", memory_format=torch.contiguous_format).eval().save_pretrained(final)
         (out / "history.json").write_text(json.dumps(hist))
         from .plots import plot_history, plot_reconstructions
 

@@ -1,0 +1,108 @@
+"""Scripted experts: inverse kinematics through waypoints.
+
+``PickExpert`` carries out "pick up the object to the <relation> of the green cube": reach above the target,
+descend with the fingers across its narrow side, close, lift. ``WanderExpert`` makes undirected interaction:
+it pushes random objects along random directions without a goal (the paper's k-NN data had such an arm).
+Both yield one 8-d action per control step.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from dataclasses import dataclass
+
+import numpy as np
+
+from .env import ARM_DOF, GRIPPER_OPEN, TabletopArmEnv
+
+
+def _quat_mul(a, b):
+    w1, x1, y1, z1 = a
+    w2, x2, y2, z2 = b
+    return np.array([w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2, w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+                     w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2, w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2])
+
+
+def top_down(yaw: float) -> np.ndarray:
+    """Tool orientation pointing down, fingers closing along the world direction at ``yaw`` + 90 degrees."""
+    return _quat_mul([np.cos(yaw / 2), 0, 0, np.sin(yaw / 2)], [0.0, 1.0, 0.0, 0.0])
+
+
+def grasp_yaw(spec, object_yaw: float) -> float:
+    """Close across the object's narrow horizontal side (boxes); round objects take any yaw, keep 0."""
+    if spec.shape == "box" and spec.size[0] > spec.size[1]:
+        return object_yaw  # fingers close along the object's y (its short half extent)
+    if spec.shape == "box":
+        return object_yaw + np.pi / 2
+    return 0.0
+
+
+@dataclass(frozen=True)
+class PickConfig:
+    """Attributes: heights (m) above the object centre, and control steps per motion segment."""
+
+    approach_height: float = 0.10
+    grasp_depth: float = 0.0
+    lift_height: float = 0.15
+    move_steps: int = 12
+    descend_steps: int = 8
+    close_steps: int = 6
+    lift_steps: int = 10
+
+
+class PickExpert:
+    def __init__(self, env: TabletopArmEnv, cfg: PickConfig | None = None):
+        self.env, self.cfg = env, cfg or PickConfig()
+
+    def actions(self, target: int) -> Iterator[np.ndarray]:
+        """Actions that pick the layout's object ``target`` (index into the layout, 1.. for non-reference)."""
+        env, c = self.env, self.cfg
+        layout = env.layout
+        spec = env.cfg.scene.catalog.objects[int(layout.object_ids[target])]
+        pos = layout.positions[target]
+        q_tool = top_down(grasp_yaw(spec, float(layout.yaws[target])))
+        q = env.robot.get_qpos().astype(np.float64)
+        above = env.solve_ik(pos + [0, 0, c.approach_height], q_tool, q)
+        grasp = env.solve_ik(pos + [0, 0, c.grasp_depth], q_tool, np.concatenate([above, q[ARM_DOF:]]))
+        lift = env.solve_ik(pos + [0, 0, c.lift_height], q_tool, np.concatenate([grasp, q[ARM_DOF:]]))
+        yield from _segment(q[:ARM_DOF], above, GRIPPER_OPEN, c.move_steps)
+        yield from _segment(above, grasp, GRIPPER_OPEN, c.descend_steps)
+        yield from _segment(grasp, grasp, 0.0, c.close_steps)
+        yield from _segment(grasp, lift, 0.0, c.lift_steps)
+
+
+class WanderExpert:
+    """Undirected interaction: approach a random object from a random side at table height and push it."""
+
+    def __init__(self, env: TabletopArmEnv, rng: np.random.Generator, pushes: int = 2, push_length: float = 0.06):
+        self.env, self.rng, self.pushes, self.push_length = env, rng, pushes, push_length
+
+    def actions(self) -> Iterator[np.ndarray]:
+        env, rng = self.env, self.rng
+        q = env.robot.get_qpos().astype(np.float64)[:ARM_DOF]
+        full = lambda a: np.concatenate([a, [GRIPPER_OPEN, GRIPPER_OPEN]])  # noqa: E731
+        for _ in range(self.pushes):
+            k = int(rng.integers(0, len(env.layout.object_ids)))
+            pos = env.observe().object_poses[k, :3].astype(np.float64)
+            d = rng.uniform(0, 2 * np.pi)
+            u = np.array([np.cos(d), np.sin(d), 0.0])
+            tool = top_down(d)
+            start = pos - 0.05 * u + [0, 0, 0.01]
+            hover = env.solve_ik(start + [0, 0, 0.08], tool, full(q))
+            low = env.solve_ik(start, tool, full(hover))
+            end = env.solve_ik(start + (0.05 + self.push_length) * u, tool, full(low))
+            up = env.solve_ik(start + (0.05 + self.push_length) * u + [0, 0, 0.08], tool, full(end))
+            for a, b, n in ((q, hover, 10), (hover, low, 6), (low, end, 8), (end, up, 5)):
+                yield from _segment(a, b, 0.0, n)
+            q = up
+
+
+def _segment(a: np.ndarray, b: np.ndarray, grip: float, steps: int) -> Iterator[np.ndarray]:
+    for t in np.linspace(0, 1, steps + 1)[1:]:
+        yield np.concatenate([(1 - t) * a + t * b, [grip]]).astype(np.float32)
+
+
+def lifted_objects(env: TabletopArmEnv, start_z: np.ndarray, min_rise: float = 0.05) -> np.ndarray:
+    """Indices (into the layout) of objects now at least ``min_rise`` above where they started."""
+    z = env.observe().object_poses[:, 2]
+    return np.flatnonzero(z - start_z >= min_rise)

@@ -1,0 +1,164 @@
+"""Evaluation: the splits of Table 2, the relation-selection head, the baselines, the probes, and a tiny
+end-to-end run through evaluate() and reproduce()."""
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from advae_hub.eval import features as F
+from advae_hub.eval.evaluate import EvalConfig, evaluate, random_init_group
+from advae_hub.eval.probes import fresh_adversary_error, identity_leakage, knn_relation_probe, variance_explained
+from advae_hub.eval.selection import FitConfig, RelationSelectionHead, finetuned_selector, fit_selector, frozen_selector, selection_accuracy
+from advae_hub.eval.splits import PAPER_CONDITIONS, make_split
+from advae_hub.models import ADVAE, VAE
+from advae_hub.sim.catalog import novel_catalog
+
+NARROW = {"hidden_dims": (8, 8, 16, 16, 16), "latent_dim": 16}
+
+
+@pytest.fixture(scope="module")
+def pairs(mini):
+    return mini.pairs(progress=False)
+
+
+@pytest.mark.parametrize("cond", [0, 1, 2])
+def test_no_test_object_is_ever_a_training_target(mini, pairs, cond):
+    _, ids = F.scene_targets(pairs, "top")
+    sp = make_split(ids, mini.catalog, PAPER_CONDITIONS[cond], seed=0)
+    assert not set(sp.train) & set(sp.test) and not set(sp.val) & set(sp.test) and not set(sp.train) & set(sp.val)
+    train_ids, test_ids = PAPER_CONDITIONS[cond].catalog_ids(mini.catalog)
+    assert set(ids[sp.train]) | set(ids[sp.val]) <= set(train_ids)
+    assert set(ids[sp.test]) <= set(test_ids)
+    if cond:
+        assert not set(ids[np.concatenate([sp.train, sp.val])]) & set(ids[sp.test])
+        names = {mini.catalog.objects[i].name for i in ids[sp.test]}
+        assert names == set(PAPER_CONDITIONS[cond].test_objects)
+    else:
+        assert len(sp.test) == round(0.2 * len(ids))
+
+
+def test_conditions_name_missing_objects_of_a_user_catalog():
+    with pytest.raises(KeyError, match="condition 1 .*lacks"):
+        make_split(np.array([1, 2, 3]), novel_catalog(), PAPER_CONDITIONS[1])
+
+
+def test_scene_targets_match_the_geometry(mini, pairs):
+    pos, ids = F.scene_targets(pairs, "top")
+    g = mini.geometry()
+    want = g["relation.target"][:, 2] - 1  # RELATIONS = (left, right, top, bottom)
+    assert np.array_equal(pos, want)
+    assert np.array_equal(ids, g["objects.catalog_id"][np.arange(len(pos)), want + 1])
+    with pytest.raises(ValueError, match="unknown relation"):
+        F.scene_targets(pairs, "above")
+
+
+def test_head_scores_objects_independently_of_their_number():
+    torch.manual_seed(0)
+    head = RelationSelectionHead(5)
+    for n in (2, 4, 7):
+        x = torch.randn(3, n, 5)
+        e = head(x)
+        assert e.shape == (3, n)
+        perm = torch.randperm(n)
+        assert torch.allclose(head(x[:, perm]), e[:, perm])  # one object at a time: permutation equivariant
+
+
+def test_displacement_baseline_learns_top_of(mini, pairs):
+    disp = F.per_scene(F.displacement_features(pairs), pairs)
+    g = mini.geometry()
+    c = g["objects.pixel_center"]
+    assert np.allclose(disp, c[:, 1:] - c[:, :1])
+    targets, ids = F.scene_targets(pairs, "top")
+    sp = make_split(ids, mini.catalog, PAPER_CONDITIONS[1], seed=0)
+    x = lambda r: torch.as_tensor(disp[r])  # noqa: E731
+    head, info = fit_selector(frozen_selector(disp, sp.train, 0), x, targets, sp.train, sp.val, FitConfig(epochs=40), 0)
+    # Displacement carries no identity, so it generalises to the unseen objects of condition 1 (paper: 99.4 %).
+    assert selection_accuracy(head, x, targets, sp.test) > 0.85
+    assert max(info["val_curve"]) == info["val_accuracy"]
+
+
+def test_finetuning_trains_a_copy_of_the_encoder(mini, pairs):
+    torch.manual_seed(0)
+    model = ADVAE(**NARROW).eval()
+    before = {k: v.clone() for k, v in model.pair_encoder.state_dict().items()}
+    targets, ids = F.scene_targets(pairs, "top")
+    sp = make_split(ids, mini.catalog, PAPER_CONDITIONS[0], seed=0, max_train=32)
+    crops = lambda r: pairs.pair_crops[torch.as_tensor(r)].float() / 255  # noqa: E731
+    ft, _ = fit_selector(finetuned_selector(model.pair_encoder, 16, 0), crops, targets, sp.train, sp.val, FitConfig(epochs=1, batch_scenes=8), 0)
+    assert any(not torch.equal(before[k], v) for k, v in ft.encoder.state_dict().items() if k.endswith("weight"))
+    assert all(torch.equal(before[k], v) for k, v in model.pair_encoder.state_dict().items())
+
+
+def test_random_init_baseline_is_batchnorm_calibrated(pairs):
+    (m,) = random_init_group(pairs, 1, config=ADVAE(**NARROW).config)
+    bn = m.pair_encoder.features[1]
+    assert m.config.hidden_dims == NARROW["hidden_dims"]
+    assert not torch.allclose(bn.running_mean, torch.zeros_like(bn.running_mean))
+    assert bn.num_batches_tracked > 0
+
+
+def test_probes_separate_identity_from_noise():
+    rng = np.random.default_rng(0)
+    ids = rng.integers(1, 5, 800)
+    objects = torch.rand(4, 3, 16, 16)[torch.as_tensor(ids - 1)]
+    identity = np.eye(5)[ids] + 0.05 * rng.normal(size=(800, 5))
+    noise = rng.normal(size=(800, 5))
+    tr, te = np.arange(400), np.arange(400, 800)
+    assert variance_explained(identity, ids) > 0.9 and variance_explained(noise, ids) < 0.05
+    leak, clean = (identity_leakage(f, ids, objects, tr, te, seed=0) for f in (identity, noise))
+    assert leak["knn_accuracy"] > 0.95 and clean["knn_accuracy"] < 0.4
+    assert leak["fresh_adversary_relative_error"] < 0.2 < 0.9 < clean["fresh_adversary_relative_error"]
+    assert fresh_adversary_error(noise, objects, tr, te, seed=0, steps=50)["blind_mse"] > 0
+
+
+def test_knn_probe_and_its_random_label_control():
+    rng = np.random.default_rng(1)
+    n = 1200
+    axis = rng.integers(0, 2, n)
+    relation = np.where(axis == 1, rng.choice([2, 3], n), rng.choice([0, 1], n))
+    feats = np.stack([relation == 2, relation == 0], 1).astype(float) + 0.1 * rng.normal(size=(n, 2))
+    r = knn_relation_probe(feats, relation, axis, seed=0, n_train=400)
+    for t in ("top_bottom", "left_right"):
+        assert r[t]["accuracy"] > 0.95
+        assert abs(r[t]["random_label_accuracy"] - 0.5) < 0.1
+    with pytest.raises(ValueError, match="bigger dataset"):
+        knn_relation_probe(feats[:500], relation[:500], axis[:500], seed=0, n_train=400)
+
+
+def test_evaluate_end_to_end_writes_report(tmp_path, mini):
+    torch.manual_seed(0)
+    groups = {"vae": [VAE(**NARROW), VAE(**NARROW)], "advae": [ADVAE(**NARROW), ADVAE(**NARROW)]}
+    cfg = EvalConfig(dataset=mini.name, output_dir=str(tmp_path), max_train_scenes=40, max_test_scenes=40,
+                     head=FitConfig(epochs=3), finetune_fit=FitConfig(epochs=1, batch_scenes=16), finetune_labels=("advae",),
+                     knn_train_per_type=100, probe_pairs=200, tsne_arrangements=10, progress=False)
+    results = evaluate(groups, cfg, dataset=mini)
+    on_disk = json.loads((tmp_path / "results.json").read_text())
+    assert on_disk["selection"].keys() == results["selection"].keys()
+    assert set(results["selection"]) == {"displacement/frozen", "vae/frozen", "advae/frozen", "advae/finetuned", "pixels/frozen"}
+    for row in results["selection"].values():
+        assert set(row) == {"0", "1", "2"} and all(row[c]["n_seeds"] == 2 and 0 <= row[c]["mean"] <= 1 for c in row)
+    assert results["leakage"]["advae"]["knn_accuracy"]["n_seeds"] == 2
+    report = (tmp_path / "report.md").read_text()
+    assert "[99.5]" in report and "ADVAE (frozen)" in report and "[66.0]" in report  # the paper's figures beside ours
+    for png in ("tsne.png", "selection.png"):
+        assert (tmp_path / png).stat().st_size > 10_000
+
+
+def test_reproduce_chains_train_and_eval(tmp_path, mini, monkeypatch):
+    from advae_hub import reproduce as rp
+
+    tiny = rp.ReproduceRecipe("tiny", "quick", 1, 1, mini.name,
+                              EvalConfig(dataset=mini.name, max_train_scenes=30, max_test_scenes=30, finetune=False,
+                                         head=FitConfig(epochs=2), knn_train_per_type=100, probe_pairs=100, tsne_arrangements=5),
+                              model_overrides=dict(NARROW), train_overrides={"max_steps": 2, "batch_size": 8})
+    monkeypatch.setitem(rp.REPRODUCE_RECIPES, "tiny", tiny)
+    results = rp.reproduce("tiny", tmp_path, progress=False)
+    assert set(results["meta"]["groups"]) == {"vae", "dvae", "advae", "advae-noadv", "pixels"}
+    noadv = ADVAE.from_pretrained(tmp_path / "train" / "advae-noadv-seed0" / "model")
+    assert noadv.config.adv_weight == 0.0 and noadv.config.hidden_dims == NARROW["hidden_dims"]
+    assert "Ablation" in (tmp_path / "eval" / "report.md").read_text()
+    mtime = (tmp_path / "train" / "vae-seed0" / "model" / "model.safetensors").stat().st_mtime
+    rp.reproduce("tiny", tmp_path, progress=False)  # finished models are reused, not retrained
+    assert (tmp_path / "train" / "vae-seed0" / "model" / "model.safetensors").stat().st_mtime == mtime

@@ -1,0 +1,101 @@
+"""The Panda scene, the scripted experts and the LeRobot episode datasets they record."""
+
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from advae_hub.robot import episodes as E
+from advae_hub.robot.assets import RobotAssetsMissing, panda_urdf
+from advae_hub.sim.layout import RELATIONS, compute_relations
+
+
+@pytest.fixture(scope="session")
+def arm_env():
+    from advae_hub.robot.env import TabletopArmEnv
+
+    return TabletopArmEnv()
+
+
+@pytest.fixture(scope="session")
+def pick_mini(arm_env, tmp_path_factory):
+    return E.load_episodes("advae-hub/tabletop-pick-mini", root=tmp_path_factory.mktemp("ep") / "pick", progress=False, env=arm_env)
+
+
+def test_missing_panda_names_the_fix(tmp_path, monkeypatch):
+    monkeypatch.setenv("ADVAE_PANDA_DIR", str(tmp_path))
+    with pytest.raises(RobotAssetsMissing, match="advae-hub fetch-robot"):
+        panda_urdf()
+
+
+def test_expert_lifts_exactly_the_instructed_object(pick_mini):
+    # A check of the scripted solution on its own demos: the lifted object is the one the task names.
+    assert pick_mini.manifest["expert_success_rate"] >= 0.75
+    ds = pick_mini.lerobot
+    assert ds.num_episodes == 8 and ds.fps == 10
+    recipe = pick_mini.recipe
+    for ep in range(ds.num_episodes):
+        first = ds[int(ds.meta.episodes["dataset_from_index"][ep])]
+        relation = RELATIONS[ep % len(RELATIONS)]
+        assert first["task"] == E.task_string(relation)
+        from advae_hub.sim.layout import sample_layout, scene_rng
+
+        layout = sample_layout(recipe.env.scene, scene_rng(recipe.seed, ep))
+        assert int(first["target.index"]) == int(compute_relations(recipe.env.scene, layout).target[RELATIONS.index(relation)])
+        assert torch.equal(first["objects.catalog_id"], torch.as_tensor(layout.object_ids))
+
+
+def test_frames_carry_state_action_and_boxes(pick_mini):
+    it = pick_mini.lerobot[3]
+    assert it["observation.images.front"].shape == (3, 128, 128)
+    assert it["observation.state"].shape == (9,) and it["action"].shape == (8,)
+    boxes = it["objects.pixel_box"].view(5, 4)
+    assert ((boxes[:, 2] >= boxes[:, 0]) & (boxes[:, 3] >= boxes[:, 1])).all()
+
+
+def test_relation_crops_from_both_kinds_of_episode(pick_mini, arm_env, tmp_path):
+    o, p = pick_mini.relation_crops([0, 1])
+    assert o.shape == (2, 5, 3, 64, 64) and p.shape == (2, 4, 3, 64, 64)
+    assert 0 <= float(p.min()) and float(p.max()) <= 1 and float(p.std()) > 0.05
+    wander = dataclasses.replace(E.get_episode_recipe("advae-hub/tabletop-undirected"), name="advae-hub/test-wander", n_episodes=1, chunk_size=1)
+    path = E.record_episodes(wander, root=tmp_path / "wander", progress=False, env=arm_env)
+    ep = E.InteractionEpisodes(wander, path, json.loads((path / E.MANIFEST).read_text()))
+    ds = ep.lerobot
+    assert int(ds[0]["target.index"]) == -1 and ds[0]["task"] == E.UNDIRECTED_TASK
+    poses = torch.stack([ds[i]["objects.pose"].view(5, 7)[:, :2] for i in (0, ds.num_frames - 1)])
+    assert (poses[1] - poses[0]).norm(dim=1).max() > 0.01  # the arm moved something
+    o, p = ep.relation_crops([0])
+    assert p.shape == (1, 4, 3, 64, 64)
+
+
+def test_interrupted_recording_resumes_without_redoing_chunks(arm_env, tmp_path, monkeypatch):
+    recipe = dataclasses.replace(E.get_episode_recipe("advae-hub/tabletop-pick-mini"), name="advae-hub/test-resume", n_episodes=2, chunk_size=1)
+    real = E.run_episode
+
+    def crash_on_second(env, r, index):
+        if index == 1:
+            raise KeyboardInterrupt
+        return real(env, r, index)
+
+    monkeypatch.setattr(E, "run_episode", crash_on_second)
+    root = tmp_path / "ds"
+    with pytest.raises(KeyboardInterrupt):
+        E.record_episodes(recipe, root=root, progress=False, env=arm_env)
+    assert not root.exists()  # never mistaken for a complete dataset
+    assert (root.with_name("ds.build") / "chunks" / "chunk-00000").is_dir()
+    calls = []
+    monkeypatch.setattr(E, "run_episode", lambda env, r, i: calls.append(i) or real(env, r, i))
+    E.record_episodes(recipe, root=root, progress=False, env=arm_env)
+    assert calls == [1] and (root / E.MANIFEST).exists()
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    assert LeRobotDataset(recipe.name, root=root, video_backend="pyav").num_episodes == 2
+
+
+def test_bad_actions_and_recipes_fail_clearly(arm_env):
+    with pytest.raises(ValueError, match="8 finite numbers"):
+        arm_env.step(np.zeros(7))
+    with pytest.raises(ValueError, match="kind must be"):
+        dataclasses.replace(E.get_episode_recipe("advae-hub/tabletop-pick"), kind="push").validate()
