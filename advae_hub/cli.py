@@ -170,6 +170,33 @@ def cmd_record(args) -> int:
     return 0
 
 
+def cmd_train_policy(args) -> int:
+    from .policies.advae_act import ADVAEACTConfig
+    from .policies.training import train_policy
+    from .robot.episodes import load_episodes
+
+    ep = load_episodes(args.episodes)
+    cfg = ADVAEACTConfig(encoder=None if args.pixels_only else args.encoder, use_relation_embeddings=not args.pixels_only,
+                         freeze_encoder=not args.finetune_encoder)
+    print(f"policy saved to {train_policy(ep, cfg, args.output_dir, steps=args.steps, batch_size=args.batch_size, seed=args.seed)}")
+    return 0
+
+
+def cmd_eval_policy(args) -> int:
+    import json
+
+    from .policies.training import evaluate_policy
+
+    results = [evaluate_policy(p, args.layouts, args.relation, args.seed, frames_dir=args.output_dir) for p in args.policy]
+    for r in results:
+        print(f"{r['policy']}: success {100 * r['success_rate']:.1f} % ± {100 * r['binomial_se']:.1f} on {r['n_layouts']} held-out layouts ({r['relation']})")
+        if r["head_selection_accuracy"] is not None:
+            print(f"  its relation head picked the instructed object in {100 * r['head_selection_accuracy']:.1f} % of them")
+    Path(args.output_dir).mkdir(parents=True, exist_ok=True)
+    (Path(args.output_dir) / "policy_results.json").write_text(json.dumps(results, indent=1))
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="advae-hub", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True)
@@ -229,6 +256,23 @@ def main(argv: list[str] | None = None) -> int:
     rc.add_argument("--version", default=None)
     rc.add_argument("--root", default=None)
     rc.set_defaults(func=cmd_record)
+    tp = sub.add_parser("train-policy", help="train the advae_act policy (or its pixels-only baseline) on episodes")
+    tp.add_argument("--episodes", default="advae-hub/tabletop-pick")
+    tp.add_argument("--encoder", default="advae-tabletop", help="zoo name, directory or Hub id of the pair encoder")
+    tp.add_argument("--pixels-only", action="store_true", help="the baseline: plain ACT on images and joint state")
+    tp.add_argument("--finetune-encoder", action="store_true")
+    tp.add_argument("--steps", type=int, default=2000)
+    tp.add_argument("--batch-size", type=int, default=8)
+    tp.add_argument("--seed", type=int, default=0)
+    tp.add_argument("--output-dir", default="outputs/policy")
+    tp.set_defaults(func=cmd_train_policy)
+    ep_ = sub.add_parser("eval-policy", help="closed-loop success rate of saved policies on held-out layouts")
+    ep_.add_argument("--policy", nargs="+", required=True)
+    ep_.add_argument("--layouts", type=int, default=20)
+    ep_.add_argument("--relation", default="top", choices=["left", "right", "top", "bottom"])
+    ep_.add_argument("--seed", type=int, default=1000)
+    ep_.add_argument("--output-dir", default="outputs/eval-policy")
+    ep_.set_defaults(func=cmd_eval_policy)
     z = sub.add_parser("zoo", help="list, build (train and install locally) or push zoo models")
     z.add_argument("action", choices=["list", "build", "push"])
     z.add_argument("name", nargs="?")

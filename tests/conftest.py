@@ -37,3 +37,19 @@ def mini(renderer, _isolated_cache):
 
     render_dataset(MINI, renderer=renderer, progress=False)
     return load_dataset(MINI)
+
+
+@pytest.fixture(scope="session")
+def arm_env():
+    """One Panda scene per session (the arm's physics and camera)."""
+    from advae_hub.robot.env import TabletopArmEnv
+
+    return TabletopArmEnv()
+
+
+@pytest.fixture(scope="session")
+def pick_mini(arm_env, tmp_path_factory):
+    """The registered 8-episode pick dataset, recorded once per session."""
+    from advae_hub.robot.episodes import load_episodes
+
+    return load_episodes("advae-hub/tabletop-pick-mini", root=tmp_path_factory.mktemp("ep") / "pick", progress=False, env=arm_env)

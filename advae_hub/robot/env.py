@@ -35,7 +35,7 @@ class ArmEnvConfig:
     """
 
     scene: SceneConfig = field(default_factory=lambda: SceneConfig(image_size=128))
-    robot_base: tuple[float, float, float] = (0.62, 0.0, 0.0)
+    robot_base: tuple[float, float, float] = (0.55, 0.0, 0.0)
     home_qpos: tuple[float, ...] = (0.0, -0.3, 0.0, -2.3, 0.0, 2.0, 0.785, 0.04, 0.04)
     control_hz: int = 10
     sim_hz: int = 200

@@ -103,36 +103,48 @@ for _name, _kind, _n, _seed in (("advae-hub/tabletop-pick", "pick", 80, 31), ("a
 
 
 def features(recipe: EpisodeRecipe) -> dict:
+    """Boxes and the target index carry the ``observation.`` prefix so LeRobot's policy processors pass them
+    through to a policy (they drop other keys); the target index is a training label, absent at run time."""
     n = recipe.env.scene.n_objects
     s = recipe.env.image_size
     return {
         "observation.images.front": {"dtype": "video", "shape": (s, s, 3), "names": ["height", "width", "channels"]},
         "observation.state": {"dtype": "float32", "shape": (STATE_DIM,), "names": [f"q{i}" for i in range(STATE_DIM)]},
         "action": {"dtype": "float32", "shape": (ACTION_DIM,), "names": [f"q{i}" for i in range(7)] + ["gripper"]},
-        "objects.pixel_box": {"dtype": "float32", "shape": (n * 4,), "names": None},
+        "observation.boxes": {"dtype": "float32", "shape": (n * 4,), "names": None},
         "objects.pose": {"dtype": "float32", "shape": (n * 7,), "names": None},
         "objects.catalog_id": {"dtype": "int64", "shape": (n,), "names": None},
-        "target.index": {"dtype": "int64", "shape": (1,), "names": None},
+        "observation.target_index": {"dtype": "int64", "shape": (1,), "names": None},
         "episode.success": {"dtype": "int64", "shape": (1,), "names": None},
     }
 
 
 def run_episode(env: TabletopArmEnv, recipe: EpisodeRecipe, index: int):
     """Roll the expert out for one episode; returns (frames, success). Each frame is a LeRobot frame dict."""
-    rng = scene_rng(recipe.seed, index)
-    layout = sample_layout(recipe.env.scene, rng)
-    obs = env.reset(layout)
-    z0 = obs.object_poses[:, 2].copy()
-    if recipe.kind == "pick":
+    for attempt in range(20):  # a layout whose target the arm cannot reach is redrawn (deterministically)
+        rng = scene_rng(recipe.seed, index, attempt)
+        layout = sample_layout(recipe.env.scene, rng)
+        obs = env.reset(layout)
+        z0 = obs.object_poses[:, 2].copy()
+        if recipe.kind != "pick":
+            target, task, actions = -1, UNDIRECTED_TASK, WanderExpert(env, rng).actions()
+            break
         relation = recipe.relations[index % len(recipe.relations)]
         target = int(compute_relations(recipe.env.scene, layout).target[RELATIONS.index(relation)])
-        task, actions = task_string(relation), PickExpert(env).actions(target)
+        try:
+            task, actions = task_string(relation), PickExpert(env).plan(target)
+            break
+        except ValueError:
+            continue
     else:
-        target, task, actions = -1, UNDIRECTED_TASK, WanderExpert(env, rng).actions()
+        raise RuntimeError(f"episode {index}: no reachable layout in 20 attempts; move ArmEnvConfig.robot_base closer")
     frames = []
     for a in actions:
         frames.append(_frame(obs, a, layout, target, task))
         obs = env.step(a)
+    if not frames:  # every push was out of reach: keep one still frame so the episode is not empty
+        home = np.asarray(recipe.env.home_qpos, dtype=np.float32)
+        frames.append(_frame(obs, np.concatenate([home[:7], home[7:8]]), layout, target, task))
     lifted = lifted_objects(env, z0)
     success = bool(target >= 0 and list(lifted) == [target])
     for f in frames:
@@ -145,10 +157,10 @@ def _frame(obs, action, layout, target, task) -> dict:
         "observation.images.front": obs.image,
         "observation.state": obs.state,
         "action": np.asarray(action, dtype=np.float32),
-        "objects.pixel_box": obs.boxes.reshape(-1),
+        "observation.boxes": obs.boxes.reshape(-1),
         "objects.pose": obs.object_poses.reshape(-1),
         "objects.catalog_id": np.asarray(layout.object_ids, dtype=np.int64),
-        "target.index": np.array([target], dtype=np.int64),
+        "observation.target_index": np.array([target], dtype=np.int64),
         "task": task,
     }
 
@@ -234,7 +246,7 @@ class InteractionEpisodes:
         n = self.recipe.env.scene.n_objects
         items = [self.lerobot[int(i)] for i in frames]
         images = torch.stack([it["observation.images.front"] for it in items])
-        boxes = torch.stack([it["objects.pixel_box"].view(n, 4) for it in items])
+        boxes = torch.stack([it["observation.boxes"].view(n, 4) for it in items])
         if (boxes < 0).any():
             raise ValueError("an object is hidden (by the arm) in one of these frames; pick frames where every box is visible")
         return scene_crops(images, boxes, crop or CropConfig())

@@ -54,6 +54,10 @@ class PickExpert:
     def __init__(self, env: TabletopArmEnv, cfg: PickConfig | None = None):
         self.env, self.cfg = env, cfg or PickConfig()
 
+    def plan(self, target: int) -> list[np.ndarray]:
+        """All actions, solved before the first step: raises ValueError when a waypoint is out of reach."""
+        return list(self.actions(target))
+
     def actions(self, target: int) -> Iterator[np.ndarray]:
         """Actions that pick the layout's object ``target`` (index into the layout, 1.. for non-reference)."""
         env, c = self.env, self.cfg
@@ -88,10 +92,13 @@ class WanderExpert:
             u = np.array([np.cos(d), np.sin(d), 0.0])
             tool = top_down(d)
             start = pos - 0.05 * u + [0, 0, 0.01]
-            hover = env.solve_ik(start + [0, 0, 0.08], tool, full(q))
-            low = env.solve_ik(start, tool, full(hover))
-            end = env.solve_ik(start + (0.05 + self.push_length) * u, tool, full(low))
-            up = env.solve_ik(start + (0.05 + self.push_length) * u + [0, 0, 0.08], tool, full(end))
+            try:
+                hover = env.solve_ik(start + [0, 0, 0.08], tool, full(q))
+                low = env.solve_ik(start, tool, full(hover))
+                end = env.solve_ik(start + (0.05 + self.push_length) * u, tool, full(low))
+                up = env.solve_ik(start + (0.05 + self.push_length) * u + [0, 0, 0.08], tool, full(end))
+            except ValueError:
+                continue  # out of reach: try another object and direction
             for a, b, n in ((q, hover, 10), (hover, low, 6), (low, end, 8), (end, up, 5)):
                 yield from _segment(a, b, 0.0, n)
             q = up

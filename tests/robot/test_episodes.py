@@ -12,18 +12,6 @@ from advae_hub.robot.assets import RobotAssetsMissing, panda_urdf
 from advae_hub.sim.layout import RELATIONS, compute_relations
 
 
-@pytest.fixture(scope="session")
-def arm_env():
-    from advae_hub.robot.env import TabletopArmEnv
-
-    return TabletopArmEnv()
-
-
-@pytest.fixture(scope="session")
-def pick_mini(arm_env, tmp_path_factory):
-    return E.load_episodes("advae-hub/tabletop-pick-mini", root=tmp_path_factory.mktemp("ep") / "pick", progress=False, env=arm_env)
-
-
 def test_missing_panda_names_the_fix(tmp_path, monkeypatch):
     monkeypatch.setenv("ADVAE_PANDA_DIR", str(tmp_path))
     with pytest.raises(RobotAssetsMissing, match="advae-hub fetch-robot"):
@@ -43,7 +31,7 @@ def test_expert_lifts_exactly_the_instructed_object(pick_mini):
         from advae_hub.sim.layout import sample_layout, scene_rng
 
         layout = sample_layout(recipe.env.scene, scene_rng(recipe.seed, ep))
-        assert int(first["target.index"]) == int(compute_relations(recipe.env.scene, layout).target[RELATIONS.index(relation)])
+        assert int(first["observation.target_index"]) == int(compute_relations(recipe.env.scene, layout).target[RELATIONS.index(relation)])
         assert torch.equal(first["objects.catalog_id"], torch.as_tensor(layout.object_ids))
 
 
@@ -51,7 +39,7 @@ def test_frames_carry_state_action_and_boxes(pick_mini):
     it = pick_mini.lerobot[3]
     assert it["observation.images.front"].shape == (3, 128, 128)
     assert it["observation.state"].shape == (9,) and it["action"].shape == (8,)
-    boxes = it["objects.pixel_box"].view(5, 4)
+    boxes = it["observation.boxes"].view(5, 4)
     assert ((boxes[:, 2] >= boxes[:, 0]) & (boxes[:, 3] >= boxes[:, 1])).all()
 
 
@@ -63,7 +51,7 @@ def test_relation_crops_from_both_kinds_of_episode(pick_mini, arm_env, tmp_path)
     path = E.record_episodes(wander, root=tmp_path / "wander", progress=False, env=arm_env)
     ep = E.InteractionEpisodes(wander, path, json.loads((path / E.MANIFEST).read_text()))
     ds = ep.lerobot
-    assert int(ds[0]["target.index"]) == -1 and ds[0]["task"] == E.UNDIRECTED_TASK
+    assert int(ds[0]["observation.target_index"]) == -1 and ds[0]["task"] == E.UNDIRECTED_TASK
     poses = torch.stack([ds[i]["objects.pose"].view(5, 7)[:, :2] for i in (0, ds.num_frames - 1)])
     assert (poses[1] - poses[0]).norm(dim=1).max() > 0.01  # the arm moved something
     o, p = ep.relation_crops([0])

@@ -1,0 +1,10 @@
+"""`advae_act`: ACT whose observation includes ADVAE pair embeddings and a relation-selection head.
+
+Discoverable by LeRobot: ``lerobot-train --policy.type=advae_act --policy.discover_packages_path=advae_hub.policies.advae_act``.
+"""
+
+from .configuration_advae_act import ADVAEACTConfig
+from .modeling_advae_act import ADVAEACTPolicy
+from .processor_advae_act import make_advae_act_pre_post_processors
+
+__all__ = ["ADVAEACTConfig", "ADVAEACTPolicy", "make_advae_act_pre_post_processors"]

@@ -1,0 +1,62 @@
+"""Configuration of the `advae_act` policy: ACT plus the relation pathway (pair encoder + selection head)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from lerobot.configs.policies import PreTrainedConfig
+from lerobot.configs.types import NormalizationMode
+from lerobot.policies.act.configuration_act import ACTConfig
+
+
+@PreTrainedConfig.register_subclass("advae_act")
+@dataclass
+class ADVAEACTConfig(ACTConfig):
+    """ACT with relation embeddings. Defaults are sized to train on CPU and to need no download.
+
+    Relation pathway:
+        use_relation_embeddings: False gives the pixels-only baseline (plain ACT on images and joint state).
+        encoder: pair encoder to start from (zoo name, directory or Hub id); its pair embeddings of the
+            scene's reference-object pairs are scored by the selection head.
+        encoder_arch: architecture of that encoder, filled in when the policy is first built so a saved
+            policy rebuilds without the original encoder.
+        freeze_encoder: keep the encoder's weights fixed (True) or fine-tune them with the policy.
+        boxes_feature / target_feature: per-frame object boxes (pixels, reference first) and the index of the
+            instructed object (a training label only).
+        n_objects: objects per scene, reference included.
+        selection_weight: weight of the selection cross-entropy in the loss.
+        head_hidden: width of the selection head.
+    """
+
+    use_relation_embeddings: bool = True
+    encoder: str | None = "advae-tabletop"
+    encoder_arch: dict | None = None
+    freeze_encoder: bool = True
+    boxes_feature: str = "observation.boxes"
+    target_feature: str = "observation.target_index"
+    n_objects: int = 5
+    selection_weight: float = 1.0
+    head_hidden: int = 128
+
+    # ACT, small and offline by default (ResNet18 from scratch; ImageNet weights would need the network).
+    pretrained_backbone_weights: str | None = None
+    chunk_size: int = 10
+    n_action_steps: int = 10
+    dim_model: int = 128
+    n_heads: int = 4
+    dim_feedforward: int = 512
+    n_encoder_layers: int = 2
+    n_decoder_layers: int = 1
+    n_vae_encoder_layers: int = 2
+    latent_dim: int = 16
+    optimizer_lr: float = 3e-4
+    optimizer_lr_backbone: float = 3e-4
+    # Images stay in [0, 1] (the pair encoder expects that) and boxes stay in pixels.
+    normalization_mapping: dict[str, NormalizationMode] = field(
+        default_factory=lambda: {
+            "VISUAL": NormalizationMode.IDENTITY,
+            "STATE": NormalizationMode.IDENTITY,
+            "ENV": NormalizationMode.IDENTITY,
+            "ACTION": NormalizationMode.MEAN_STD,
+        }
+    )
