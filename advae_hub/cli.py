@@ -285,11 +285,12 @@ def main(argv: list[str] | None = None) -> int:
     logging.getLogger("advae_hub").setLevel(logging.INFO)
     from .data.writer import DatasetIntegrityError
     from .models._hub import PretrainedLoadError
+    from .robot.assets import RobotAssetsMissing
     from .sim.device import RenderDeviceError
 
     try:
         return args.func(args)
-    except (RenderDeviceError, DatasetIntegrityError, PretrainedLoadError, KeyError, ValueError, RuntimeError) as e:
+    except (RenderDeviceError, DatasetIntegrityError, PretrainedLoadError, RobotAssetsMissing, KeyError, ValueError, RuntimeError) as e:
         msg = e.args[0] if isinstance(e, KeyError) and e.args else e
         print(f"advae-hub {args.command}: error: {msg}", file=sys.stderr)
         return 2
