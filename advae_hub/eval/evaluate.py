@@ -143,7 +143,10 @@ def evaluate(groups: dict[str, list], cfg: EvalConfig, dataset=None, calibration
     probe_fit = to_pairs(scene_perm[:half])[: cfg.probe_pairs]
     probe_test = to_pairs(scene_perm[half:])[: cfg.probe_pairs]
     lab = {k: np.asarray(v) for k, v in pairs.labels.items()}
-    o_j = pairs.batch(np.arange(len(pairs)))[1]
+    # Leakage probes score only the probe pairs: gather just their object crops (not every crop of the set).
+    probe_rows = np.concatenate([probe_fit, probe_test])
+    probe_o_j = pairs.batch(probe_rows)[1]
+    probe_tr, probe_te = np.arange(len(probe_fit)), np.arange(len(probe_fit), len(probe_rows))
 
     results: dict = {"selection": {}, "knn": {}, "leakage": {}, "relation_probe": {}, "splits": {}}
     for c, sp in splits.items():
@@ -157,8 +160,7 @@ def evaluate(groups: dict[str, list], cfg: EvalConfig, dataset=None, calibration
     sel = {c: [] for c in cfg.conditions}
     for seed in range(n_seeds):
         for c, sp in splits.items():
-            head, _ = fit_selector(frozen_selector(disp, sp.train, seed), lambda r: torch.as_tensor(disp[r]), targets, sp.train, sp.val, cfg.head, seed)
-            sel[c].append(selection_accuracy(head, lambda r: torch.as_tensor(disp[r]), targets, sp.test))
+            sel[c].append(_frozen_accuracy(disp, targets, sp, cfg.head, seed))
     results["selection"]["displacement/frozen"] = {str(c): _mean_std(v) for c, v in sel.items()}
     pix = F.pixel_features(pairs)
     results["knn"]["raw_pixels"] = _knn_group([pix] * n_seeds, lab, cfg)
@@ -177,13 +179,12 @@ def evaluate(groups: dict[str, list], cfg: EvalConfig, dataset=None, calibration
             embeds.append(e)
             es = F.per_scene(e, pairs)
             for c, sp in splits.items():
-                head, _ = fit_selector(frozen_selector(es, sp.train, seed), lambda r: torch.as_tensor(es[r]), targets, sp.train, sp.val, cfg.head, seed)
-                frozen[c].append(selection_accuracy(head, lambda r: torch.as_tensor(es[r]), targets, sp.test))
+                frozen[c].append(_frozen_accuracy(es, targets, sp, cfg.head, seed))
                 if do_ft:
                     ft = finetuned_selector(model.pair_encoder, model.config.latent_dim, seed)
                     ft, _ = fit_selector(ft, crop_inputs, targets, sp.train, sp.val, cfg.finetune_fit, seed)
                     tuned[c].append(selection_accuracy(ft, crop_inputs, targets, sp.test))
-            leak.append(identity_leakage(e, lab["catalog_id"], o_j, probe_fit, probe_test, seed))
+            leak.append(identity_leakage(e[probe_rows], lab["catalog_id"][probe_rows], probe_o_j, probe_tr, probe_te, seed))
             relp.append(linear_probe(e, lab["relation"], probe_fit, probe_test))
             bar.update(1)
         results["selection"][f"{label}/frozen"] = {str(c): _mean_std(v) for c, v in frozen.items()}
@@ -218,6 +219,13 @@ def evaluate(groups: dict[str, list], cfg: EvalConfig, dataset=None, calibration
 
     write_report(results, out / "report.md")
     return results
+
+
+def _frozen_accuracy(feats: np.ndarray, targets: np.ndarray, sp, fit: FitConfig, seed: int) -> float:
+    """Train a head on frozen per-scene features (scenes x objects x d) and score it on the test scenes."""
+    inputs = lambda r: torch.as_tensor(feats[r])  # noqa: E731
+    head, _ = fit_selector(frozen_selector(feats, sp.train, seed), inputs, targets, sp.train, sp.val, fit, seed)
+    return selection_accuracy(head, inputs, targets, sp.test)
 
 
 def _knn_group(embeds: list[np.ndarray], lab: dict, cfg: EvalConfig) -> dict:

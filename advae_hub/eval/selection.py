@@ -91,7 +91,7 @@ def fit_selector(
     seed: int,
 ) -> tuple[nn.Module, dict]:
     """Train ``model`` to pick ``targets[scene]`` among each scene's objects; return the best-validation copy."""
-    from ..train.trainer import autocast_dtype
+    from .._amp import autocast, autocast_dtype
 
     g = torch.Generator().manual_seed(seed)
     # Fine-tuning runs the encoder: bf16 autocast where the CPU has bf16 kernels (about 1.7x faster).
@@ -107,7 +107,7 @@ def fit_selector(
         perm = train[torch.randperm(len(train), generator=g).numpy()]
         for s in range(0, len(perm), cfg.batch_scenes):
             rows = perm[s : s + cfg.batch_scenes]
-            with torch.autocast("cpu", dtype=torch.bfloat16, enabled=amp is not None):
+            with autocast("cpu", amp):
                 energies = model(inputs(rows))
             loss = F.cross_entropy(energies.float(), tgt[rows])
             opt.zero_grad(set_to_none=True)

@@ -140,9 +140,10 @@ class RelationAutoencoder(HubMixin, nn.Module):
         kl = kld(out["mu_o"], out["logvar_o"]) + kld(out["mu_p"], out["logvar_p"])
         return {"rec_objects": rec_o, "rec_pair": rec_p, "kld": kl, "vae": rec_o + rec_p + self.config.kld_weight * kl}
 
-    def adversary_loss(self, z_p: torch.Tensor, o_i, o_j) -> torch.Tensor:
-        """L_ADV: how well d_psi regenerates both object crops from e_ij."""
-        return F.mse_loss(self.adversary(z_p).float(), torch.cat([o_i, o_j], dim=1))
+    def adversary_loss(self, z_p: torch.Tensor, o_i, o_j, recon: torch.Tensor | None = None) -> torch.Tensor:
+        """L_ADV: how well d_psi regenerates both object crops from e_ij (``recon``: d_psi(z_p) if computed)."""
+        recon = self.adversary(z_p) if recon is None else recon
+        return F.mse_loss(recon.float(), torch.cat([o_i, o_j], dim=1))
 
     def generator_parameters(self):
         return [p for n, p in self.named_parameters() if not n.startswith("adversary.")]

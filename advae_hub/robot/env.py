@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..sim.layout import Layout, SceneConfig
+from ..sim.renderer import mask_boxes
 from .assets import panda_urdf
 
 ARM_DOF = 7
@@ -60,13 +61,13 @@ class TabletopArmEnv:
     """One physics scene per instance. Rendering shares the process-wide SAPIEN renderer context."""
 
     def __init__(self, cfg: ArmEnvConfig | None = None):
-        from ..sim.renderer import _import_sapien, _render_system
+        from ..sim.renderer import import_sapien, new_render_system
 
         self.cfg = cfg = cfg or ArmEnvConfig()
         cfg.scene.validate()
-        sapien = self._sapien = _import_sapien()
+        sapien = self._sapien = import_sapien()
         sapien.render.set_camera_shader_dir("minimal")
-        self.scene = sapien.Scene([sapien.physx.PhysxCpuSystem(), _render_system()])
+        self.scene = sapien.Scene([sapien.physx.PhysxCpuSystem(), new_render_system()])
         self.scene.set_timestep(1.0 / cfg.sim_hz)
         self.scene.set_ambient_light([0.45, 0.45, 0.45])
         self.scene.add_directional_light([0.4, 0.3, -1.0], [0.7, 0.7, 0.7])
@@ -192,12 +193,7 @@ class TabletopArmEnv:
         seg = self.camera.get_picture("PositionSegmentation")[..., 3]
         image = np.clip(rgba[..., :3] * 255.0 + 0.5, 0, 255).astype(np.uint8)
         ids = self._ids[layout.object_ids].astype(seg.dtype)
-        boxes = np.full((len(ids), 4), -1.0, dtype=np.float32)
-        for k, oid in enumerate(ids):
-            m = seg == oid
-            cols, rows = np.flatnonzero(m.any(axis=0)), np.flatnonzero(m.any(axis=1))
-            if len(cols):
-                boxes[k] = (cols[0], rows[0], cols[-1], rows[-1])
+        boxes, _ = mask_boxes(seg[None, :, :] == ids[:, None, None])
         poses = np.stack([_pose7(self.actors[int(o)].get_pose()) for o in layout.object_ids]).astype(np.float32)
         return ArmObservation(image, self.robot.get_qpos().astype(np.float32), _pose7(self.tcp_link.get_entity_pose()).astype(np.float32), poses, boxes)
 

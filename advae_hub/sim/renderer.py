@@ -33,7 +33,7 @@ class RenderedScene:
     visible_px: np.ndarray  # (N,) int64
 
 
-def _import_sapien():
+def import_sapien():
     configure_vulkan_env()
     import sapien  # noqa: PLC0415  (kept local: importing the package must not need Vulkan)
 
@@ -42,14 +42,14 @@ def _import_sapien():
 
 def render_device_name() -> str:
     """The device SAPIEN renders on, or raise RenderDeviceError with what to install."""
-    dev = getattr(_render_system(), "device", None)
+    dev = getattr(new_render_system(), "device", None)
     return getattr(dev, "name", None) or str(dev)
 
 
-def _render_system():
+def new_render_system():
     # A RenderSystem is one scene's render world (two scenes sharing one would see each other's objects);
     # SAPIEN keeps the Vulkan context and compiled pipelines process-wide, so later ones are cheap.
-    sapien = _import_sapien()
+    sapien = import_sapien()
     try:
         return sapien.render.RenderSystem()
     except RuntimeError as e:
@@ -68,11 +68,11 @@ class SceneRenderer:
         if shader not in _SEGMENTATION:
             raise ValueError(f"shader must be one of {sorted(_SEGMENTATION)}, got {shader!r}")
         self.cfg = cfg
-        sapien = _import_sapien()
+        sapien = import_sapien()
         self._sapien = sapien
         self._seg_picture, self._seg_channel = _SEGMENTATION[shader]
         sapien.render.set_camera_shader_dir(shader)  # process-wide; read when a camera is created
-        render_system = _render_system()
+        render_system = new_render_system()
         try:
             self.scene = sapien.Scene([sapien.physx.PhysxCpuSystem(), render_system])
         except RuntimeError as e:
@@ -143,11 +143,17 @@ class SceneRenderer:
         np.clip(rgba[..., :3], 0, 255, out=image, casting="unsafe")
         ids = self._ids[layout.object_ids].astype(seg.dtype)
         masks = seg[None, :, :] == ids[:, None, None]
-        boxes = np.full((len(ids), 4), -1.0, dtype=np.float32)
-        visible = np.zeros(len(ids), dtype=np.int64)
-        for k, m in enumerate(masks):  # numpy row/column scans: 10x cheaper than masks_to_boxes here
-            cols, rows = np.flatnonzero(m.any(axis=0)), np.flatnonzero(m.any(axis=1))
-            if len(cols):
-                boxes[k] = (cols[0], rows[0], cols[-1], rows[-1])
-                visible[k] = np.count_nonzero(m[rows[0] : rows[-1] + 1, cols[0] : cols[-1] + 1])
+        boxes, visible = mask_boxes(masks)
         return RenderedScene(image=image, masks=masks, boxes=boxes, visible_px=visible)
+
+
+def mask_boxes(masks: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(N, H, W) bool masks -> (N, 4) inclusive pixel boxes (-1 where empty) and visible pixel counts."""
+    boxes = np.full((len(masks), 4), -1.0, dtype=np.float32)
+    visible = np.zeros(len(masks), dtype=np.int64)
+    for k, m in enumerate(masks):  # numpy row/column scans: 10x cheaper than masks_to_boxes here
+        cols, rows = np.flatnonzero(m.any(axis=0)), np.flatnonzero(m.any(axis=1))
+        if len(cols):
+            boxes[k] = (cols[0], rows[0], cols[-1], rows[-1])
+            visible[k] = np.count_nonzero(m[rows[0] : rows[-1] + 1, cols[0] : cols[-1] + 1])
+    return boxes, visible

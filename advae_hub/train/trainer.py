@@ -27,6 +27,7 @@ import torch.distributed as dist
 import torch.nn.functional as F
 from tqdm.auto import tqdm
 
+from .._amp import autocast, autocast_dtype
 from ..models.configuration_advae import ADVAEConfig
 from ..models.modeling_advae import MODEL_CLASSES, RelationAutoencoder
 from .checkpoint import load_checkpoint, save_checkpoint
@@ -116,18 +117,6 @@ def resolve_device(spec: str) -> torch.device:
     return torch.device("cpu")
 
 
-def autocast_dtype(precision: str, device: torch.device) -> torch.dtype | None:
-    """The autocast dtype for ``precision`` on ``device``, or None for plain fp32."""
-    if precision == "fp32":
-        return None
-    if precision != "bf16":
-        raise ValueError(f"precision must be 'fp32' or 'bf16', got {precision!r}")
-    if device.type == "cpu" and not torch.ops.mkldnn._is_mkldnn_bf16_supported():
-        log.warning("this CPU has no bf16 kernels (AVX512-BF16/AMX); training in fp32 instead")
-        return None
-    return torch.bfloat16
-
-
 def blind_error(objs: torch.Tensor) -> torch.Tensor:
     """MSE of a guess that knows no embedding: each sample predicted by the mean of the *other* samples of the
     batch. (The plain batch mean is fitted in-sample and beats any out-of-sample predictor by about
@@ -146,14 +135,13 @@ def _gen_step(model, batch, opts, world, amp_dtype=None):
     # reusing the forward pass's adv_recon saves a decoder pass per step.
     for p in model.adversary_parameters():
         p.requires_grad_(False)
-    with torch.autocast(o_i.device.type, dtype=amp_dtype or torch.bfloat16, enabled=amp_dtype is not None):
+    with autocast(o_i.device.type, amp_dtype):
         out = model(o_i, o_j, p_ij)
         losses = model.vae_loss(out, o_i, o_j, p_ij)
         total = losses["vae"]
         if advae:
-            objs = torch.cat([o_i, o_j], dim=1)
-            adv = F.mse_loss(out["adv_recon"].float(), objs)
-            blind = blind_error(objs)
+            adv = model.adversary_loss(out["z_p"], o_i, o_j, recon=out["adv_recon"])
+            blind = blind_error(torch.cat([o_i, o_j], dim=1))
             bounded = torch.minimum(adv, blind) if model.config.adv_bound else adv
             total = total - model.config.adv_weight * bounded
             losses.update(adv_gen=adv.detach(), blind=blind)
@@ -165,7 +153,7 @@ def _gen_step(model, batch, opts, world, amp_dtype=None):
     opts["gen"].step()
     losses["gen"] = total.detach()
     if advae:
-        with torch.autocast(o_i.device.type, dtype=amp_dtype or torch.bfloat16, enabled=amp_dtype is not None):
+        with autocast(o_i.device.type, amp_dtype):
             adv_loss = model.adversary_loss(out["z_p"].detach(), o_i, o_j)
         opts["adv"].zero_grad(set_to_none=True)
         adv_loss.backward()
