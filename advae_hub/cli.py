@@ -177,23 +177,37 @@ def cmd_train_policy(args) -> int:
 
     ep = load_episodes(args.episodes)
     cfg = ADVAEACTConfig(encoder=None if args.pixels_only else args.encoder, use_relation_embeddings=not args.pixels_only,
-                         freeze_encoder=not args.finetune_encoder)
-    print(f"policy saved to {train_policy(ep, cfg, args.output_dir, steps=args.steps, batch_size=args.batch_size, seed=args.seed)}")
+                         freeze_encoder=not args.finetune_encoder, act_sees_images=args.pixels_only or args.act_images)
+    out = train_policy(ep, cfg, args.output_dir, steps=args.steps, batch_size=args.batch_size, seed=args.seed,
+                       successful_only=not args.all_demos, num_workers=args.num_workers)
+    print(f"policy saved to {out}")
     return 0
 
 
 def cmd_eval_policy(args) -> int:
     import json
 
-    from .policies.training import evaluate_policy
+    from .policies.evaluation import PolicyEvalConfig, evaluate_policy
+    from .robot.env import TabletopArmEnv
 
-    results = [evaluate_policy(p, args.layouts, args.relation, args.seed, frames_dir=args.output_dir) for p in args.policy]
-    for r in results:
-        print(f"{r['policy']}: success {100 * r['success_rate']:.1f} % ± {100 * r['binomial_se']:.1f} on {r['n_layouts']} held-out layouts ({r['relation']})")
-        if r["head_selection_accuracy"] is not None:
-            print(f"  its relation head picked the instructed object in {100 * r['head_selection_accuracy']:.1f} % of them")
-    Path(args.output_dir).mkdir(parents=True, exist_ok=True)
-    (Path(args.output_dir) / "policy_results.json").write_text(json.dumps(results, indent=1))
+    env = TabletopArmEnv()
+    results = []
+    for p in args.policy:
+        for split in args.split:
+            cfg = PolicyEvalConfig(condition=args.condition, split=split, n_layouts=args.layouts, seed=args.seed,
+                                   max_steps=args.max_steps, n_videos=args.videos)
+            r = evaluate_policy(p, cfg, env=env, output_dir=args.output_dir)
+            results.append({k: v for k, v in r.items() if k != "rollouts"})
+            reach = r["median_reach_error_m"]
+            print(f"{p} [condition {args.condition}, {split} objects, {r['n_rollouts']} layouts]: success "
+                  f"{100 * r['success_rate']:.1f} % ± {100 * r['binomial_se']:.1f}; closed on the instructed object "
+                  f"{100 * r['closed_on_target_rate']:.1f} %; median reach error "
+                  + (f"{100 * reach:.1f} cm" if reach is not None else "- (never closed)")
+                  + ("" if r["head_selection_accuracy"] is None else f"; head picked it {100 * r['head_selection_accuracy']:.1f} %"))
+    out = Path(args.output_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "policy_results.json").write_text(json.dumps(results, indent=1))
+    print(f"videos, frame strips and per-rollout records in {out}")
     return 0
 
 
@@ -261,15 +275,22 @@ def main(argv: list[str] | None = None) -> int:
     tp.add_argument("--encoder", default="advae-tabletop", help="zoo name, directory or Hub id of the pair encoder")
     tp.add_argument("--pixels-only", action="store_true", help="the baseline: plain ACT on images and joint state")
     tp.add_argument("--finetune-encoder", action="store_true")
+    tp.add_argument("--act-images", action="store_true",
+                    help="also give ACT the camera image (by default it sees it only through the pair encoder)")
+    tp.add_argument("--all-demos", action="store_true", help="also train on the demos in which the expert failed")
     tp.add_argument("--steps", type=int, default=2000)
     tp.add_argument("--batch-size", type=int, default=8)
+    tp.add_argument("--num-workers", type=int, default=1, help="video-decoding worker processes")
     tp.add_argument("--seed", type=int, default=0)
     tp.add_argument("--output-dir", default="outputs/policy")
     tp.set_defaults(func=cmd_train_policy)
-    ep_ = sub.add_parser("eval-policy", help="closed-loop success rate of saved policies on held-out layouts")
+    ep_ = sub.add_parser("eval-policy", help="closed-loop success of saved policies on held-out layouts, by condition")
     ep_.add_argument("--policy", nargs="+", required=True)
+    ep_.add_argument("--condition", type=int, default=0, choices=[0, 1, 2], help="Table 2 condition of the object split")
+    ep_.add_argument("--split", nargs="+", default=["seen", "unseen"], choices=["seen", "unseen"])
     ep_.add_argument("--layouts", type=int, default=20)
-    ep_.add_argument("--relation", default="top", choices=["left", "right", "top", "bottom"])
+    ep_.add_argument("--max-steps", type=int, default=50)
+    ep_.add_argument("--videos", type=int, default=2, help="rollouts saved as MP4 per policy and split")
     ep_.add_argument("--seed", type=int, default=1000)
     ep_.add_argument("--output-dir", default="outputs/eval-policy")
     ep_.set_defaults(func=cmd_eval_policy)

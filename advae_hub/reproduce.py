@@ -88,13 +88,10 @@ def reproduce(recipe: str = "quick", output_dir: str | Path = "outputs/reproduce
         groups[label].append(RelationAutoencoder.from_pretrained(final))
     _stage(f"[3/3] evaluation on {eval_ds.name}@{eval_ds.version}")
     cfg = dataclasses.replace(r.eval, output_dir=str(out / "eval"), progress=progress, **eval_overrides)
-    results = evaluate(groups, cfg, dataset=eval_ds, calibration_pairs=train_ds.pairs(progress=False))
-    results["meta"]["reproduce"] = {"recipe": r.name, "train_recipe": r.train_recipe, "train_epochs": r.train_epochs,
-                                    "seeds": r.seeds, "train_dataset": f"{train_ds.name}@{train_ds.version}",
-                                    "total_seconds": time.perf_counter() - t0}
-    import json
-
-    (out / "eval" / "results.json").write_text(json.dumps(results, indent=1))
+    provenance = {"reproduce_recipe": r.name, "train_recipe": r.train_recipe, "train_epochs": r.train_epochs,
+                  "seeds": r.seeds, "train_dataset": f"{train_ds.name}@{train_ds.version}",
+                  "seconds_before_evaluation": round(time.perf_counter() - t0, 1)}
+    results = evaluate(groups, cfg, dataset=eval_ds, calibration_pairs=train_ds.pairs(progress=False), provenance=provenance)
     _stage(f"done in {(time.perf_counter() - t0) / 60:.1f} min: {out / 'eval' / 'report.md'}")
     return results
 

@@ -248,13 +248,12 @@ class RelationPairs(Dataset):
     def __getitem__(self, k: int):
         if not 0 <= k < len(self):
             raise IndexError(k)
-        s, j = divmod(k, self.n_pairs_per_scene)
-        f = lambda t: t.to(torch.float32) / 255.0  # noqa: E731
+        o_i, o_j, p_ij = self.batch([k])
         labels = {key: torch.as_tensor(v[k]) for key, v in self.labels.items()}
-        return f(self.objects[s, 0]), f(self.objects[s, j + 1]), f(self.pair_crops[s, j]), labels
+        return o_i[0], o_j[0], p_ij[0], labels
 
     def batch(self, indices) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """(o_i, o_j, p_ij) for many pair indices at once, gathered without per-item Python work."""
+        """(o_i, o_j, p_ij) in [0, 1] for many pair indices at once, gathered without per-item Python work."""
         k = torch.as_tensor(indices, dtype=torch.long)
         if len(k) and (int(k.min()) < 0 or int(k.max()) >= len(self)):
             raise IndexError(f"pair indices must lie in [0, {len(self)})")

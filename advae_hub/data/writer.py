@@ -1,33 +1,25 @@
 """Render a registered recipe into a LeRobot v3.0 dataset: chunked, shardable, resumable, atomic.
 
-Layout on disk, for a final directory ``D`` (``<cache>/datasets/<name>/<version>`` by default):
-
-    D.build/recipe.json               the recipe being built (a different recipe there is an error)
-    D.build/chunks/chunk-00007/       a finished chunk: a complete LeRobot dataset of ``chunk_size`` scenes
-    D.build/chunks/chunk-00008.tmp-*  a chunk in progress (deleted and redone after a crash)
-    D/                                the merged dataset, moved into place only after it verified
-
-A kill -9 loses at most the chunk in progress; a rerun skips finished chunks. ``shard=(i, n)`` renders chunks
-``c`` with ``c % n == i``, so n processes (or machines sharing the folder) split the work; whichever finishes
-the last chunk merges with LeRobot's own ``aggregate_datasets``. Single-process rendering takes the same
-path, so a sharded render equals a single-process one.
+The build machinery (``D.build/`` with finished and in-progress chunks, merged and renamed into
+``D = <cache>/datasets/<name>/<version>`` only once verified) is ``advae_hub._chunked``: a kill -9 loses at
+most the chunk in progress and a rerun skips finished chunks. ``shard=(i, n)`` renders chunks ``c`` with
+``c % n == i``, so n processes (or machines sharing the folder) split the work; whichever finishes the last
+chunk merges with LeRobot's own ``aggregate_datasets``. Single-process rendering takes the same path, so a
+sharded render equals a single-process one.
 """
 
 from __future__ import annotations
 
-import fcntl
 import json
 import logging
-import os
-import shutil
 import time
-from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 from tqdm.auto import tqdm
 
+from .._chunked import ChunkedBuild
 from ..paths import datasets_dir
 from ..sim.layout import Layout, compute_relations, sample_layout, scene_rng
 from ..sim.renderer import RenderedScene, SceneRenderer
@@ -114,58 +106,6 @@ def _write_chunk(recipe: DatasetRecipe, chunk: int, out: Path, renderer: SceneRe
     ds.finalize()
 
 
-@contextmanager
-def _lock(path: Path):
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with open(path, "w") as fh:
-        fcntl.flock(fh, fcntl.LOCK_EX)
-        try:
-            yield
-        finally:
-            fcntl.flock(fh, fcntl.LOCK_UN)
-
-
-def _chunk_dirs(build: Path) -> dict[int, Path]:
-    out = {}
-    for p in (build / "chunks").glob("chunk-*"):
-        if p.is_dir() and ".tmp" not in p.name:
-            out[int(p.name.split("-")[1])] = p
-    return out
-
-
-def _pid_alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
-
-
-def _clear_stale(build: Path, chunk: int) -> None:
-    for p in (build / "chunks").glob(f"chunk-{chunk:05d}.tmp-*"):
-        pid = int(p.name.rsplit("-", 1)[1])
-        if pid == os.getpid() or not _pid_alive(pid):
-            shutil.rmtree(p, ignore_errors=True)
-
-
-def _check_build_recipe(build: Path, recipe: DatasetRecipe) -> None:
-    path = build / "recipe.json"
-    want = json.dumps(recipe.to_dict(), sort_keys=True)
-    if path.exists():
-        if path.read_text() != want:
-            raise DatasetIntegrityError(
-                f"{build} holds a partial build of a different recipe for {recipe.name}@{recipe.version}; "
-                f"delete {build} to start over"
-            )
-        return
-    build.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(f".tmp{os.getpid()}")
-    tmp.write_text(want)
-    os.replace(tmp, path)
-
-
 def _quiet_datasets() -> None:
     # LeRobot's writes print a `datasets` progress bar per chunk; ours already counts scenes.
     import datasets
@@ -187,19 +127,8 @@ def read_geometry(root: Path) -> dict[str, np.ndarray]:
     return cols
 
 
-def _merge(recipe: DatasetRecipe, build: Path, final: Path, expected: str | None) -> Path:
-    from lerobot.datasets.aggregate import aggregate_datasets
-
-    chunks = _chunk_dirs(build)
-    merged = build / f"merged.tmp-{os.getpid()}"
-    shutil.rmtree(merged, ignore_errors=True)
-    order = sorted(chunks)
-    aggregate_datasets(
-        repo_ids=[recipe.name] * len(order),
-        aggr_repo_id=recipe.name,
-        roots=[chunks[c] for c in order],
-        aggr_root=merged,
-    )
+def _finish(recipe: DatasetRecipe, merged: Path, expected: str | None) -> None:
+    """Verify a merged dataset's geometry against the registry's checksum and write its manifest and card."""
     checksum = schema.geometry_checksum(read_geometry(merged))
     if expected is not None and checksum != expected:
         raise DatasetIntegrityError(
@@ -221,10 +150,6 @@ def _merge(recipe: DatasetRecipe, build: Path, final: Path, expected: str | None
     from .registry import DatasetEntry
 
     (merged / "README.md").write_text(dataset_card(DatasetEntry(recipe, checksum)))
-    final.parent.mkdir(parents=True, exist_ok=True)
-    os.rename(merged, final)  # atomic: `final` never exists half-written
-    shutil.rmtree(build, ignore_errors=True)
-    return final
 
 
 def render_dataset(
@@ -258,10 +183,10 @@ def render_dataset(
         )
     if final.exists():
         final.rmdir()  # an empty directory left by a failed Hub download
-    build = final.with_name(final.name + ".build")
-    _check_build_recipe(build, recipe)
+    build = ChunkedBuild(final, json.dumps(recipe.to_dict(), sort_keys=True), f"{recipe.name}@{recipe.version}", DatasetIntegrityError)
+    build.claim()
     mine = [c for c in range(recipe.n_chunks) if c % n == i]
-    todo = [c for c in mine if c not in _chunk_dirs(build)]
+    todo = [c for c in mine if c not in build.finished()]
     _quiet_datasets()
     if todo:
         renderer = renderer or SceneRenderer(recipe.scene)
@@ -269,16 +194,12 @@ def render_dataset(
         desc = f"render {recipe.name.split('/')[-1]}@{recipe.version}" + (f" shard {i}/{n}" if n > 1 else "")
         with tqdm(total=total, desc=desc, unit="scene", disable=not progress) as bar:
             for c in todo:
-                _clear_stale(build, c)
-                tmp = build / "chunks" / f"chunk-{c:05d}.tmp-{os.getpid()}"
-                _write_chunk(recipe, c, tmp, renderer, bar)
-                os.rename(tmp, build / "chunks" / f"chunk-{c:05d}")
-    with _lock(final.with_name(f".{final.name}.lock")):
+                build.write_chunk(c, lambda tmp: _write_chunk(recipe, c, tmp, renderer, bar))
+    with build.lock():
         if is_complete(final):
             return final
-        done = _chunk_dirs(build)
-        missing = [c for c in range(recipe.n_chunks) if c not in done]
+        missing = [c for c in range(recipe.n_chunks) if c not in build.finished()]
         if missing:
             log.info("shard %d/%d done; %d chunks still to render by other shards", i, n, len(missing))
             return None
-        return _merge(recipe, build, final, expected)
+        return build.merge(recipe.name, recipe.n_chunks, lambda merged: _finish(recipe, merged, expected))

@@ -109,10 +109,12 @@ def random_init_group(pairs, n: int, calibration_pairs=None, config=None) -> lis
     return group
 
 
-def evaluate(groups: dict[str, list], cfg: EvalConfig, dataset=None, calibration_pairs=None) -> dict:
+def evaluate(groups: dict[str, list], cfg: EvalConfig, dataset=None, calibration_pairs=None, provenance: dict | None = None) -> dict:
     """``groups``: label -> encoders (one per training seed; RelationAutoencoder instances). A ``pixels`` group
     (random init, batch-norm calibrated on ``calibration_pairs`` or the evaluation pairs) is added unless given;
-    the Displacement baseline is always added. Returns the results dict, also written to results.json."""
+    the Displacement baseline is always added. ``provenance`` (how the encoders were made, e.g. by
+    ``reproduce``) is stored as ``meta.provenance`` and shown in the report. Returns the results dict, also
+    written to results.json."""
     from ..data.loading import load_dataset
 
     t_start = time.perf_counter()
@@ -213,6 +215,7 @@ def evaluate(groups: dict[str, list], cfg: EvalConfig, dataset=None, calibration
         "machine": f"{platform.node()} ({torch.get_num_threads()} torch threads)",
         "paper_table2": {f"{k[0]}/{k[1]}": v for k, v in PAPER_TABLE2.items()},
         "paper_table3": PAPER_TABLE3,
+        **({"provenance": provenance} if provenance else {}),
     }
     (out / "results.json").write_text(json.dumps(results, indent=1))
     from .report import write_report

@@ -34,6 +34,8 @@ def write_report(results: dict, path: Path) -> Path:
         f"Every figure of ours is the mean ± standard deviation over {meta['n_seeds']} encoder-training seeds "
         f"(a head seed per encoder seed); the paper's figure is in brackets. Run time {meta['seconds'] / 60:.1f} min "
         f"on {meta['machine']}.",
+        *(["", "Encoders: " + ", ".join(f"{k.replace('_', ' ')} {v}" for k, v in meta["provenance"].items()) + "."]
+          if meta.get("provenance") else []),
         "",
         f"## Relation selection (Table 2): test accuracy, target relation \"{meta['relation']}\", in %",
         "",

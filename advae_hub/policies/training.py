@@ -3,23 +3,57 @@
 ``train_policy`` is a compact loop over LeRobot's own pieces (``make_policy``, the policy's processors, a
 ``LeRobotDataset`` with action chunks); ``lerobot-train --policy.type=advae_act
 --policy.discover_packages_path=advae_hub.policies.advae_act`` runs the same policy in LeRobot's trainer.
-``rollout`` runs a policy closed-loop on a layout and reports whether it lifted the instructed object.
+Closed-loop evaluation is in ``advae_hub.policies.evaluation``.
 """
 
 from __future__ import annotations
 
+import json
+import math
+import shutil
 import time
 from pathlib import Path
 
-import numpy as np
 import torch
 from tqdm.auto import tqdm
 
 
+class FrameCache(torch.utils.data.Dataset):
+    """Every item of a LeRobotDataset decoded once and kept in memory, images as uint8 (49 kB per 128 px
+    frame: the 80-demo set is ~140 MB). Random access into the videos costs a seek and a GOP decode per
+    frame, which on a CPU dominates a small policy's training step; after one pass it costs nothing."""
+
+    def __init__(self, dataset, progress: bool = True):
+        self.image_keys = list(dataset.meta.camera_keys)
+        self.items = []
+        for i in tqdm(range(len(dataset)), desc="decode frames", unit="frame", disable=not progress):
+            item = dict(dataset[i])
+            for k in self.image_keys:
+                item[k] = (item[k] * 255.0 + 0.5).clamp(0, 255).to(torch.uint8)
+            self.items.append(item)
+
+    def __len__(self) -> int:
+        return len(self.items)
+
+    def __getitem__(self, i: int) -> dict:
+        item = dict(self.items[i])
+        for k in self.image_keys:
+            item[k] = item[k].float() / 255.0
+        return item
+
+
 def train_policy(episodes, config, output_dir: str | Path, steps: int = 200, batch_size: int = 8, seed: int = 0,
-                 progress: bool = True) -> Path:
+                 progress: bool = True, successful_only: bool = True, cache_frames: bool = True, num_workers: int = 0,
+                 lr_schedule: str = "cosine") -> Path:
     """Train ``config`` (e.g. an ``ADVAEACTConfig``) on an ``InteractionEpisodes`` dataset; saves the policy
-    and its processors (``from_pretrained``-loadable) to ``output_dir`` and returns it."""
+    and its processors (``from_pretrained``-loadable) to ``output_dir`` and returns it.
+
+    ``successful_only`` drops the demos in which the scripted expert failed to lift its target (a few percent;
+    they would teach the policy to miss). ``cache_frames`` decodes the videos once into memory (``FrameCache``);
+    without it, ``num_workers`` processes decode video in the background. ``lr_schedule``: ``cosine`` (decay to
+    zero over ``steps``: the last steps refine the reach, which matters for grasping) or ``constant``."""
+    if lr_schedule not in ("cosine", "constant"):
+        raise ValueError(f"lr_schedule must be 'cosine' or 'constant', got {lr_schedule!r}")
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
     from lerobot.policies.factory import make_policy, make_pre_post_processors
 
@@ -27,14 +61,18 @@ def train_policy(episodes, config, output_dir: str | Path, steps: int = 200, bat
 
     torch.manual_seed(seed)
     fps = episodes.recipe.env.control_hz
-    ds = LeRobotDataset(episodes.recipe.name, root=episodes.root, video_backend="pyav",
+    chosen = episodes.successful_episodes() if successful_only else None
+    ds = LeRobotDataset(episodes.recipe.name, root=episodes.root, video_backend="pyav", episodes=chosen,
                         delta_timestamps={"action": [i / fps for i in range(config.chunk_size)]})
     config.device = "cpu" if not torch.cuda.is_available() else config.device or "cuda"
     policy = make_policy(config, ds_meta=ds.meta)
     pre, post = make_pre_post_processors(config, dataset_stats=ds.meta.stats)
     opt = torch.optim.AdamW(policy.get_optim_params(), lr=config.optimizer_lr, weight_decay=config.optimizer_weight_decay)
-    loader = torch.utils.data.DataLoader(ds, batch_size=batch_size, shuffle=True, drop_last=True,
-                                         generator=torch.Generator().manual_seed(seed))
+    sched = torch.optim.lr_scheduler.LambdaLR(opt, (lambda k: 0.5 * (1 + math.cos(math.pi * k / steps))) if lr_schedule == "cosine" else (lambda k: 1.0))
+    data = FrameCache(ds, progress) if cache_frames else ds
+    num_workers = 0 if cache_frames else num_workers
+    loader = torch.utils.data.DataLoader(data, batch_size=batch_size, shuffle=True, drop_last=True, num_workers=num_workers,
+                                         generator=torch.Generator().manual_seed(seed), persistent_workers=num_workers > 0)
     policy.train()
     history, step, t0 = [], 0, time.perf_counter()
     bar = tqdm(total=steps, desc=f"train {config.type}", unit="step", disable=not progress)
@@ -44,6 +82,7 @@ def train_policy(episodes, config, output_dir: str | Path, steps: int = 200, bat
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
+            sched.step()
             history.append({"step": step, "loss": loss.item(), **info})
             step += 1
             bar.update(1)
@@ -56,10 +95,8 @@ def train_policy(episodes, config, output_dir: str | Path, steps: int = 200, bat
     policy.save_pretrained(tmp)
     pre.save_pretrained(tmp)
     post.save_pretrained(tmp)
-    import json
-    import shutil
-
-    (tmp / "train_history.json").write_text(json.dumps({"history": history, "seconds": time.perf_counter() - t0}))
+    (tmp / "train_history.json").write_text(json.dumps({"history": history, "seconds": time.perf_counter() - t0,
+                                                        "episodes": chosen, "frames": len(ds)}))
     shutil.rmtree(out, ignore_errors=True)
     tmp.rename(out)  # a half-written policy directory never looks complete
     return out
@@ -77,63 +114,3 @@ def load_policy(path: str | Path):
     policy = get_policy_class(cfg.type).from_pretrained(path, config=cfg)
     pre, post = make_pre_post_processors(cfg, pretrained_path=str(path))
     return policy, pre, post
-
-
-def rollout(policy, pre, post, env, layout, relation: str, max_steps: int = 50, info: dict | None = None) -> tuple[bool, list[np.ndarray]]:
-    """Run the policy from the home pose; success = the instructed object, and only it, is lifted 5 cm.
-    ``info`` (a dict) receives ``selected_correct`` for policies with a selection head (first frame)."""
-    from ..robot.episodes import task_string
-    from ..robot.expert import lifted_objects
-    from ..sim.layout import RELATIONS, compute_relations
-
-    target = int(compute_relations(env.cfg.scene, layout).target[RELATIONS.index(relation)])
-    obs = env.reset(layout)
-    z0 = obs.object_poses[:, 2].copy()
-    policy.reset()
-    frames = [obs.image]
-    for _ in range(max_steps):
-        batch = {
-            "observation.images.front": torch.from_numpy(obs.image).permute(2, 0, 1).float() / 255.0,
-            "observation.state": torch.from_numpy(obs.state),
-            "observation.boxes": torch.from_numpy(obs.boxes.reshape(-1)),
-            "task": task_string(relation),
-        }
-        with torch.no_grad():
-            if info is not None and getattr(policy.config, "use_relation_embeddings", False) and "selected_correct" not in info:
-                info["selected_correct"] = int(policy.select_object(pre(dict(batch)))) == target
-            action = post(policy.select_action(pre(batch)))
-        obs = env.step(action.squeeze(0).cpu().numpy())
-        frames.append(obs.image)
-    return list(lifted_objects(env, z0)) == [target], frames
-
-
-def evaluate_policy(path: str | Path, n_layouts: int = 20, relation: str = "top", seed: int = 1000, max_steps: int = 50,
-                    env=None, progress: bool = True, frames_dir: str | Path | None = None) -> dict:
-    """Success rate of a saved policy on ``n_layouts`` held-out layouts (seeds the demos never used); saves
-    a frame strip of the first rollouts to ``frames_dir``."""
-    from ..robot.env import TabletopArmEnv
-    from ..sim.layout import sample_layout, scene_rng
-
-    policy, pre, post = load_policy(path)
-    env = env or TabletopArmEnv()
-    wins, strips, picks = [], [], []
-    for i in tqdm(range(n_layouts), desc=f"eval {Path(path).name}", unit="rollout", disable=not progress):
-        info: dict = {}
-        ok, frames = rollout(policy, pre, post, env, sample_layout(env.cfg.scene, scene_rng(seed, i)), relation, max_steps, info)
-        wins.append(ok)
-        if "selected_correct" in info:
-            picks.append(info["selected_correct"])
-        if i < 3:
-            strips.append(np.concatenate(frames[:: max(1, len(frames) // 6)][:6], axis=1))
-    if frames_dir:
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-
-        Path(frames_dir).mkdir(parents=True, exist_ok=True)
-        plt.imsave(Path(frames_dir) / f"{Path(path).name}_rollouts.png", np.concatenate(strips, axis=0))
-    rate = float(np.mean(wins))
-    return {"policy": str(path), "relation": relation, "n_layouts": n_layouts, "success_rate": rate,
-            "binomial_se": float(np.sqrt(rate * (1 - rate) / n_layouts)),
-            "head_selection_accuracy": float(np.mean(picks)) if picks else None}

@@ -5,16 +5,15 @@ the green cube", and ``undirected`` episodes, where the arm pushes objects aroun
 frame stores the camera image, the joint state, the action, the task string, each object's pixel box and
 pose, and the target's index in the layout (-1 without a goal), so relation crops can be cut from any frame.
 
-Episodes are written in chunks, each a complete LeRobot dataset renamed into place when done, and merged
-with LeRobot's ``aggregate_datasets``; a rerun after an interruption redoes only the unfinished chunk, and the
-final directory appears (atomically) only when every chunk is there.
+Episodes are written in chunks by the same machinery as the relation datasets (``advae_hub._chunked``): each
+chunk a complete LeRobot dataset renamed into place when done, merged with LeRobot's ``aggregate_datasets``;
+a rerun after an interruption redoes only the unfinished chunk, and the final directory appears (atomically)
+only when every chunk is there.
 """
 
 from __future__ import annotations
 
 import json
-import os
-import shutil
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -22,12 +21,15 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
+from .._chunked import ChunkedBuild
 from ..paths import datasets_dir
-from ..sim.layout import RELATIONS, compute_relations, sample_layout, scene_rng
+from ..eval.splits import PAPER_CONDITIONS
+from ..sim.layout import RELATIONS, Layout, compute_relations, sample_layout, scene_rng
 from .env import ACTION_DIM, STATE_DIM, ArmEnvConfig, TabletopArmEnv
-from .expert import PickExpert, WanderExpert, lifted_objects
+from .expert import PickConfig, PickExpert, WanderExpert, lifted_objects
 
 MANIFEST = "meta/advae_hub_episodes.json"
+SUCCESSES = "meta/advae_hub_successes.json"  # per chunk: which episodes the expert completed
 KINDS = ("pick", "undirected")
 
 
@@ -47,6 +49,9 @@ class EpisodeRecipe:
     relations: instructions cycle through these relations (pick episodes).
     chunk_size: episodes per atomic chunk.
     env: the arm scene.
+    target_objects: catalog names that may be the instructed object (None: any); a layout whose target is
+        another object is redrawn. The condition-1/2 demo sets use the training objects of that condition.
+    expert: the pick expert's settings (v1.1 datasets grasp at the canonical yaw).
     """
 
     name: str
@@ -57,6 +62,8 @@ class EpisodeRecipe:
     relations: tuple[str, ...] = RELATIONS
     chunk_size: int = 10
     env: ArmEnvConfig = field(default_factory=ArmEnvConfig)
+    target_objects: tuple[str, ...] | None = None
+    expert: PickConfig = field(default_factory=PickConfig)
 
     def validate(self) -> None:
         if self.kind not in KINDS:
@@ -66,9 +73,19 @@ class EpisodeRecipe:
             raise ValueError(f"relations must be a non-empty subset of {RELATIONS}, got {self.relations}")
         if self.n_episodes < 1 or self.chunk_size < 1:
             raise ValueError("n_episodes and chunk_size must be >= 1")
+        self.target_ids()  # names an object the catalog lacks -> KeyError naming the catalog's objects
+
+    def target_ids(self) -> np.ndarray | None:
+        cat = self.env.scene.catalog
+        return None if self.target_objects is None else np.asarray([cat.index(n) for n in self.target_objects])
 
     def fingerprint(self) -> str:
-        return json.dumps(asdict(self), sort_keys=True, default=str)
+        d = asdict(self)
+        # Fields added after the v1.0 datasets are left out while at their defaults, so those stay loadable.
+        for key, default in (("target_objects", None), ("expert", asdict(PickConfig()))):
+            if d[key] == default:
+                del d[key]
+        return json.dumps(d, sort_keys=True, default=str)
 
 
 _EPISODES: dict[str, EpisodeRecipe] = {}
@@ -100,6 +117,14 @@ def get_episode_recipe(name: str, version: str | None = None) -> EpisodeRecipe:
 for _name, _kind, _n, _seed in (("advae-hub/tabletop-pick", "pick", 80, 31), ("advae-hub/tabletop-undirected", "undirected", 40, 37),
                                 ("advae-hub/tabletop-pick-mini", "pick", 8, 41)):
     register_episodes(EpisodeRecipe(_name, "v1.0", _kind, _n, _seed, chunk_size=8 if _n == 8 else 10))
+# v1.1: the expert grasps at the canonical yaw (a policy can imitate it); the -c1/-c2 demo sets for the
+# generalization conditions of Table 2 pick only the condition's training objects.
+_CANONICAL = PickConfig(canonical_yaw=True)
+for _name, _n, _seed, _targets in (("advae-hub/tabletop-pick", 80, 31, None), ("advae-hub/tabletop-pick-mini", 8, 41, None),
+                                   ("advae-hub/tabletop-pick-c1", 80, 43, PAPER_CONDITIONS[1].train_objects),
+                                   ("advae-hub/tabletop-pick-c2", 80, 47, PAPER_CONDITIONS[2].train_objects)):
+    register_episodes(EpisodeRecipe(_name, "v1.1", "pick", _n, _seed, chunk_size=8 if _n == 8 else 10,
+                                    target_objects=_targets, expert=_CANONICAL))
 
 
 def features(recipe: EpisodeRecipe) -> dict:
@@ -119,25 +144,39 @@ def features(recipe: EpisodeRecipe) -> dict:
     }
 
 
-def run_episode(env: TabletopArmEnv, recipe: EpisodeRecipe, index: int):
-    """Roll the expert out for one episode; returns (frames, success). Each frame is a LeRobot frame dict."""
-    for attempt in range(20):  # a layout whose target the arm cannot reach is redrawn (deterministically)
-        rng = scene_rng(recipe.seed, index, attempt)
-        layout = sample_layout(recipe.env.scene, rng)
-        obs = env.reset(layout)
-        z0 = obs.object_poses[:, 2].copy()
-        if recipe.kind != "pick":
-            target, task, actions = -1, UNDIRECTED_TASK, WanderExpert(env, rng).actions()
-            break
-        relation = recipe.relations[index % len(recipe.relations)]
-        target = int(compute_relations(recipe.env.scene, layout).target[RELATIONS.index(relation)])
+def sample_pick_task(env: TabletopArmEnv, seed: int, index: int, relation: str, target_ids=None,
+                     attempts: int = 50, expert: PickConfig | None = None) -> tuple[Layout, int, list[np.ndarray]]:
+    """A layout for "pick up the object to the <relation> of the green cube" whose target is one of
+    ``target_ids`` (catalog ids; None: any) and that the expert can reach; returns (layout, target index, the
+    expert's actions). The env is left reset to that layout. Redraws are deterministic in (seed, index)."""
+    scene = env.cfg.scene
+    for attempt in range(attempts):
+        layout = sample_layout(scene, scene_rng(seed, index, attempt))
+        target = int(compute_relations(scene, layout).target[RELATIONS.index(relation)])
+        if target_ids is not None and int(layout.object_ids[target]) not in target_ids:
+            continue
+        env.reset(layout)
         try:
-            task, actions = task_string(relation), PickExpert(env).plan(target)
-            break
+            return layout, target, PickExpert(env, expert).plan(target)
         except ValueError:
             continue
+    raise RuntimeError(f"task {index}: no reachable layout with an allowed target in {attempts} attempts; move "
+                       "ArmEnvConfig.robot_base closer or allow more target objects")
+
+
+def run_episode(env: TabletopArmEnv, recipe: EpisodeRecipe, index: int):
+    """Roll the expert out for one episode; returns (frames, success). Each frame is a LeRobot frame dict."""
+    if recipe.kind == "pick":
+        relation = recipe.relations[index % len(recipe.relations)]
+        layout, target, actions = sample_pick_task(env, recipe.seed, index, relation, recipe.target_ids(), expert=recipe.expert)
+        task = task_string(relation)
     else:
-        raise RuntimeError(f"episode {index}: no reachable layout in 20 attempts; move ArmEnvConfig.robot_base closer")
+        rng = scene_rng(recipe.seed, index, 0)
+        layout = sample_layout(recipe.env.scene, rng)
+        env.reset(layout)
+        target, task, actions = -1, UNDIRECTED_TASK, WanderExpert(env, rng).actions()
+    obs = env.observe()
+    z0 = obs.object_poses[:, 2].copy()
     frames = []
     for a in actions:
         frames.append(_frame(obs, a, layout, target, task))
@@ -168,7 +207,6 @@ def _frame(obs, action, layout, target, task) -> dict:
 def record_episodes(name: str | EpisodeRecipe, version: str | None = None, root: str | Path | None = None,
                     progress: bool = True, env: TabletopArmEnv | None = None) -> Path:
     """Record (or resume recording) a registered episode dataset; returns its directory."""
-    from lerobot.datasets.aggregate import aggregate_datasets
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     recipe = name if isinstance(name, EpisodeRecipe) else get_episode_recipe(name, version)
@@ -176,47 +214,42 @@ def record_episodes(name: str | EpisodeRecipe, version: str | None = None, root:
     final = Path(root) if root else datasets_dir() / recipe.name / recipe.version
     if (final / MANIFEST).exists():
         return final
-    build = final.with_name(final.name + ".build")
-    (build / "chunks").mkdir(parents=True, exist_ok=True)
-    stamp = build / "recipe.json"
-    if stamp.exists() and stamp.read_text() != recipe.fingerprint():
-        raise RuntimeError(f"{build} holds a partial recording of a different recipe; delete it to start over")
-    stamp.write_text(recipe.fingerprint())
+    build = ChunkedBuild(final, recipe.fingerprint(), f"{recipe.name}@{recipe.version}")
+    build.claim()
     n_chunks = -(-recipe.n_episodes // recipe.chunk_size)
-    done = {int(p.name.split("-")[1]) for p in (build / "chunks").glob("chunk-*") if ".tmp" not in p.name}
-    successes = json.loads((build / "successes.json").read_text()) if (build / "successes.json").exists() else {}
-    todo = [c for c in range(n_chunks) if c not in done]
+    todo = [c for c in range(n_chunks) if c not in build.finished()]
     env = env or (TabletopArmEnv(recipe.env) if todo else None)
+
+    def write(c: int, tmp: Path, bar) -> None:
+        ds = LeRobotDataset.create(recipe.name, recipe.env.control_hz, features(recipe), root=tmp, use_videos=True)
+        successes = {}
+        for i in range(c * recipe.chunk_size, min((c + 1) * recipe.chunk_size, recipe.n_episodes)):
+            frames, successes[str(i)] = run_episode(env, recipe, i)
+            for f in frames:
+                ds.add_frame(f)
+            ds.save_episode()
+            bar.update(1)
+        ds.finalize()
+        (tmp / SUCCESSES).write_text(json.dumps(successes))  # inside the chunk: renamed into place with it
+
     with tqdm(total=recipe.n_episodes, initial=recipe.n_episodes - sum(_chunk_len(recipe, c) for c in todo),
               desc=f"record {recipe.name.split('/')[-1]}@{recipe.version}", unit="episode", disable=not progress) as bar:
         for c in todo:
-            tmp = build / "chunks" / f"chunk-{c:05d}.tmp-{os.getpid()}"
-            shutil.rmtree(tmp, ignore_errors=True)
-            for stale in (build / "chunks").glob(f"chunk-{c:05d}.tmp-*"):
-                shutil.rmtree(stale, ignore_errors=True)
-            ds = LeRobotDataset.create(recipe.name, recipe.env.control_hz, features(recipe), root=tmp, use_videos=True)
-            for i in range(c * recipe.chunk_size, min((c + 1) * recipe.chunk_size, recipe.n_episodes)):
-                frames, ok = run_episode(env, recipe, i)
-                for f in frames:
-                    ds.add_frame(f)
-                ds.save_episode()
-                successes[str(i)] = ok
-                bar.update(1)
-            ds.finalize()
-            (build / "successes.json").write_text(json.dumps(successes))
-            os.rename(tmp, build / "chunks" / f"chunk-{c:05d}")
-    merged = build / f"merged.tmp-{os.getpid()}"
-    shutil.rmtree(merged, ignore_errors=True)
-    chunks = [build / "chunks" / f"chunk-{c:05d}" for c in range(n_chunks)]
-    aggregate_datasets(repo_ids=[recipe.name] * n_chunks, aggr_repo_id=recipe.name, roots=chunks, aggr_root=merged)
-    rate = float(np.mean([successes[str(i)] for i in range(recipe.n_episodes)])) if recipe.kind == "pick" else None
-    manifest = {"name": recipe.name, "version": recipe.version, "kind": recipe.kind, "n_episodes": recipe.n_episodes,
-                "expert_success_rate": rate, "recipe": json.loads(recipe.fingerprint())}
-    (merged / MANIFEST).write_text(json.dumps(manifest, indent=2))
-    final.parent.mkdir(parents=True, exist_ok=True)
-    os.rename(merged, final)
-    shutil.rmtree(build, ignore_errors=True)
-    return final
+            build.write_chunk(c, lambda tmp: write(c, tmp, bar))
+
+    def finish(merged: Path) -> None:
+        successes = {}
+        for p in build.finished().values():
+            successes |= json.loads((p / SUCCESSES).read_text())
+        rate = float(np.mean([successes[str(i)] for i in range(recipe.n_episodes)])) if recipe.kind == "pick" else None
+        manifest = {"name": recipe.name, "version": recipe.version, "kind": recipe.kind, "n_episodes": recipe.n_episodes,
+                    "expert_success_rate": rate, "recipe": json.loads(recipe.fingerprint())}
+        (merged / MANIFEST).write_text(json.dumps(manifest, indent=2))
+
+    with build.lock():
+        if (final / MANIFEST).exists():
+            return final
+        return build.merge(recipe.name, n_chunks, finish)
 
 
 def _chunk_len(recipe: EpisodeRecipe, c: int) -> int:
@@ -238,6 +271,14 @@ class InteractionEpisodes:
         if not hasattr(self, "_lerobot"):
             self._lerobot = LeRobotDataset(self.recipe.name, root=self.root, video_backend="pyav")
         return self._lerobot
+
+    def successful_episodes(self) -> list[int]:
+        """Indices of the episodes whose expert lifted its target (every undirected episode)."""
+        cols = self.lerobot.hf_dataset.select_columns(["episode_index", "episode.success"]).with_format("numpy")[:]
+        ep, ok = np.asarray(cols["episode_index"]).reshape(-1), np.asarray(cols["episode.success"]).reshape(-1)
+        if self.recipe.kind != "pick":
+            return sorted(set(ep.tolist()))
+        return sorted(set(ep[ok == 1].tolist()))
 
     def relation_crops(self, frames, crop=None) -> tuple[torch.Tensor, torch.Tensor]:
         """Object and pair crops (as in the relation dataset) of the given global frame indices."""

@@ -28,18 +28,27 @@ def top_down(yaw: float) -> np.ndarray:
     return _quat_mul([np.cos(yaw / 2), 0, 0, np.sin(yaw / 2)], [0.0, 1.0, 0.0, 0.0])
 
 
-def grasp_yaw(spec, object_yaw: float) -> float:
-    """Close across the object's narrow horizontal side (boxes); round objects take any yaw, keep 0."""
-    if spec.shape == "box" and spec.size[0] > spec.size[1]:
-        return object_yaw  # fingers close along the object's y (its short half extent)
-    if spec.shape == "box":
-        return object_yaw + np.pi / 2
-    return 0.0
+def grasp_yaw(spec, object_yaw: float, canonical: bool = False) -> float:
+    """Close across the object's narrow horizontal side (boxes); round objects take any yaw, keep 0.
+
+    ``canonical``: of the yaws that grasp the object equally well (a parallel gripper is symmetric under a
+    half turn, a square box under a quarter turn too), take the one nearest the home pose's, so the wrist
+    turns at most 90 (45 for squares) degrees instead of anywhere in a full turn. A policy then has one
+    wrist angle per object pose to imitate instead of a jump of half a turn between near-identical poses.
+    """
+    if spec.shape != "box":
+        return 0.0
+    yaw = object_yaw if spec.size[0] > spec.size[1] else object_yaw + np.pi / 2  # fingers close along the short side
+    if not canonical:
+        return yaw
+    period = np.pi / 2 if np.isclose(spec.size[0], spec.size[1]) else np.pi
+    return float((yaw + period / 2) % period - period / 2)
 
 
 @dataclass(frozen=True)
 class PickConfig:
-    """Attributes: heights (m) above the object centre, and control steps per motion segment."""
+    """Attributes: heights (m) above the object centre, control steps per motion segment, and whether the
+    grasp yaw is canonical (see ``grasp_yaw``; the v1.0 episode datasets were recorded without)."""
 
     approach_height: float = 0.10
     grasp_depth: float = 0.0
@@ -48,6 +57,7 @@ class PickConfig:
     descend_steps: int = 8
     close_steps: int = 6
     lift_steps: int = 10
+    canonical_yaw: bool = False
 
 
 class PickExpert:
@@ -64,7 +74,7 @@ class PickExpert:
         layout = env.layout
         spec = env.cfg.scene.catalog.objects[int(layout.object_ids[target])]
         pos = layout.positions[target]
-        q_tool = top_down(grasp_yaw(spec, float(layout.yaws[target])))
+        q_tool = top_down(grasp_yaw(spec, float(layout.yaws[target]), c.canonical_yaw))
         q = env.robot.get_qpos().astype(np.float64)
         above = env.solve_ik(pos + [0, 0, c.approach_height], q_tool, q)
         grasp = env.solve_ik(pos + [0, 0, c.grasp_depth], q_tool, np.concatenate([above, q[ARM_DOF:]]))

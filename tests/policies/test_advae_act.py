@@ -1,12 +1,16 @@
 """The advae_act LeRobot policy: plugin registration, CPU training steps, save/load, a short rollout."""
 
+import json
+
 import pytest
 import torch
 
 from advae_hub.models import ADVAE
 from advae_hub.policies.advae_act import ADVAEACTConfig
 from advae_hub.policies.advae_act.modeling_advae_act import relation_of_task
-from advae_hub.policies.training import evaluate_policy, load_policy, rollout, train_policy
+from advae_hub.policies.evaluation import PolicyEvalConfig, evaluate_policy, held_out_tasks, rollout
+from advae_hub.policies.training import FrameCache, load_policy, train_policy
+from advae_hub.robot.episodes import task_string
 from advae_hub.sim.layout import sample_layout, scene_rng
 
 NARROW = {"hidden_dims": (8, 8, 16, 16, 16), "latent_dim": 16}
@@ -20,7 +24,7 @@ def encoder_dir(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def trained(pick_mini, encoder_dir, tmp_path_factory):
-    cfg = ADVAEACTConfig(encoder=str(encoder_dir), dim_model=32, dim_feedforward=64, n_heads=2, vision_backbone="resnet18")
+    cfg = ADVAEACTConfig(encoder=str(encoder_dir), act_sees_images=True, dim_model=32, dim_feedforward=64, n_heads=2)
     return train_policy(pick_mini, cfg, tmp_path_factory.mktemp("pol") / "advae_act", steps=3, batch_size=4, progress=False)
 
 
@@ -57,23 +61,102 @@ def test_save_load_round_trip_gives_the_same_actions(trained, pick_mini):
 
 
 def test_short_rollout_and_eval(trained, arm_env, tmp_path):
+    import av
+
     policy, pre, post = load_policy(trained)
-    ok, frames = rollout(policy, pre, post, arm_env, sample_layout(arm_env.cfg.scene, scene_rng(999, 0)), "top", max_steps=4)
-    assert isinstance(ok, bool) and len(frames) == 5 and frames[0].shape == (128, 128, 3)
-    r = evaluate_policy(trained, n_layouts=1, max_steps=3, env=arm_env, progress=False, frames_dir=tmp_path)
-    assert 0.0 <= r["success_rate"] <= 1.0 and (tmp_path / "advae_act_rollouts.png").exists()
-    assert r["head_selection_accuracy"] in (0.0, 1.0)  # one layout: the head picked the target or not
+    r = rollout(policy, pre, post, arm_env, sample_layout(arm_env.cfg.scene, scene_rng(999, 0)), "top", max_steps=4)
+    assert isinstance(r.success, bool) and len(r.frames) == 5 and r.frames[0].shape == (128, 128, 3)
+    assert 1 <= r.selected <= 4 and 1 <= r.target <= 4
+    cfg = PolicyEvalConfig(condition=1, split="unseen", n_layouts=2, max_steps=3, n_videos=1)
+    rep = evaluate_policy(trained, cfg, env=arm_env, progress=False, output_dir=tmp_path)
+    assert rep["n_rollouts"] == 2 and 0.0 <= rep["success_rate"] <= 1.0
+    assert rep["head_selection_accuracy"] in (0.0, 0.5, 1.0)
+    assert (tmp_path / "advae_act_c1_unseen_rollouts.png").exists()
+    with av.open(str(tmp_path / "advae_act_c1_unseen_0.mp4")) as video:  # a real, decodable video of the rollout
+        frames = [f.to_ndarray(format="rgb24") for f in video.decode(video=0)]
+    assert len(frames) == 4 and frames[0].shape == (128, 128, 3)
+    saved = json.loads((tmp_path / "advae_act_c1_unseen.json").read_text())
+    assert [x["target"] for x in saved["rollouts"]] == [x["target"] for x in rep["rollouts"]]
 
 
-def test_pixels_only_baseline_trains(pick_mini, tmp_path):
+def test_held_out_tasks_follow_the_condition_split(arm_env):
+    from advae_hub.eval.splits import PAPER_CONDITIONS
+    from advae_hub.sim.layout import RELATIONS, compute_relations
+
+    cat = arm_env.cfg.scene.catalog
+    for split, names in (("seen", PAPER_CONDITIONS[2].train_objects), ("unseen", PAPER_CONDITIONS[2].test_objects)):
+        tasks = held_out_tasks(arm_env, PolicyEvalConfig(condition=2, split=split, n_layouts=4))
+        targets = [int(compute_relations(arm_env.cfg.scene, lay).target[RELATIONS.index(rel)]) for lay, rel in tasks]
+        assert {cat.objects[int(lay.object_ids[t])].name for (lay, _), t in zip(tasks, targets)} <= set(names)
+        assert [rel for _, rel in tasks] == list(RELATIONS)
+    with pytest.raises(ValueError, match="split must be"):
+        PolicyEvalConfig(split="novel").validate()
+
+
+def test_pixels_only_baseline_is_told_the_relation(pick_mini, tmp_path):
     cfg = ADVAEACTConfig(use_relation_embeddings=False, dim_model=32, dim_feedforward=64, n_heads=2)
     out = train_policy(pick_mini, cfg, tmp_path / "pixels", steps=2, batch_size=4, progress=False)
-    policy, _, _ = load_policy(out)
-    assert not hasattr(policy, "selection_head")
-    assert evaluate_policy(out, n_layouts=1, max_steps=2, progress=False)["head_selection_accuracy"] is None
+    policy, pre, _ = load_policy(out)
+    assert not hasattr(policy, "selection_head") and policy.config.env_state_feature.shape == (4,)
+    item = pick_mini.lerobot[0]
+    batch = pre({k: item[k] for k in ("observation.images.front", "observation.state", "observation.boxes")} | {"task": item["task"]})
+    a = policy.predict_action_chunk(batch)
+    other = task_string("right" if "left" in item["task"] else "left")
+    b = policy.predict_action_chunk(batch | {"task": [other]})
+    assert not torch.equal(a, b)  # the instruction reaches the action model
+    with pytest.raises(ValueError, match="no selection head"):
+        policy.select_object(batch)
+
+
+def test_relation_policy_without_act_images_has_no_resnet(pick_mini, encoder_dir, tmp_path):
+    cfg = ADVAEACTConfig(encoder=str(encoder_dir), dim_model=32, dim_feedforward=64, n_heads=2)  # ACT without images: the default
+    out = train_policy(pick_mini, cfg, tmp_path / "noimg", steps=2, batch_size=4, progress=False)
+    policy, pre, _ = load_policy(out)
+    assert not hasattr(policy.model, "backbone") and policy.config.image_key == "observation.images.front"
+    item = pick_mini.lerobot[5]
+    batch = pre({k: item[k] for k in ("observation.images.front", "observation.state", "observation.boxes")} | {"task": item["task"]})
+    assert policy.predict_action_chunk(batch).shape == (1, cfg.chunk_size, 8)
+
+
+def test_training_keeps_only_successful_demos_and_caches_exact_frames(pick_mini):
+    ok = pick_mini.successful_episodes()
+    flags = pick_mini.lerobot.hf_dataset.with_format("numpy")["episode.success"]
+    eps = pick_mini.lerobot.hf_dataset.with_format("numpy")["episode_index"]
+    assert ok == sorted({int(e) for e, f in zip(eps, flags) if int(f) == 1})
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    ds = LeRobotDataset(pick_mini.recipe.name, root=pick_mini.root, video_backend="pyav", episodes=ok[:1])
+    cache = FrameCache(ds, progress=False)
+    assert len(cache) == len(ds)
+    for i in (0, len(ds) - 1):
+        assert torch.equal(cache[i]["observation.images.front"], ds[i]["observation.images.front"])
 
 
 def test_instruction_must_name_one_relation():
     assert relation_of_task("pick up the object to the top of the green cube") == 2
     with pytest.raises(ValueError, match="exactly one"):
         relation_of_task("pick up the red cube")
+
+
+def test_box_features_carry_centre_size_and_fourier_terms():
+    from advae_hub.policies.advae_act.modeling_advae_act import box_features
+
+    f = box_features(torch.tensor([[32.0, 64.0, 64.0, 96.0]]), 128.0, octaves=2)
+    assert f.shape == (1, 4 * 5)
+    assert torch.allclose(f[0, :4], torch.tensor([0.375, 0.625, 0.25, 0.25]))
+    # sin(pi * 0.375) and sin(2 pi * 0.375) for the centre's x; cos terms follow the sin block
+    assert torch.allclose(f[0, 4:6], torch.sin(torch.pi * torch.tensor([0.375, 0.75])), atol=1e-6)
+    assert torch.allclose(f[0, 12:14], torch.cos(torch.pi * torch.tensor([0.375, 0.75])), atol=1e-6)
+    assert box_features(torch.zeros(2, 3, 4), 128.0, octaves=0).shape == (2, 3, 4)
+
+
+def test_finetuned_encoder_recipe_updates_the_encoder(pick_mini, encoder_dir, trained, tmp_path):
+    cfg = ADVAEACTConfig(encoder=str(encoder_dir), freeze_encoder=False, dim_model=32, dim_feedforward=64, n_heads=2)
+    out = train_policy(pick_mini, cfg, tmp_path / "ft", steps=2, batch_size=4, progress=False)
+    policy, _, _ = load_policy(out)
+    start = ADVAE.from_pretrained(encoder_dir).pair_encoder.state_dict()
+    moved = [k for k, v in policy.pair_encoder.state_dict().items() if v.is_floating_point() and not torch.equal(v, start[k])]
+    assert moved  # fine-tuning moves the encoder's weights ...
+    frozen, _, _ = load_policy(trained)
+    for k, v in frozen.pair_encoder.state_dict().items():  # ... the frozen default keeps them
+        assert torch.equal(v, start[k])

@@ -87,3 +87,40 @@ def test_bad_actions_and_recipes_fail_clearly(arm_env):
         arm_env.step(np.zeros(7))
     with pytest.raises(ValueError, match="kind must be"):
         dataclasses.replace(E.get_episode_recipe("advae-hub/tabletop-pick"), kind="push").validate()
+
+
+def test_canonical_grasp_yaw_is_an_equivalent_grasp_near_home():
+    from advae_hub.robot.expert import grasp_yaw
+    from advae_hub.sim.catalog import paper_catalog
+
+    cat = paper_catalog()
+    prism, cube, cylinder = (cat.objects[cat.index(n)] for n in ("yellow_prism", "red_cube", "blue_cylinder"))
+    for yaw in np.linspace(0, 2 * np.pi, 37):
+        for spec, period in ((prism, np.pi), (cube, np.pi / 2)):
+            raw, canon = grasp_yaw(spec, yaw), grasp_yaw(spec, yaw, canonical=True)
+            assert -period / 2 - 1e-9 <= canon < period / 2 + 1e-9
+            turns = (raw - canon) / period
+            assert abs(turns - round(turns)) < 1e-9  # the same grasp, by the object's symmetry
+        assert grasp_yaw(cylinder, yaw, canonical=True) == 0.0
+
+
+def test_recipe_versions_and_condition_demos():
+    v10, v11 = E.get_episode_recipe("advae-hub/tabletop-pick", "v1.0"), E.get_episode_recipe("advae-hub/tabletop-pick")
+    assert v11.version == "v1.1" and v11.expert.canonical_yaw and not v10.expert.canonical_yaw
+    # Fields added after v1.0 stay out of its fingerprint, so datasets recorded by earlier releases still load.
+    assert {"target_objects", "expert"}.isdisjoint(json.loads(v10.fingerprint()))
+    assert "expert" in json.loads(v11.fingerprint())
+    c1 = E.get_episode_recipe("advae-hub/tabletop-pick-c1")
+    assert c1.target_objects == ("blue_cylinder", "pink_half_sphere")
+    with pytest.raises(KeyError, match="no object"):
+        dataclasses.replace(c1, target_objects=("purple_cone",)).validate()
+
+
+def test_condition_demo_targets_are_training_objects(arm_env):
+    recipe = E.get_episode_recipe("advae-hub/tabletop-pick-c2")
+    names = set()
+    for i in range(4):
+        layout, target, actions = E.sample_pick_task(arm_env, recipe.seed, i, RELATIONS[i % 4], recipe.target_ids(), expert=recipe.expert)
+        names.add(recipe.env.scene.catalog.objects[int(layout.object_ids[target])].name)
+        assert len(actions) == 36
+    assert names <= {"red_cube", "blue_cylinder"}

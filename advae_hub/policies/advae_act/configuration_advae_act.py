@@ -26,6 +26,16 @@ class ADVAEACTConfig(ACTConfig):
         n_objects: objects per scene, reference included.
         selection_weight: weight of the selection cross-entropy in the loss.
         head_hidden: width of the selection head.
+        box_frequencies: the selected object's box (centre and size, as fractions of the image) reaches ACT
+            with sin/cos features at this many octaves (0: the 4 raw numbers). Without them the 4 box numbers
+            are drowned by the 128-d embedding and the arm reaches 4-5 cm off; the box is where the grasp goes.
+        act_sees_images: also feed the camera image to ACT's own ResNet stream. False (default): ACT acts on
+            the joint state and the selected object's embedding and box only (the image reaches the policy
+            through the pair encoder), 2.1 M instead of 14 M weights and ~3x faster steps on CPU.
+        image_key: the camera feature the pair crops are cut from; filled in when the policy is first built.
+    Pixels-only baseline (use_relation_embeddings=False):
+        instruct_pixels_only: give the baseline the instruction as a one-hot relation (ACT's environment
+            state), so it is told what to pick, as the relation policy is; False gives plain ACT.
     """
 
     use_relation_embeddings: bool = True
@@ -37,9 +47,18 @@ class ADVAEACTConfig(ACTConfig):
     n_objects: int = 5
     selection_weight: float = 1.0
     head_hidden: int = 128
+    box_frequencies: int = 6
+    act_sees_images: bool = False
+    image_key: str | None = None
+    instruct_pixels_only: bool = True
 
     # ACT, small and offline by default (ResNet18 from scratch; ImageNet weights would need the network).
+    # The scripted demos are deterministic, so no CVAE; pre-norm without dropout at lr 1e-3 (cosine-decayed
+    # by train_policy) halved the action L1 after 3000 steps against ACT's post-norm, dropout-0.1 defaults.
     pretrained_backbone_weights: str | None = None
+    use_vae: bool = False
+    pre_norm: bool = True
+    dropout: float = 0.0
     chunk_size: int = 10
     n_action_steps: int = 10
     dim_model: int = 128
@@ -49,7 +68,7 @@ class ADVAEACTConfig(ACTConfig):
     n_decoder_layers: int = 1
     n_vae_encoder_layers: int = 2
     latent_dim: int = 16
-    optimizer_lr: float = 3e-4
+    optimizer_lr: float = 1e-3
     optimizer_lr_backbone: float = 3e-4
     # Images stay in [0, 1] (the pair encoder expects that) and boxes stay in pixels.
     normalization_mapping: dict[str, NormalizationMode] = field(

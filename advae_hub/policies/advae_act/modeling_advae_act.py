@@ -1,7 +1,9 @@
 """`advae_act`: the scene's reference-object pairs are embedded by a (frozen) ADVAE pair encoder, the
 relation-selection head of advae_hub.eval scores them for the instructed relation, and the soft-selected
-object's embedding and box become ACT's environment state. Trained with ACT's loss plus the selection
-cross-entropy on the demonstrated target.
+object's embedding and box (with Fourier features) become ACT's environment state; by default ACT has no
+image stream of its own. Trained with ACT's loss plus the selection cross-entropy on the demonstrated target.
+With ``use_relation_embeddings=False`` it is the pixels-only baseline: ACT on the image and joint state, with
+the instructed relation as a one-hot environment state.
 """
 
 from __future__ import annotations
@@ -10,7 +12,7 @@ import torch
 import torch.nn.functional as F
 from lerobot.configs.types import FeatureType, PolicyFeature
 from lerobot.policies.act.modeling_act import ACTPolicy
-from lerobot.utils.constants import OBS_ENV_STATE
+from lerobot.utils.constants import OBS_ENV_STATE, OBS_STATE
 
 from ...data.crops import CropConfig, scene_crops
 from ...eval.selection import RelationSelectionHead
@@ -27,23 +29,43 @@ def relation_of_task(task: str) -> int:
     return hits[0]
 
 
+def box_features(boxes: torch.Tensor, image_size: float, octaves: int) -> torch.Tensor:
+    """(..., 4) pixel boxes -> centre and size as fractions of the image, plus sin/cos of them at ``octaves``
+    frequencies (2^k * pi, k < octaves): (..., 4 * (1 + 2 * octaves)). Fourier features let a small network
+    resolve a pixel's worth of position (NeRF's reason for them)."""
+    x0, y0, x1, y1 = (boxes / image_size).unbind(-1)
+    base = torch.stack([(x0 + x1) / 2, (y0 + y1) / 2, x1 - x0, y1 - y0], dim=-1)
+    if octaves == 0:
+        return base
+    freq = torch.pi * 2.0 ** torch.arange(octaves, device=boxes.device, dtype=base.dtype)
+    ang = base[..., None] * freq
+    return torch.cat([base, ang.sin().flatten(-2), ang.cos().flatten(-2)], dim=-1)
+
+
 class ADVAEACTPolicy(ACTPolicy):
     config_class = ADVAEACTConfig
     name = "advae_act"
 
     def __init__(self, config: ADVAEACTConfig, **kwargs):
-        self._image_key = None
         if config.use_relation_embeddings:
             encoder = _pair_encoder(config)
             d = encoder.fc_mu.out_features
-            config.input_features[OBS_ENV_STATE] = PolicyFeature(type=FeatureType.ENV, shape=(d + 4,))
+            env_dim = d + 4 * (1 + 2 * config.box_frequencies)
+            config.image_key = config.image_key or next(iter(config.image_features), None)
+            if config.image_key is None:
+                raise ValueError("advae_act with relation embeddings needs a camera image feature to cut pair crops from")
+            if not config.act_sees_images:  # ACT gets no ResNet stream; the image only feeds the pair encoder
+                config.input_features = {k: f for k, f in config.input_features.items() if f.type is not FeatureType.VISUAL}
+        elif config.instruct_pixels_only:
+            env_dim = len(RELATIONS)
+        if config.use_relation_embeddings or config.instruct_pixels_only:
+            config.input_features[OBS_ENV_STATE] = PolicyFeature(type=FeatureType.ENV, shape=(env_dim,))
         super().__init__(config, **kwargs)
         if config.use_relation_embeddings:
             self.pair_encoder = encoder
             if config.freeze_encoder:
                 self.pair_encoder.requires_grad_(False)
             self.selection_head = RelationSelectionHead(d + len(RELATIONS), config.head_hidden)
-            self._image_key = next(iter(config.image_features))
 
     @classmethod
     def from_pretrained(cls, pretrained_name_or_path, *args, config=None, **kwargs):
@@ -55,9 +77,24 @@ class ADVAEACTPolicy(ACTPolicy):
         return super().from_pretrained(pretrained_name_or_path, *args, config=config, **kwargs)
 
     # ---- relation pathway -------------------------------------------------------------------------------
-    def _relations(self, batch) -> tuple[dict, torch.Tensor]:
+    def _instruction(self, batch, b: int, device) -> torch.Tensor:
+        """(B, 4) one-hot of the relation each instruction names."""
+        tasks = batch.get("task")
+        if tasks is None:
+            raise ValueError("advae_act needs the instruction (batch['task']) to know which relation to select")
+        tasks = [tasks] * b if isinstance(tasks, str) else list(tasks)
+        return F.one_hot(torch.tensor([relation_of_task(t) for t in tasks], device=device), len(RELATIONS)).float()
+
+    def _relations(self, batch) -> tuple[dict, torch.Tensor | None]:
+        """The batch with ACT's environment state filled in, and the selection energies (None without a head)."""
         cfg = self.config
-        images = batch[self._image_key]
+        batch = dict(batch)
+        if not cfg.use_relation_embeddings:
+            if cfg.instruct_pixels_only:
+                b = batch[OBS_STATE].shape[0]
+                batch[OBS_ENV_STATE] = self._instruction(batch, b, batch[OBS_STATE].device)
+            return batch, None
+        images = batch[cfg.image_key]
         b = images.shape[0]
         boxes = batch[cfg.boxes_feature].reshape(b, cfg.n_objects, 4).float()
         _, pairs = scene_crops(images.float().cpu(), boxes.cpu(), CropConfig())
@@ -66,22 +103,15 @@ class ADVAEACTPolicy(ACTPolicy):
         with torch.set_grad_enabled(self.training and not cfg.freeze_encoder):
             mu, _ = self.pair_encoder(pairs.flatten(0, 1))
         e = mu.view(b, cfg.n_objects - 1, -1)
-        tasks = batch.get("task")
-        if tasks is None:
-            raise ValueError("advae_act needs the instruction (batch['task']) to know which relation to select")
-        tasks = [tasks] * b if isinstance(tasks, str) else list(tasks)
-        rel = F.one_hot(torch.tensor([relation_of_task(t) for t in tasks], device=e.device), len(RELATIONS)).float()
+        rel = self._instruction(batch, b, e.device)
         energies = self.selection_head(torch.cat([e, rel[:, None].expand(-1, e.shape[1], -1)], dim=-1))
         w = energies.softmax(-1)
-        size = float(images.shape[-1])
-        feats = torch.cat([e, boxes[:, 1:] / size], dim=-1)
-        batch = dict(batch)
+        feats = torch.cat([e, box_features(boxes[:, 1:], float(images.shape[-1]), cfg.box_frequencies)], dim=-1)
         batch[OBS_ENV_STATE] = (w[..., None] * feats).sum(1)
         return batch, energies
 
     def predict_action_chunk(self, batch):
-        if self.config.use_relation_embeddings:
-            batch, _ = self._relations(batch)
+        batch, _ = self._relations(batch)
         return super().predict_action_chunk(batch)
 
     @torch.no_grad()
@@ -93,10 +123,10 @@ class ADVAEACTPolicy(ACTPolicy):
         return energies.argmax(-1) + 1
 
     def forward(self, batch):
-        if not self.config.use_relation_embeddings:
-            return super().forward(batch)
         batch, energies = self._relations(batch)
         loss, info = super().forward(batch)
+        if energies is None:
+            return loss, info
         target = batch.get(self.config.target_feature)
         if target is not None:
             t = target.reshape(-1).long() - 1  # layout index 1.. -> position among the non-reference objects

@@ -1,0 +1,191 @@
+"""Closed-loop evaluation of LeRobot policies in the SAPIEN arm scene.
+
+``held_out_tasks`` draws pick tasks the demos never saw (other seeds), for the seen or the unseen objects of
+a Table 2 condition: under conditions 1 and 2 the "unseen" tasks are exactly those whose instructed object
+was never picked in that condition's demos. ``evaluate_policy`` rolls a saved policy out on them and reports
+the success rate (the instructed object, and only it, lifted), how close the gripper closed to the instructed
+object, which object it closed on, and the relation head's choice; it saves a few rollout videos.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+from tqdm.auto import tqdm
+
+SPLITS = ("seen", "unseen")
+
+
+@dataclass
+class RolloutResult:
+    """One closed-loop episode. ``reach_error_m``: horizontal distance from the tool centre to the instructed
+    object when the policy first commands the gripper closed (NaN if it never does); ``closed_on``: the layout
+    index of the object nearest the tool at that moment (-1 if never closed); ``selected``: the relation
+    head's pick (None without a head)."""
+
+    success: bool
+    target: int
+    lifted: list[int]
+    reach_error_m: float
+    closed_on: int
+    selected: int | None
+    frames: list[np.ndarray] = field(repr=False)
+
+
+def rollout(policy, pre, post, env, layout, relation: str, max_steps: int = 50) -> RolloutResult:
+    """Run the policy from the home pose on ``layout`` with the instruction for ``relation``."""
+    from ..robot.env import GRIPPER_OPEN
+    from ..robot.episodes import task_string
+    from ..robot.expert import lifted_objects
+    from ..sim.layout import RELATIONS, compute_relations
+
+    target = int(compute_relations(env.cfg.scene, layout).target[RELATIONS.index(relation)])
+    obs = env.reset(layout)
+    z0 = obs.object_poses[:, 2].copy()
+    policy.reset()
+    frames, selected, reach, closed_on = [obs.image], None, float("nan"), -1
+    for _ in range(max_steps):
+        batch = {
+            "observation.images.front": torch.from_numpy(obs.image).permute(2, 0, 1).float() / 255.0,
+            "observation.state": torch.from_numpy(obs.state),
+            "observation.boxes": torch.from_numpy(obs.boxes.reshape(-1)),
+            "task": task_string(relation),
+        }
+        with torch.no_grad():
+            if selected is None and getattr(policy.config, "use_relation_embeddings", False):
+                selected = int(policy.select_object(pre(dict(batch))))
+            action = post(policy.select_action(pre(batch))).squeeze(0).cpu().numpy()
+        if closed_on < 0 and action[-1] < GRIPPER_OPEN / 2:  # the first command to close the gripper
+            d = np.linalg.norm(obs.object_poses[:, :2] - obs.tcp[None, :2], axis=1)
+            reach, closed_on = float(d[target]), int(np.argmin(d))
+        obs = env.step(action)
+        frames.append(obs.image)
+    lifted = [int(i) for i in lifted_objects(env, z0)]
+    return RolloutResult(lifted == [target], target, lifted, reach, closed_on, selected, frames)
+
+
+@dataclass(frozen=True)
+class PolicyEvalConfig:
+    """Attributes:
+    condition: Table 2 condition (0, 1, 2) whose object split decides the instructed objects.
+    split: ``seen`` (instructed objects the condition's demos pick) or ``unseen`` (the held-out ones; under
+        condition 0 both are every object).
+    n_layouts: rollouts; the instruction cycles through ``relations``.
+    seed: layout seed (the demo datasets use 31-47; keep evaluation seeds apart from those).
+    max_steps: control steps per rollout (the expert needs 36).
+    n_videos: rollouts saved as MP4 (and one PNG frame strip of them).
+    """
+
+    condition: int = 0
+    split: str = "unseen"
+    n_layouts: int = 20
+    relations: tuple[str, ...] = ("left", "right", "top", "bottom")
+    seed: int = 1000
+    max_steps: int = 50
+    n_videos: int = 2
+
+    def validate(self) -> None:
+        from ..eval.splits import PAPER_CONDITIONS
+
+        if self.condition not in PAPER_CONDITIONS:
+            raise ValueError(f"condition must be one of {sorted(PAPER_CONDITIONS)}, got {self.condition}")
+        if self.split not in SPLITS:
+            raise ValueError(f"split must be one of {SPLITS}, got {self.split!r}")
+        if self.n_layouts < 1 or self.max_steps < 1:
+            raise ValueError("n_layouts and max_steps must be >= 1")
+
+
+def held_out_tasks(env, cfg: PolicyEvalConfig) -> list[tuple[object, str]]:
+    """(layout, relation) pairs whose instructed object belongs to the split and that the expert can reach."""
+    from ..eval.splits import PAPER_CONDITIONS
+    from ..robot.episodes import sample_pick_task
+    from ..robot.expert import PickConfig
+
+    cfg.validate()
+    train_ids, test_ids = PAPER_CONDITIONS[cfg.condition].catalog_ids(env.cfg.scene.catalog)
+    ids = train_ids if cfg.split == "seen" else test_ids
+    # Distinct seeds per (condition, split) so "seen" and "unseen" never share a layout.
+    seed = cfg.seed + 10 * cfg.condition + SPLITS.index(cfg.split)
+    tasks = []
+    for i in range(cfg.n_layouts):
+        relation = cfg.relations[i % len(cfg.relations)]
+        layout, _, _ = sample_pick_task(env, seed, i, relation, ids, expert=PickConfig(canonical_yaw=True))
+        tasks.append((layout, relation))
+    return tasks
+
+
+def save_video(frames: list[np.ndarray], path: str | Path, fps: int = 10) -> Path:
+    """Write RGB frames (H, W, 3 uint8) as an H.264 MP4 (PyAV, which LeRobot already depends on)."""
+    import av
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    h, w = frames[0].shape[:2]
+    with av.open(str(path), "w") as out:
+        stream = out.add_stream("libx264" if "libx264" in av.codecs_available else "mpeg4", rate=fps)
+        stream.width, stream.height, stream.pix_fmt = w, h, "yuv420p"
+        for f in frames:
+            for packet in stream.encode(av.VideoFrame.from_ndarray(np.ascontiguousarray(f), format="rgb24")):
+                out.mux(packet)
+        for packet in stream.encode():
+            out.mux(packet)
+    return path
+
+
+def summarize_rollouts(results: list[RolloutResult]) -> dict:
+    """Rates with their binomial standard errors, and the mean reach error of the rollouts that closed."""
+    n = len(results)
+
+    def rate(xs):
+        p = float(np.mean(xs)) if len(xs) else float("nan")
+        return p, float(np.sqrt(p * (1 - p) / max(1, len(xs))))
+
+    success, success_se = rate([r.success for r in results])
+    closed_on_target, _ = rate([r.closed_on == r.target for r in results])
+    reach = [r.reach_error_m for r in results if np.isfinite(r.reach_error_m)]
+    picks = [r.selected == r.target for r in results if r.selected is not None]
+    return {"n_rollouts": n, "success_rate": success, "binomial_se": success_se,
+            "closed_on_target_rate": closed_on_target,
+            "closed_rate": float(np.mean([r.closed_on >= 0 for r in results])),
+            "median_reach_error_m": float(np.median(reach)) if reach else None,
+            "head_selection_accuracy": float(np.mean(picks)) if picks else None}
+
+
+def evaluate_policy(path: str | Path, cfg: PolicyEvalConfig | None = None, env=None, progress: bool = True,
+                    output_dir: str | Path | None = None) -> dict:
+    """Roll a saved policy out on held-out tasks of ``cfg``'s condition and split; with ``output_dir``, writes
+    ``<policy>_c<condition>_<split>.json`` (per-rollout records too), MP4s and a frame strip there."""
+    from ..robot.env import TabletopArmEnv
+    from .training import load_policy
+
+    cfg = cfg or PolicyEvalConfig()
+    policy, pre, post = load_policy(path)
+    env = env or TabletopArmEnv()
+    tasks = held_out_tasks(env, cfg)
+    results = []
+    for layout, relation in tqdm(tasks, desc=f"eval {Path(path).name} c{cfg.condition}/{cfg.split}", unit="rollout", disable=not progress):
+        results.append(rollout(policy, pre, post, env, layout, relation, cfg.max_steps))
+    report = {"policy": str(path), **asdict(cfg), **summarize_rollouts(results),
+              "rollouts": [{k: v for k, v in asdict(r).items() if k != "frames"} | {"relation": rel}
+                           for r, (_, rel) in zip(results, tasks)]}
+    if output_dir:
+        out = Path(output_dir)
+        stem = f"{Path(path).name}_c{cfg.condition}_{cfg.split}"
+        strips = []
+        for k, r in enumerate(results[: cfg.n_videos]):
+            save_video(r.frames, out / f"{stem}_{k}.mp4", fps=env.cfg.control_hz)
+            strips.append(np.concatenate(r.frames[:: max(1, len(r.frames) // 6)][:6], axis=1))
+        if strips:
+            import matplotlib
+
+            matplotlib.use("Agg")
+            import matplotlib.pyplot as plt
+
+            plt.imsave(out / f"{stem}_rollouts.png", np.concatenate(strips, axis=0))
+        out.mkdir(parents=True, exist_ok=True)
+        (out / f"{stem}.json").write_text(json.dumps(report, indent=2))
+    return report
