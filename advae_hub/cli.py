@@ -179,7 +179,7 @@ def cmd_train_policy(args) -> int:
     cfg = ADVAEACTConfig(encoder=None if args.pixels_only else args.encoder, use_relation_embeddings=not args.pixels_only,
                          freeze_encoder=not args.finetune_encoder, act_sees_images=args.pixels_only or args.act_images)
     out = train_policy(ep, cfg, args.output_dir, steps=args.steps, batch_size=args.batch_size, seed=args.seed,
-                       successful_only=not args.all_demos, num_workers=args.num_workers)
+                       successful_only=not args.all_demos)
     print(f"policy saved to {out}")
     return 0
 
@@ -273,14 +273,13 @@ def main(argv: list[str] | None = None) -> int:
     tp = sub.add_parser("train-policy", help="train the advae_act policy (or its pixels-only baseline) on episodes")
     tp.add_argument("--episodes", default="advae-hub/tabletop-pick")
     tp.add_argument("--encoder", default="advae-tabletop", help="zoo name, directory or Hub id of the pair encoder")
-    tp.add_argument("--pixels-only", action="store_true", help="the baseline: plain ACT on images and joint state")
+    tp.add_argument("--pixels-only", action="store_true", help="the baseline: ACT on the image and joint state, told the relation as a one-hot")
     tp.add_argument("--finetune-encoder", action="store_true")
     tp.add_argument("--act-images", action="store_true",
                     help="also give ACT the camera image (by default it sees it only through the pair encoder)")
     tp.add_argument("--all-demos", action="store_true", help="also train on the demos in which the expert failed")
     tp.add_argument("--steps", type=int, default=2000)
     tp.add_argument("--batch-size", type=int, default=8)
-    tp.add_argument("--num-workers", type=int, default=1, help="video-decoding worker processes")
     tp.add_argument("--seed", type=int, default=0)
     tp.add_argument("--output-dir", default="outputs/policy")
     tp.set_defaults(func=cmd_train_policy)
