@@ -17,6 +17,8 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
+from ..sim.layout import RELATIONS
+
 SPLITS = ("seen", "unseen")
 
 
@@ -41,7 +43,7 @@ def rollout(policy, pre, post, env, layout, relation: str, max_steps: int = 50) 
     from ..robot.env import GRIPPER_OPEN
     from ..robot.episodes import task_string
     from ..robot.expert import lifted_objects
-    from ..sim.layout import RELATIONS, compute_relations
+    from ..sim.layout import compute_relations
 
     target = int(compute_relations(env.cfg.scene, layout).target[RELATIONS.index(relation)])
     obs = env.reset(layout)
@@ -83,7 +85,7 @@ class PolicyEvalConfig:
     condition: int = 0
     split: str = "unseen"
     n_layouts: int = 20
-    relations: tuple[str, ...] = ("left", "right", "top", "bottom")
+    relations: tuple[str, ...] = RELATIONS
     seed: int = 1000
     max_steps: int = 50
     n_videos: int = 2
@@ -102,8 +104,7 @@ class PolicyEvalConfig:
 def held_out_tasks(env, cfg: PolicyEvalConfig) -> list[tuple[object, str]]:
     """(layout, relation) pairs whose instructed object belongs to the split and that the expert can reach."""
     from ..eval.splits import PAPER_CONDITIONS
-    from ..robot.episodes import sample_pick_task
-    from ..robot.expert import PickConfig
+    from ..robot.episodes import CANONICAL_EXPERT, sample_pick_task
 
     cfg.validate()
     train_ids, test_ids = PAPER_CONDITIONS[cfg.condition].catalog_ids(env.cfg.scene.catalog)
@@ -113,7 +114,7 @@ def held_out_tasks(env, cfg: PolicyEvalConfig) -> list[tuple[object, str]]:
     tasks = []
     for i in range(cfg.n_layouts):
         relation = cfg.relations[i % len(cfg.relations)]
-        layout, _, _ = sample_pick_task(env, seed, i, relation, ids, expert=PickConfig(canonical_yaw=True))
+        layout, _, _ = sample_pick_task(env, seed, i, relation, ids, expert=CANONICAL_EXPERT)  # the newest expert decides reachability
         tasks.append((layout, relation))
     return tasks
 

@@ -119,12 +119,12 @@ for _name, _kind, _n, _seed in (("advae-hub/tabletop-pick", "pick", 80, 31), ("a
     register_episodes(EpisodeRecipe(_name, "v1.0", _kind, _n, _seed, chunk_size=8 if _n == 8 else 10))
 # v1.1: the expert grasps at the canonical yaw (a policy can imitate it); the -c1/-c2 demo sets for the
 # generalization conditions of Table 2 pick only the condition's training objects.
-_CANONICAL = PickConfig(canonical_yaw=True)
+CANONICAL_EXPERT = PickConfig(canonical_yaw=True)
 for _name, _n, _seed, _targets in (("advae-hub/tabletop-pick", 80, 31, None), ("advae-hub/tabletop-pick-mini", 8, 41, None),
                                    ("advae-hub/tabletop-pick-c1", 80, 43, PAPER_CONDITIONS[1].train_objects),
                                    ("advae-hub/tabletop-pick-c2", 80, 47, PAPER_CONDITIONS[2].train_objects)):
     register_episodes(EpisodeRecipe(_name, "v1.1", "pick", _n, _seed, chunk_size=8 if _n == 8 else 10,
-                                    target_objects=_targets, expert=_CANONICAL))
+                                    target_objects=_targets, expert=CANONICAL_EXPERT))
 
 
 def features(recipe: EpisodeRecipe) -> dict:
