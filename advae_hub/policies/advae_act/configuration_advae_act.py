@@ -28,10 +28,11 @@ class ADVAEACTConfig(ACTConfig):
         head_hidden: width of the selection head.
         box_frequencies: the selected object's box (centre and size, as fractions of the image) reaches ACT
             with sin/cos features at this many octaves (0: the 4 raw numbers). Without them the 4 box numbers
-            are drowned by the 128-d embedding and the arm reaches 4-5 cm off; the box is where the grasp goes.
+            are drowned by the 128-d embedding and the arm reaches 4-6 cm off; the box is where the grasp goes.
         act_sees_images: also feed the camera image to ACT's own ResNet stream. False (default): ACT acts on
             the joint state and the selected object's embedding and box only (the image reaches the policy
-            through the pair encoder), 2.1 M instead of 14 M weights and ~3x faster steps on CPU.
+            through the pair encoder): 0.7 M ACT weights instead of 11.9 M with the ResNet18; on 2 CPU cores
+            ~14 training steps/s of batch 16 against ~2.6.
         image_key: the camera feature the pair crops are cut from; filled in when the policy is first built.
     Pixels-only baseline (use_relation_embeddings=False):
         instruct_pixels_only: give the baseline the instruction as a one-hot relation (ACT's environment
