@@ -38,11 +38,21 @@ class RolloutResult:
     frames: list[np.ndarray] = field(repr=False)
 
 
+def observation_batch(obs, task: str) -> dict:
+    """One arm-env observation as the unbatched LeRobot frame the policy's preprocessor expects."""
+    return {
+        "observation.images.front": torch.from_numpy(obs.image).permute(2, 0, 1).float() / 255.0,
+        "observation.state": torch.from_numpy(obs.state),
+        "observation.boxes": torch.from_numpy(obs.boxes.reshape(-1)),
+        "task": task,
+    }
+
+
 def rollout(policy, pre, post, env, layout, relation: str, max_steps: int = 50) -> RolloutResult:
     """Run the policy from the home pose on ``layout`` with the instruction for ``relation``."""
     from ..robot.env import GRIPPER_OPEN
     from ..robot.episodes import task_string
-    from ..robot.expert import lifted_objects
+    from ..robot.expert import lifted_objects, picked_only
     from ..sim.layout import compute_relations
 
     target = int(compute_relations(env.cfg.scene, layout).target[RELATIONS.index(relation)])
@@ -51,23 +61,18 @@ def rollout(policy, pre, post, env, layout, relation: str, max_steps: int = 50) 
     policy.reset()
     frames, selected, reach, closed_on = [obs.image], None, float("nan"), -1
     for _ in range(max_steps):
-        batch = {
-            "observation.images.front": torch.from_numpy(obs.image).permute(2, 0, 1).float() / 255.0,
-            "observation.state": torch.from_numpy(obs.state),
-            "observation.boxes": torch.from_numpy(obs.boxes.reshape(-1)),
-            "task": task_string(relation),
-        }
+        batch = observation_batch(obs, task_string(relation))
         with torch.no_grad():
-            if selected is None and getattr(policy.config, "use_relation_embeddings", False):
-                selected = int(policy.select_object(pre(dict(batch))))
             action = post(policy.select_action(pre(batch))).squeeze(0).cpu().numpy()
+        if selected is None and getattr(policy, "last_selection", None) is not None:
+            selected = int(policy.last_selection[0])  # the head's pick from the pass that made this action
         if closed_on < 0 and action[-1] < GRIPPER_OPEN / 2:  # the first command to close the gripper
             d = np.linalg.norm(obs.object_poses[:, :2] - obs.tcp[None, :2], axis=1)
             reach, closed_on = float(d[target]), int(np.argmin(d))
         obs = env.step(action)
         frames.append(obs.image)
     lifted = [int(i) for i in lifted_objects(env, z0)]
-    return RolloutResult(lifted == [target], target, lifted, reach, closed_on, selected, frames)
+    return RolloutResult(picked_only(lifted, target), target, lifted, reach, closed_on, selected, frames)
 
 
 @dataclass(frozen=True)

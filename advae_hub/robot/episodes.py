@@ -26,7 +26,7 @@ from ..paths import datasets_dir
 from ..eval.splits import PAPER_CONDITIONS
 from ..sim.layout import RELATIONS, Layout, compute_relations, sample_layout, scene_rng
 from .env import ACTION_DIM, STATE_DIM, ArmEnvConfig, TabletopArmEnv
-from .expert import PickConfig, PickExpert, WanderExpert, lifted_objects
+from .expert import PickConfig, PickExpert, WanderExpert, lifted_objects, picked_only
 
 MANIFEST = "meta/advae_hub_episodes.json"
 SUCCESSES = "meta/advae_hub_successes.json"  # per chunk: which episodes the expert completed
@@ -185,7 +185,7 @@ def run_episode(env: TabletopArmEnv, recipe: EpisodeRecipe, index: int):
         home = np.asarray(recipe.env.home_qpos, dtype=np.float32)
         frames.append(_frame(obs, np.concatenate([home[:7], home[7:8]]), layout, target, task))
     lifted = lifted_objects(env, z0)
-    success = bool(target >= 0 and list(lifted) == [target])
+    success = picked_only(lifted, target)
     for f in frames:
         f["episode.success"] = np.array([int(success)], dtype=np.int64)
     return frames, success

@@ -123,3 +123,8 @@ def lifted_objects(env: TabletopArmEnv, start_z: np.ndarray, min_rise: float = 0
     """Indices (into the layout) of objects now at least ``min_rise`` above where they started."""
     z = env.observe().object_poses[:, 2]
     return np.flatnonzero(z - start_z >= min_rise)
+
+
+def picked_only(lifted, target: int) -> bool:
+    """The success rule of a pick instruction: the instructed object, and no other, was lifted."""
+    return bool(target >= 0 and [int(i) for i in lifted] == [int(target)])

@@ -8,7 +8,7 @@ import torch
 from advae_hub.models import ADVAE
 from advae_hub.policies.advae_act import ADVAEACTConfig
 from advae_hub.policies.advae_act.modeling_advae_act import relation_of_task
-from advae_hub.policies.evaluation import PolicyEvalConfig, evaluate_policy, held_out_tasks, rollout
+from advae_hub.policies.evaluation import PolicyEvalConfig, evaluate_policy, held_out_tasks, observation_batch, rollout
 from advae_hub.policies.training import FrameCache, load_policy, train_policy
 from advae_hub.robot.episodes import task_string
 from advae_hub.sim.layout import sample_layout, scene_rng
@@ -64,9 +64,13 @@ def test_short_rollout_and_eval(trained, arm_env, tmp_path):
     import av
 
     policy, pre, post = load_policy(trained)
-    r = rollout(policy, pre, post, arm_env, sample_layout(arm_env.cfg.scene, scene_rng(999, 0)), "top", max_steps=4)
+    layout = sample_layout(arm_env.cfg.scene, scene_rng(999, 0))
+    r = rollout(policy, pre, post, arm_env, layout, "top", max_steps=4)
     assert isinstance(r.success, bool) and len(r.frames) == 5 and r.frames[0].shape == (128, 128, 3)
     assert 1 <= r.selected <= 4 and 1 <= r.target <= 4
+    # The head's pick recorded from the acting pass is the one a separate selection pass gives.
+    first = observation_batch(arm_env.reset(layout), task_string("top"))
+    assert r.selected == int(policy.select_object(pre(first)))
     cfg = PolicyEvalConfig(condition=1, split="unseen", n_layouts=2, max_steps=3, n_videos=1)
     rep = evaluate_policy(trained, cfg, env=arm_env, progress=False, output_dir=tmp_path)
     assert rep["n_rollouts"] == 2 and 0.0 <= rep["success_rate"] <= 1.0

@@ -35,6 +35,15 @@ def test_expert_lifts_exactly_the_instructed_object(pick_mini):
         assert torch.equal(first["objects.catalog_id"], torch.as_tensor(layout.object_ids))
 
 
+def test_pick_success_rule_needs_the_instructed_object_alone():
+    from advae_hub.robot.expert import picked_only
+
+    assert picked_only(np.array([2]), 2)
+    assert not picked_only([2, 3], 2)  # a second object came up with it
+    assert not picked_only([], 2) and not picked_only([1], 2)
+    assert not picked_only([], -1)  # undirected episodes have no target
+
+
 def test_frames_carry_state_action_and_boxes(pick_mini):
     it = pick_mini.lerobot[3]
     assert it["observation.images.front"].shape == (3, 128, 128)

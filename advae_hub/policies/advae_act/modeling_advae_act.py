@@ -66,6 +66,11 @@ class ADVAEACTPolicy(ACTPolicy):
             if config.freeze_encoder:
                 self.pair_encoder.requires_grad_(False)
             self.selection_head = RelationSelectionHead(d + len(RELATIONS), config.head_hidden)
+        self.last_selection: torch.Tensor | None = None  # (B,) head's pick of the latest inference pass
+
+    def reset(self):
+        super().reset()
+        self.last_selection = None
 
     @classmethod
     def from_pretrained(cls, pretrained_name_or_path, *args, config=None, **kwargs):
@@ -108,6 +113,8 @@ class ADVAEACTPolicy(ACTPolicy):
         w = energies.softmax(-1)
         feats = torch.cat([e, box_features(boxes[:, 1:], float(images.shape[-1]), cfg.box_frequencies)], dim=-1)
         batch[OBS_ENV_STATE] = (w[..., None] * feats).sum(1)
+        if not self.training:
+            self.last_selection = energies.detach().argmax(-1) + 1
         return batch, energies
 
     def predict_action_chunk(self, batch):
@@ -119,8 +126,8 @@ class ADVAEACTPolicy(ACTPolicy):
         """The index (into the layout, 1..) of the object the head selects for the instruction."""
         if not self.config.use_relation_embeddings:
             raise ValueError("this is a pixels-only advae_act policy (use_relation_embeddings=False): it has no selection head")
-        _, energies = self._relations(batch)
-        return energies.argmax(-1) + 1
+        self._relations(batch)
+        return self.last_selection
 
     def forward(self, batch):
         batch, energies = self._relations(batch)
