@@ -204,6 +204,9 @@ def cmd_eval_policy(args) -> int:
                   f"{100 * r['closed_on_target_rate']:.1f} %; median reach error "
                   + (f"{100 * reach:.1f} cm" if reach is not None else "- (never closed)")
                   + ("" if r["head_selection_accuracy"] is None else f"; head picked it {100 * r['head_selection_accuracy']:.1f} %"))
+            print("  per relation (success" + ("" if r["head_selection_accuracy"] is None else ", head picked it") + "): " + "; ".join(
+                f"{rel} {100 * v['success_rate']:.0f} %" + ("" if v["head_selection_accuracy"] is None else f", {100 * v['head_selection_accuracy']:.0f} %")
+                for rel, v in r["per_relation"].items()))
     out = Path(args.output_dir)
     out.mkdir(parents=True, exist_ok=True)
     (out / "policy_results.json").write_text(json.dumps(results, indent=1))

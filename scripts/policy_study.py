@@ -23,6 +23,7 @@ from advae_hub.policies.evaluation import PolicyEvalConfig, evaluate_policy
 from advae_hub.policies.training import train_policy
 from advae_hub.robot.env import TabletopArmEnv
 from advae_hub.robot.episodes import load_episodes
+from advae_hub.sim.layout import RELATIONS
 
 DEMOS = {0: "advae-hub/tabletop-pick", 1: "advae-hub/tabletop-pick-c1", 2: "advae-hub/tabletop-pick-c2"}
 METRICS = ("success_rate", "closed_on_target_rate", "median_reach_error_m", "head_selection_accuracy")
@@ -78,7 +79,12 @@ def main() -> None:
                         evaluate_policy(pol, PolicyEvalConfig(condition=c, split=split, n_layouts=a.layouts, n_videos=a.videos),
                                         env=env, output_dir=rec.parent)
                     r = json.loads(rec.read_text())
-                    rows.append({"condition": c, "seed": seed, "variant": variant, "split": split} | {m: r[m] for m in METRICS})
+                    per_rel = {rel: [x for x in r["rollouts"] if x["relation"] == rel] for rel in RELATIONS}
+                    rows.append({"condition": c, "seed": seed, "variant": variant, "split": split} | {m: r[m] for m in METRICS}
+                                | {"per_relation": {rel: {"success_rate": float(np.mean([x["success"] for x in xs])),
+                                                          "head_selection_accuracy": None if xs[0]["selected"] is None else
+                                                          float(np.mean([x["selected"] == x["target"] for x in xs]))}
+                                                    for rel, xs in per_rel.items() if xs}})
     lines = [f"# Policy study ({a.steps} steps of batch {a.batch_size}, {a.layouts} layouts per split)", "",
              "mean ± std over the seeds listed; n = number of seeds with results", "",
              "| condition | instructed objects | policy | n | success | closed on instructed object | median reach error (cm) | head picked it (%) |",
@@ -97,6 +103,23 @@ def main() -> None:
                 lines.append(f"| {c} | {split} | {VARIANTS[variant]} | {len(sel)} (seeds {', '.join(str(r['seed']) for r in sel)}) | {cell([r['success_rate'] for r in sel])} % | "
                              f"{cell([r['closed_on_target_rate'] for r in sel])} % | "
                              f"{cell([r['median_reach_error_m'] for r in sel])} | {cell([r['head_selection_accuracy'] for r in sel])} |")
+    lines += ["", "Per instructed relation (success % / head picked it %, mean over seeds):", "",
+              "| condition | instructed objects | policy | " + " | ".join(RELATIONS) + " |", "|---|---|---|" + "---|" * len(RELATIONS)]
+    for c in a.conditions:
+        for split in ("seen", "unseen"):
+            for variant in a.variants:
+                sel = [r for r in rows if (r["condition"], r["split"], r["variant"]) == (c, split, variant)]
+                if not sel:
+                    continue
+
+                def rel_cell(rel):
+                    vals = [r["per_relation"][rel] for r in sel if rel in r["per_relation"]]
+                    if not vals:
+                        return "-"
+                    head = [v["head_selection_accuracy"] for v in vals if v["head_selection_accuracy"] is not None]
+                    return f"{100 * np.mean([v['success_rate'] for v in vals]):.0f}" + (f" / {100 * np.mean(head):.0f}" if head else "")
+
+                lines.append(f"| {c} | {split} | {VARIANTS[variant]} | " + " | ".join(rel_cell(rel) for rel in RELATIONS) + " |")
     lines += ["", f"total {time.perf_counter() - t0:.0f} s this run (finished steps of earlier runs are skipped)"]
     text = "\n".join(lines)
     out.mkdir(parents=True, exist_ok=True)

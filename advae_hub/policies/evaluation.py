@@ -27,7 +27,7 @@ class RolloutResult:
     """One closed-loop episode. ``reach_error_m``: horizontal distance from the tool centre to the instructed
     object when the policy first commands the gripper closed (NaN if it never does); ``closed_on``: the layout
     index of the object nearest the tool at that moment (-1 if never closed); ``selected``: the relation
-    head's pick (None without a head)."""
+    head's pick (None without a head); ``objects``: the catalog name of each layout index."""
 
     success: bool
     target: int
@@ -35,6 +35,8 @@ class RolloutResult:
     reach_error_m: float
     closed_on: int
     selected: int | None
+    relation: str
+    objects: list[str]
     frames: list[np.ndarray] = field(repr=False)
 
 
@@ -72,7 +74,8 @@ def rollout(policy, pre, post, env, layout, relation: str, max_steps: int = 50) 
         obs = env.step(action)
         frames.append(obs.image)
     lifted = [int(i) for i in lifted_objects(env, z0)]
-    return RolloutResult(picked_only(lifted, target), target, lifted, reach, closed_on, selected, frames)
+    names = [env.cfg.scene.catalog.objects[int(i)].name for i in layout.object_ids]
+    return RolloutResult(picked_only(lifted, target), target, lifted, reach, closed_on, selected, relation, names, frames)
 
 
 @dataclass(frozen=True)
@@ -142,8 +145,9 @@ def save_video(frames: list[np.ndarray], path: str | Path, fps: int = 10) -> Pat
     return path
 
 
-def summarize_rollouts(results: list[RolloutResult]) -> dict:
-    """Rates with their binomial standard errors, and the mean reach error of the rollouts that closed."""
+def summarize_rollouts(results: list[RolloutResult], by_relation: bool = True) -> dict:
+    """Rates with their binomial standard errors, the median reach error of the rollouts that closed, and the
+    same per instructed relation (``per_relation``)."""
     n = len(results)
 
     def rate(xs):
@@ -154,11 +158,15 @@ def summarize_rollouts(results: list[RolloutResult]) -> dict:
     closed_on_target, _ = rate([r.closed_on == r.target for r in results])
     reach = [r.reach_error_m for r in results if np.isfinite(r.reach_error_m)]
     picks = [r.selected == r.target for r in results if r.selected is not None]
-    return {"n_rollouts": n, "success_rate": success, "binomial_se": success_se,
-            "closed_on_target_rate": closed_on_target,
-            "closed_rate": float(np.mean([r.closed_on >= 0 for r in results])),
-            "median_reach_error_m": float(np.median(reach)) if reach else None,
-            "head_selection_accuracy": float(np.mean(picks)) if picks else None}
+    summary = {"n_rollouts": n, "success_rate": success, "binomial_se": success_se,
+               "closed_on_target_rate": closed_on_target,
+               "closed_rate": float(np.mean([r.closed_on >= 0 for r in results])) if n else float("nan"),
+               "median_reach_error_m": float(np.median(reach)) if reach else None,
+               "head_selection_accuracy": float(np.mean(picks)) if picks else None}
+    if by_relation:
+        summary["per_relation"] = {rel: summarize_rollouts([r for r in results if r.relation == rel], by_relation=False)
+                                   for rel in RELATIONS if any(r.relation == rel for r in results)}
+    return summary
 
 
 def evaluate_policy(path: str | Path, cfg: PolicyEvalConfig | None = None, env=None, progress: bool = True,
@@ -176,8 +184,7 @@ def evaluate_policy(path: str | Path, cfg: PolicyEvalConfig | None = None, env=N
     for layout, relation in tqdm(tasks, desc=f"eval {Path(path).name} c{cfg.condition}/{cfg.split}", unit="rollout", disable=not progress):
         results.append(rollout(policy, pre, post, env, layout, relation, cfg.max_steps))
     report = {"policy": str(path), **asdict(cfg), **summarize_rollouts(results),
-              "rollouts": [{k: v for k, v in asdict(r).items() if k != "frames"} | {"relation": rel}
-                           for r, (_, rel) in zip(results, tasks)]}
+              "rollouts": [{k: v for k, v in asdict(r).items() if k != "frames"} for r in results]}
     if output_dir:
         out = Path(output_dir)
         stem = f"{Path(path).name}_c{cfg.condition}_{cfg.split}"

@@ -75,6 +75,12 @@ def test_short_rollout_and_eval(trained, arm_env, tmp_path):
     rep = evaluate_policy(trained, cfg, env=arm_env, progress=False, output_dir=tmp_path)
     assert rep["n_rollouts"] == 2 and 0.0 <= rep["success_rate"] <= 1.0
     assert rep["head_selection_accuracy"] in (0.0, 0.5, 1.0)
+    # Two layouts cycle through the relations: one rollout each for "left" and "right", in the per-relation split.
+    assert [x["relation"] for x in rep["rollouts"]] == ["left", "right"]
+    assert {k: v["n_rollouts"] for k, v in rep["per_relation"].items()} == {"left": 1, "right": 1}
+    for x in rep["rollouts"]:
+        assert rep["per_relation"][x["relation"]]["success_rate"] == float(x["success"])
+        assert len(x["objects"]) == 5 and x["objects"][0] == "green_cube"
     assert (tmp_path / "advae_act_c1_unseen_rollouts.png").exists()
     with av.open(str(tmp_path / "advae_act_c1_unseen_0.mp4")) as video:  # a real, decodable video of the rollout
         frames = [f.to_ndarray(format="rgb24") for f in video.decode(video=0)]
