@@ -4,7 +4,8 @@ For every condition (0: all objects; 1 and 2: the demos pick only the condition'
 trains ``advae_act`` with the frozen zoo encoder and the pixels-only baseline (same ACT, told the relation as
 a one-hot) on that condition's demos, then rolls both out on held-out layouts whose instructed object is a
 seen or an unseen one. Resumable: finished policies and evaluations are kept and skipped on a rerun.
-Prints and writes a Markdown table (mean ± std over seeds) and a JSON of everything.
+Prints and writes a Markdown report (mean ± std over seeds, a pooled test of relation vs pixels-only, results
+per instructed relation, and where the relation head's wrong picks went) and a JSON of every run.
 
     .venv/bin/python scripts/policy_study.py --steps 3000 --seeds 0 1 2 --layouts 16
 """
@@ -18,16 +19,18 @@ from pathlib import Path
 
 import numpy as np
 
+from advae_hub.eval.splits import PAPER_CONDITIONS
 from advae_hub.policies.advae_act import ADVAEACTConfig
-from advae_hub.policies.evaluation import PolicyEvalConfig, evaluate_policy
+from advae_hub.policies.evaluation import PolicyEvalConfig, evaluate_policy, held_out_tasks
 from advae_hub.policies.training import train_policy
 from advae_hub.robot.env import TabletopArmEnv
 from advae_hub.robot.episodes import load_episodes
+from advae_hub.sim.catalog import paper_catalog
 from advae_hub.sim.layout import RELATIONS
 
 DEMOS = {0: "advae-hub/tabletop-pick", 1: "advae-hub/tabletop-pick-c1", 2: "advae-hub/tabletop-pick-c2"}
 METRICS = ("success_rate", "closed_on_target_rate", "median_reach_error_m", "head_selection_accuracy")
-
+SPLITS = ("seen", "unseen")
 
 VARIANTS = {
     "relation": "advae_act, frozen zoo encoder",
@@ -40,6 +43,94 @@ def variant_config(variant: str, encoder: str, act_images: bool) -> ADVAEACTConf
     if variant == "pixels":
         return ADVAEACTConfig(encoder=None, use_relation_embeddings=False)
     return ADVAEACTConfig(encoder=encoder, act_sees_images=act_images, freeze_encoder=variant == "relation")
+
+
+class LayoutNames:
+    """Object names of each rollout's layout: from the record, or (records written before rollouts carried
+    them) by redrawing the same held-out tasks."""
+
+    def __init__(self, layouts: int, env: TabletopArmEnv | None = None):
+        self.layouts, self.env, self.cache = layouts, env, {}
+
+    def __call__(self, condition: int, split: str, rollouts: list[dict]) -> list[list[str]]:
+        if all("objects" in x for x in rollouts):
+            return [x["objects"] for x in rollouts]
+        if (condition, split) not in self.cache:
+            self.env = self.env or TabletopArmEnv()
+            cat = self.env.cfg.scene.catalog
+            tasks = held_out_tasks(self.env, PolicyEvalConfig(condition=condition, split=split, n_layouts=self.layouts))
+            self.cache[condition, split] = [[cat.objects[int(i)].name for i in lay.object_ids] for lay, _ in tasks]
+        return self.cache[condition, split][: len(rollouts)]
+
+
+def run_row(condition: int, seed: int, variant: str, split: str, report: dict, names: list[list[str]], training: set[str]) -> dict:
+    """One (condition, seed, variant, split) evaluation as a row of the study."""
+    rolls = report["rollouts"]
+    per_rel = {rel: [x for x in rolls if x["relation"] == rel] for rel in RELATIONS}
+    # Where the head's wrong picks went: to one of the condition's training objects, against the share of
+    # training objects among the objects it could wrongly pick (chance).
+    wrong = [(x, n) for x, n in zip(rolls, names) if x["selected"] is not None and x["selected"] != x["target"]]
+    chance = [np.mean([o in training for k, o in enumerate(n[1:], 1) if k != x["target"]]) for x, n in wrong]
+    return ({"condition": condition, "seed": seed, "variant": variant, "split": split} | {m: report[m] for m in METRICS}
+            | {"successes": int(sum(x["success"] for x in rolls)), "n_rollouts": len(rolls),
+               "wrong_picks": len(wrong), "wrong_picks_of_training_objects": int(sum(n[x["selected"]] in training for x, n in wrong)),
+               "wrong_pick_chance": float(np.sum(chance)),
+               "per_relation": {rel: {"success_rate": float(np.mean([x["success"] for x in xs])),
+                                      "head_selection_accuracy": None if xs[0]["selected"] is None else
+                                      float(np.mean([x["selected"] == x["target"] for x in xs]))}
+                                for rel, xs in per_rel.items() if xs}})
+
+
+def report(rows: list[dict], conditions, variants, header: str) -> str:
+    def groups():
+        for c in conditions:
+            for split in SPLITS:
+                for variant in variants:
+                    sel = [r for r in rows if (r["condition"], r["split"], r["variant"]) == (c, split, variant)]
+                    if sel:
+                        yield c, split, variant, sel
+
+    def cell(vals, scale=100.0, digits=1):
+        v = np.asarray([x for x in vals if x is not None], dtype=float)
+        return "-" if not len(v) else f"{scale * v.mean():.{digits}f} ± {scale * v.std():.{digits}f}"
+
+    lines = [header, "", "mean ± std over the seeds listed; n = number of seeds with results", "",
+             "| condition | instructed objects | policy | n | success | closed on instructed object | median reach error (cm) | head picked it (%) |",
+             "|---|---|---|---|---|---|---|---|"]
+    for c, split, variant, sel in groups():
+        lines.append(f"| {c} | {split} | {VARIANTS[variant]} | {len(sel)} (seeds {', '.join(str(r['seed']) for r in sel)}) | "
+                     f"{cell([r['success_rate'] for r in sel])} % | {cell([r['closed_on_target_rate'] for r in sel])} % | "
+                     f"{cell([r['median_reach_error_m'] for r in sel])} | {cell([r['head_selection_accuracy'] for r in sel])} |")
+    if "relation" in variants and "pixels" in variants:
+        from scipy.stats import fisher_exact
+
+        lines += ["", "Relation policy vs pixels-only, rollouts of all seeds pooled (one-sided Fisher exact test that the "
+                  "relation policy succeeds more often; the seeds share the layouts, so the rollouts are not independent "
+                  "and p is optimistic):", "",
+                  "| condition | instructed objects | relation policy | pixels only | p |", "|---|---|---|---|---|"]
+        pooled = {(c, s, v): (sum(r["successes"] for r in sel), sum(r["n_rollouts"] for r in sel)) for c, s, v, sel in groups()}
+        for c in conditions:
+            for split in SPLITS:
+                if (c, split, "relation") in pooled and (c, split, "pixels") in pooled:
+                    (ks, ns), (kp, np_) = pooled[c, split, "relation"], pooled[c, split, "pixels"]
+                    p = fisher_exact([[ks, ns - ks], [kp, np_ - kp]], alternative="greater").pvalue
+                    lines.append(f"| {c} | {split} | {ks} / {ns} | {kp} / {np_} | {'< 0.001' if p < 0.001 else f'{p:.3f}'} |")
+    lines += ["", "Per instructed relation (success % / head picked it %, mean over seeds), and the relation head's wrong "
+              "picks, all seeds pooled: how many went to one of the condition's training objects, against the number "
+              "expected if it picked among the other objects at random:", "",
+              "| condition | instructed objects | policy | " + " | ".join(RELATIONS) + " | wrong picks: training objects / expected / all |",
+              "|---|---|---|" + "---|" * (len(RELATIONS) + 1)]
+    for c, split, variant, sel in groups():
+        def rel_cell(rel):
+            vals = [r["per_relation"][rel] for r in sel if rel in r["per_relation"]]
+            head = [v["head_selection_accuracy"] for v in vals if v["head_selection_accuracy"] is not None]
+            return "-" if not vals else f"{100 * np.mean([v['success_rate'] for v in vals]):.0f}" + (f" / {100 * np.mean(head):.0f}" if head else "")
+
+        wrong = sum(r["wrong_picks"] for r in sel)
+        biased = (f"{sum(r['wrong_picks_of_training_objects'] for r in sel)} / {sum(r['wrong_pick_chance'] for r in sel):.1f} / {wrong}"
+                  if sel[0]["head_selection_accuracy"] is not None else "-")
+        lines.append(f"| {c} | {split} | {VARIANTS[variant]} | " + " | ".join(rel_cell(rel) for rel in RELATIONS) + f" | {biased} |")
+    return "\n".join(lines)
 
 
 def main() -> None:
@@ -58,9 +149,12 @@ def main() -> None:
     a = p.parse_args()
     out = Path(a.out)
     env = None if a.report_only else TabletopArmEnv()
+    names = LayoutNames(a.layouts, env)
     rows, t0 = [], time.perf_counter()
     for c in a.conditions:
         episodes = None if a.report_only else load_episodes(DEMOS[c], env=env)
+        cat = paper_catalog()  # the arm scene's objects
+        training = {cat.objects[int(i)].name for i in PAPER_CONDITIONS[c].catalog_ids(cat)[0]}
         for seed in a.seeds:
             for variant in a.variants:
                 pol = out / f"c{c}" / f"{variant}-s{seed}"
@@ -71,7 +165,7 @@ def main() -> None:
                     train_policy(episodes, variant_config(variant, a.encoder, a.act_images), pol, steps=a.steps,
                                  batch_size=a.batch_size, seed=seed)
                     print(f"trained {pol} in {time.perf_counter() - t:.0f} s", flush=True)
-                for split in ("seen", "unseen"):
+                for split in SPLITS:
                     rec = out / f"c{c}" / "eval" / f"{pol.name}_c{c}_{split}.json"
                     if a.report_only and not rec.exists():
                         continue
@@ -79,49 +173,9 @@ def main() -> None:
                         evaluate_policy(pol, PolicyEvalConfig(condition=c, split=split, n_layouts=a.layouts, n_videos=a.videos),
                                         env=env, output_dir=rec.parent)
                     r = json.loads(rec.read_text())
-                    per_rel = {rel: [x for x in r["rollouts"] if x["relation"] == rel] for rel in RELATIONS}
-                    rows.append({"condition": c, "seed": seed, "variant": variant, "split": split} | {m: r[m] for m in METRICS}
-                                | {"per_relation": {rel: {"success_rate": float(np.mean([x["success"] for x in xs])),
-                                                          "head_selection_accuracy": None if xs[0]["selected"] is None else
-                                                          float(np.mean([x["selected"] == x["target"] for x in xs]))}
-                                                    for rel, xs in per_rel.items() if xs}})
-    lines = [f"# Policy study ({a.steps} steps of batch {a.batch_size}, {a.layouts} layouts per split)", "",
-             "mean ± std over the seeds listed; n = number of seeds with results", "",
-             "| condition | instructed objects | policy | n | success | closed on instructed object | median reach error (cm) | head picked it (%) |",
-             "|---|---|---|---|---|---|---|---|"]
-
-    def cell(vals, scale=100.0, digits=1):
-        v = np.asarray([x for x in vals if x is not None], dtype=float)
-        return "-" if not len(v) else f"{scale * v.mean():.{digits}f} ± {scale * v.std():.{digits}f}"
-
-    for c in a.conditions:
-        for split in ("seen", "unseen"):
-            for variant in a.variants:
-                sel = [r for r in rows if (r["condition"], r["split"], r["variant"]) == (c, split, variant)]
-                if not sel:
-                    continue
-                lines.append(f"| {c} | {split} | {VARIANTS[variant]} | {len(sel)} (seeds {', '.join(str(r['seed']) for r in sel)}) | {cell([r['success_rate'] for r in sel])} % | "
-                             f"{cell([r['closed_on_target_rate'] for r in sel])} % | "
-                             f"{cell([r['median_reach_error_m'] for r in sel])} | {cell([r['head_selection_accuracy'] for r in sel])} |")
-    lines += ["", "Per instructed relation (success % / head picked it %, mean over seeds):", "",
-              "| condition | instructed objects | policy | " + " | ".join(RELATIONS) + " |", "|---|---|---|" + "---|" * len(RELATIONS)]
-    for c in a.conditions:
-        for split in ("seen", "unseen"):
-            for variant in a.variants:
-                sel = [r for r in rows if (r["condition"], r["split"], r["variant"]) == (c, split, variant)]
-                if not sel:
-                    continue
-
-                def rel_cell(rel):
-                    vals = [r["per_relation"][rel] for r in sel if rel in r["per_relation"]]
-                    if not vals:
-                        return "-"
-                    head = [v["head_selection_accuracy"] for v in vals if v["head_selection_accuracy"] is not None]
-                    return f"{100 * np.mean([v['success_rate'] for v in vals]):.0f}" + (f" / {100 * np.mean(head):.0f}" if head else "")
-
-                lines.append(f"| {c} | {split} | {VARIANTS[variant]} | " + " | ".join(rel_cell(rel) for rel in RELATIONS) + " |")
-    lines += ["", f"total {time.perf_counter() - t0:.0f} s this run (finished steps of earlier runs are skipped)"]
-    text = "\n".join(lines)
+                    rows.append(run_row(c, seed, variant, split, r, names(c, split, r["rollouts"]), training))
+    text = report(rows, a.conditions, a.variants, f"# Policy study ({a.steps} steps of batch {a.batch_size}, {a.layouts} layouts per split)")
+    text += f"\n\ntotal {time.perf_counter() - t0:.0f} s this run (finished steps of earlier runs are skipped)"
     out.mkdir(parents=True, exist_ok=True)
     (out / "results.md").write_text(text + "\n")
     (out / "results.json").write_text(json.dumps(rows, indent=1))
