@@ -21,7 +21,7 @@ import numpy as np
 
 from advae_hub.eval.splits import PAPER_CONDITIONS
 from advae_hub.policies.advae_act import ADVAEACTConfig
-from advae_hub.policies.evaluation import PolicyEvalConfig, evaluate_policy, held_out_tasks
+from advae_hub.policies.evaluation import PolicyEvalConfig, RolloutResult, evaluate_policy, held_out_tasks, summarize_rollouts
 from advae_hub.policies.training import train_policy
 from advae_hub.robot.env import TabletopArmEnv
 from advae_hub.robot.episodes import load_episodes
@@ -65,20 +65,16 @@ class LayoutNames:
 
 def run_row(condition: int, seed: int, variant: str, split: str, report: dict, names: list[list[str]], training: set[str]) -> dict:
     """One (condition, seed, variant, split) evaluation as a row of the study."""
-    rolls = report["rollouts"]
-    per_rel = {rel: [x for x in rolls if x["relation"] == rel] for rel in RELATIONS}
+    rolls = [RolloutResult(**(x | {"objects": n}), frames=[]) for x, n in zip(report["rollouts"], names)]
     # Where the head's wrong picks went: to one of the condition's training objects, against the share of
     # training objects among the objects it could wrongly pick (chance).
-    wrong = [(x, n) for x, n in zip(rolls, names) if x["selected"] is not None and x["selected"] != x["target"]]
-    chance = [np.mean([o in training for k, o in enumerate(n[1:], 1) if k != x["target"]]) for x, n in wrong]
+    wrong = [r for r in rolls if r.selected is not None and r.selected != r.target]
+    chance = [np.mean([o in training for k, o in enumerate(r.objects[1:], 1) if k != r.target]) for r in wrong]
     return ({"condition": condition, "seed": seed, "variant": variant, "split": split} | {m: report[m] for m in METRICS}
-            | {"successes": int(sum(x["success"] for x in rolls)), "n_rollouts": len(rolls),
-               "wrong_picks": len(wrong), "wrong_picks_of_training_objects": int(sum(n[x["selected"]] in training for x, n in wrong)),
+            | {"successes": int(sum(r.success for r in rolls)), "n_rollouts": len(rolls),
+               "wrong_picks": len(wrong), "wrong_picks_of_training_objects": int(sum(r.objects[r.selected] in training for r in wrong)),
                "wrong_pick_chance": float(np.sum(chance)),
-               "per_relation": {rel: {"success_rate": float(np.mean([x["success"] for x in xs])),
-                                      "head_selection_accuracy": None if xs[0]["selected"] is None else
-                                      float(np.mean([x["selected"] == x["target"] for x in xs]))}
-                                for rel, xs in per_rel.items() if xs}})
+               "per_relation": summarize_rollouts(rolls)["per_relation"]})
 
 
 def report(rows: list[dict], conditions, variants, header: str) -> str:
@@ -150,10 +146,10 @@ def main() -> None:
     out = Path(a.out)
     env = None if a.report_only else TabletopArmEnv()
     names = LayoutNames(a.layouts, env)
+    cat = paper_catalog()  # the arm scene's objects
     rows, t0 = [], time.perf_counter()
     for c in a.conditions:
         episodes = None if a.report_only else load_episodes(DEMOS[c], env=env)
-        cat = paper_catalog()  # the arm scene's objects
         training = {cat.objects[int(i)].name for i in PAPER_CONDITIONS[c].catalog_ids(cat)[0]}
         for seed in a.seeds:
             for variant in a.variants:

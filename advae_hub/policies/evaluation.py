@@ -156,11 +156,12 @@ def summarize_rollouts(results: list[RolloutResult], by_relation: bool = True) -
 
     success, success_se = rate([r.success for r in results])
     closed_on_target, _ = rate([r.closed_on == r.target for r in results])
+    closed, _ = rate([r.closed_on >= 0 for r in results])
     reach = [r.reach_error_m for r in results if np.isfinite(r.reach_error_m)]
     picks = [r.selected == r.target for r in results if r.selected is not None]
     summary = {"n_rollouts": n, "success_rate": success, "binomial_se": success_se,
                "closed_on_target_rate": closed_on_target,
-               "closed_rate": float(np.mean([r.closed_on >= 0 for r in results])) if n else float("nan"),
+               "closed_rate": closed,
                "median_reach_error_m": float(np.median(reach)) if reach else None,
                "head_selection_accuracy": float(np.mean(picks)) if picks else None}
     if by_relation:

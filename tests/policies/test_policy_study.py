@@ -27,7 +27,8 @@ def _report(rollouts):
 
 def test_study_rows_and_report(study):
     # (relation, target, head's pick, success): two wrong picks, one of them a training object (blue cylinder).
-    relation = [dict(relation=r, target=t, selected=s, success=ok) for r, t, s, ok in
+    relation = [dict(relation=r, target=t, selected=s, success=ok, lifted=[t] if ok else [], reach_error_m=0.01, closed_on=s)
+                for r, t, s, ok in
                 (("left", 3, 2, False), ("right", 1, 1, True), ("top", 3, 1, False), ("bottom", 1, 1, False))]
     pixels = [dict(x, selected=None, success=x["relation"] == "top") for x in relation]
     rows = [study.run_row(1, 0, "relation", "unseen", _report(relation), [NAMES] * 4, TRAINING),
@@ -36,8 +37,12 @@ def test_study_rows_and_report(study):
     assert (rel["successes"], rel["n_rollouts"], rel["wrong_picks"], rel["wrong_picks_of_training_objects"]) == (1, 4, 2, 1)
     # Each wrong pick had red cube, blue cylinder and pink half-sphere to err to: 2 of 3 are training objects.
     assert rel["wrong_pick_chance"] == pytest.approx(4 / 3)
-    assert rel["per_relation"]["right"] == {"success_rate": 1.0, "head_selection_accuracy": 1.0}
-    assert rows[1]["per_relation"]["top"] == {"success_rate": 1.0, "head_selection_accuracy": None}
+
+    def rates(row, relation):
+        return {k: row["per_relation"][relation][k] for k in ("success_rate", "head_selection_accuracy")}
+
+    assert rates(rel, "right") == {"success_rate": 1.0, "head_selection_accuracy": 1.0}
+    assert rates(rows[1], "top") == {"success_rate": 1.0, "head_selection_accuracy": None}
     text = study.report(rows, [1], ["relation", "pixels"], "# test")
     pooled = next(line for line in text.splitlines() if line.startswith("| 1 | unseen | 1 / 4 | 1 / 4 |"))
     assert 0.0 < float(pooled.split("|")[-2]) <= 1.0  # equal counts: no evidence either way

@@ -113,8 +113,7 @@ class ADVAEACTPolicy(ACTPolicy):
         w = energies.softmax(-1)
         feats = torch.cat([e, box_features(boxes[:, 1:], float(images.shape[-1]), cfg.box_frequencies)], dim=-1)
         batch[OBS_ENV_STATE] = (w[..., None] * feats).sum(1)
-        if not self.training:
-            self.last_selection = energies.detach().argmax(-1) + 1
+        self.last_selection = energies.detach().argmax(-1) + 1
         return batch, energies
 
     def predict_action_chunk(self, batch):
