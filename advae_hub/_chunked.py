@@ -2,22 +2,22 @@
 
 Layout on disk, for a final directory ``D``:
 
-    D.build/recipe.json               fingerprint of the recipe being built (a different one there is an error)
-    D.build/chunks/chunk-00007/       a finished chunk: a complete LeRobot dataset
-    D.build/chunks/chunk-00008.tmp-*  a chunk in progress (deleted and redone after a crash)
-    D/                                the merged dataset, renamed into place only when complete
+    D.build/recipe.json                              fingerprint of the recipe (a different one is an error)
+    D.build/shards/shard-002-of-004/chunk-00006/     a finished chunk: a complete LeRobot dataset
+    D.build/shards/shard-002-of-004/chunk-00010.tmp  a chunk in progress (deleted and redone on rerun)
+    D/                                               the merged dataset, renamed into place only when complete
 
-A kill -9 loses at most the chunk in progress; a rerun skips finished chunks. Chunks are merged with
-LeRobot's own ``aggregate_datasets`` under a file lock, so several processes may build one dataset's chunks.
+A kill -9 loses at most the chunk in progress; a rerun skips finished chunks. Shard I of N builds the chunks
+c with c % N == I into a folder of its own, so shards are independent jobs (processes, SLURM array tasks,
+Ray tasks on other hosts) that share nothing but the output filesystem: no locks, no PID checks. ``merge``
+joins the finished chunks of every shard with LeRobot's own ``aggregate_datasets``.
 """
 
 from __future__ import annotations
 
-import fcntl
 import os
 import shutil
 from collections.abc import Callable
-from contextlib import contextmanager
 from pathlib import Path
 
 
@@ -37,37 +37,34 @@ class ChunkedBuild:
                 raise self.error(f"{self.dir} holds a partial build of a different recipe for {self.label}; "
                                  f"delete {self.dir} to start over")
             return
-        (self.dir / "chunks").mkdir(parents=True, exist_ok=True)
+        (self.dir / "shards").mkdir(parents=True, exist_ok=True)
         tmp = stamp.with_suffix(f".tmp{os.getpid()}")
         tmp.write_text(self.fingerprint)
         os.replace(tmp, stamp)
 
-    def finished(self) -> dict[int, Path]:
-        """Finished chunks by index."""
-        return {int(p.name.split("-")[1]): p for p in (self.dir / "chunks").glob("chunk-*") if p.is_dir() and ".tmp" not in p.name}
+    def shard_dir(self, shard: tuple[int, int]) -> Path:
+        i, n = shard
+        return self.dir / "shards" / f"shard-{i:03d}-of-{n:03d}"
 
-    def write_chunk(self, chunk: int, write: Callable[[Path], None]) -> Path:
-        """Run ``write(tmp_dir)`` (which creates a LeRobot dataset there) and rename the result into place."""
-        for p in (self.dir / "chunks").glob(f"chunk-{chunk:05d}.tmp-*"):
-            pid = int(p.name.rsplit("-", 1)[1])
-            if pid == os.getpid() or not _pid_alive(pid):  # another live process may be writing its own
-                shutil.rmtree(p, ignore_errors=True)
-        tmp = self.dir / "chunks" / f"chunk-{chunk:05d}.tmp-{os.getpid()}"
+    def finished(self) -> dict[int, Path]:
+        """Finished chunks by index, whichever shard built them (chunk c is the same data under any sharding)."""
+        found: dict[int, Path] = {}
+        for p in sorted((self.dir / "shards").glob("shard-*/chunk-*")):
+            if p.is_dir() and not p.name.endswith(".tmp"):
+                found.setdefault(int(p.name.split("-")[1]), p)
+        return found
+
+    def write_chunk(self, chunk: int, write: Callable[[Path], None], shard: tuple[int, int] = (0, 1)) -> Path:
+        """Run ``write(tmp_dir)`` (which creates a LeRobot dataset there) and rename the result into place.
+        Only shard ``shard`` writes into its folder, so a leftover temporary chunk there is always its own."""
+        folder = self.shard_dir(shard)
+        folder.mkdir(parents=True, exist_ok=True)
+        tmp = folder / f"chunk-{chunk:05d}.tmp"
+        shutil.rmtree(tmp, ignore_errors=True)
         write(tmp)
-        done = self.dir / "chunks" / f"chunk-{chunk:05d}"
+        done = folder / f"chunk-{chunk:05d}"
         os.rename(tmp, done)
         return done
-
-    @contextmanager
-    def lock(self):
-        path = self.final.with_name(f".{self.final.name}.lock")
-        path.parent.mkdir(parents=True, exist_ok=True)
-        with open(path, "w") as fh:
-            fcntl.flock(fh, fcntl.LOCK_EX)
-            try:
-                yield
-            finally:
-                fcntl.flock(fh, fcntl.LOCK_UN)
 
     def merge(self, repo_id: str, n_chunks: int, finish: Callable[[Path], None]) -> Path:
         """Aggregate chunks 0..n_chunks-1, let ``finish(merged_dir)`` verify it and write the manifest, then
@@ -78,22 +75,19 @@ class ChunkedBuild:
         missing = [c for c in range(n_chunks) if c not in chunks]
         if missing:
             raise self.error(f"cannot merge {self.final}: chunks {missing[:5]} are not built")
-        merged = self.dir / f"merged.tmp-{os.getpid()}"
+        merged = self.dir / f"merged.tmp-{os.getpid()}-{os.uname().nodename}"
         shutil.rmtree(merged, ignore_errors=True)
         aggregate_datasets(repo_ids=[repo_id] * n_chunks, aggr_repo_id=repo_id,
                            roots=[chunks[c] for c in range(n_chunks)], aggr_root=merged)
         finish(merged)
         self.final.parent.mkdir(parents=True, exist_ok=True)
-        os.rename(merged, self.final)
+        try:
+            os.rename(merged, self.final)
+        except OSError:
+            shutil.rmtree(merged, ignore_errors=True)
+            if not self.final.exists():
+                raise
+            # another merge of the same chunks finished first: its result is the same dataset
         shutil.rmtree(self.dir, ignore_errors=True)
         return self.final
 
-
-def _pid_alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True

@@ -41,9 +41,17 @@ def cmd_render(args) -> int:
 
     path = render_dataset(args.name, args.version, root=args.root, shard=args.shard)
     if path is None:
-        print(f"shard {args.shard[0]}/{args.shard[1]} finished; the last shard to finish merges the dataset")
+        print(f"shard {args.shard[0]}/{args.shard[1]} finished; when every shard has, run: advae-hub merge {args.name}"
+              + (f" --root {args.root}" if args.root else ""))
     else:
         print(f"dataset ready at {path}")
+    return 0
+
+
+def cmd_merge(args) -> int:
+    from .data.writer import merge_dataset
+
+    print(f"dataset ready at {merge_dataset(args.name, args.version, root=args.root)}")
     return 0
 
 
@@ -136,7 +144,8 @@ def cmd_eval(args) -> int:
 
     cfg = EvalConfig(dataset=args.dataset, dataset_version=args.version, output_dir=args.output_dir,
                      relation=args.relation, conditions=tuple(args.conditions), finetune=not args.no_finetune,
-                     max_train_scenes=args.max_train_scenes, max_test_scenes=args.max_test_scenes)
+                     max_train_scenes=args.max_train_scenes, max_test_scenes=args.max_test_scenes,
+                     head_seeds=tuple(args.head_seeds))
     evaluate(_model_groups(args.models), cfg)
     print(f"wrote {Path(args.output_dir) / 'report.md'} and results.json")
     return 0
@@ -145,7 +154,7 @@ def cmd_eval(args) -> int:
 def cmd_reproduce(args) -> int:
     from .reproduce import reproduce
 
-    reproduce(args.recipe, args.output_dir)
+    reproduce(args.recipe, args.output_dir, workers=args.workers)
     print(f"report: {Path(args.output_dir) / 'eval' / 'report.md'}")
     return 0
 
@@ -223,8 +232,14 @@ def main(argv: list[str] | None = None) -> int:
     r.add_argument("name")
     r.add_argument("--version", default=None)
     r.add_argument("--root", default=None, help="dataset directory (default: the advae_hub cache)")
-    r.add_argument("--shard", type=_shard, default=(0, 1), metavar="I/N")
+    r.add_argument("--shard", type=_shard, default=(0, 1), metavar="I/N",
+                   help="render only chunks c with c %% N == I, as an independent job; then `advae-hub merge NAME`")
     r.set_defaults(func=cmd_render)
+    mg = sub.add_parser("merge", help="join the shards of a sharded render (LeRobot aggregate_datasets) and verify it")
+    mg.add_argument("name")
+    mg.add_argument("--version", default=None)
+    mg.add_argument("--root", default=None, help="dataset directory (default: the advae_hub cache)")
+    mg.set_defaults(func=cmd_merge)
     s = sub.add_parser("summary", help="load (rendering if needed) a dataset, print and plot a summary")
     s.add_argument("name", nargs="?", default="advae-hub/tabletop-relations-mini")
     s.add_argument("--version", default=None)
@@ -260,10 +275,14 @@ def main(argv: list[str] | None = None) -> int:
     e.add_argument("--no-finetune", action="store_true", help="frozen heads only (much faster)")
     e.add_argument("--max-train-scenes", type=int, default=400)
     e.add_argument("--max-test-scenes", type=int, default=600)
+    e.add_argument("--head-seeds", type=int, nargs="+", default=[1001, 1002, 1003],
+                   help="seeds of the frozen selection heads (the same for every encoder; averaged per encoder)")
     e.set_defaults(func=cmd_eval)
-    rp = sub.add_parser("reproduce", help="render -> train (all variants, 3 seeds) -> evaluate, in one command")
+    rp = sub.add_parser("reproduce", help="render -> train (every variant, 5 seeds) -> evaluate, in one command")
     rp.add_argument("--recipe", choices=["quick", "paper"], default="quick")
     rp.add_argument("--output-dir", default="outputs/reproduce")
+    rp.add_argument("--workers", type=int, default=None,
+                    help="training processes (default: 2 single-thread processes on a CPU-only machine, 1 with a GPU)")
     rp.set_defaults(func=cmd_reproduce)
     fr = sub.add_parser("fetch-robot", help="install the Franka Panda description from its registry wheel (once)")
     fr.add_argument("--force", action="store_true")

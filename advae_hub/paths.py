@@ -20,3 +20,8 @@ def datasets_dir() -> Path:
 
 def models_dir() -> Path:
     return cache_dir() / "models"
+
+
+def crops_dir() -> Path:
+    """Decoded crops of dataset versions, keyed by geometry checksum and crop settings."""
+    return cache_dir() / "crops"

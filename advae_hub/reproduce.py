@@ -15,14 +15,37 @@ from pathlib import Path
 from .eval.evaluate import EvalConfig
 from .eval.selection import FitConfig
 
-# Encoder variants: label -> (model type, architecture overrides). advae-noadv is the ablation: ADVAE's
-# conditioning with the adversarial weight at zero, so the adversary trains but never shapes e_ij.
-VARIANTS: dict[str, tuple[str, dict]] = {
-    "vae": ("vae", {}),
-    "dvae": ("dvae", {}),
-    "advae": ("advae", {}),
-    "advae-noadv": ("advae", {"adv_weight": 0.0}),
+@dataclass(frozen=True)
+class Variant:
+    """An encoder variant of the reproduction.
+
+    Attributes:
+        model: model type (``vae``, ``dvae``, ``advae``).
+        overrides: ADVAEConfig fields.
+        noise_seed_offset: added to the encoder seed to give the sampling-noise seed; a variant that differs
+            from another only here measures the noise floor.
+    """
+
+    model: str
+    overrides: dict = field(default_factory=dict)
+    noise_seed_offset: int = 0
+
+
+from .models.zoo import IDENTITY_REMOVAL  # chosen on validation scenes (scripts/select_identity.py)
+
+# Encoder variants, label -> Variant. The lambda=0 control of every ADVAE variant is DVAE: the adversaries
+# never touch the generator at lambda=0 and the noise stream starts after initialisation, so ADVAE with
+# lambda=0 trains bit for bit the same encoder as DVAE (a test checks it).
+VARIANTS: dict[str, Variant] = {
+    "vae": Variant("vae"),
+    "dvae": Variant("dvae"),
+    "advae": Variant("advae"),
+    "advae-hsic": Variant("advae", IDENTITY_REMOVAL),
+    "dvae-noise": Variant("dvae", noise_seed_offset=1000),
 }
+COMPARISONS = (("advae", "dvae"), ("advae-hsic", "dvae"), ("advae-hsic", "advae"))
+NOISE_PAIR = ("dvae", "dvae-noise")
+BEST_VARIANT, BEST_CONTROL = "advae-hsic", "dvae"
 
 
 @dataclass(frozen=True)
@@ -36,6 +59,7 @@ class ReproduceRecipe:
     eval: the evaluation settings (dataset, split caps, head and fine-tuning optimisation).
     model_overrides: architecture fields for every variant (tests use a narrow encoder).
     train_overrides: further TrainConfig fields (e.g. ``{"max_steps": 3}``).
+    variants: labels of ``VARIANTS`` to train.
     """
 
     name: str
@@ -46,19 +70,23 @@ class ReproduceRecipe:
     eval: EvalConfig
     model_overrides: dict = field(default_factory=dict)
     train_overrides: dict = field(default_factory=dict)
+    variants: tuple[str, ...] = tuple(VARIANTS)
 
 
+QUICK_EPOCHS = 10
 REPRODUCE_RECIPES = {
-    "quick": ReproduceRecipe("quick", "quick", 3, 3, "advae-hub/tabletop-relations-mini",
-                             EvalConfig(max_train_scenes=300, max_test_scenes=600, finetune_labels=("pixels", "vae", "dvae", "advae"),
-                                        finetune_fit=FitConfig(epochs=2, batch_scenes=16))),
-    "paper": ReproduceRecipe("paper", "paper", None, 3, "advae-hub/tabletop-relations",
+    "quick": ReproduceRecipe("quick", "quick", QUICK_EPOCHS, 5, "advae-hub/tabletop-relations-mini",
+                             EvalConfig(max_train_scenes=300, max_test_scenes=600, finetune=False)),
+    "paper": ReproduceRecipe("paper", "paper", None, 5, "advae-hub/tabletop-relations-train",
                              EvalConfig(max_train_scenes=None, max_test_scenes=None, finetune_fit=FitConfig(epochs=20, batch_scenes=16))),
 }
 
 
-def reproduce(recipe: str = "quick", output_dir: str | Path = "outputs/reproduce", progress: bool = True, **eval_overrides) -> dict:
-    """Run the whole pipeline and return the evaluation results (also in ``output_dir/eval``)."""
+def reproduce(recipe: str = "quick", output_dir: str | Path = "outputs/reproduce", progress: bool = True,
+              workers: int | None = None, **eval_overrides) -> dict:
+    """Run the whole pipeline and return the evaluation results (also in ``output_dir/eval``). ``workers``:
+    training processes (default: 2 of one thread each on a CPU-only machine with at least 2 cores, which
+    measured 1.12x the throughput of one process of two threads; 1 on a GPU machine)."""
     from .data.loading import load_dataset
     from .eval.evaluate import evaluate
     from .models.modeling_advae import RelationAutoencoder
@@ -73,27 +101,81 @@ def reproduce(recipe: str = "quick", output_dir: str | Path = "outputs/reproduce
     _stage(f"[1/3] datasets: {r.train_dataset} (training) and {r.eval.dataset} (evaluation)")
     train_ds = load_dataset(r.train_dataset, progress=progress)
     eval_ds = load_dataset(r.eval.dataset, r.eval.dataset_version, progress=progress)
-    groups: dict[str, list] = {label: [] for label in VARIANTS}
-    runs = [(label, seed) for seed in range(r.seeds) for label in VARIANTS]
-    for k, (label, seed) in enumerate(runs, 1):
-        model_type, overrides = VARIANTS[label]
+    train_ds.pairs(progress=progress)  # decode once: every run (and worker) reads the crop cache
+    runs = [(label, seed) for seed in range(r.seeds) for label in r.variants]
+    configs = {}
+    for label, seed in runs:
+        v = VARIANTS[label]
         run_dir = out / "train" / f"{label}-seed{seed}"
-        final = run_dir / "model"
-        if not (final / "config.json").exists():  # saved atomically: present means complete
-            _stage(f"[2/3] training {k}/{len(runs)}: {label}, seed {seed} ({r.train_recipe} recipe)")
-            train(TrainConfig(model=model_type, recipe=r.train_recipe, dataset=train_ds.name, dataset_version=train_ds.version,
-                              output_dir=str(run_dir), seed=seed, epochs=r.train_epochs,
-                              model_overrides={**r.model_overrides, **overrides}, progress=progress, **r.train_overrides),
-                  dataset=train_ds)
-        groups[label].append(RelationAutoencoder.from_pretrained(final))
+        configs[(label, seed)] = TrainConfig(
+            model=v.model, recipe=r.train_recipe, dataset=train_ds.name, dataset_version=train_ds.version,
+            output_dir=str(run_dir), seed=seed, noise_seed=seed + v.noise_seed_offset, epochs=r.train_epochs,
+            model_overrides={**r.model_overrides, **v.overrides}, progress=progress, **r.train_overrides)
+    todo = [k for k in runs if not (Path(configs[k].output_dir) / "model" / "config.json").exists()]  # atomic: present = done
+    t_train = time.perf_counter()
+    n_workers = _train_workers() if workers is None else workers
+    if todo and n_workers > 1:
+        _stage(f"[2/3] training {len(todo)} of {len(runs)} encoders ({r.train_recipe} recipe) in {n_workers} processes of one thread")
+        _train_parallel([configs[k] for k in todo], n_workers, progress, train_ds.entry)
+    else:
+        for k, key in enumerate(todo, 1):
+            _stage(f"[2/3] training {k}/{len(todo)}: {key[0]}, seed {key[1]} ({r.train_recipe} recipe)")
+            train(configs[key], dataset=train_ds)
+    train_seconds = time.perf_counter() - t_train
+    groups: dict[str, list] = {label: [] for label in r.variants}
+    for label, seed in runs:
+        groups[label].append(RelationAutoencoder.from_pretrained(Path(configs[(label, seed)].output_dir) / "model"))
     _stage(f"[3/3] evaluation on {eval_ds.name}@{eval_ds.version}")
+    labels = set(r.variants)
+    eval_overrides.setdefault("comparisons", tuple((a, b) for a, b in COMPARISONS if {a, b} <= labels))
+    eval_overrides.setdefault("noise_pair", NOISE_PAIR if set(NOISE_PAIR) <= labels else None)
+    if {BEST_VARIANT, BEST_CONTROL} <= labels:
+        eval_overrides.setdefault("target_variant", (BEST_VARIANT, BEST_CONTROL))
     cfg = dataclasses.replace(r.eval, output_dir=str(out / "eval"), progress=progress, **eval_overrides)
     provenance = {"reproduce_recipe": r.name, "train_recipe": r.train_recipe, "train_epochs": r.train_epochs,
                   "seeds": r.seeds, "train_dataset": f"{train_ds.name}@{train_ds.version}",
-                  "seconds_before_evaluation": round(time.perf_counter() - t0, 1)}
+                  "seconds_before_evaluation": round(time.perf_counter() - t0, 1), "training_seconds": round(train_seconds, 1)}
     results = evaluate(groups, cfg, dataset=eval_ds, calibration_pairs=train_ds.pairs(progress=False), provenance=provenance)
     _stage(f"done in {(time.perf_counter() - t0) / 60:.1f} min: {out / 'eval' / 'report.md'}")
     return results
+
+
+def _train_workers() -> int:
+    import os
+
+    import torch
+
+    return 1 if torch.cuda.is_available() else min(2, os.cpu_count() or 1)
+
+
+def _train_one(cfg, entry) -> str:
+    import torch
+
+    from .data.registry import get_dataset_entry, register_dataset
+    from .train.trainer import train
+
+    torch.set_num_threads(1)  # two processes of two threads each collapse on 2 cores
+    try:
+        get_dataset_entry(entry.name, entry.version)
+    except KeyError:  # a dataset registered at run time in the parent (a user catalog)
+        register_dataset(entry)
+    return str(train(dataclasses.replace(cfg, progress=False)))
+
+
+def _train_parallel(configs: list, workers: int, progress: bool, entry) -> None:
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    from tqdm.auto import tqdm
+
+    ctx = mp.get_context("spawn")  # a fresh interpreter per worker: no forked OpenMP or SAPIEN state
+    with ProcessPoolExecutor(workers, mp_context=ctx) as pool:
+        futures = {pool.submit(_train_one, c, entry): c for c in configs}
+        with tqdm(total=len(configs), desc="train encoders", unit="encoder", disable=not progress) as bar:
+            for f in as_completed(futures):
+                f.result()  # re-raises a worker's error here, with its traceback
+                bar.set_postfix(last=Path(futures[f].output_dir).name)
+                bar.update(1)
 
 
 def _stage(msg: str) -> None:

@@ -3,23 +3,36 @@
 The reference is what the paper's PyTorch-VAE based code does: a ``DataLoader`` of single pair items,
 batch 4, fp32, eager, contiguous tensors, Adam at 3e-4 with ExponentialLR, and for ADVAE a separate adversary
 forward for the generator's adversarial term. Ours is ``advae_hub.train.train`` with the ``quick`` recipe
-(batch 32, bf16 autocast where the CPU has bf16 kernels, channels-last, batched gathers, lr 1e-3).
+(batch 16, bf16 autocast where the CPU has bf16 kernels, channels-last, batched gathers, lr 2e-3).
 
 Both see the same pairs of the same dataset for the same number of samples. Reported: training samples/s
 (loop time only) and the loss each reaches, as L_VAE (reconstruction + KL, posterior means, eval mode) on a
 fixed evaluation set of pairs, so the two are compared on one yardstick.
 
-    .venv/bin/python scripts/bench_train.py [--model advae] [--samples 3840] [--dataset NAME]
+Then two more measurements, side by side in the same run:
+- K seeds at once vs one after another: forward + backward of K pair encoders (the paper's, batch 16 each,
+  bf16 autocast, channels-last), as K sequential modules, as one ``torch.func.vmap`` over stacked weights
+  (``stack_module_state``), as one grouped convolution (groups = K), and, as the upper bound no seed
+  batching can pass, one shared encoder on the K x 16 batch.
+- Throughput as a share of the machine's peak: the peak is estimated as the best of large bf16 and fp32
+  matrix products (4096 x 4096, ``torch.mm``) on this CPU; the trainer's achieved rate is its samples/s times
+  the FLOPs of one training sample (``torch.utils.flop_counter`` on a generator + adversary step).
+
+It ends with one ``RATIO <name> <value> target <value>`` line per ratio.
+
+    .venv/bin/python scripts/bench_train.py [--model advae] [--samples 3840] [--dataset NAME] [--seeds 5]
 """
 
 from __future__ import annotations
 
 import argparse
+import copy
 import json
 import tempfile
 import time
 
 import torch
+import torch.nn.functional as F
 from torch.utils.data import DataLoader
 
 from advae_hub.data.loading import load_dataset
@@ -68,12 +81,97 @@ def eval_loss(model, pairs, n: int = 256) -> float:
     return float(model.vae_loss(out, o_i, o_j, p_ij)["vae"])
 
 
+def _timed(fn, repeats: int = 6) -> float:
+    fn()  # warm-up (oneDNN primitive creation)
+    t = time.perf_counter()
+    for _ in range(repeats):
+        fn()
+    return (time.perf_counter() - t) / repeats
+
+
+def seeds_at_once(k: int, batch: int = 16) -> dict[str, float]:
+    """Seconds per forward + backward of K paper pair encoders, four ways (see the module docstring)."""
+    from torch.func import functional_call, stack_module_state, vmap
+
+    from advae_hub._amp import autocast, autocast_dtype
+    from advae_hub.models.modeling_advae import Encoder
+
+    cfg = ADVAEConfig()
+    amp = autocast_dtype("bf16", torch.device("cpu"))
+    cl = torch.channels_last
+    torch.manual_seed(0)
+    encoders = [Encoder(cfg).to(memory_format=cl) for _ in range(k)]
+    x = torch.rand(k, batch, 3, cfg.image_size, cfg.image_size)
+
+    def backward(mu, lv):
+        (mu.float().sum() + lv.float().sum()).backward()
+
+    def sequential():
+        for e, xi in zip(encoders, x):
+            with autocast("cpu", amp):
+                backward(*e(xi.contiguous(memory_format=cl)))
+
+    shared = Encoder(cfg).to(memory_format=cl)
+    xb = x.flatten(0, 1).contiguous(memory_format=cl)
+
+    def one_batch():
+        with autocast("cpu", amp):
+            backward(*shared(xb))
+
+    params, buffers = stack_module_state(encoders)
+    base = copy.deepcopy(encoders[0]).to("meta")
+
+    def vmapped():
+        with autocast("cpu", amp):
+            backward(*vmap(lambda p, b, xi: functional_call(base, (p, b), (xi,)))(params, buffers, x))
+
+    weights = [torch.randn(k * h, c, 3, 3, requires_grad=True) * 0.05 for c, h in zip((3, *cfg.hidden_dims[:-1]), cfg.hidden_dims)]
+    bns = [torch.nn.BatchNorm2d(k * h) for h in cfg.hidden_dims]
+
+    def grouped():
+        h = x.transpose(0, 1).reshape(batch, k * 3, cfg.image_size, cfg.image_size).contiguous(memory_format=cl)
+        with autocast("cpu", amp):
+            for w, bn in zip(weights, bns):
+                h = F.relu(bn(F.conv2d(h, w, stride=2, padding=1, groups=k)))
+            h.float().sum().backward()
+
+    return {"sequential": _timed(sequential), "vmap": _timed(vmapped), "grouped_conv": _timed(grouped),
+            "shared_weights_bound": _timed(one_batch)}
+
+
+def machine_peak_flops() -> tuple[float, str]:
+    best, which = 0.0, ""
+    for dtype in (torch.bfloat16, torch.float32):
+        a, b = torch.randn(4096, 4096, dtype=dtype), torch.randn(4096, 4096, dtype=dtype)
+        s = _timed(lambda: torch.mm(a, b), repeats=3)
+        rate = 2 * 4096**3 / s
+        if rate > best:
+            best, which = rate, str(dtype).removeprefix("torch.")
+    return best, which
+
+
+def flops_per_sample(model_type: str, batch: int = 16) -> float:
+    from torch.utils.flop_counter import FlopCounterMode
+
+    from advae_hub.train.trainer import _gen_step
+
+    model = MODEL_CLASSES[model_type](ADVAEConfig(model_type=model_type)).train()
+    opts = {"gen": torch.optim.Adam(model.generator_parameters(), lr=1e-4)}
+    if model_type == "advae":
+        opts["adv"] = torch.optim.Adam(model.adversary_parameters(), lr=1e-4)
+    batch_t = list(torch.rand(3, batch, 3, 64, 64))
+    with FlopCounterMode(display=False) as counter:
+        _gen_step(model, batch_t, opts, world=1)
+    return counter.get_total_flops() / batch
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--model", default="advae", choices=sorted(MODEL_CLASSES))
     ap.add_argument("--samples", type=int, default=3840, help="training samples for each side (4 epochs of mini)")
     ap.add_argument("--dataset", default="advae-hub/tabletop-relations-mini")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--seeds", type=int, default=5, help="K of the seeds-at-once measurement")
     args = ap.parse_args()
 
     ds = load_dataset(args.dataset)
@@ -99,9 +197,25 @@ def main() -> None:
     ratio = ours_sps / ref_sps
     verdict = "met" if ratio >= 3 and ours_loss <= ref_loss else "NOT met"
     print(f"speed-up {ratio:.2f}x; loss ours/reference {ours_loss / ref_loss:.3f} (target >= 3x at <= loss: {verdict})")
+    seeds = seeds_at_once(args.seeds)
+    print(f"{args.seeds} seeds, forward + backward of the pair encoder (batch 16 each):")
+    for k, v in seeds.items():
+        print(f"  {k:>22}: {1000 * v:7.1f} ms   ({seeds['sequential'] / v:.2f}x sequential)")
+    best = max((k for k in seeds if k not in ("sequential", "shared_weights_bound")), key=lambda k: -seeds[k])
+    peak, peak_dtype = machine_peak_flops()
+    fps = flops_per_sample(args.model)
+    achieved = fps * ours_sps
+    print(f"peak estimate {peak / 1e9:.1f} GFLOP/s ({peak_dtype} 4096^2 matmul); one {args.model} training sample "
+          f"{fps / 1e9:.2f} GFLOP; ours {achieved / 1e9:.1f} GFLOP/s = {100 * achieved / peak:.1f} % of peak")
     print(json.dumps({"model": args.model, "samples": args.samples, "reference_samples_per_s": ref_sps,
                       "ours_samples_per_s": ours_sps, "speedup": ratio, "reference_eval_loss": ref_loss,
-                      "ours_eval_loss": ours_loss}))
+                      "ours_eval_loss": ours_loss, "seeds_seconds": seeds, "peak_flops": peak,
+                      "flops_per_sample": fps}))
+    print(f"RATIO train_speedup {ratio:.3f} target 3")
+    print(f"RATIO train_loss_vs_reference {ours_loss / ref_loss:.3f} target 1")
+    print(f"RATIO seeds_at_once_{best} {seeds['sequential'] / seeds[best]:.3f} target 2")
+    print(f"RATIO seeds_shared_weights_bound {seeds['sequential'] / seeds['shared_weights_bound']:.3f} target 2")
+    print(f"RATIO share_of_peak {achieved / peak:.4f} target 1")
 
 
 if __name__ == "__main__":

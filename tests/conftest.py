@@ -53,3 +53,13 @@ def pick_mini(arm_env, tmp_path_factory):
     from advae_hub.robot.episodes import load_episodes
 
     return load_episodes("advae-hub/tabletop-pick-mini", root=tmp_path_factory.mktemp("ep") / "pick", progress=False, env=arm_env)
+
+
+@pytest.fixture(scope="session")
+def val(renderer, _isolated_cache):
+    """The registered validation dataset (400 arrangements), rendered once."""
+    from advae_hub import load_dataset
+    from advae_hub.data.writer import render_dataset
+
+    render_dataset("advae-hub/tabletop-relations-val", renderer=renderer, progress=False)
+    return load_dataset("advae-hub/tabletop-relations-val")

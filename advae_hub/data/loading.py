@@ -202,7 +202,17 @@ class TabletopRelations:
     def crops(
         self, crop: CropConfig = CropConfig(), scenes=None, progress: bool = True
     ) -> tuple[torch.Tensor, torch.Tensor, np.ndarray]:
-        """Object crops (S, N, 3, s, s) and pair crops (S, N - 1, 3, s, s) as uint8, with their scene indices."""
+        """Object crops (S, N, 3, s, s) and pair crops (S, N - 1, 3, s, s) as uint8, with their scene indices.
+        Decoded once per dataset version and crop setting (``advae_hub.data.crop_cache``)."""
+        from .crop_cache import cached_crops
+
+        objs, pairs, order = cached_crops(self.manifest.get("checksum"), crop, lambda: self._decode_crops(crop, None, progress))
+        if scenes is None:
+            return objs, pairs, order
+        wanted = torch.as_tensor(np.asarray(scenes), dtype=torch.long)
+        return objs[wanted], pairs[wanted], np.asarray(scenes)
+
+    def _decode_crops(self, crop: CropConfig, scenes, progress: bool):
         boxes = torch.from_numpy(self.geometry()["objects.box"])
         objs, pairs, order = [], [], []
         for idx, images in self.images(scenes, progress=progress):

@@ -113,6 +113,10 @@ _BUILTIN = [
      "Mini: 240 arrangements of the paper's objects, for tests and the quickstart"),
     ("advae-hub/tabletop-relations-novel", "novel", 400, 11, 50, "tabletop-relations-novel.md",
      "Unseen shapes and colours around the same green cube, for fine-tuning recipes"),
+    ("advae-hub/tabletop-relations-val", "paper", 400, 31, 50, "tabletop-relations-val.md",
+     "Validation: 400 arrangements of the paper's objects for choosing settings, disjoint from training and test sets"),
+    ("advae-hub/tabletop-relations-train", "paper", 2000, 2024, 100, "tabletop-relations-train.md",
+     "Paper-sized training set: 2000 arrangements, disjoint from the evaluation set advae-hub/tabletop-relations"),
 ]
 
 
@@ -128,6 +132,8 @@ PINNED: dict[str, str | None] = {
     "advae-hub/tabletop-relations@v1.0": "fe35a4b8a7586b7f27e5699e6e2903bff5055025cf2cca0c943742382b661c0b",
     "advae-hub/tabletop-relations-mini@v1.0": "2b9b9b55eba3b428fa01a4e0a9d8093c0fa6b602142c6bc75ac0e73f8ebf92ff",
     "advae-hub/tabletop-relations-novel@v1.0": "13de8af12c17b5274e88fa1be21eb95ba43d9c4bbbea0a8f451d9047072ec007",
+    "advae-hub/tabletop-relations-val@v1.0": "414f0be83f48a42dd2bcf7078c83fca1dd82fd4b495e83ea4da65e561e24983d",
+    "advae-hub/tabletop-relations-train@v1.0": "2c5dbe5ece430a987474d701e418b8265e2738135ae10947899976c704ccdb24",
 }
 
 _builtin()

@@ -152,6 +152,18 @@ def _finish(recipe: DatasetRecipe, merged: Path, expected: str | None) -> None:
     (merged / "README.md").write_text(dataset_card(DatasetEntry(recipe, checksum)))
 
 
+def _build_for(name, version, root):
+    if isinstance(name, DatasetRecipe):
+        recipe, expected = name, None
+    else:
+        entry = get_dataset_entry(name, version)
+        recipe, expected = entry.recipe, entry.checksum
+    recipe.validate()
+    final = Path(root) if root is not None else default_root(recipe.name, recipe.version)
+    build = ChunkedBuild(final, json.dumps(recipe.to_dict(), sort_keys=True), f"{recipe.name}@{recipe.version}", DatasetIntegrityError)
+    return recipe, expected, final, build
+
+
 def render_dataset(
     name: str | DatasetRecipe,
     version: str | None = None,
@@ -162,19 +174,15 @@ def render_dataset(
 ) -> Path | None:
     """Render a registered dataset (or a ``DatasetRecipe``) into ``root``.
 
-    Returns the finished dataset's path, or None when this shard is done but others are still rendering.
+    Unsharded (``shard=(0, 1)``), renders every chunk, merges and returns the finished dataset's path. Shard
+    ``(I, N)`` renders only its chunks (c % N == I) into a folder of its own and returns None: shards are
+    independent jobs sharing only the output filesystem; ``merge_dataset`` joins them when all are done.
     Safe to interrupt and rerun at any point.
     """
-    if isinstance(name, DatasetRecipe):
-        recipe, expected = name, None
-    else:
-        entry = get_dataset_entry(name, version)
-        recipe, expected = entry.recipe, entry.checksum
-    recipe.validate()
+    recipe, expected, final, build = _build_for(name, version, root)
     i, n = shard
     if not (n >= 1 and 0 <= i < n):
         raise ValueError(f"shard must be I/N with 0 <= I < N, got {i}/{n}")
-    final = Path(root) if root is not None else default_root(recipe.name, recipe.version)
     if is_complete(final):
         return final
     if final.exists() and any(final.iterdir()):
@@ -183,7 +191,6 @@ def render_dataset(
         )
     if final.exists():
         final.rmdir()  # an empty directory left by a failed Hub download
-    build = ChunkedBuild(final, json.dumps(recipe.to_dict(), sort_keys=True), f"{recipe.name}@{recipe.version}", DatasetIntegrityError)
     build.claim()
     mine = [c for c in range(recipe.n_chunks) if c % n == i]
     todo = [c for c in mine if c not in build.finished()]
@@ -194,12 +201,26 @@ def render_dataset(
         desc = f"render {recipe.name.split('/')[-1]}@{recipe.version}" + (f" shard {i}/{n}" if n > 1 else "")
         with tqdm(total=total, desc=desc, unit="scene", disable=not progress) as bar:
             for c in todo:
-                build.write_chunk(c, lambda tmp: _write_chunk(recipe, c, tmp, renderer, bar))
-    with build.lock():
-        if is_complete(final):
-            return final
-        missing = [c for c in range(recipe.n_chunks) if c not in build.finished()]
-        if missing:
-            log.info("shard %d/%d done; %d chunks still to render by other shards", i, n, len(missing))
-            return None
-        return build.merge(recipe.name, recipe.n_chunks, lambda merged: _finish(recipe, merged, expected))
+                build.write_chunk(c, lambda tmp: _write_chunk(recipe, c, tmp, renderer, bar), shard=shard)
+    if n > 1:
+        log.info("shard %d/%d done; merge with `advae-hub merge %s` once every shard has finished", i, n, recipe.name)
+        return None
+    return merge_dataset(recipe, root=final)
+
+
+def merge_dataset(name: str | DatasetRecipe, version: str | None = None, root: str | Path | None = None) -> Path:
+    """Join the chunks that every shard rendered into the final dataset (LeRobot's ``aggregate_datasets``),
+    verify its geometry checksum, and rename it into place. Fails, naming the missing chunks and the shards
+    that own them, if any shard has not finished."""
+    recipe, expected, final, build = _build_for(name, version, root)
+    if is_complete(final):
+        return final
+    done = build.finished()
+    missing = [c for c in range(recipe.n_chunks) if c not in done]
+    if missing:
+        raise DatasetIntegrityError(
+            f"cannot merge {recipe.name}@{recipe.version}: chunks {missing[:8]}{' ...' if len(missing) > 8 else ''} "
+            f"are not rendered yet (with --shard I/N, chunk c belongs to shard c % N); finish those shards first"
+        )
+    _quiet_datasets()
+    return build.merge(recipe.name, recipe.n_chunks, lambda merged: _finish(recipe, merged, expected))

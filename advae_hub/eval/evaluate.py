@@ -19,9 +19,10 @@ import torch
 from tqdm.auto import tqdm
 
 from . import features as F
-from .probes import identity_leakage, knn_relation_probe, linear_probe
-from .selection import FitConfig, finetuned_selector, fit_selector, frozen_selector, selection_accuracy
+from .probes import identity_leakage, knn_relation_probe, relation_probe
+from .selection import FitConfig, finetuned_selector, fit_frozen_heads, fit_selector, selection_accuracy
 from .splits import PAPER_CONDITIONS, make_split
+from .stats import noise_floor, paired_difference, summarize
 
 log = logging.getLogger(__name__)
 
@@ -48,15 +49,23 @@ PAPER_TABLE3 = {
 @dataclass
 class EvalConfig:
     """Attributes:
-    dataset / dataset_version: the relation dataset to evaluate on (scenes the encoders were not trained on).
+    dataset / dataset_version: the relation dataset to evaluate on (scenes the encoders were not trained on:
+        an encoder whose ``config.dataset`` is this dataset is refused).
     output_dir: where results.json, report.md and the PNGs go.
     relation: the target relation of relation selection ("top" as in the paper).
     conditions: Table 2 conditions to run.
-    finetune: also fine-tune each encoder with the head (the "ftuned" rows); costs most of the run time.
+    head_seeds: seeds of the frozen selection heads, the same for every encoder and drawn independently of
+        the encoder seeds; an encoder's figure is the mean over its heads.
+    comparisons: (a, b) group labels compared seed by seed (same seed = same init and data order).
+    noise_pair: two groups that differ only in the sampling-noise seed: the noise floor of every comparison.
+    target_variant: (variant, its lambda=0 control) checked against the identity issue's targets in the report.
+    baselines: add the random-init Pixels group (Displacement, the raw-pixel probes and the leakage floor and
+        ceiling need no encoder and are always there).
+    finetune: also fine-tune each encoder with the head (the "ftuned" rows, one head per encoder seed).
     finetune_labels: groups that get fine-tuned rows (None: all).
     max_train_scenes / max_test_scenes: caps on split sizes (None: no cap).
     head / finetune_fit: optimisation of frozen heads and of encoder + head.
-    knn_train_per_type: training pairs of each k-NN relation type (400 as in the paper).
+    knn_train_per_type: training pairs of each k-NN relation type (400 as in the paper; halved on small sets).
     probe_pairs: held-out pairs scored by the leakage and linear probes (the same number fit them).
     tsne_arrangements: arrangements in the t-SNE figure (100 as in the paper: 400 pairs).
     split_seed: seed of the scene splits (fixed across encoders, so every encoder sees the same test scenes).
@@ -68,6 +77,11 @@ class EvalConfig:
     output_dir: str = "outputs/eval"
     relation: str = "top"
     conditions: tuple[int, ...] = (0, 1, 2)
+    head_seeds: tuple[int, ...] = (1001, 1002, 1003)
+    comparisons: tuple[tuple[str, str], ...] = ()
+    noise_pair: tuple[str, str] | None = None
+    target_variant: tuple[str, str] | None = None
+    baselines: bool = True
     finetune: bool = True
     finetune_labels: tuple[str, ...] | None = None
     max_train_scenes: int | None = 400
@@ -87,14 +101,25 @@ def paper_key(label: str) -> str | None:
     return base if base in ("vae", "dvae", "advae", "pixels", "displacement") else None
 
 
-def _mean_std(values: list[float]) -> dict:
-    a = np.asarray(values, dtype=float)
-    return {"mean": float(a.mean()), "std": float(a.std(ddof=1)) if len(a) > 1 else 0.0, "values": a.tolist(), "n_seeds": len(a)}
+class _PairSubset:
+    """The pairs of some scenes of a ``RelationPairs`` view (for batch-norm calibration on training scenes)."""
+
+    def __init__(self, pairs, scenes: np.ndarray):
+        per = pairs.n_pairs_per_scene
+        self._pairs = pairs
+        self._rows = torch.as_tensor((np.asarray(scenes)[:, None] * per + np.arange(per)[None]).reshape(-1))
+
+    def __len__(self) -> int:
+        return len(self._rows)
+
+    def batch(self, indices):
+        return self._pairs.batch(self._rows[torch.as_tensor(indices, dtype=torch.long)])
 
 
 def random_init_group(pairs, n: int, calibration_pairs=None, config=None) -> list:
     """The Pixels baseline: the encoder architecture (``config``'s, default the paper's) from random
-    initialisation (seeds 0..n-1), batch-norm statistics calibrated on training crops."""
+    initialisation (seeds 0..n-1), batch-norm statistics calibrated on ``calibration_pairs`` (training crops;
+    ``pairs`` only when none are given)."""
     from ..models.configuration_advae import ADVAEConfig
     from ..models.modeling_advae import ADVAE
     from ..models.zoo import calibrate_batchnorm
@@ -109,28 +134,43 @@ def random_init_group(pairs, n: int, calibration_pairs=None, config=None) -> lis
     return group
 
 
+def check_disjoint(groups: dict[str, list], ds) -> None:
+    """Refuse to evaluate an encoder on the arrangements it was trained on."""
+    for label, models in groups.items():
+        for m in models:
+            trained = getattr(m.config, "dataset", None)
+            if trained == ds.name and getattr(m.config, "dataset_version", None) in (None, ds.version):
+                raise ValueError(
+                    f"encoder {label!r} was trained on {trained}@{ds.version}, the dataset being evaluated: its test "
+                    f"scenes would be training scenes. Evaluate on another dataset (the default evaluation set is "
+                    f"advae-hub/tabletop-relations; paper-sized training uses advae-hub/tabletop-relations-train)"
+                )
+
+
 def evaluate(groups: dict[str, list], cfg: EvalConfig, dataset=None, calibration_pairs=None, provenance: dict | None = None) -> dict:
-    """``groups``: label -> encoders (one per training seed; RelationAutoencoder instances). A ``pixels`` group
-    (random init, batch-norm calibrated on ``calibration_pairs`` or the evaluation pairs) is added unless given;
-    the Displacement baseline is always added. ``provenance`` (how the encoders were made, e.g. by
-    ``reproduce``) is stored as ``meta.provenance`` and shown in the report. Returns the results dict, also
-    written to results.json."""
+    """``groups``: label -> encoders (the k-th of every group trained with seed k; RelationAutoencoder
+    instances). A ``pixels`` group (random init, batch-norm calibrated on ``calibration_pairs``, else on the
+    evaluation set's training scenes) is added unless given; the Displacement baseline is always added.
+    ``provenance`` (how the encoders were made, e.g. by ``reproduce``) is stored as ``meta.provenance`` and
+    shown in the report. Returns the results dict, also written to results.json."""
     from ..data.loading import load_dataset
 
     t_start = time.perf_counter()
     out = Path(cfg.output_dir)
     out.mkdir(parents=True, exist_ok=True)
     ds = dataset or load_dataset(cfg.dataset, cfg.dataset_version, progress=cfg.progress)
+    check_disjoint(groups, ds)
     pairs = ds.pairs(progress=cfg.progress)
     n_seeds = max((len(g) for g in groups.values()), default=3)
-    groups = dict(groups)
-    if not any(paper_key(k) == "pixels" for k in groups):
-        template = next((g[0] for g in groups.values() if g), None)
-        groups["pixels"] = random_init_group(pairs, n_seeds, calibration_pairs, template.config if template else None)
-
     targets, target_ids = F.scene_targets(pairs, cfg.relation)
     splits = {c: make_split(target_ids, ds.catalog, PAPER_CONDITIONS[c], seed=cfg.split_seed,
                             max_train=cfg.max_train_scenes, max_test=cfg.max_test_scenes) for c in cfg.conditions}
+    groups = dict(groups)
+    if cfg.baselines and not any(paper_key(k) == "pixels" for k in groups):
+        template = next((g[0] for g in groups.values() if g), None)
+        if calibration_pairs is None:  # never the test scenes: the union of the conditions' training scenes
+            calibration_pairs = _PairSubset(pairs, np.unique(np.concatenate([sp.train for sp in splits.values()])))
+        groups["pixels"] = random_init_group(pairs, n_seeds, calibration_pairs, template.config if template else None)
     crops = pairs.pair_crops  # (scenes, objects, 3, H, W) uint8
 
     def crop_inputs(rows):
@@ -149,29 +189,43 @@ def evaluate(groups: dict[str, list], cfg: EvalConfig, dataset=None, calibration
     probe_rows = np.concatenate([probe_fit, probe_test])
     probe_o_j = pairs.batch(probe_rows)[1]
     probe_tr, probe_te = np.arange(len(probe_fit)), np.arange(len(probe_fit), len(probe_rows))
+    ids = lab["catalog_id"]
 
-    results: dict = {"selection": {}, "knn": {}, "leakage": {}, "relation_probe": {}, "splits": {}}
+    results: dict = {"selection": {}, "knn": {}, "leakage": {}, "relation_probe": {}, "splits": {}, "runs": {}}
     for c, sp in splits.items():
-        results["splits"][str(c)] = {**sp.sizes(), "train_objects": PAPER_CONDITIONS[c].codes[0], "test_objects": PAPER_CONDITIONS[c].codes[1],
+        cond = PAPER_CONDITIONS[c]
+        results["splits"][str(c)] = {**sp.sizes(), "train_objects": cond.codes[0], "test_objects": cond.codes[1],
                                      "binomial_se_at_50pct": float(np.sqrt(0.25 / len(sp.test)))}
+    head_jobs = [(c, h) for c in cfg.conditions for h in cfg.head_seeds]
+
+    def frozen_runs(es: np.ndarray) -> dict[int, list[float]]:
+        """Test accuracy of every (condition, head seed) head on per-scene features, trained as one batch."""
+        r = fit_frozen_heads(es, targets, [splits[c] for c, _ in head_jobs], [h for _, h in head_jobs], cfg.head)
+        return {c: [float(a) for (cc, _), a in zip(head_jobs, r["test"]) if cc == c] for c in cfg.conditions}
+
+    def leakage_of(feats: np.ndarray, seed: int, objects=probe_o_j) -> dict:
+        return identity_leakage(feats[probe_rows], ids[probe_rows], objects, probe_tr, probe_te, seed)
 
     n_jobs = sum(len(g) for g in groups.values())
     bar = tqdm(total=n_jobs + 1, desc="evaluate", unit="encoder", disable=not cfg.progress)
-    # Displacement baseline: no encoder; head seeds 0..n-1.
-    disp = F.per_scene(F.displacement_features(pairs), pairs)
-    sel = {c: [] for c in cfg.conditions}
-    for seed in range(n_seeds):
-        for c, sp in splits.items():
-            sel[c].append(_frozen_accuracy(disp, targets, sp, cfg.head, seed))
-    results["selection"]["displacement/frozen"] = {str(c): _mean_std(v) for c, v in sel.items()}
+    # Displacement: no encoder, no identity by construction (the leakage floor). Raw pixels: the ceiling.
+    disp_pairs = F.displacement_features(pairs)
+    disp = frozen_runs(F.per_scene(disp_pairs, pairs))
+    results["selection"]["displacement/frozen"] = {str(c): _summary(v) | {"head_values": v} for c, v in disp.items()}
     pix = F.pixel_features(pairs)
     results["knn"]["raw_pixels"] = _knn_group([pix] * n_seeds, lab, cfg)
+    results["leakage"]["displacement"] = {k: summarize([v]) for k, v in leakage_of(disp_pairs, 0, None).items()}
+    results["leakage"]["raw_pixels"] = {k: summarize([v]) for k, v in leakage_of(pix, 0, None).items()}
+    for label, feats in (("displacement", disp_pairs), ("raw_pixels", pix)):
+        results["relation_probe"][label] = {k: summarize([v]) for k, v in
+                                            relation_probe(feats, lab["relation"], ids, probe_fit, probe_test, 0).items()}
     bar.update(1)
 
     tsne_panels = {}
     n_tsne = cfg.tsne_arrangements * per
     for label, models in groups.items():
         frozen = {c: [] for c in cfg.conditions}
+        heads = {c: [] for c in cfg.conditions}
         tuned = {c: [] for c in cfg.conditions}
         embeds, leak, relp = [], [], []
         do_ft = cfg.finetune and (cfg.finetune_labels is None or label in cfg.finetune_labels)
@@ -179,39 +233,51 @@ def evaluate(groups: dict[str, list], cfg: EvalConfig, dataset=None, calibration
             bar.set_postfix(model=label, seed=seed)
             e = F.pair_embeddings(model, pairs)
             embeds.append(e)
-            es = F.per_scene(e, pairs)
-            for c, sp in splits.items():
-                frozen[c].append(_frozen_accuracy(es, targets, sp, cfg.head, seed))
-                if do_ft:
+            for c, accs in frozen_runs(F.per_scene(e, pairs)).items():
+                heads[c].append(accs)
+                frozen[c].append(float(np.mean(accs)))  # head seeds averaged within an encoder
+            if do_ft:
+                for c, sp in splits.items():
                     ft = finetuned_selector(model.pair_encoder, model.config.latent_dim, seed)
                     ft, _ = fit_selector(ft, crop_inputs, targets, sp.train, sp.val, cfg.finetune_fit, seed)
                     tuned[c].append(selection_accuracy(ft, crop_inputs, targets, sp.test))
-            leak.append(identity_leakage(e[probe_rows], lab["catalog_id"][probe_rows], probe_o_j, probe_tr, probe_te, seed))
-            relp.append(linear_probe(e, lab["relation"], probe_fit, probe_test))
+            leak.append(leakage_of(e, seed))
+            relp.append(relation_probe(e, lab["relation"], ids, probe_fit, probe_test, seed))
             bar.update(1)
-        results["selection"][f"{label}/frozen"] = {str(c): _mean_std(v) for c, v in frozen.items()}
+        results["selection"][f"{label}/frozen"] = {str(c): _summary(v) | {"head_values": heads[c]} for c, v in frozen.items()}
         if do_ft:
-            results["selection"][f"{label}/finetuned"] = {str(c): _mean_std(v) for c, v in tuned.items()}
+            results["selection"][f"{label}/finetuned"] = {str(c): _summary(v) for c, v in tuned.items()}
         results["knn"][label] = _knn_group(embeds, lab, cfg)
-        results["leakage"][label] = {k: _mean_std([d[k] for d in leak]) for k in leak[0]}
-        results["relation_probe"][label] = _mean_std(relp)
+        results["leakage"][label] = {k: _summary([d[k] for d in leak]) for k in leak[0]}
+        results["relation_probe"][label] = {k: _summary([d[k] for d in relp]) for k in relp[0]}
         tsne_panels[label] = embeds[0][:n_tsne]
     bar.close()
+    results["noise_floor"] = _noise_floor(results, cfg)
+    results["paired"] = {f"{a} - {b}": _paired(results, a, b, results["noise_floor"]) for a, b in cfg.comparisons
+                         if f"{a}/frozen" in results["selection"] and f"{b}/frozen" in results["selection"]}
+    if cfg.target_variant is not None:
+        from .report import target_rows
 
-    from .plots import plot_selection, plot_tsne
+        results["targets"] = target_rows(results, *cfg.target_variant)
+
+    from .plots import plot_leakage_vs_selection, plot_selection, plot_tsne
 
     plot_tsne(tsne_panels, lab["catalog_id"][:n_tsne], lab["axis"][:n_tsne], ds.catalog, out / "tsne.png")
-    rows = {k: {int(c): (v["mean"], v["std"]) for c, v in d.items()} for k, d in results["selection"].items()}
+    rows = {k: {int(c): (v["mean"], v["ci95"]) for c, v in d.items()} for k, d in results["selection"].items()}
     paper_rows = {k: PAPER_TABLE2[(paper_key(k.split("/")[0]), k.split("/")[1])] for k in rows
                   if (paper_key(k.split("/")[0]), k.split("/")[1]) in PAPER_TABLE2}
     plot_selection(rows, paper_rows, out / "selection.png")
+    if {1, 2} <= set(cfg.conditions):
+        plot_leakage_vs_selection(results, out / "leakage_vs_selection.png")
     results["meta"] = {
         "dataset": f"{ds.name}@{ds.version}",
         "relation": cfg.relation,
         "n_seeds": n_seeds,
+        "head_seeds": list(cfg.head_seeds),
         "groups": {k: len(v) for k, v in groups.items()},
         "config": _jsonable(dataclasses.asdict(cfg)),
         "seconds": time.perf_counter() - t_start,
+        "seconds_per_encoder": (time.perf_counter() - t_start) / max(n_jobs, 1),
         "machine": f"{platform.node()} ({torch.get_num_threads()} torch threads)",
         "paper_table2": {f"{k[0]}/{k[1]}": v for k, v in PAPER_TABLE2.items()},
         "paper_table3": PAPER_TABLE3,
@@ -224,16 +290,49 @@ def evaluate(groups: dict[str, list], cfg: EvalConfig, dataset=None, calibration
     return results
 
 
-def _frozen_accuracy(feats: np.ndarray, targets: np.ndarray, sp, fit: FitConfig, seed: int) -> float:
-    """Train a head on frozen per-scene features (scenes x objects x d) and score it on the test scenes."""
-    inputs = lambda r: torch.as_tensor(feats[r])  # noqa: E731
-    head, _ = fit_selector(frozen_selector(feats, sp.train, seed), inputs, targets, sp.train, sp.val, fit, seed)
-    return selection_accuracy(head, inputs, targets, sp.test)
+def _summary(values) -> dict:
+    return summarize(values)
+
+
+# The quantities a paired comparison and the noise floor are computed for (per-seed values of results.json).
+def _paired_metrics(results: dict, label: str) -> dict[str, list[float]]:
+    sel = results["selection"][f"{label}/frozen"]
+    m = {f"condition {c}": sel[c]["values"] for c in sel}
+    if "1" in sel and "2" in sel:
+        m["conditions 1-2 (mean)"] = list((np.asarray(sel["1"]["values"]) + np.asarray(sel["2"]["values"])) / 2)
+    leak = results["leakage"][label]
+    m["MLP identity"] = leak["mlp_accuracy"]["values"]
+    m["k-NN identity"] = leak["knn_accuracy"]["values"]
+    return m
+
+
+def _noise_floor(results: dict, cfg: EvalConfig) -> dict | None:
+    if cfg.noise_pair is None:
+        return None
+    a, b = cfg.noise_pair
+    if f"{a}/frozen" not in results["selection"] or f"{b}/frozen" not in results["selection"]:
+        return None
+    ma, mb = _paired_metrics(results, a), _paired_metrics(results, b)
+    return {"pair": [a, b], "metrics": {k: noise_floor(ma[k], mb[k]) for k in ma}}
+
+
+def _paired(results: dict, a: str, b: str, floor: dict | None) -> dict:
+    ma, mb = _paired_metrics(results, a), _paired_metrics(results, b)
+    out = {}
+    for k in ma:
+        n = min(len(ma[k]), len(mb[k]))
+        d = paired_difference(ma[k][:n], mb[k][:n])
+        if floor is not None:
+            d["noise_floor"] = floor["metrics"][k]["floor"]
+            d["inside_noise_floor"] = bool(abs(d["mean"]) <= d["noise_floor"])
+        out[k] = d
+    return out
 
 
 def _knn_group(embeds: list[np.ndarray], lab: dict, cfg: EvalConfig) -> dict:
-    runs = [knn_relation_probe(e, lab["relation"], lab["axis"], seed=s, n_train=cfg.knn_train_per_type) for s, e in enumerate(embeds)]
-    return {t: {k: _mean_std([r[t][k] for r in runs]) for k in ("accuracy", "random_label_accuracy", "majority_rate")}
+    runs = [knn_relation_probe(e, lab["relation"], lab["axis"], seed=s, n_train=cfg.knn_train_per_type, catalog_id=lab["catalog_id"])
+            for s, e in enumerate(embeds)]
+    return {t: {k: _summary([r[t][k] for r in runs]) for k in ("accuracy", "control_accuracy", "selectivity", "majority_rate")}
             | {"n_test": runs[0][t]["n_test"], "n_train": runs[0][t]["n_train"]}
             for t in runs[0]}
 

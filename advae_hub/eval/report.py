@@ -1,11 +1,17 @@
-"""report.md from results.json: our numbers (mean +- std over encoder seeds) beside the paper's."""
+"""report.md from results.json: our numbers (mean and 95 % bootstrap interval over encoder seeds) beside the
+paper's, paired differences read against the noise floor, and the identity issue's targets."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
 _DISPLAY = {"displacement": "Displacement", "pixels": "Pixels", "random-init": "Pixels", "vae": "VAE", "dvae": "DVAE",
-            "advae": "ADVAE", "advae-noadv": "ADVAE, lambda=0 (ablation)"}
+            "advae": "ADVAE", "advae-noadv": "ADVAE, lambda=0 (ablation)", "raw_pixels": "Raw pixels (16x16)",
+            "dvae-noise": "DVAE, other noise seed (noise floor)", "advae-hsic": "ADVAE + HSIC penalty", "advae-id": "ADVAE + identity adversary"}
+
+# The identity issue's targets for the best ADVAE-family variant (quick recipe).
+TARGETS = {"selection_c0": 0.97, "selection_c12": 0.95, "half_width": 0.03, "knn_identity": 0.35, "mlp_identity": 0.40,
+           "fresh_adversary": 0.7, "relation_probe": 0.95, "beats_control_by": 0.05}
 
 
 def display(label: str) -> str:
@@ -15,7 +21,16 @@ def display(label: str) -> str:
 def _pct(d: dict | None) -> str:
     if d is None:
         return "-"
-    return f"{100 * d['mean']:.1f} ± {100 * d['std']:.1f}" if d.get("n_seeds", 1) > 1 else f"{100 * d['mean']:.1f}"
+    if d.get("n_seeds", 1) > 1:
+        lo, hi = d["ci95"]
+        return f"{100 * d['mean']:.1f} [{100 * lo:.1f}, {100 * hi:.1f}]"
+    return f"{100 * d['mean']:.1f}"
+
+
+def _ratio(d: dict) -> str:
+    if d.get("n_seeds", 1) > 1:
+        return f"{d['mean']:.2f} [{d['ci95'][0]:.2f}, {d['ci95'][1]:.2f}]"
+    return f"{d['mean']:.2f}"
 
 
 def _paper(v: float | None) -> str:
@@ -31,9 +46,11 @@ def write_report(results: dict, path: Path) -> Path:
     lines = [
         f"# Evaluation report: {meta['dataset']}",
         "",
-        f"Every figure of ours is the mean ± standard deviation over {meta['n_seeds']} encoder-training seeds "
-        f"(a head seed per encoder seed); the paper's figure is in brackets. Run time {meta['seconds'] / 60:.1f} min "
-        f"on {meta['machine']}.",
+        f"Every figure of ours is the mean over {meta['n_seeds']} encoder-training seeds with its 95 % percentile "
+        f"bootstrap interval over seeds in brackets; each encoder's selection figure is the mean of "
+        f"{len(meta.get('head_seeds', [0]))} frozen heads with seeds {meta.get('head_seeds')} (the same for every "
+        f"encoder). The paper's figure follows in braces. Run time {meta['seconds'] / 60:.1f} min "
+        f"({meta.get('seconds_per_encoder', 0):.1f} s per encoder) on {meta['machine']}.",
         *(["", "Encoders: " + ", ".join(f"{k.replace('_', ' ')} {v}" for k, v in meta["provenance"].items()) + "."]
           if meta.get("provenance") else []),
         "",
@@ -53,64 +70,124 @@ def write_report(results: dict, path: Path) -> Path:
         pk = paper_key(label)
         return (label != "displacement", mode != "finetuned", rank.index(pk) if pk in rank else 9, label)
 
-    order = sorted(results["selection"], key=sort_key)
-    for key in order:
+    for key in sorted(results["selection"], key=sort_key):
         label, mode = key.split("/")
         paper = p2.get(f"{paper_key(label)}/{mode}", {})
         name = display(label) + ("" if label == "displacement" else f" ({'ftuned' if mode == 'finetuned' else 'frozen'})")
-        cells = [f"{_pct(results['selection'][key].get(c))} [{_paper(paper.get(c, paper.get(int(c))))}]" for c in conds]
+        cells = [f"{_pct(results['selection'][key].get(c))} {{{_paper(paper.get(c, paper.get(int(c))))}}}" for c in conds]
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
-    lines += ["", "![relation selection](selection.png)", "",
-              "## k-NN relation probes (Table 3), in %", "",
-              f"k-NN (k=5) on embeddings, trained on {_first(results['knn'])['top_bottom']['n_train']} pairs per relation type, "
-              f"tested on {_first(results['knn'])['top_bottom']['n_test']} (top-bottom) and {_first(results['knn'])['left_right']['n_test']} "
-              "(left-right) held-out pairs. The random-label control trains on shuffled labels; it should score no better than "
-              "a constant guess of the majority class (last column). The paper's k-NN data had a moving arm in view; ours does not.", "",
-              "| Features | top-bottom | left-right | random labels (tb / lr) | majority class (tb / lr) |", "|---|---|---|---|---|"]
+    lines += ["", "![relation selection](selection.png)", ""]
+    lines += _paired_section(results)
+    lines += _targets_section(results)
+    knn0 = next(iter(results["knn"].values()))
+    lines += ["## k-NN relation probes (Table 3), in %", "",
+              f"k-NN (k=5) on standardised embeddings, trained on {knn0['top_bottom']['n_train']} pairs per relation type, "
+              f"tested on {knn0['top_bottom']['n_test']} (top-bottom) and {knn0['left_right']['n_test']} (left-right) held-out "
+              "pairs. The control task (Hewitt & Liang, 2019) gives each (object, relation) a random but consistent label: "
+              "features that score well on it memorise identity. Selectivity = accuracy - control accuracy (higher is better). "
+              "The paper's k-NN data had a moving arm in view; ours does not.", "",
+              "| Features | top-bottom | left-right | control (tb / lr) | selectivity (tb / lr) | majority class (tb / lr) |",
+              "|---|---|---|---|---|---|"]
     for label, r in results["knn"].items():
         pk = "raw_pixels" if label == "raw_pixels" else paper_key(label)
         paper = p3.get(pk, {}) if pk != "pixels" else {}
-        name = "Raw pixels (16x16)" if label == "raw_pixels" else display(label)
-        lines.append(f"| {name} | {_pct(r['top_bottom']['accuracy'])} [{_paper(paper.get('top_bottom'))}] | "
-                     f"{_pct(r['left_right']['accuracy'])} [{_paper(paper.get('left_right'))}] | "
-                     f"{_pct(r['top_bottom']['random_label_accuracy'])} / {_pct(r['left_right']['random_label_accuracy'])} | "
-                     f"{_pct(r['top_bottom']['majority_rate'])} / {_pct(r['left_right']['majority_rate'])} |")
+        tb, lr = r["top_bottom"], r["left_right"]
+        lines.append(f"| {display(label)} | {_pct(tb['accuracy'])} {{{_paper(paper.get('top_bottom'))}}} | "
+                     f"{_pct(lr['accuracy'])} {{{_paper(paper.get('left_right'))}}} | "
+                     f"{_pct(tb['control_accuracy'])} / {_pct(lr['control_accuracy'])} | "
+                     f"{_pct(tb['selectivity'])} / {_pct(lr['selectivity'])} | "
+                     f"{_pct(tb['majority_rate'])} / {_pct(lr['majority_rate'])} |")
     lines += ["", "## Object identity left in pair embeddings (not in the paper)", "",
-              "On held-out pairs. Lower means less identity. Variance explained: share of the embedding's variance explained by "
-              "object identity. k-NN and linear probe: identity accuracy (chance 25 % for the paper's four objects; the "
-              "linear probe saturates even for weak encoders, so it is not the only measure). Fresh adversary: error of an "
-              "adversary trained after the fact on the frozen embeddings to regenerate the object crop, relative to a blind "
-              "guess of the mean object image (1.0 = no identity recoverable; higher = less leakage).", "",
-              "| Encoder | variance explained | k-NN identity | linear-probe identity | fresh adversary / blind (higher = less) | linear probe of the relation (4-way) |",
-              "|---|---|---|---|---|---|"]
+              "Post-hoc attackers trained after the encoder is frozen, on the standardised pair embeddings of one half of "
+              "the evaluation scenes, scored on the other half. Lower identity accuracy means less identity (chance 25 % "
+              "for the paper's four objects). Fresh adversary / blind: error of an MLP trained to regenerate the object "
+              "crop from the embedding, relative to the mean object image (1.0 = nothing recoverable). Displacement is the "
+              "floor (no identity by construction), raw pixels the ceiling. The linear relation probe (4-way) comes with "
+              "its control task and selectivity.", "",
+              "| Features | variance explained | k-NN identity | linear identity | MLP identity | fresh adversary / blind | "
+              "relation probe | control | selectivity |",
+              "|---|---|---|---|---|---|---|---|---|"]
     for label, r in results["leakage"].items():
-        lines.append(f"| {display(label)} | {_pct(r['variance_explained'])} | {_pct(r['knn_accuracy'])} | {_pct(r['linear_probe_accuracy'])} | "
-                     f"{r['fresh_adversary_relative_error']['mean']:.3f} ± {r['fresh_adversary_relative_error']['std']:.3f} | "
-                     f"{_pct(results['relation_probe'][label])} |")
-    abl = _ablation(results)
-    if abl:
-        lines += ["", "## Ablation: what the adversary adds", "", *abl]
-    lines += ["", "## Figure 3: t-SNE of pair embeddings", "", "![t-SNE](tsne.png)", ""]
+        rp = results["relation_probe"].get(label, {})
+        fresh = _ratio(r["fresh_adversary_relative_error"]) if "fresh_adversary_relative_error" in r else "-"
+        lines.append(f"| {display(label)} | {_pct(r['variance_explained'])} | {_pct(r['knn_accuracy'])} | "
+                     f"{_pct(r['linear_probe_accuracy'])} | {_pct(r['mlp_accuracy'])} | {fresh} | "
+                     f"{_pct(rp.get('accuracy'))} | {_pct(rp.get('control_accuracy'))} | {_pct(rp.get('selectivity'))} |")
+    lines += ["", "![identity leakage against selection](leakage_vs_selection.png)", "",
+              "## Figure 3: t-SNE of pair embeddings", "", "![t-SNE](tsne.png)", ""]
     path.write_text("\n".join(lines))
     return path
 
 
-def _first(d: dict) -> dict:
-    return next(iter(d.values()))
-
-
-def _ablation(results: dict) -> list[str]:
-    """ADVAE against ADVAE with lambda = 0 (same conditioning, adversary without influence)."""
-    full = next((k for k in results["leakage"] if k.removesuffix("-tabletop") == "advae"), None)
-    if full is None or "advae-noadv" not in results["leakage"]:
+def _paired_section(results: dict) -> list[str]:
+    paired = results.get("paired") or {}
+    floor = results.get("noise_floor")
+    if not paired and not floor:
         return []
-    rows = ["| Measure | ADVAE | ADVAE, lambda=0 | difference |", "|---|---|---|---|"]
-    for c in sorted(results["splits"], key=int):
-        a, b = results["selection"][f"{full}/frozen"][c], results["selection"]["advae-noadv/frozen"][c]
-        rows.append(f"| selection, condition {c} (frozen) | {_pct(a)} | {_pct(b)} | {100 * (a['mean'] - b['mean']):+.1f} |")
-    for k, name in (("variance_explained", "identity variance explained"), ("knn_accuracy", "k-NN identity"),
-                    ("fresh_adversary_relative_error", "fresh adversary / blind")):
-        a, b = results["leakage"][full][k], results["leakage"]["advae-noadv"][k]
-        scale = 1 if k.startswith("fresh") else 100
-        rows.append(f"| {name} | {scale * a['mean']:.3g} | {scale * b['mean']:.3g} | {scale * (a['mean'] - b['mean']):+.3g} |")
-    return rows
+    lines = ["## Paired differences (same seed = same initialisation and data order), in points", ""]
+    if floor:
+        a, b = floor["pair"]
+        lines += [f"Noise floor: {display(a)} against {display(b)}, which differ only in the sampling-noise seed. Floor = "
+                  "upper 95 % bound of their mean absolute paired difference. A difference whose mean lies within the "
+                  "floor is marked *within noise*.", "",
+                  "| Measure | mean abs. difference | floor |", "|---|---|---|"]
+        for k, v in floor["metrics"].items():
+            lines.append(f"| {k} | {100 * v['mean_abs_difference']:.1f} | {100 * v['floor']:.1f} |")
+        lines.append("")
+    if paired:
+        measures = list(next(iter(paired.values())))
+        lines += ["| Comparison | " + " | ".join(measures) + " |", "|---|" + "---|" * len(measures)]
+        for name, d in paired.items():
+            cells = []
+            for m in measures:
+                v = d[m]
+                mark = " *within noise*" if v.get("inside_noise_floor") else (" (excl. 0)" if v["excludes_zero"] else "")
+                cells.append(f"{100 * v['mean']:+.1f} [{100 * v['ci95'][0]:+.1f}, {100 * v['ci95'][1]:+.1f}]{mark}")
+            a, b = name.split(" - ")
+            lines.append(f"| {display(a)} - {display(b)} | " + " | ".join(cells) + " |")
+        lines.append("")
+    return lines
+
+
+def _targets_section(results: dict) -> list[str]:
+    t = results.get("targets")
+    if not t:
+        return []
+    lines = [f"## Targets of the identity issue: {display(t['variant'])} (control: {display(t['control'])})", "",
+             "| Target | measured | met |", "|---|---|---|"]
+    for row in t["rows"]:
+        lines.append(f"| {row['target']} | {row['measured']} | {'yes' if row['met'] else '**no**'} |")
+    return lines + [""]
+
+
+def target_rows(results: dict, variant: str, control: str) -> dict | None:
+    """Check the identity issue's targets for ``variant`` against its lambda = 0 ``control``."""
+    if f"{variant}/frozen" not in results["selection"] or variant not in results["leakage"]:
+        return None
+    sel = results["selection"][f"{variant}/frozen"]
+    leak = results["leakage"][variant]
+    rows = []
+
+    def add(target, d, ok):
+        rows.append({"target": target, "measured": _pct(d) if isinstance(d, dict) else d, "met": bool(ok)})
+
+    def hw(d):
+        return (d["ci95"][1] - d["ci95"][0]) / 2
+
+    if "0" in sel:
+        add(">= 97 % selection, condition 0, half-width <= 3", sel["0"], sel["0"]["mean"] >= TARGETS["selection_c0"] and hw(sel["0"]) <= TARGETS["half_width"])
+    for c in ("1", "2"):
+        if c in sel:
+            add(f">= 95 % selection, condition {c}, half-width <= 3", sel[c], sel[c]["mean"] >= TARGETS["selection_c12"] and hw(sel[c]) <= TARGETS["half_width"])
+    add("k-NN identity <= 35 %", leak["knn_accuracy"], leak["knn_accuracy"]["mean"] <= TARGETS["knn_identity"])
+    add("MLP identity <= 40 %", leak["mlp_accuracy"], leak["mlp_accuracy"]["mean"] <= TARGETS["mlp_identity"])
+    fa = leak["fresh_adversary_relative_error"]
+    add("fresh adversary / blind >= 0.7", _ratio(fa), fa["mean"] >= TARGETS["fresh_adversary"])
+    rp = results["relation_probe"][variant]["accuracy"]
+    add("linear relation probe >= 95 %", rp, rp["mean"] >= TARGETS["relation_probe"])
+    d = (results.get("paired") or {}).get(f"{variant} - {control}", {}).get("conditions 1-2 (mean)")
+    if d is not None:
+        measured = f"{100 * d['mean']:+.1f} [{100 * d['ci95'][0]:+.1f}, {100 * d['ci95'][1]:+.1f}] points"
+        add(">= +5 points over its lambda=0 control on conditions 1-2, interval excluding 0", measured,
+            d["mean"] >= TARGETS["beats_control_by"] and d["ci95"][0] > 0)
+    return {"variant": variant, "control": control, "rows": rows}

@@ -132,3 +132,80 @@ def finetuned_selector(encoder: nn.Module, latent_dim: int, seed: int, hidden: i
     """A trainable copy of ``encoder``; the head starts unstandardized (the encoder's features move)."""
     torch.manual_seed(seed)
     return FineTunedSelector(copy.deepcopy(encoder).float(), RelationSelectionHead(latent_dim, hidden))
+
+
+class BatchedHeads(nn.Module):
+    """``H`` independent ``RelationSelectionHead`` MLPs evaluated as one batched computation (stacked weights,
+    ``torch.baddbmm``): the frozen heads of every condition and head seed of an encoder train together.
+    Adam is element-wise, so each head follows the same trajectory it would follow alone."""
+
+    def __init__(self, heads: list[RelationSelectionHead]):
+        super().__init__()
+        lin = [[m for m in h.mlp if isinstance(m, nn.Linear)] for h in heads]
+        self.weights = nn.ParameterList([nn.Parameter(torch.stack([l_[i].weight.detach().T for l_ in lin])) for i in range(3)])
+        self.biases = nn.ParameterList([nn.Parameter(torch.stack([l_[i].bias.detach()[None] for l_ in lin])) for i in range(3)])
+        self.register_buffer("mean", torch.stack([h.mean for h in heads])[:, None])
+        self.register_buffer("std", torch.stack([h.std for h in heads])[:, None])
+
+    def forward(self, feats: torch.Tensor) -> torch.Tensor:  # (H, scenes, objects, d) -> (H, scenes, objects)
+        h_, s, n, d = feats.shape
+        x = (feats.reshape(h_, s * n, d) - self.mean) / self.std
+        for i, (w, b) in enumerate(zip(self.weights, self.biases)):
+            x = torch.baddbmm(b, x, w)
+            if i < 2:
+                x = torch.relu(x)
+        return x.view(h_, s, n)
+
+
+def fit_frozen_heads(
+    feats: np.ndarray,
+    targets: np.ndarray,
+    splits: list,
+    seeds: list[int],
+    cfg: FitConfig = FitConfig(),
+    hidden: int = 128,
+) -> dict[str, np.ndarray]:
+    """Train one frozen relation-selection head per (split, seed) pair, all at once, on per-scene features
+    ``feats`` (scenes x objects x d), each head standardised on its own training scenes, shuffled by its own
+    seed and kept at its best validation epoch. Returns ``val`` and ``test`` accuracies, shape (H,)."""
+    if len(splits) != len(seeds):
+        raise ValueError("fit_frozen_heads needs one seed per split")
+    x = torch.as_tensor(feats, dtype=torch.float32)
+    tgt = torch.as_tensor(targets)
+    heads = [frozen_selector(feats, sp.train, seed, hidden).head for sp, seed in zip(splits, seeds)]
+    model = BatchedHeads(heads)
+    opt = torch.optim.Adam(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    gens = [torch.Generator().manual_seed(seed) for seed in seeds]
+    n_heads, bs = len(splits), cfg.batch_scenes
+    steps = max(-(-len(sp.train) // bs) for sp in splits)
+
+    def accuracy(rows: list[np.ndarray]) -> np.ndarray:
+        with torch.no_grad():
+            out = np.zeros(n_heads)
+            width = max(len(r) for r in rows)
+            idx = torch.stack([torch.as_tensor(np.resize(r, width)) for r in rows])  # pad by repetition
+            pred = model(x[idx]).argmax(-1)
+            for h, r in enumerate(rows):
+                out[h] = float((pred[h, : len(r)] == tgt[torch.as_tensor(r)]).float().mean())
+            return out
+
+    best = np.full(n_heads, -1.0)
+    best_state = {k: v.detach().clone() for k, v in model.state_dict().items()}
+    for _ in range(cfg.epochs):
+        # Each head walks its own permutation; heads with fewer training scenes wrap around within an epoch.
+        perms = [sp.train[np.resize(torch.randperm(len(sp.train), generator=g).numpy(), steps * bs)] for sp, g in zip(splits, gens)]
+        for s in range(steps):
+            idx = torch.stack([torch.as_tensor(p[s * bs : (s + 1) * bs]) for p in perms])  # (H, bs)
+            energies = model(x[idx])
+            loss = F.cross_entropy(energies.flatten(0, 1), tgt[idx].flatten(), reduction="sum") / bs
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+        val = accuracy([sp.val for sp in splits])
+        better = val > best
+        if better.any():
+            best[better] = val[better]
+            for k, v in model.state_dict().items():
+                best_state[k][torch.as_tensor(better)] = v.detach()[torch.as_tensor(better)]
+    model.load_state_dict(best_state)
+    return {"val": best, "test": accuracy([sp.test for sp in splits])}

@@ -8,6 +8,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from ._hub import HubMixin
+from ._identity import BlindBound, IdentityAdversary, PseudoLabels, cross_correlation, hsic, identity_generator_loss
 from ._inputs import check_images
 from .configuration_advae import ADVAEConfig
 
@@ -88,6 +89,10 @@ class RelationAutoencoder(HubMixin, nn.Module):
         self.pair_decoder = Decoder(config, 3 * d if conditioned else d, config.in_channels)  # g_p
         if config.model_type == "advae":
             self.adversary = Decoder(config, d, 2 * config.in_channels)  # d_psi: e_ij -> (o_i, o_j)
+            self.blind = BlindBound(2 * config.in_channels, config.image_size, config.blind_momentum)
+            if config.identity_weight > 0:
+                self.identity_adversary = IdentityAdversary(d, config.identity_clusters)
+                self.pseudo_labels = PseudoLabels(d, config.identity_clusters)
 
     # ---- public inference API -------------------------------------------------------------------------
     @torch.no_grad()
@@ -122,14 +127,16 @@ class RelationAutoencoder(HubMixin, nn.Module):
         z_o = reparameterize(mu_o, lv_o) if sample else mu_o
         mu_p, lv_p = self.pair_encoder(p_ij)
         z_p = reparameterize(mu_p, lv_p) if sample else mu_p
-        out = {"mu_o": mu_o, "logvar_o": lv_o, "mu_p": mu_p, "logvar_p": lv_p, "z_p": z_p}
+        out = {"mu_o": mu_o, "logvar_o": lv_o, "mu_p": mu_p, "logvar_p": lv_p, "z_p": z_p, "o_i": o_i, "o_j": o_j}
         out["recon_objects"] = self.object_decoder(z_o)
         if self.config.model_type == "vae":
             out["recon_pair"] = self.pair_decoder(z_p)
         else:
             out["recon_pair"] = self.pair_decoder(torch.cat([z_p, z_o[:b], z_o[b:]], dim=1))
         if self.config.model_type == "advae":
-            out["adv_recon"] = self.adversary(z_p)
+            out["adv_recon"] = self.adversary(mu_p if self.config.adv_input == "mean" else z_p)
+            if hasattr(self, "identity_adversary"):
+                out["identity_logits"] = self.identity_adversary(mu_p)
         return out
 
     def vae_loss(self, out, o_i, o_j, p_ij) -> dict[str, torch.Tensor]:
@@ -137,19 +144,60 @@ class RelationAutoencoder(HubMixin, nn.Module):
         objs = torch.cat([o_i, o_j])
         rec_o = F.mse_loss(out["recon_objects"].float(), objs)
         rec_p = F.mse_loss(out["recon_pair"].float(), p_ij)
-        kl = kld(out["mu_o"], out["logvar_o"]) + kld(out["mu_p"], out["logvar_p"])
-        return {"rec_objects": rec_o, "rec_pair": rec_p, "kld": kl, "vae": rec_o + rec_p + self.config.kld_weight * kl}
+        kl_o, kl_p = kld(out["mu_o"], out["logvar_o"]), kld(out["mu_p"], out["logvar_p"])
+        w = self.config.kld_weight
+        w_p = w if self.config.pair_kld_weight is None else self.config.pair_kld_weight
+        return {"rec_objects": rec_o, "rec_pair": rec_p, "kld": kl_o + kl_p, "kld_pair": kl_p,
+                "vae": rec_o + rec_p + w * kl_o + w_p * kl_p}
 
-    def adversary_loss(self, z_p: torch.Tensor, o_i, o_j, recon: torch.Tensor | None = None) -> torch.Tensor:
-        """L_ADV: how well d_psi regenerates both object crops from e_ij (``recon``: d_psi(z_p) if computed)."""
-        recon = self.adversary(z_p) if recon is None else recon
+    def adversary_input(self, out: dict) -> torch.Tensor:
+        """The pair embedding the adversaries see (mu_p unless ``adv_input='sample'``)."""
+        return out["mu_p"] if self.config.adv_input == "mean" else out["z_p"]
+
+    def adversary_loss(self, e_ij: torch.Tensor, o_i, o_j, recon: torch.Tensor | None = None) -> torch.Tensor:
+        """L_ADV: how well d_psi regenerates both object crops from e_ij (``recon``: d_psi(e_ij) if computed)."""
+        recon = self.adversary(e_ij) if recon is None else recon
         return F.mse_loss(recon.float(), torch.cat([o_i, o_j], dim=1))
 
+    def identity_terms(self, out: dict, step: int) -> dict[str, torch.Tensor]:
+        """The generator's adversarial terms of an ADVAE forward pass ``out`` at generator step ``step``:
+        ``penalty`` (added to L_VAE) and the logged parts. The paper's term is -lambda * min(L_ADV, blind)."""
+        cfg, b = self.config, out["mu_p"].shape[0]
+        scale = cfg.adversarial_scale(step)
+        target = torch.cat([out["o_i"], out["o_j"]], dim=1)
+        adv = F.mse_loss(out["adv_recon"].float(), target)
+        blind = self.blind.error(target)
+        bounded = torch.minimum(adv, blind) if cfg.adv_bound else adv
+        terms = {"adv_gen": adv, "blind": blind, "adv_scale": torch.tensor(scale)}
+        penalty = -cfg.adv_weight * scale * bounded
+        e_j = out["mu_o"][b:].detach()  # e_j: the other object's embedding, a target only
+        if cfg.identity_weight > 0:
+            labels = self.pseudo_labels.assign(e_j)
+            ident = identity_generator_loss(out["identity_logits"], labels, cfg.identity_loss, self.pseudo_labels.frequencies)
+            penalty = penalty + cfg.identity_weight * scale * ident
+            terms.update(identity_gen=ident, pseudo_labels=labels)
+        if cfg.independence_weight > 0:
+            dep = (hsic if cfg.independence == "hsic" else cross_correlation)(out["mu_p"], e_j)
+            penalty = penalty + cfg.independence_weight * scale * dep
+            terms["dependence"] = dep
+        terms["penalty"] = penalty
+        return terms
+
+    def adversary_step_loss(self, e_ij: torch.Tensor, o_i, o_j, labels: torch.Tensor | None) -> dict[str, torch.Tensor]:
+        """What the adversaries minimise on a detached pair embedding: L_ADV, plus the identity classifier's
+        cross-entropy against the pseudo-labels when that option is on."""
+        losses = {"adv": self.adversary_loss(e_ij, o_i, o_j)}
+        if labels is not None and hasattr(self, "identity_adversary"):
+            losses["identity_ce"] = F.cross_entropy(self.identity_adversary(e_ij), labels)
+        return losses
+
+    _ADVERSARY_PREFIXES = ("adversary.", "identity_adversary.")
+
     def generator_parameters(self):
-        return [p for n, p in self.named_parameters() if not n.startswith("adversary.")]
+        return [p for n, p in self.named_parameters() if not n.startswith(self._ADVERSARY_PREFIXES)]
 
     def adversary_parameters(self):
-        return list(self.adversary.parameters()) if hasattr(self, "adversary") else []
+        return [p for n, p in self.named_parameters() if n.startswith(self._ADVERSARY_PREFIXES)]
 
 
 class VAE(RelationAutoencoder):

@@ -246,10 +246,7 @@ def record_episodes(name: str | EpisodeRecipe, version: str | None = None, root:
                     "expert_success_rate": rate, "recipe": json.loads(recipe.fingerprint())}
         (merged / MANIFEST).write_text(json.dumps(manifest, indent=2))
 
-    with build.lock():
-        if (final / MANIFEST).exists():
-            return final
-        return build.merge(recipe.name, n_chunks, finish)
+    return build.merge(recipe.name, n_chunks, finish)
 
 
 def _chunk_len(recipe: EpisodeRecipe, c: int) -> int:

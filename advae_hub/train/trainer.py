@@ -5,10 +5,10 @@
 - Atomic checkpoints every ``checkpoint_every`` steps and at each epoch end under ``out/checkpoint``.
 - Data parallel over torch.distributed (launch with ``torchrun --nproc-per-node N``; gloo on CPU, NCCL on
   GPUs): each rank takes a slice of every global batch and gradients are averaged across ranks.
-- ADVAE alternates: the generator (theta, phi) minimises L_VAE - lambda * min(L_ADV, blind), then the
-  adversary (psi) minimises L_ADV on the detached pair embedding. ``blind`` is the error of predicting each
-  object image by the mean of the rest of the batch: pushing the adversary past a blind guess removes nothing
-  more and only hurts.
+- ADVAE alternates: the generator (theta, phi) minimises L_VAE - lambda * min(L_ADV, blind) (plus the
+  optional identity-adversary and independence terms, ``RelationAutoencoder.identity_terms``), then the
+  adversaries take ``adv_steps`` steps on the detached posterior mean mu_p. ``blind`` is the error of a
+  running mean of earlier object images (out of sample): beyond it the adversary knows nothing from e_ij.
 """
 
 from __future__ import annotations
@@ -46,7 +46,9 @@ class TrainConfig:
         dataset: registered dataset name (default: the recipe's).
         dataset_version: its version (default: newest).
         output_dir: where checkpoints, curves, grids and the final model go.
-        seed: controls initialisation, sample order and sampling noise.
+        seed: controls initialisation, sample order and (unless ``noise_seed``) sampling noise.
+        noise_seed: seed of the sampling-noise stream alone (default: ``seed``); two runs that differ only here
+            measure the noise floor of an evaluation.
         epochs / batch_size / lr: override the recipe.
         max_steps: stop after this many steps in total (for smoke runs); the run can be resumed later.
         checkpoint_every: steps between checkpoints.
@@ -63,6 +65,7 @@ class TrainConfig:
     dataset_version: str | None = None
     output_dir: str = "outputs/train"
     seed: int = 0
+    noise_seed: int | None = None
     epochs: int | None = None
     batch_size: int | None = None
     lr: float | None = None
@@ -117,21 +120,10 @@ def resolve_device(spec: str) -> torch.device:
     return torch.device("cpu")
 
 
-def blind_error(objs: torch.Tensor) -> torch.Tensor:
-    """MSE of a guess that knows no embedding: each sample predicted by the mean of the *other* samples of the
-    batch. (The plain batch mean is fitted in-sample and beats any out-of-sample predictor by about
-    (B+1)/(B-1), which at batch 16 no adversary ever reaches: the bounded term then has no gradient.)"""
-    b = objs.shape[0]
-    if b < 2:
-        raise ValueError("the adversarial bound needs batches of at least 2 samples per process")
-    loo = (objs.sum(0, keepdim=True) - objs) / (b - 1)
-    return F.mse_loss(loo, objs).detach()
-
-
-def _gen_step(model, batch, opts, world, amp_dtype=None):
+def _gen_step(model, batch, opts, world, amp_dtype=None, step: int = 0):
     o_i, o_j, p_ij = batch
     advae = model.config.model_type == "advae"
-    # Adversary weights are frozen for the generator step; its output still carries gradients to e_ij, and
+    # Adversary weights are frozen for the generator step; their outputs still carry gradients to e_ij, and
     # reusing the forward pass's adv_recon saves a decoder pass per step.
     for p in model.adversary_parameters():
         p.requires_grad_(False)
@@ -139,12 +131,12 @@ def _gen_step(model, batch, opts, world, amp_dtype=None):
         out = model(o_i, o_j, p_ij)
         losses = model.vae_loss(out, o_i, o_j, p_ij)
         total = losses["vae"]
+        labels = None
         if advae:
-            adv = model.adversary_loss(out["z_p"], o_i, o_j, recon=out["adv_recon"])
-            blind = blind_error(torch.cat([o_i, o_j], dim=1))
-            bounded = torch.minimum(adv, blind) if model.config.adv_bound else adv
-            total = total - model.config.adv_weight * bounded
-            losses.update(adv_gen=adv.detach(), blind=blind)
+            terms = model.identity_terms(out, step)
+            labels = terms.pop("pseudo_labels", None)
+            total = total + terms.pop("penalty")
+            losses.update({k: v.detach() for k, v in terms.items()})
     for p in model.adversary_parameters():
         p.requires_grad_(True)
     opts["gen"].zero_grad(set_to_none=True)
@@ -153,13 +145,20 @@ def _gen_step(model, batch, opts, world, amp_dtype=None):
     opts["gen"].step()
     losses["gen"] = total.detach()
     if advae:
-        with autocast(o_i.device.type, amp_dtype):
-            adv_loss = model.adversary_loss(out["z_p"].detach(), o_i, o_j)
-        opts["adv"].zero_grad(set_to_none=True)
-        adv_loss.backward()
-        _average_grads(model.adversary_parameters(), world)
-        opts["adv"].step()
-        losses["adv"] = adv_loss.detach()
+        e_ij = model.adversary_input(out).detach()
+        for _ in range(model.config.adv_steps):  # extra steps reuse the batch: only the adversaries run
+            with autocast(o_i.device.type, amp_dtype):
+                adv_losses = model.adversary_step_loss(e_ij, o_i, o_j, labels)
+            opts["adv"].zero_grad(set_to_none=True)
+            sum(adv_losses.values()).backward()
+            _average_grads(model.adversary_parameters(), world)
+            opts["adv"].step()
+        losses.update({k: v.detach() for k, v in adv_losses.items()})
+        losses["adv_over_blind"] = adv_losses["adv"].detach() / losses["blind"].clamp_min(1e-12)
+        # The bound and the pseudo-labels learn from this batch only after it was scored: out of sample.
+        model.blind.update(torch.cat([o_i, o_j], dim=1))
+        if labels is not None:
+            model.pseudo_labels.update(out["mu_o"][o_i.shape[0]:].detach(), labels)
     return {k: float(v.detach()) for k, v in losses.items()}
 
 
@@ -181,6 +180,9 @@ def train(cfg: TrainConfig, dataset=None) -> Path:
     n = len(pairs)
     torch.manual_seed(cfg.seed)
     model = build_model(cfg, recipe, dataset)
+    # The noise stream starts after initialisation, so variants that share modules (DVAE, ADVAE, its lambda=0
+    # control) share their initialisation, data order and noise at the same seed.
+    torch.manual_seed(cfg.seed if cfg.noise_seed is None else cfg.noise_seed)
     model.config.dataset, model.config.dataset_version, model.config.recipe = dataset.name, dataset.version, recipe.name
     fmt = torch.channels_last if recipe.channels_last else torch.contiguous_format
     device = resolve_device(cfg.device)
@@ -214,7 +216,7 @@ def train(cfg: TrainConfig, dataset=None) -> Path:
         for step in range(state["step_in_epoch"], steps_per_epoch):
             idx = perm[step * batch_size : (step + 1) * batch_size][rank * per_rank : (rank + 1) * per_rank]
             batch = [t.to(device).contiguous(memory_format=fmt) for t in pairs.batch(idx)]
-            losses = _gen_step(model, batch, opts, world, amp_dtype)
+            losses = _gen_step(model, batch, opts, world, amp_dtype, step=state["global_step"])
             state["history"].append({"step": state["global_step"], "epoch": state["epoch"], **losses})
             state["global_step"] += 1
             state["step_in_epoch"] = step + 1

@@ -67,12 +67,26 @@ def test_pair_view_items(mini):
     assert batch[2].shape == (8, 3, 64, 64) and batch[3]["is_target"].shape == (8, 4)
 
 
-def test_shard_and_merge_equals_single_process(tmp_path, renderer):
+def test_shards_are_independent_processes_and_merge_separately(tmp_path, renderer):
+    from advae_hub.data.writer import merge_dataset
+
     recipe = tiny_recipe()
     single = render_dataset(recipe, root=tmp_path / "single", renderer=renderer, progress=False)
-    assert render_dataset(recipe, root=tmp_path / "sharded", shard=(1, 2), renderer=renderer, progress=False) is None
-    assert not is_complete(tmp_path / "sharded")
-    sharded = render_dataset(recipe, root=tmp_path / "sharded", shard=(0, 2), renderer=renderer, progress=False)
+    root = tmp_path / "sharded"
+    code = (
+        "import sys; sys.path.insert(0, %r)\n"
+        "from tests.helpers import tiny_recipe\n"
+        "from advae_hub.data.writer import render_dataset\n"
+        "assert render_dataset(tiny_recipe(), root=%r, shard=(int(sys.argv[1]), 2), progress=False) is None\n"
+    ) % (str(REPO), str(root))
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    procs = [subprocess.Popen([sys.executable, "-c", code, str(i)], env=env, stderr=subprocess.PIPE) for i in (0, 1)]
+    for p in procs:
+        assert p.wait(timeout=300) == 0, p.stderr.read().decode()[-2000:]
+    assert not is_complete(root)
+    shard_dirs = sorted(p.name for p in (root.parent / "sharded.build" / "shards").iterdir())
+    assert shard_dirs == ["shard-000-of-002", "shard-001-of-002"]  # each shard wrote only its own folder
+    sharded = merge_dataset(recipe, root=root)  # a separate step, in this process
     assert is_complete(sharded)
     a, b = read_geometry(single), read_geometry(sharded)
     assert schema.geometry_checksum(a) == schema.geometry_checksum(b)
@@ -84,6 +98,16 @@ def test_shard_and_merge_equals_single_process(tmp_path, renderer):
         assert torch.equal(da[k]["observation.image"], db[k]["observation.image"])
 
 
+def test_merge_names_the_unfinished_shards(tmp_path, renderer):
+    from advae_hub.data.writer import merge_dataset
+
+    recipe = tiny_recipe()
+    assert render_dataset(recipe, root=tmp_path / "half", shard=(1, 3), renderer=renderer, progress=False) is None
+    with pytest.raises(DatasetIntegrityError, match=r"chunks \[0, 2\] are not rendered yet .*c % N"):
+        merge_dataset(recipe, root=tmp_path / "half")
+    assert not (tmp_path / "half").exists()
+
+
 def test_resume_after_kill_9(tmp_path, renderer):
     root = tmp_path / "killed"
     code = (
@@ -93,7 +117,7 @@ def test_resume_after_kill_9(tmp_path, renderer):
         "render_dataset(tiny_recipe(n_scenes=40, chunk_size=4), root=%r, progress=False)\n"
     ) % (str(REPO), str(root))
     proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    chunks = root.with_name("killed.build") / "chunks"
+    chunks = root.with_name("killed.build") / "shards" / "shard-000-of-001"
     deadline = time.time() + 240
     while time.time() < deadline:
         done = [p for p in chunks.glob("chunk-*") if ".tmp" not in p.name] if chunks.exists() else []
@@ -178,3 +202,21 @@ def test_cli_render_and_datasets(tmp_path):
         [sys.executable, "-m", "advae_hub.cli", "render", MINI, "--shard", "3/2"], capture_output=True, text=True
     )
     assert bad.returncode == 2 and "0 <= I < N" in bad.stderr
+
+
+def test_crops_are_decoded_once_and_shared(mini, _isolated_cache):
+    from advae_hub.data import crop_cache
+
+    a = mini.crops(progress=False)
+    folder = _isolated_cache / "crops" / crop_cache.cache_key(mini.manifest["checksum"], mini.pairs(progress=False).crop)
+    assert sorted(p.name for p in folder.iterdir()) == ["objects.npy", "pairs.npy", "scenes.npy"]
+    assert mini.crops(progress=False)[1] is a[1]  # the same tensor: one copy per process
+    crop_cache.clear_memory()
+    b = mini.crops(progress=False)  # from disk
+    assert torch.equal(a[0], b[0]) and torch.equal(a[1], b[1]) and np.array_equal(a[2], b[2])
+    sub = mini.crops(scenes=[5, 2], progress=False)
+    assert torch.equal(sub[1], a[1][[5, 2]]) and list(sub[2]) == [5, 2]
+    from advae_hub.data.crops import CropConfig
+
+    other = mini.crops(CropConfig(margin_px=6.0), scenes=[0], progress=False)  # other settings, other entry
+    assert not torch.equal(other[0], a[0][[0]])

@@ -109,56 +109,114 @@ def test_probes_separate_identity_from_noise():
     assert variance_explained(identity, ids) > 0.9 and variance_explained(noise, ids) < 0.05
     leak, clean = (identity_leakage(f, ids, objects, tr, te, seed=0) for f in (identity, noise))
     assert leak["knn_accuracy"] > 0.95 and clean["knn_accuracy"] < 0.4
+    assert leak["mlp_accuracy"] > 0.95 and clean["mlp_accuracy"] < 0.4
     assert leak["fresh_adversary_relative_error"] < 0.2 < 0.9 < clean["fresh_adversary_relative_error"]
     assert fresh_adversary_error(noise, objects, tr, te, seed=0, steps=50)["blind_mse"] > 0
 
 
-def test_knn_probe_and_its_random_label_control():
+def test_knn_probe_and_its_control_task_tell_relation_from_identity():
     rng = np.random.default_rng(1)
     n = 1200
     axis = rng.integers(0, 2, n)
     relation = np.where(axis == 1, rng.choice([2, 3], n), rng.choice([0, 1], n))
-    feats = np.stack([relation == 2, relation == 0], 1).astype(float) + 0.1 * rng.normal(size=(n, 2))
-    r = knn_relation_probe(feats, relation, axis, seed=0, n_train=400)
+    ids = rng.integers(1, 5, n)
+    relational = np.stack([relation == 2, relation == 0], 1).astype(float) + 0.1 * rng.normal(size=(n, 2))
+    memorising = np.concatenate([relational, 3 * np.eye(5)[ids]], 1)  # the relation and the object's identity
+    clean, leaky = (knn_relation_probe(f, relation, axis, seed=0, n_train=400, catalog_id=ids) for f in (relational, memorising))
     for t in ("top_bottom", "left_right"):
-        assert r[t]["accuracy"] > 0.95
-        assert abs(r[t]["random_label_accuracy"] - 0.5) < 0.1
+        assert clean[t]["accuracy"] > 0.95 and leaky[t]["accuracy"] > 0.95
+        # the control label is a function of (object, relation): only identity-carrying features fit it
+        assert leaky[t]["control_accuracy"] > 0.95 and clean[t]["control_accuracy"] < 0.8
+        assert clean[t]["selectivity"] > leaky[t]["selectivity"] + 0.15
+    small = knn_relation_probe(relational[:300], relation[:300], axis[:300], seed=0, n_train=400)
+    assert small["top_bottom"]["n_train"] < 400  # adapts to a small dataset instead of failing
     with pytest.raises(ValueError, match="bigger dataset"):
-        knn_relation_probe(feats[:500], relation[:500], axis[:500], seed=0, n_train=400)
+        knn_relation_probe(relational[:20], relation[:20], axis[:20], seed=0, n_train=400)
+
+
+def test_mlp_attacker_reads_identity_a_linear_probe_misses():
+    from advae_hub.eval.probes import linear_probe, mlp_probe
+
+    rng = np.random.default_rng(0)
+    n = 1600
+    ids = rng.integers(0, 4, n)
+    angle = rng.uniform(0, 2 * np.pi, n)
+    radius = 1.0 + ids + 0.1 * rng.normal(size=n)  # identity on concentric rings: no linear boundary
+    x = np.stack([radius * np.cos(angle), radius * np.sin(angle)], 1).astype(np.float32)
+    tr, te = np.arange(800), np.arange(800, n)
+    assert mlp_probe(x, ids, tr, te, seed=0) > linear_probe(x, ids, tr, te) + 0.2
 
 
 def test_evaluate_end_to_end_writes_report(tmp_path, mini):
     torch.manual_seed(0)
     groups = {"vae": [VAE(**NARROW), VAE(**NARROW)], "advae": [ADVAE(**NARROW), ADVAE(**NARROW)]}
     cfg = EvalConfig(dataset=mini.name, output_dir=str(tmp_path), max_train_scenes=40, max_test_scenes=40,
-                     head=FitConfig(epochs=3), finetune_fit=FitConfig(epochs=1, batch_scenes=16), finetune_labels=("advae",),
-                     knn_train_per_type=100, probe_pairs=200, tsne_arrangements=10, progress=False)
+                     head=FitConfig(epochs=3), head_seeds=(5, 6), finetune_fit=FitConfig(epochs=1, batch_scenes=16),
+                     finetune_labels=("advae",), comparisons=(("advae", "vae"),), noise_pair=("vae", "advae"),
+                     target_variant=("advae", "vae"), knn_train_per_type=100, probe_pairs=200, tsne_arrangements=10,
+                     progress=False)
     results = evaluate(groups, cfg, dataset=mini)
     on_disk = json.loads((tmp_path / "results.json").read_text())
     assert on_disk["selection"].keys() == results["selection"].keys()
     assert set(results["selection"]) == {"displacement/frozen", "vae/frozen", "advae/frozen", "advae/finetuned", "pixels/frozen"}
-    for row in results["selection"].values():
-        assert set(row) == {"0", "1", "2"} and all(row[c]["n_seeds"] == 2 and 0 <= row[c]["mean"] <= 1 for c in row)
+    row = results["selection"]["advae/frozen"]["1"]
+    assert len(row["values"]) == 2 and len(row["head_values"]) == 2 and len(row["head_values"][0]) == 2
+    assert row["values"][0] == pytest.approx(np.mean(row["head_values"][0]))  # head seeds averaged per encoder
+    assert row["ci95"][0] <= row["mean"] <= row["ci95"][1]
+    # three epochs of the head on 40 scenes already lift displacement far above chance (25 %, four objects)
+    assert results["selection"]["displacement/frozen"]["0"]["mean"] > 0.6
     assert results["leakage"]["advae"]["knn_accuracy"]["n_seeds"] == 2
+    assert results["leakage"]["displacement"]["mlp_accuracy"]["mean"] < 0.45  # the floor carries no identity
+    assert results["leakage"]["raw_pixels"]["mlp_accuracy"]["mean"] > 0.9  # the ceiling carries all of it
+    d = results["paired"]["advae - vae"]["conditions 1-2 (mean)"]
+    want = np.mean([(a1 + a2) / 2 - (b1 + b2) / 2 for a1, a2, b1, b2 in zip(
+        results["selection"]["advae/frozen"]["1"]["values"], results["selection"]["advae/frozen"]["2"]["values"],
+        results["selection"]["vae/frozen"]["1"]["values"], results["selection"]["vae/frozen"]["2"]["values"])])
+    assert d["mean"] == pytest.approx(want) and "inside_noise_floor" in d
+    assert {r["met"] for r in results["targets"]["rows"]} == {False}  # untrained encoders meet no target
     report = (tmp_path / "report.md").read_text()
-    assert "[99.5]" in report and "ADVAE (frozen)" in report and "[66.0]" in report  # the paper's figures beside ours
-    for png in ("tsne.png", "selection.png"):
+    assert "{99.5}" in report and "ADVAE (frozen)" in report and "{66.0}" in report  # the paper's figures beside ours
+    assert "Noise floor" in report and "Targets of the identity issue" in report
+    for png in ("tsne.png", "selection.png", "leakage_vs_selection.png"):
         assert (tmp_path / png).stat().st_size > 10_000
 
 
-def test_reproduce_chains_train_and_eval(tmp_path, mini, monkeypatch):
-    from advae_hub import reproduce as rp
+def test_evaluation_refuses_the_encoders_training_scenes(mini):
+    m = VAE(**NARROW)
+    m.config.dataset, m.config.dataset_version = mini.name, mini.version
+    with pytest.raises(ValueError, match="trained on .*being evaluated"):
+        evaluate({"vae": [m]}, EvalConfig(dataset=mini.name, progress=False), dataset=mini)
 
-    tiny = rp.ReproduceRecipe("tiny", "quick", 1, 1, mini.name,
+
+def test_reproduce_chains_train_and_eval(tmp_path, mini, renderer, monkeypatch):
+    import dataclasses
+
+    from advae_hub import load_dataset
+    from advae_hub import reproduce as rp
+    from advae_hub.data.registry import DatasetEntry, register_dataset
+    from advae_hub.data.writer import render_dataset
+
+    from ..helpers import tiny_recipe
+
+    # Encoders train on a small set of their own and are evaluated on the mini set's other arrangements.
+    train_recipe = dataclasses.replace(tiny_recipe(n_scenes=24, chunk_size=12, seed=77), name="advae-hub/test-reproduce-train")
+    register_dataset(DatasetEntry(train_recipe, checksum=None), overwrite=True)
+    render_dataset(train_recipe.name, renderer=renderer, progress=False)
+    tiny = rp.ReproduceRecipe("tiny", "quick", 1, 2, train_recipe.name,
                               EvalConfig(dataset=mini.name, max_train_scenes=30, max_test_scenes=30, finetune=False,
-                                         head=FitConfig(epochs=2), knn_train_per_type=100, probe_pairs=100, tsne_arrangements=5),
+                                         head=FitConfig(epochs=2), head_seeds=(1, 2), knn_train_per_type=100, probe_pairs=100,
+                                         tsne_arrangements=5),
                               model_overrides=dict(NARROW), train_overrides={"max_steps": 2, "batch_size": 8})
     monkeypatch.setitem(rp.REPRODUCE_RECIPES, "tiny", tiny)
     results = rp.reproduce("tiny", tmp_path, progress=False)
-    assert set(results["meta"]["groups"]) == {"vae", "dvae", "advae", "advae-noadv", "pixels"}
-    noadv = ADVAE.from_pretrained(tmp_path / "train" / "advae-noadv-seed0" / "model")
-    assert noadv.config.adv_weight == 0.0 and noadv.config.hidden_dims == NARROW["hidden_dims"]
-    assert "Ablation" in (tmp_path / "eval" / "report.md").read_text()
+    assert set(results["meta"]["groups"]) == {*rp.VARIANTS, "pixels"}
+    best = ADVAE.from_pretrained(tmp_path / "train" / f"{rp.BEST_VARIANT}-seed1" / "model")
+    assert best.config.independence_weight == rp.IDENTITY_REMOVAL["independence_weight"] and best.config.hidden_dims == NARROW["hidden_dims"]
+    assert set(results["paired"]) == {f"{a} - {b}" for a, b in rp.COMPARISONS}
+    assert results["noise_floor"]["pair"] == list(rp.NOISE_PAIR)
+    report = (tmp_path / "eval" / "report.md").read_text()
+    assert "Noise floor" in report and "Paired differences" in report
     mtime = (tmp_path / "train" / "vae-seed0" / "model" / "model.safetensors").stat().st_mtime
     rp.reproduce("tiny", tmp_path, progress=False)  # finished models are reused, not retrained
     assert (tmp_path / "train" / "vae-seed0" / "model" / "model.safetensors").stat().st_mtime == mtime
+    assert load_dataset(train_recipe.name).name == train_recipe.name

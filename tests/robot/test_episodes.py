@@ -81,7 +81,7 @@ def test_interrupted_recording_resumes_without_redoing_chunks(arm_env, tmp_path,
     with pytest.raises(KeyboardInterrupt):
         E.record_episodes(recipe, root=root, progress=False, env=arm_env)
     assert not root.exists()  # never mistaken for a complete dataset
-    assert (root.with_name("ds.build") / "chunks" / "chunk-00000").is_dir()
+    assert (root.with_name("ds.build") / "shards" / "shard-000-of-001" / "chunk-00000").is_dir()
     calls = []
     monkeypatch.setattr(E, "run_episode", lambda env, r, i: calls.append(i) or real(env, r, i))
     E.record_episodes(recipe, root=root, progress=False, env=arm_env)

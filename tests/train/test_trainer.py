@@ -110,8 +110,8 @@ def test_gradient_sync_keeps_ranks_identical(tmp_path, mini):
         "dist.init_process_group('gloo')\n"
         "captured = {}\n"
         "real_step = trainer._gen_step\n"
-        "def step(model, batch, opts, world, *rest):\n"
-        "    out = real_step(model, batch, opts, world, *rest)\n"
+        "def step(model, batch, opts, world, *rest, **kw):\n"
+        "    out = real_step(model, batch, opts, world, *rest, **kw)\n"
         "    captured['h'] = hashlib.sha256(b''.join(p.detach().contiguous().numpy().tobytes() for p in model.generator_parameters())).hexdigest()\n"
         "    captured['b'] = hashlib.sha256(batch[2].numpy().tobytes()).hexdigest()\n"
         "    return out\n"
@@ -135,7 +135,7 @@ def test_finetune_and_random_init_zoo_entry(tmp_path, mini):
     a, b = VAE.from_pretrained(base), VAE.from_pretrained(tuned)
     assert a.config.hidden_dims == b.config.hidden_dims
     assert not torch.equal(a.pair_encoder.fc_mu.weight, b.pair_encoder.fc_mu.weight)
-    path = build_zoo_model("random-init", progress=False)
+    path = build_zoo_model("random-init", progress=False, evaluate=False)
     m = ADVAE.from_pretrained("random-init")
     bn = m.pair_encoder.features[1]
     assert int(bn.num_batches_tracked) > 0 and not torch.allclose(bn.running_mean, torch.zeros_like(bn.running_mean))

@@ -1,0 +1,69 @@
+"""Decode once: the uint8 object and pair crops of a dataset version, cached in memory and on disk.
+
+Decoding the frames and cutting crops costs seconds per run (minutes over a reproduction that trains dozens of
+encoders). The crops depend only on the stored geometry and images, both pinned by the geometry checksum, and
+on the crop settings, so ``<cache>/crops/<checksum>-<settings>/`` holds them as ``.npy`` files, written to a
+temporary folder and renamed into place (a half-written cache is never read). Within a process, one copy is
+shared by every consumer.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import os
+import shutil
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from ..paths import crops_dir
+
+_MEMORY: dict[str, tuple[torch.Tensor, torch.Tensor, np.ndarray]] = {}
+_FILES = ("objects.npy", "pairs.npy", "scenes.npy")
+
+
+def cache_key(checksum: str, crop) -> str:
+    settings = json.dumps(dataclasses.asdict(crop), sort_keys=True)
+    return f"{checksum[:24]}-{hashlib.sha256(settings.encode()).hexdigest()[:12]}"
+
+
+def cached_crops(checksum: str | None, crop, compute: Callable[[], tuple[torch.Tensor, torch.Tensor, np.ndarray]]):
+    """(objects, pairs, scenes) of every scene, from memory, else disk, else ``compute()`` (then stored).
+    Without a checksum nothing is cached."""
+    if not checksum:
+        return compute()
+    key = cache_key(checksum, crop)
+    if key in _MEMORY:
+        return _MEMORY[key]
+    folder = crops_dir() / key
+    if all((folder / f).exists() for f in _FILES):
+        objs, pairs, scenes = (np.load(folder / f) for f in _FILES)
+        value = torch.from_numpy(objs), torch.from_numpy(pairs), scenes
+    else:
+        value = compute()
+        _store(folder, value)
+    _MEMORY[key] = value
+    return value
+
+
+def _store(folder: Path, value) -> None:
+    tmp = folder.with_name(f".{folder.name}.tmp-{os.getpid()}")
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir(parents=True)
+    try:
+        for name, arr in zip(_FILES, value):
+            np.save(tmp / name, arr.numpy() if torch.is_tensor(arr) else np.asarray(arr))
+        try:
+            os.replace(tmp, folder)
+        except OSError:  # another process stored the same crops first
+            shutil.rmtree(tmp, ignore_errors=True)
+    except OSError:
+        shutil.rmtree(tmp, ignore_errors=True)  # a full disk costs the cache, never the run
+
+
+def clear_memory() -> None:
+    _MEMORY.clear()

@@ -1,0 +1,59 @@
+"""Seed-level statistics: bootstrap intervals, paired differences, the noise floor, Wilson intervals, and the
+batched frozen heads that make several head seeds per encoder affordable."""
+
+import numpy as np
+import pytest
+
+from advae_hub.eval.selection import FitConfig, fit_frozen_heads
+from advae_hub.eval.splits import SceneSplit
+from advae_hub.eval.stats import bootstrap_ci, noise_floor, paired_difference, summarize, wilson_interval
+
+
+def test_bootstrap_interval_brackets_the_mean_and_shrinks_with_agreement():
+    wide = summarize([0.5, 0.7, 0.9, 0.6, 0.8])
+    narrow = summarize([0.69, 0.70, 0.71, 0.70, 0.70])
+    for s in (wide, narrow):
+        assert s["ci95"][0] <= s["mean"] <= s["ci95"][1]
+    assert narrow["ci95"][1] - narrow["ci95"][0] < 0.1 * (wide["ci95"][1] - wide["ci95"][0])
+    assert wide["std"] == pytest.approx(np.std([0.5, 0.7, 0.9, 0.6, 0.8], ddof=1))
+    assert bootstrap_ci([0.3]) == (0.3, 0.3)
+
+
+def test_pairing_finds_a_consistent_gain_that_unpaired_spread_hides():
+    base = np.array([0.55, 0.95, 0.70, 0.85, 0.60])  # seeds swing by 40 points
+    better = base + np.array([0.04, 0.05, 0.06, 0.05, 0.05])
+    d = paired_difference(better, base)
+    assert d["excludes_zero"] and d["ci95"][0] > 0.03
+    a, b = summarize(better), summarize(base)
+    assert a["ci95"][0] < b["ci95"][1]  # unpaired intervals overlap
+    assert not paired_difference(base + np.array([0.05, -0.05, 0.04, -0.04, 0.0]), base)["excludes_zero"]
+    with pytest.raises(ValueError, match="same seeds"):
+        paired_difference([1, 2], [1, 2, 3])
+
+
+def test_noise_floor_is_the_upper_bound_of_the_absolute_difference():
+    f = noise_floor([0.7, 0.8, 0.9], [0.6, 0.85, 0.9])
+    assert f["mean_abs_difference"] == pytest.approx((0.1 + 0.05 + 0.0) / 3)
+    assert f["floor"] >= f["mean_abs_difference"]
+
+
+def test_wilson_interval_is_never_degenerate():
+    lo, hi = wilson_interval(0, 16)
+    assert lo == 0 and 0.15 < hi < 0.25
+    lo, hi = wilson_interval(16, 16)
+    assert hi == pytest.approx(1.0) and 0.75 < lo < 0.85
+
+
+def test_batched_heads_learn_each_split_on_its_own():
+    rng = np.random.default_rng(0)
+    feats = rng.normal(size=(400, 4, 6)).astype(np.float32)
+    targets = feats[:, :, 0].argmax(1)  # learnable from feature 0
+    a = SceneSplit(np.arange(0, 240), np.arange(240, 320), np.arange(320, 400))
+    b = SceneSplit(np.arange(0, 120), np.arange(240, 280), np.arange(320, 360))
+    shuffled = rng.permutation(400)
+    c = SceneSplit(shuffled[:240], shuffled[240:320], shuffled[320:])
+    r = fit_frozen_heads(feats, targets, [a, b, c], [1, 2, 3], FitConfig(epochs=25))
+    assert (r["test"] > 0.85).all() and r["val"].shape == (3,)
+    noise = rng.integers(0, 4, 400)  # targets no feature predicts: the heads stay near chance
+    r = fit_frozen_heads(feats, noise, [a], [1], FitConfig(epochs=10))
+    assert r["test"][0] < 0.45

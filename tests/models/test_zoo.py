@@ -1,0 +1,28 @@
+"""Zoo builds measure their own figures with the evaluation code, and a build reproduces the registered
+reference figures (checked on the smoke-test entry, cheap enough for CI)."""
+
+import pytest
+
+from advae_hub import ADVAE
+from advae_hub.models.zoo import REFERENCE_METRICS, build_zoo_model, get_zoo_entry, list_models
+
+
+def test_entries_carry_their_training_options():
+    e = get_zoo_entry("advae-tabletop")
+    assert e.config.independence_weight > 0 and e.config.model_type == "advae"
+    assert get_zoo_entry("advae-paper-tabletop").config.independence_weight == 0
+    assert "test-advae-tiny" in list_models()
+
+
+def test_a_build_reproduces_its_reference_figures(mini, val, tmp_path):
+    path = build_zoo_model("test-advae-tiny", output_dir=tmp_path / "run", progress=False)
+    m = ADVAE.from_pretrained(path)
+    assert m.config.independence_weight == get_zoo_entry("test-advae-tiny").config.independence_weight
+    assert m.config.hidden_dims == (8, 16, 16, 32, 32)
+    got = m.config.metrics
+    assert got["eval_dataset"] == "advae-hub/tabletop-relations-val" and got["final_vae"] > 0
+    ref = REFERENCE_METRICS["test-advae-tiny"]
+    for k in ("selection_c0", "selection_c1", "selection_c2", "knn_identity", "mlp_identity", "relation_probe"):
+        # bf16 kernels reduce in a thread-count-dependent order: a 1-thread build moved selection by up to 5 points
+        assert got[k] == pytest.approx(ref[k], abs=0.06), k
+    assert ADVAE.from_pretrained("test-advae-tiny").config.metrics == got  # installed under its zoo name
