@@ -129,8 +129,7 @@ def reproduce(recipe: str = "quick", output_dir: str | Path = "outputs/reproduce
     labels = set(r.variants)
     eval_overrides.setdefault("comparisons", tuple((a, b) for a, b in COMPARISONS if {a, b} <= labels))
     eval_overrides.setdefault("noise_pair", NOISE_PAIR if set(NOISE_PAIR) <= labels else None)
-    if {BEST_VARIANT, BEST_CONTROL} <= labels:
-        eval_overrides.setdefault("target_variant", (BEST_VARIANT, BEST_CONTROL))
+    eval_overrides.setdefault("target_variants", tuple((v, BEST_CONTROL) for v in (BEST_VARIANT, "advae") if {v, BEST_CONTROL} <= labels))
     cfg = dataclasses.replace(r.eval, output_dir=str(out / "eval"), progress=progress, **eval_overrides)
     provenance = {"reproduce_recipe": r.name, "train_recipe": r.train_recipe, "train_epochs": r.train_epochs,
                   "seeds": r.seeds, "train_dataset": f"{train_ds.name}@{train_ds.version}",
@@ -172,10 +171,14 @@ def _train_parallel(configs: list, workers: int, progress: bool, entry) -> None:
     with ProcessPoolExecutor(workers, mp_context=ctx) as pool:
         futures = {pool.submit(_train_one, c, entry): c for c in configs}
         with tqdm(total=len(configs), desc="train encoders", unit="encoder", disable=not progress) as bar:
-            for f in as_completed(futures):
-                f.result()  # re-raises a worker's error here, with its traceback
-                bar.set_postfix(last=Path(futures[f].output_dir).name)
-                bar.update(1)
+            try:
+                for f in as_completed(futures):
+                    f.result()  # re-raises a worker's error here, with its traceback
+                    bar.set_postfix(last=Path(futures[f].output_dir).name)
+                    bar.update(1)
+            except BaseException:
+                pool.shutdown(wait=True, cancel_futures=True)  # finished runs are saved; a rerun resumes the rest
+                raise
 
 
 def _stage(msg: str) -> None:

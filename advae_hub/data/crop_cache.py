@@ -26,17 +26,25 @@ _MEMORY: dict[str, tuple[torch.Tensor, torch.Tensor, np.ndarray]] = {}
 _FILES = ("objects.npy", "pairs.npy", "scenes.npy")
 
 
-def cache_key(checksum: str, crop) -> str:
-    settings = json.dumps(dataclasses.asdict(crop), sort_keys=True)
+def image_fingerprint(root: Path) -> str:
+    """Names and sizes of a dataset's stored frames (parquet and video files): a re-render or a download with
+    other pixels but the same pinned geometry gets other crops."""
+    files = sorted(p for sub in ("data", "videos") for p in (Path(root) / sub).rglob("*") if p.is_file())
+    return hashlib.sha256("".join(f"{p.relative_to(root)}:{p.stat().st_size};" for p in files).encode()).hexdigest()[:12]
+
+
+def cache_key(checksum: str, crop, images: str = "") -> str:
+    settings = json.dumps(dataclasses.asdict(crop), sort_keys=True) + images
     return f"{checksum[:24]}-{hashlib.sha256(settings.encode()).hexdigest()[:12]}"
 
 
-def cached_crops(checksum: str | None, crop, compute: Callable[[], tuple[torch.Tensor, torch.Tensor, np.ndarray]]):
+def cached_crops(checksum: str | None, crop, compute: Callable[[], tuple[torch.Tensor, torch.Tensor, np.ndarray]],
+                 images: str = ""):
     """(objects, pairs, scenes) of every scene, from memory, else disk, else ``compute()`` (then stored).
-    Without a checksum nothing is cached."""
+    ``images``: a fingerprint of the stored frames. Without a checksum nothing is cached."""
     if not checksum:
         return compute()
-    key = cache_key(checksum, crop)
+    key = cache_key(checksum, crop, images)
     if key in _MEMORY:
         return _MEMORY[key]
     folder = crops_dir() / key
@@ -51,6 +59,8 @@ def cached_crops(checksum: str | None, crop, compute: Callable[[], tuple[torch.T
 
 
 def _store(folder: Path, value) -> None:
+    for stale in folder.parent.glob(f".{folder.name}.tmp-*") if folder.parent.exists() else []:
+        shutil.rmtree(stale, ignore_errors=True)  # left by a killed writer (a live one only costs a redo)
     tmp = folder.with_name(f".{folder.name}.tmp-{os.getpid()}")
     shutil.rmtree(tmp, ignore_errors=True)
     tmp.mkdir(parents=True)

@@ -160,6 +160,7 @@ class TabletopRelations:
         self.n_objects = self.entry.recipe.scene.n_objects
         self._lerobot = None
         self._geometry = None
+        self._images_fp = None
 
     @property
     def name(self) -> str:
@@ -204,9 +205,12 @@ class TabletopRelations:
     ) -> tuple[torch.Tensor, torch.Tensor, np.ndarray]:
         """Object crops (S, N, 3, s, s) and pair crops (S, N - 1, 3, s, s) as uint8, with their scene indices.
         Decoded once per dataset version and crop setting (``advae_hub.data.crop_cache``)."""
-        from .crop_cache import cached_crops
+        from .crop_cache import cached_crops, image_fingerprint
 
-        objs, pairs, order = cached_crops(self.manifest.get("checksum"), crop, lambda: self._decode_crops(crop, None, progress))
+        if self._images_fp is None:
+            self._images_fp = image_fingerprint(self.root)
+        objs, pairs, order = cached_crops(self.manifest.get("checksum"), crop, lambda: self._decode_crops(crop, None, progress),
+                                          images=self._images_fp)
         if scenes is None:
             return objs, pairs, order
         wanted = torch.as_tensor(np.asarray(scenes), dtype=torch.long)

@@ -58,7 +58,7 @@ class EvalConfig:
         the encoder seeds; an encoder's figure is the mean over its heads.
     comparisons: (a, b) group labels compared seed by seed (same seed = same init and data order).
     noise_pair: two groups that differ only in the sampling-noise seed: the noise floor of every comparison.
-    target_variant: (variant, its lambda=0 control) checked against the identity issue's targets in the report.
+    target_variants: (variant, its lambda=0 control) pairs checked against the identity issue's targets.
     baselines: add the random-init Pixels group (Displacement, the raw-pixel probes and the leakage floor and
         ceiling need no encoder and are always there).
     finetune: also fine-tune each encoder with the head (the "ftuned" rows, one head per encoder seed).
@@ -80,7 +80,7 @@ class EvalConfig:
     head_seeds: tuple[int, ...] = (1001, 1002, 1003)
     comparisons: tuple[tuple[str, str], ...] = ()
     noise_pair: tuple[str, str] | None = None
-    target_variant: tuple[str, str] | None = None
+    target_variants: tuple[tuple[str, str], ...] = ()
     baselines: bool = True
     finetune: bool = True
     finetune_labels: tuple[str, ...] | None = None
@@ -168,8 +168,14 @@ def evaluate(groups: dict[str, list], cfg: EvalConfig, dataset=None, calibration
     groups = dict(groups)
     if cfg.baselines and not any(paper_key(k) == "pixels" for k in groups):
         template = next((g[0] for g in groups.values() if g), None)
-        if calibration_pairs is None:  # never the test scenes: the union of the conditions' training scenes
-            calibration_pairs = _PairSubset(pairs, np.unique(np.concatenate([sp.train for sp in splits.values()])))
+        if calibration_pairs is None:  # training scenes of some condition that are no condition's test scenes
+            train_scenes = np.unique(np.concatenate([sp.train for sp in splits.values()]))
+            test_scenes = np.unique(np.concatenate([sp.test for sp in splits.values()]))
+            calib = np.setdiff1d(train_scenes, test_scenes)
+            if len(calib) == 0:
+                raise ValueError("no scene is a training scene without being some condition's test scene, so the "
+                                 "random-init baseline cannot be calibrated; pass calibration_pairs= (training crops)")
+            calibration_pairs = _PairSubset(pairs, calib)
         groups["pixels"] = random_init_group(pairs, n_seeds, calibration_pairs, template.config if template else None)
     crops = pairs.pair_crops  # (scenes, objects, 3, H, W) uint8
 
@@ -255,10 +261,10 @@ def evaluate(groups: dict[str, list], cfg: EvalConfig, dataset=None, calibration
     results["noise_floor"] = _noise_floor(results, cfg)
     results["paired"] = {f"{a} - {b}": _paired(results, a, b, results["noise_floor"]) for a, b in cfg.comparisons
                          if f"{a}/frozen" in results["selection"] and f"{b}/frozen" in results["selection"]}
-    if cfg.target_variant is not None:
+    if cfg.target_variants:
         from .report import target_rows
 
-        results["targets"] = target_rows(results, *cfg.target_variant)
+        results["targets"] = [t for t in (target_rows(results, *pair) for pair in cfg.target_variants) if t]
 
     from .plots import plot_leakage_vs_selection, plot_selection, plot_tsne
 

@@ -27,12 +27,18 @@ RELATION_TYPES = {"top_bottom": (1, ("top", "bottom")), "left_right": (0, ("left
 
 
 def control_labels(catalog_id: np.ndarray, relation_bin: np.ndarray, n_classes: int, seed: int) -> np.ndarray:
-    """Hewitt & Liang's control task: one random label in [0, n_classes) per (object, relation bin), the same
-    wherever that combination occurs. Features without identity can only score what the bin predicts."""
+    """Hewitt & Liang's control task: a random label in [0, n_classes) per (object, relation bin), the same
+    wherever that combination occurs. Within each bin the objects' labels are a random balanced assignment, so
+    the bin alone predicts no label better than the objects' frequencies: features that carry the relation and
+    no identity score near chance, features that also carry identity can fit it."""
     rng = np.random.default_rng(10_007 + seed)
-    keys = np.stack([catalog_id, relation_bin], 1)
-    uniq, inv = np.unique(keys, axis=0, return_inverse=True)
-    return rng.integers(0, n_classes, size=len(uniq))[inv.reshape(-1)]
+    objects = np.unique(catalog_id)
+    out = np.empty(len(catalog_id), dtype=np.int64)
+    for b in np.unique(relation_bin):
+        labels = rng.permutation(np.resize(np.arange(n_classes), len(objects)))
+        rows = relation_bin == b
+        out[rows] = labels[np.searchsorted(objects, catalog_id[rows])]
+    return out
 
 
 def knn_relation_probe(feats: np.ndarray, relation: np.ndarray, axis: np.ndarray, seed: int, n_train: int = 400,

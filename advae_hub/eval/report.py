@@ -27,6 +27,11 @@ def _pct(d: dict | None) -> str:
     return f"{100 * d['mean']:.1f}"
 
 
+def _hw(d: dict) -> float:
+    """Half-width of the wider of the bootstrap and t intervals (five seeds: the bootstrap under-covers)."""
+    return max((d[k][1] - d[k][0]) / 2 for k in ("ci95", "ci95_t") if k in d)
+
+
 def _ratio(d: dict) -> str:
     if d.get("n_seeds", 1) > 1:
         return f"{d['mean']:.2f} [{d['ci95'][0]:.2f}, {d['ci95'][1]:.2f}]"
@@ -127,12 +132,14 @@ def _paired_section(results: dict) -> list[str]:
     lines = ["## Paired differences (same seed = same initialisation and data order), in points", ""]
     if floor:
         a, b = floor["pair"]
-        lines += [f"Noise floor: {display(a)} against {display(b)}, which differ only in the sampling-noise seed. Floor = "
-                  "upper 95 % bound of their mean absolute paired difference. A difference whose mean lies within the "
-                  "floor is marked *within noise*.", "",
-                  "| Measure | mean abs. difference | floor |", "|---|---|---|"]
+        lines += [f"Noise floor: {display(a)} against {display(b)}, which differ only in the sampling-noise seed. One "
+                  "retrain moves a run by the mean absolute difference; the floor is the 95 % Student-t bound of a mean "
+                  f"of {floor['metrics'][next(iter(floor['metrics']))]['n_seeds']} such noise differences, the scale "
+                  "of a comparison of means. A difference of means within the floor is marked *within noise*; "
+                  "(excl. 0) marks one whose bootstrap and t intervals both exclude zero.", "",
+                  "| Measure | one retrain (mean abs. difference) | floor for a mean over seeds |", "|---|---|---|"]
         for k, v in floor["metrics"].items():
-            lines.append(f"| {k} | {100 * v['mean_abs_difference']:.1f} | {100 * v['floor']:.1f} |")
+            lines.append(f"| {k} | {100 * v['per_run']:.1f} | {100 * v['floor']:.1f} |")
         lines.append("")
     if paired:
         measures = list(next(iter(paired.values())))
@@ -150,13 +157,21 @@ def _paired_section(results: dict) -> list[str]:
 
 
 def _targets_section(results: dict) -> list[str]:
-    t = results.get("targets")
-    if not t:
+    blocks = results.get("targets") or []
+    if isinstance(blocks, dict):
+        blocks = [blocks]
+    if not blocks:
         return []
-    lines = [f"## Targets of the identity issue: {display(t['variant'])} (control: {display(t['control'])})", "",
-             "| Target | measured | met |", "|---|---|---|"]
-    for row in t["rows"]:
-        lines.append(f"| {row['target']} | {row['measured']} | {'yes' if row['met'] else '**no**'} |")
+    lines = ["## Targets of the identity issue", "",
+             "Half-widths are those of the wider of the bootstrap and Student-t intervals; the control of every ADVAE "
+             "variant is DVAE (ADVAE at lambda = 0 trains the same encoder bit for bit).", "",
+             "| Target | " + " | ".join(f"{display(t['variant'])}" for t in blocks) + " |", "|---|" + "---|" * len(blocks)]
+    for i, row in enumerate(blocks[0]["rows"]):
+        cells = []
+        for t in blocks:
+            r = t["rows"][i]
+            cells.append(f"{r['measured']} {'(met)' if r['met'] else '**(not met)**'}")
+        lines.append(f"| {row['target']} | " + " | ".join(cells) + " |")
     return lines + [""]
 
 
@@ -171,8 +186,7 @@ def target_rows(results: dict, variant: str, control: str) -> dict | None:
     def add(target, d, ok):
         rows.append({"target": target, "measured": _pct(d) if isinstance(d, dict) else d, "met": bool(ok)})
 
-    def hw(d):
-        return (d["ci95"][1] - d["ci95"][0]) / 2
+    hw = _hw
 
     if "0" in sel:
         add(">= 97 % selection, condition 0, half-width <= 3", sel["0"], sel["0"]["mean"] >= TARGETS["selection_c0"] and hw(sel["0"]) <= TARGETS["half_width"])
@@ -189,5 +203,5 @@ def target_rows(results: dict, variant: str, control: str) -> dict | None:
     if d is not None:
         measured = f"{100 * d['mean']:+.1f} [{100 * d['ci95'][0]:+.1f}, {100 * d['ci95'][1]:+.1f}] points"
         add(">= +5 points over its lambda=0 control on conditions 1-2, interval excluding 0", measured,
-            d["mean"] >= TARGETS["beats_control_by"] and d["ci95"][0] > 0)
+            d["mean"] >= TARGETS["beats_control_by"] and d["excludes_zero"] and d["ci95"][0] > 0)
     return {"variant": variant, "control": control, "rows": rows}

@@ -2,7 +2,10 @@
 differences between variants trained with the same seeds, and the noise floor they are read against.
 
 One convention everywhere: standard deviations use ddof = 1; intervals are percentile bootstraps over
-encoder seeds (``scipy.stats.bootstrap``) with a fixed resampling seed, so a report is reproducible.
+encoder seeds (``scipy.stats.bootstrap``) with a fixed resampling seed, so a report is reproducible. With five
+seeds a percentile bootstrap under-covers (its interval is narrower than a 95 % one should be), so every
+summary also carries the Student-t interval (``ci95_t``), and a paired difference counts as excluding zero only
+when both intervals do.
 """
 
 from __future__ import annotations
@@ -24,12 +27,23 @@ def bootstrap_ci(values, confidence: float = 0.95, seed: int = 0) -> tuple[float
     return float(res.confidence_interval.low), float(res.confidence_interval.high)
 
 
+def t_interval(values, confidence: float = 0.95) -> tuple[float, float]:
+    """Student-t interval of the mean."""
+    a = np.asarray(values, dtype=float)
+    m = float(a.mean()) if len(a) else float("nan")
+    if len(a) < 2:
+        return m, m
+    h = float(stats.t.ppf(0.5 + confidence / 2, len(a) - 1) * a.std(ddof=1) / np.sqrt(len(a)))
+    return m - h, m + h
+
+
 def summarize(values) -> dict:
-    """Mean, std (ddof = 1), 95 % bootstrap interval and the per-seed values."""
+    """Mean, std (ddof = 1), 95 % bootstrap and t intervals, and the per-seed values."""
     a = np.asarray(values, dtype=float)
     lo, hi = bootstrap_ci(a)
+    tlo, thi = t_interval(a)
     return {"mean": float(a.mean()), "std": float(a.std(ddof=1)) if len(a) > 1 else 0.0, "ci95": [lo, hi],
-            "values": a.tolist(), "n_seeds": len(a)}
+            "ci95_t": [tlo, thi], "values": a.tolist(), "n_seeds": len(a)}
 
 
 def paired_difference(a, b) -> dict:
@@ -38,17 +52,22 @@ def paired_difference(a, b) -> dict:
     if a.shape != b.shape:
         raise ValueError(f"paired runs need the same seeds: {a.shape} vs {b.shape}")
     d = summarize(a - b)
-    d["excludes_zero"] = bool(d["ci95"][0] > 0 or d["ci95"][1] < 0)
+    d["excludes_zero"] = bool(all(ci[0] > 0 or ci[1] < 0 for ci in (d["ci95"], d["ci95_t"])))
     return d
 
 
 def noise_floor(a, b) -> dict:
     """The floor of a comparison: two runs of one variant that differ only in the sampling-noise seed.
-    ``floor`` is the upper 95 % bound of their mean absolute paired difference; a difference whose mean lies
-    within it cannot be told apart from retraining with other noise."""
-    d = np.abs(np.asarray(a, dtype=float) - np.asarray(b, dtype=float))
-    s = summarize(d)
-    return {"mean_abs_difference": s["mean"], "floor": s["ci95"][1], "values": s["values"], "n_seeds": s["n_seeds"]}
+
+    Their per-seed differences d are what retraining with other noise does to one run. A comparison of two
+    variants is a mean over n seeds, whose noise part has standard deviation sd(d) / sqrt(n), so ``floor`` is
+    the 95 % two-sided Student-t bound of that mean: a difference of means within it cannot be told apart from
+    retraining with other noise. ``per_run`` (the mean absolute difference) is what one retrain moves."""
+    d = np.asarray(a, dtype=float) - np.asarray(b, dtype=float)
+    n = len(d)
+    sd = float(d.std(ddof=1)) if n > 1 else float("nan")
+    floor = float(stats.t.ppf(0.975, n - 1) * sd / np.sqrt(n)) if n > 1 else float("nan")
+    return {"per_run": float(np.abs(d).mean()), "sd": sd, "floor": floor, "values": d.tolist(), "n_seeds": n}
 
 
 def wilson_interval(successes: int, trials: int, confidence: float = 0.95) -> tuple[float, float]:

@@ -102,7 +102,10 @@ def load_weights(model: torch.nn.Module, path: Path) -> None:
             got = {k: f.get_tensor(k) for k in f.keys()}
     except Exception as e:
         raise PretrainedLoadError(f"{path} is not a readable safetensors file: {e}") from e
-    missing = sorted(set(want) - set(got))
+    # Training-state buffers added after weights were first published (the adversary's blind bound, the
+    # pseudo-label frequencies) start empty when an older file lacks them, as they would in a new run.
+    optional = ("blind.mean_image", "blind.count", "pseudo_labels.frequencies")
+    missing = sorted(k for k in set(want) - set(got) if k not in optional)
     unexpected = sorted(set(got) - set(want))
     shapes = [f"{k}: file {tuple(got[k].shape)} vs model {tuple(want[k].shape)}" for k in want if k in got and got[k].shape != want[k].shape]
     if missing or unexpected or shapes:
@@ -114,7 +117,7 @@ def load_weights(model: torch.nn.Module, path: Path) -> None:
         if shapes:
             parts.append("wrong shapes " + "; ".join(shapes[:5]))
         raise PretrainedLoadError(f"{path} does not fit the architecture in config.json: " + ", ".join(parts))
-    model.load_state_dict(got)
+    model.load_state_dict(got, strict=not (set(want) - set(got)))
 
 
 class HubMixin:

@@ -27,6 +27,12 @@ class BlindBound(nn.Module):
         self.register_buffer("mean_image", torch.zeros(channels, size, size))
         self.register_buffer("count", torch.zeros((), dtype=torch.long))
 
+    def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs):
+        # Models saved before the bound existed have no such buffers: start it empty, as a new run would.
+        for name in ("mean_image", "count"):
+            state_dict.setdefault(prefix + name, getattr(self, name).detach().clone())
+        super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
+
     @torch.no_grad()
     def error(self, target: torch.Tensor) -> torch.Tensor:
         """Blind MSE on ``target`` (B, C, H, W) using only earlier batches; the batch's own mean on the first."""
@@ -49,6 +55,10 @@ class PseudoLabels(nn.Module):
         self.register_buffer("prototypes", torch.zeros(k, dim))
         self.register_buffer("frequencies", torch.full((k,), 1.0 / k))
         self.register_buffer("initialised", torch.zeros((), dtype=torch.bool))
+
+    def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs):
+        state_dict.setdefault(prefix + "frequencies", self.frequencies.detach().clone())  # added after the first release
+        super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
 
     @staticmethod
     def _standardise(e: torch.Tensor) -> torch.Tensor:

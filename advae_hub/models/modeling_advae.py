@@ -183,12 +183,15 @@ class RelationAutoencoder(HubMixin, nn.Module):
         terms["penalty"] = penalty
         return terms
 
-    def adversary_step_loss(self, e_ij: torch.Tensor, o_i, o_j, labels: torch.Tensor | None) -> dict[str, torch.Tensor]:
+    def adversary_step_loss(self, e_ij: torch.Tensor, o_i, o_j, labels: torch.Tensor | None,
+                            mu_p: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
         """What the adversaries minimise on a detached pair embedding: L_ADV, plus the identity classifier's
         cross-entropy against the pseudo-labels when that option is on."""
         losses = {"adv": self.adversary_loss(e_ij, o_i, o_j)}
         if labels is not None and hasattr(self, "identity_adversary"):
-            losses["identity_ce"] = F.cross_entropy(self.identity_adversary(e_ij), labels)
+            # the identity classifier always reads mu_p, as in the generator step (``e_ij`` may be z_p)
+            mu_p = mu_p if mu_p is not None else e_ij
+            losses["identity_ce"] = F.cross_entropy(self.identity_adversary(mu_p), labels)
         return losses
 
     _ADVERSARY_PREFIXES = ("adversary.", "identity_adversary.")

@@ -148,7 +148,7 @@ def _gen_step(model, batch, opts, world, amp_dtype=None, step: int = 0):
         e_ij = model.adversary_input(out).detach()
         for _ in range(model.config.adv_steps):  # extra steps reuse the batch: only the adversaries run
             with autocast(o_i.device.type, amp_dtype):
-                adv_losses = model.adversary_step_loss(e_ij, o_i, o_j, labels)
+                adv_losses = model.adversary_step_loss(e_ij, o_i, o_j, labels, mu_p=out["mu_p"].detach())
             opts["adv"].zero_grad(set_to_none=True)
             sum(adv_losses.values()).backward()
             _average_grads(model.adversary_parameters(), world)

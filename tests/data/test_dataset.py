@@ -208,7 +208,8 @@ def test_crops_are_decoded_once_and_shared(mini, _isolated_cache):
     from advae_hub.data import crop_cache
 
     a = mini.crops(progress=False)
-    folder = _isolated_cache / "crops" / crop_cache.cache_key(mini.manifest["checksum"], mini.pairs(progress=False).crop)
+    key = crop_cache.cache_key(mini.manifest["checksum"], mini.pairs(progress=False).crop, crop_cache.image_fingerprint(mini.root))
+    folder = _isolated_cache / "crops" / key
     assert sorted(p.name for p in folder.iterdir()) == ["objects.npy", "pairs.npy", "scenes.npy"]
     assert mini.crops(progress=False)[1] is a[1]  # the same tensor: one copy per process
     crop_cache.clear_memory()

@@ -153,7 +153,7 @@ def test_evaluate_end_to_end_writes_report(tmp_path, mini):
     cfg = EvalConfig(dataset=mini.name, output_dir=str(tmp_path), max_train_scenes=40, max_test_scenes=40,
                      head=FitConfig(epochs=3), head_seeds=(5, 6), finetune_fit=FitConfig(epochs=1, batch_scenes=16),
                      finetune_labels=("advae",), comparisons=(("advae", "vae"),), noise_pair=("vae", "advae"),
-                     target_variant=("advae", "vae"), knn_train_per_type=100, probe_pairs=200, tsne_arrangements=10,
+                     target_variants=(("advae", "vae"),), knn_train_per_type=100, probe_pairs=200, tsne_arrangements=10,
                      progress=False)
     results = evaluate(groups, cfg, dataset=mini)
     on_disk = json.loads((tmp_path / "results.json").read_text())
@@ -173,7 +173,7 @@ def test_evaluate_end_to_end_writes_report(tmp_path, mini):
         results["selection"]["advae/frozen"]["1"]["values"], results["selection"]["advae/frozen"]["2"]["values"],
         results["selection"]["vae/frozen"]["1"]["values"], results["selection"]["vae/frozen"]["2"]["values"])])
     assert d["mean"] == pytest.approx(want) and "inside_noise_floor" in d
-    assert {r["met"] for r in results["targets"]["rows"]} == {False}  # untrained encoders meet no target
+    assert {r["met"] for r in results["targets"][0]["rows"]} == {False}  # untrained encoders meet no target
     report = (tmp_path / "report.md").read_text()
     assert "{99.5}" in report and "ADVAE (frozen)" in report and "{66.0}" in report  # the paper's figures beside ours
     assert "Noise floor" in report and "Targets of the identity issue" in report

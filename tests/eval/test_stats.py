@@ -23,7 +23,7 @@ def test_pairing_finds_a_consistent_gain_that_unpaired_spread_hides():
     base = np.array([0.55, 0.95, 0.70, 0.85, 0.60])  # seeds swing by 40 points
     better = base + np.array([0.04, 0.05, 0.06, 0.05, 0.05])
     d = paired_difference(better, base)
-    assert d["excludes_zero"] and d["ci95"][0] > 0.03
+    assert d["excludes_zero"] and d["ci95"][0] > 0.03 and d["ci95_t"][0] > 0.03
     a, b = summarize(better), summarize(base)
     assert a["ci95"][0] < b["ci95"][1]  # unpaired intervals overlap
     assert not paired_difference(base + np.array([0.05, -0.05, 0.04, -0.04, 0.0]), base)["excludes_zero"]
@@ -31,10 +31,16 @@ def test_pairing_finds_a_consistent_gain_that_unpaired_spread_hides():
         paired_difference([1, 2], [1, 2, 3])
 
 
-def test_noise_floor_is_the_upper_bound_of_the_absolute_difference():
-    f = noise_floor([0.7, 0.8, 0.9], [0.6, 0.85, 0.9])
-    assert f["mean_abs_difference"] == pytest.approx((0.1 + 0.05 + 0.0) / 3)
-    assert f["floor"] >= f["mean_abs_difference"]
+def test_noise_floor_is_on_the_scale_of_a_mean_over_seeds():
+    a, b = [0.7, 0.8, 0.9, 0.75, 0.6], [0.6, 0.85, 0.9, 0.8, 0.65]
+    f = noise_floor(a, b)
+    d = np.subtract(a, b)
+    assert f["per_run"] == pytest.approx(np.abs(d).mean())
+    from scipy import stats
+
+    assert f["floor"] == pytest.approx(stats.t.ppf(0.975, 4) * d.std(ddof=1) / np.sqrt(5))
+    # more seeds of the same noise shrink the floor of a mean
+    assert noise_floor(a * 4, b * 4)["floor"] < f["floor"]
 
 
 def test_wilson_interval_is_never_degenerate():

@@ -140,3 +140,16 @@ def test_the_penalty_removes_post_hoc_identity(tmp_path, mini, val):
         leak[name] = identity_leakage(e, ids, None, np.arange(half), np.arange(half, len(ids)), seed=0)
     for attacker in ("knn_accuracy", "mlp_accuracy", "linear_probe_accuracy"):
         assert leak["on"][attacker] < leak["off"][attacker] - 0.1, (attacker, leak)
+
+
+def test_weights_saved_before_the_bound_existed_still_load(tmp_path):
+    from safetensors.torch import save_file
+
+    m = ADVAE(**SMALL)
+    path = m.save_pretrained(tmp_path / "old")
+    old = {k: v for k, v in load_file(str(path / "model.safetensors")).items() if not k.startswith("blind.")}
+    save_file(old, str(path / "model.safetensors"))  # what the first round wrote
+    back = ADVAE.from_pretrained(path)
+    assert int(back.blind.count) == 0
+    x = torch.rand(2, 3, 64, 64)
+    assert torch.equal(back.eval().embed_pairs(x), m.eval().embed_pairs(x))
