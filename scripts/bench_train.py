@@ -125,7 +125,7 @@ def seeds_at_once(k: int, batch: int = 16) -> dict[str, float]:
         with autocast("cpu", amp):
             backward(*vmap(lambda p, b, xi: functional_call(base, (p, b), (xi,)))(params, buffers, x))
 
-    weights = [torch.randn(k * h, c, 3, 3, requires_grad=True) * 0.05 for c, h in zip((3, *cfg.hidden_dims[:-1]), cfg.hidden_dims)]
+    weights = [(torch.randn(k * h, c, 3, 3) * 0.05).requires_grad_() for c, h in zip((3, *cfg.hidden_dims[:-1]), cfg.hidden_dims)]
     bns = [torch.nn.BatchNorm2d(k * h) for h in cfg.hidden_dims]
 
     def grouped():
