@@ -217,7 +217,7 @@ def evaluate(groups: dict[str, list], cfg: EvalConfig, dataset=None, calibration
     # Displacement: no encoder, no identity by construction (the leakage floor). Raw pixels: the ceiling.
     disp_pairs = F.displacement_features(pairs)
     disp = frozen_runs(F.per_scene(disp_pairs, pairs))
-    results["selection"]["displacement/frozen"] = {str(c): _summary(v) | {"head_values": v} for c, v in disp.items()}
+    results["selection"]["displacement/frozen"] = {str(c): summarize(v) | {"head_values": v} for c, v in disp.items()}
     pix = F.pixel_features(pairs)
     results["knn"]["raw_pixels"] = _knn_group([pix] * n_seeds, lab, cfg)
     results["leakage"]["displacement"] = {k: summarize([v]) for k, v in leakage_of(disp_pairs, 0, None).items()}
@@ -250,12 +250,12 @@ def evaluate(groups: dict[str, list], cfg: EvalConfig, dataset=None, calibration
             leak.append(leakage_of(e, seed))
             relp.append(relation_probe(e, lab["relation"], ids, probe_fit, probe_test, seed))
             bar.update(1)
-        results["selection"][f"{label}/frozen"] = {str(c): _summary(v) | {"head_values": heads[c]} for c, v in frozen.items()}
+        results["selection"][f"{label}/frozen"] = {str(c): summarize(v) | {"head_values": heads[c]} for c, v in frozen.items()}
         if do_ft:
-            results["selection"][f"{label}/finetuned"] = {str(c): _summary(v) for c, v in tuned.items()}
+            results["selection"][f"{label}/finetuned"] = {str(c): summarize(v) for c, v in tuned.items()}
         results["knn"][label] = _knn_group(embeds, lab, cfg)
-        results["leakage"][label] = {k: _summary([d[k] for d in leak]) for k in leak[0]}
-        results["relation_probe"][label] = {k: _summary([d[k] for d in relp]) for k in relp[0]}
+        results["leakage"][label] = {k: summarize([d[k] for d in leak]) for k in leak[0]}
+        results["relation_probe"][label] = {k: summarize([d[k] for d in relp]) for k in relp[0]}
         tsne_panels[label] = embeds[0][:n_tsne]
     bar.close()
     results["noise_floor"] = _noise_floor(results, cfg)
@@ -296,10 +296,6 @@ def evaluate(groups: dict[str, list], cfg: EvalConfig, dataset=None, calibration
     return results
 
 
-def _summary(values) -> dict:
-    return summarize(values)
-
-
 # The quantities a paired comparison and the noise floor are computed for (per-seed values of results.json).
 def _paired_metrics(results: dict, label: str) -> dict[str, list[float]]:
     sel = results["selection"][f"{label}/frozen"]
@@ -338,7 +334,7 @@ def _paired(results: dict, a: str, b: str, floor: dict | None) -> dict:
 def _knn_group(embeds: list[np.ndarray], lab: dict, cfg: EvalConfig) -> dict:
     runs = [knn_relation_probe(e, lab["relation"], lab["axis"], seed=s, n_train=cfg.knn_train_per_type, catalog_id=lab["catalog_id"])
             for s, e in enumerate(embeds)]
-    return {t: {k: _summary([r[t][k] for r in runs]) for k in ("accuracy", "control_accuracy", "selectivity", "majority_rate")}
+    return {t: {k: summarize([r[t][k] for r in runs]) for k in ("accuracy", "control_accuracy", "selectivity", "majority_rate")}
             | {"n_test": runs[0][t]["n_test"], "n_train": runs[0][t]["n_train"]}
             for t in runs[0]}
 

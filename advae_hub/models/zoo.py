@@ -51,7 +51,6 @@ REFERENCE_METRICS: dict[str, dict] = {
                         "mlp_identity": 0.5713, "linear_identity": 0.36, "fresh_adversary_over_blind": 0.8107,
                         "relation_probe": 0.9075},
 }
-MEASURED = REFERENCE_METRICS  # the first round's name
 
 # Every ADVAEConfig field that is a training option (not architecture or provenance): what a zoo entry's
 # config passes to the trainer.
