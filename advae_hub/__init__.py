@@ -6,7 +6,8 @@ from .data.registry import DatasetEntry, DatasetRecipe, get_dataset_entry, list_
 from .data.writer import DatasetIntegrityError, render_dataset
 from .sim.catalog import Catalog, ObjectSpec, get_catalog
 from .sim.layout import SceneConfig
-from .models import ADVAE, DVAE, VAE, ADVAEConfig, PretrainedLoadError, build_zoo_model, list_models
+from .models import ADVAE, DVAE, VAE, ADVAEConfig, PretrainedLoadError, list_models
+from .train.zoo import build_zoo_model  # also lets from_pretrained(NAME) build a zoo model on a miss
 
 __version__ = "0.1.0"
 

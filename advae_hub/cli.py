@@ -106,7 +106,7 @@ def cmd_finetune(args) -> int:
 
 
 def cmd_zoo(args) -> int:
-    from .models.zoo import build_zoo_model, get_zoo_entry, list_models
+    from .models.zoo import get_zoo_entry, list_models
 
     if args.action == "list":
         for name in list_models():
@@ -118,7 +118,11 @@ def cmd_zoo(args) -> int:
     if not args.name:
         raise ValueError(f"zoo {args.action} needs a NAME; one of {list_models()}")
     if args.action == "build":
-        print(f"installed {args.name} at {build_zoo_model(args.name, seed=args.seed)}")
+        from .eval.zoo_metrics import measure_zoo_metrics
+        from .train.zoo import build_zoo_model
+
+        path = build_zoo_model(args.name, seed=args.seed, measure=lambda m: measure_zoo_metrics(args.name, m))
+        print(f"installed {args.name} at {path}")
         return 0
     from .models.modeling_advae import RelationAutoencoder
 

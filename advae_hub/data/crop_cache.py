@@ -21,6 +21,7 @@ import numpy as np
 import torch
 
 from ..paths import crops_dir
+from ..utils.io import atomic_dir_write, remove_stale
 
 _MEMORY: dict[str, tuple[torch.Tensor, torch.Tensor, np.ndarray]] = {}
 _FILES = ("objects.npy", "pairs.npy", "scenes.npy")
@@ -59,20 +60,16 @@ def cached_crops(checksum: str | None, crop, compute: Callable[[], tuple[torch.T
 
 
 def _store(folder: Path, value) -> None:
-    for stale in folder.parent.glob(f".{folder.name}.tmp-*") if folder.parent.exists() else []:
-        shutil.rmtree(stale, ignore_errors=True)  # left by a killed writer (a live one only costs a redo)
-    tmp = folder.with_name(f".{folder.name}.tmp-{os.getpid()}")
-    shutil.rmtree(tmp, ignore_errors=True)
-    tmp.mkdir(parents=True)
-    try:
+    remove_stale(folder.parent, f".{folder.name}.tmp-*")  # left by a killed writer (a live one only costs a redo)
+
+    def write(tmp: Path) -> None:
         for name, arr in zip(_FILES, value):
             np.save(tmp / name, arr.numpy() if torch.is_tensor(arr) else np.asarray(arr))
-        try:
-            os.replace(tmp, folder)
-        except OSError:  # another process stored the same crops first
-            shutil.rmtree(tmp, ignore_errors=True)
+
+    try:
+        atomic_dir_write(folder, write, replace=False)  # another process may have stored the same crops first
     except OSError:
-        shutil.rmtree(tmp, ignore_errors=True)  # a full disk costs the cache, never the run
+        pass  # a full disk costs the cache, never the run
 
 
 def clear_memory() -> None:

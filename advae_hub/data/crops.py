@@ -28,6 +28,9 @@ class CropConfig:
     margin_px: float = 2.0
     keep_aspect: bool = False
 
+    def to_dict(self) -> dict:
+        return {"size": self.size, "margin_px": self.margin_px, "keep_aspect": self.keep_aspect}
+
     def validate(self) -> None:
         if self.size < 8:
             raise ValueError(f"crop size {self.size} is too small; the paper uses 64")
@@ -100,11 +103,11 @@ def scene_crops(
     b, n = boxes.shape[:2]
     obj = to_continuous(boxes, cfg.margin_px)
     h, w = images.shape[-2:]
-    limit = torch.tensor([0, 0, w, h], dtype=obj.dtype)
+    limit = torch.tensor([0, 0, w, h], dtype=obj.dtype, device=obj.device)
     obj = torch.maximum(torch.minimum(obj, limit[[2, 3, 2, 3]]), limit[[0, 1, 0, 1]])
     pairs = pair_boxes(obj)
-    idx = torch.arange(b).repeat_interleave(n)
+    idx = torch.arange(b, device=images.device).repeat_interleave(n)
     o = crop_boxes(images, obj.reshape(-1, 4), idx, cfg).reshape(b, n, 3, cfg.size, cfg.size)
-    idx_p = torch.arange(b).repeat_interleave(n - 1)
+    idx_p = torch.arange(b, device=images.device).repeat_interleave(n - 1)
     p = crop_boxes(images, pairs.reshape(-1, 4), idx_p, cfg).reshape(b, n - 1, 3, cfg.size, cfg.size)
     return o, p

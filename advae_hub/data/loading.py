@@ -23,6 +23,7 @@ from tqdm.auto import tqdm
 from ..sim.catalog import Catalog, ObjectSpec
 from ..sim.layout import RELATIONS
 from . import schema
+from ..utils.io import atomic_dir_write
 from .crops import CropConfig, scene_crops
 from .registry import SCHEMA_VERSION, DatasetEntry, get_dataset_entry
 from .writer import MANIFEST, DatasetIntegrityError, default_root, is_complete, read_geometry, render_dataset
@@ -96,23 +97,21 @@ def _download(entry: DatasetEntry, root: Path) -> bool:
         return False
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-    tmp = root.with_name(f".{root.name}.hub-{os.getpid()}")
-    try:
-        LeRobotDataset(entry.name, root=tmp, revision=entry.version)
-        from huggingface_hub import hf_hub_download
+    from huggingface_hub import hf_hub_download
 
+    def fetch(tmp: Path) -> None:
+        LeRobotDataset(entry.name, root=tmp, revision=entry.version)
         hf_hub_download(entry.name, MANIFEST, repo_type="dataset", revision=entry.version, local_dir=tmp)
         verify_dataset(tmp, entry)
-        root.parent.mkdir(parents=True, exist_ok=True)
-        os.rename(tmp, root)
+
+    try:
+        atomic_dir_write(root, fetch, replace=False, create=False)
         return True
     except DatasetIntegrityError:
         raise
     except Exception as e:  # network, auth, missing repo: fall back to rendering
         log.info("could not fetch %s@%s from the Hub (%s); rendering it locally", entry.name, entry.version, e)
         return False
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
 
 
 def load_dataset(

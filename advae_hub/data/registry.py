@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 
 from ..sim.catalog import get_catalog
 from ..sim.layout import SceneConfig
+from ..utils.registry import VersionedRegistry
 
 SCHEMA_VERSION = 1  # bump when the stored features change
 
@@ -74,35 +75,23 @@ class DatasetEntry:
         return self.recipe.version
 
 
-_REGISTRY: dict[str, dict[str, DatasetEntry]] = {}
+_REGISTRY: VersionedRegistry[DatasetEntry] = VersionedRegistry("dataset", " (or register_dataset() your own)")
 
 
 def register_dataset(entry: DatasetEntry, overwrite: bool = False) -> DatasetEntry:
     """Add a dataset version (for example one rendered from your own catalog) to the registry."""
     entry.recipe.validate()
-    versions = _REGISTRY.setdefault(entry.name, {})
-    if entry.version in versions and not overwrite:
-        raise ValueError(f"{entry.name}@{entry.version} is already registered; pass overwrite=True to replace it")
-    versions[entry.version] = entry
-    return entry
+    return _REGISTRY.register(entry.name, entry.version, entry, overwrite=overwrite)
 
 
 def list_datasets() -> list[str]:
     """Registered dataset names as ``name@version``, newest version last per name."""
-    return [f"{n}@{v}" for n in sorted(_REGISTRY) for v in _REGISTRY[n]]
+    return _REGISTRY.keys()
 
 
 def get_dataset_entry(name: str, version: str | None = None) -> DatasetEntry:
-    if "@" in name and version is None:
-        name, version = name.split("@", 1)
-    if name not in _REGISTRY:
-        raise KeyError(f"unknown dataset {name!r}; registered: {list_datasets()} (or register_dataset() your own)")
-    versions = _REGISTRY[name]
-    if version is None:
-        return versions[list(versions)[-1]]
-    if version not in versions:
-        raise KeyError(f"{name} has no version {version!r}; available versions: {list(versions)}")
-    return versions[version]
+    """``name`` or ``name@version``; the newest version (``packaging.version`` order) when none is given."""
+    return _REGISTRY.get(name, version)
 
 
 # name, catalog, arrangements, seed, chunk size, card, description

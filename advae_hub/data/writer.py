@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 from tqdm.auto import tqdm
 
-from .._chunked import ChunkedBuild
+from ..utils.chunked import ChunkedBuild
 from ..paths import datasets_dir
 from ..sim.layout import Layout, compute_relations, sample_layout, scene_rng
 from ..sim.renderer import RenderedScene, SceneRenderer

@@ -5,6 +5,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from .paper import paper_key
+
 _DISPLAY = {"displacement": "Displacement", "pixels": "Pixels", "random-init": "Pixels", "vae": "VAE", "dvae": "DVAE",
             "advae": "ADVAE", "advae-noadv": "ADVAE, lambda=0 (ablation)", "raw_pixels": "Raw pixels (16x16)",
             "dvae-noise": "DVAE, other noise seed (noise floor)", "advae-hsic": "ADVAE + HSIC penalty", "advae-id": "ADVAE + identity adversary"}
@@ -43,7 +45,6 @@ def _paper(v: float | None) -> str:
 
 
 def write_report(results: dict, path: Path) -> Path:
-    from .evaluate import paper_key
 
     meta = results["meta"]
     p2, p3 = meta["paper_table2"], meta["paper_table3"]

@@ -18,18 +18,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-
-class RelationSelectionHead(nn.Module):
-    """feature (..., d) -> energy (...). Inputs are standardized with statistics of the training features."""
-
-    def __init__(self, in_dim: int, hidden: int = 128, mean: torch.Tensor | None = None, std: torch.Tensor | None = None):
-        super().__init__()
-        self.register_buffer("mean", mean if mean is not None else torch.zeros(in_dim))
-        self.register_buffer("std", std if std is not None else torch.ones(in_dim))
-        self.mlp = nn.Sequential(nn.Linear(in_dim, hidden), nn.ReLU(), nn.Linear(hidden, hidden), nn.ReLU(), nn.Linear(hidden, 1))
-
-    def forward(self, feats: torch.Tensor) -> torch.Tensor:
-        return self.mlp((feats - self.mean) / self.std).squeeze(-1)
+from ..models.heads import RelationSelectionHead
 
 
 class FrozenSelector(nn.Module):
@@ -91,7 +80,7 @@ def fit_selector(
     seed: int,
 ) -> tuple[nn.Module, dict]:
     """Train ``model`` to pick ``targets[scene]`` among each scene's objects; return the best-validation copy."""
-    from .._amp import autocast, autocast_dtype
+    from ..utils.amp import autocast, autocast_dtype
 
     g = torch.Generator().manual_seed(seed)
     # Fine-tuning runs the encoder: bf16 autocast where the CPU has bf16 kernels (about 1.7x faster).

@@ -1,6 +1,8 @@
 from ._hub import PretrainedLoadError
 from .configuration_advae import ADVAEConfig
-from .modeling_advae import ADVAE, DVAE, VAE, RelationAutoencoder
-from .zoo import ZooEntry, build_zoo_model, get_zoo_entry, list_models
+from .heads import RelationSelectionHead
+from .modeling_advae import ADVAE, DVAE, VAE, RelationAutoencoder, calibrate_batchnorm
+from .zoo import ZooEntry, get_zoo_entry, list_models, register_zoo_model
 
-__all__ = ["ADVAE", "ADVAEConfig", "DVAE", "PretrainedLoadError", "RelationAutoencoder", "VAE", "ZooEntry", "build_zoo_model", "get_zoo_entry", "list_models"]
+__all__ = ["ADVAE", "ADVAEConfig", "DVAE", "PretrainedLoadError", "RelationAutoencoder", "RelationSelectionHead", "VAE",
+           "ZooEntry", "calibrate_batchnorm", "get_zoo_entry", "list_models", "register_zoo_model"]

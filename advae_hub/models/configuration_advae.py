@@ -5,6 +5,8 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass, field
 
+from ..data.crops import CropConfig
+
 MODEL_TYPES = ("vae", "dvae", "advae")
 
 
@@ -19,6 +21,8 @@ class ADVAEConfig:
         in_channels: 3 (RGB).
         latent_dim: size of e_i and e_ij (128 in the paper).
         hidden_dims: conv channels (32, 64, 128, 256, 512 in the paper).
+    Preprocessing (saved in config.json, returned by ``transforms()``, used by the trainer and the policy):
+        crop: how boxes become crops (``CropConfig``: size, margin_px, keep_aspect); its size is ``image_size``.
     Loss:
         kld_weight: weight of the KL term (0.00025 in the paper, as PyTorch-VAE's M_N).
         pair_kld_weight: weight of the pair latent's KL term (None: ``kld_weight``). With the pair generator
@@ -57,6 +61,7 @@ class ADVAEConfig:
     in_channels: int = 3
     latent_dim: int = 128
     hidden_dims: tuple[int, ...] = (32, 64, 128, 256, 512)
+    crop: CropConfig | None = None  # None: CropConfig(size=image_size)
     kld_weight: float = 0.00025
     pair_kld_weight: float | None = None
     adv_weight: float = 1.0
@@ -78,6 +83,13 @@ class ADVAEConfig:
 
     def __post_init__(self):
         self.hidden_dims = tuple(self.hidden_dims)
+        if self.crop is None:
+            self.crop = CropConfig(size=self.image_size)
+        elif isinstance(self.crop, dict):
+            self.crop = CropConfig(**self.crop)
+        self.crop.validate()
+        if self.crop.size != self.image_size:
+            raise ValueError(f"crop.size {self.crop.size} must equal image_size {self.image_size}: the encoder sees crops of that side")
         if self.model_type not in MODEL_TYPES:
             raise ValueError(f"model_type must be one of {MODEL_TYPES}, got {self.model_type!r}")
         down = 2 ** len(self.hidden_dims)
@@ -109,6 +121,7 @@ class ADVAEConfig:
     def to_dict(self) -> dict:
         d = dataclasses.asdict(self)
         d["hidden_dims"] = list(self.hidden_dims)
+        d["crop"] = self.crop.to_dict()
         return d
 
     @classmethod

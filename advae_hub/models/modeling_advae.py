@@ -67,7 +67,7 @@ def kld(mu: torch.Tensor, logvar: torch.Tensor) -> torch.Tensor:
     return torch.mean(-0.5 * torch.sum(1 + logvar - mu**2 - logvar.exp(), dim=1))
 
 
-class RelationAutoencoder(HubMixin, nn.Module):
+class RelationAutoencoder(nn.Module, HubMixin):
     """Base of VAE, DVAE and ADVAE. Inputs are float32 (B, 3, 64, 64) crops in [0, 1]."""
 
     model_type: str = ""
@@ -114,10 +114,9 @@ class RelationAutoencoder(HubMixin, nn.Module):
         return {k: v for k, v in out.items() if k.startswith("recon") or k == "adv_recon"}
 
     def transforms(self):
-        """Preprocessing the weights expect: crops from a ``TabletopRelations`` dataset with this CropConfig."""
-        from ..data.crops import CropConfig
-
-        return CropConfig(size=self.config.image_size)
+        """Preprocessing the weights expect (saved in config.json): pass it to ``TabletopRelations.pairs`` or
+        ``scene_crops``."""
+        return self.config.crop
 
     # ---- training -------------------------------------------------------------------------------------
     def forward(self, o_i, o_j, p_ij, sample: bool = True) -> dict[str, torch.Tensor]:
@@ -216,3 +215,21 @@ class ADVAE(RelationAutoencoder):
 
 
 MODEL_CLASSES = {"vae": VAE, "dvae": DVAE, "advae": ADVAE}
+
+
+@torch.no_grad()
+def calibrate_batchnorm(model: RelationAutoencoder, pairs, batches: int = 20, batch_size: int = 64) -> None:
+    """A randomly initialised encoder's batch-norm statistics are meaningless: recompute them as cumulative
+    averages over training crops (objects and pairs, a ``RelationPairs``), without touching any weight."""
+    bns = [m for m in model.modules() if isinstance(m, nn.BatchNorm2d)]
+    for m in bns:
+        m.reset_running_stats()
+        m.momentum = None
+    model.train()
+    g = torch.Generator().manual_seed(0)
+    perm = torch.randperm(len(pairs), generator=g)
+    for b in range(min(batches, len(pairs) // batch_size or 1)):
+        model(*pairs.batch(perm[b * batch_size : (b + 1) * batch_size]), sample=False)
+    for m in bns:
+        m.momentum = 0.1
+    model.eval()

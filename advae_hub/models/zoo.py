@@ -1,40 +1,61 @@
-"""The model zoo: named pretrained entries, each carrying its architecture config, transforms (crop
-config), training recipe, dataset name and version, Hub repo id, and the metrics measured when it was built.
+"""The model zoo: named pretrained entries (as timm's registry), each carrying its architecture config (with
+its crop preprocessing, ``config.crop``), training recipe, dataset name and version, Hub repo id, and the
+metrics measured when it was built.
 
-The Hub is not always reachable, so ``build_zoo_model(name)`` (``advae-hub zoo build NAME``) trains an entry
-from its recipe and installs it into the local zoo cache; ``from_pretrained(NAME)`` then works offline.
+``from_pretrained(NAME)`` resolves a zoo name as ``load_dataset`` resolves a dataset: the local zoo cache, then
+the entry's Hub repo, then a build from the registered recipe (same recipe and seed as the reference build).
+Building is training, a higher layer: ``advae_hub.train.zoo`` registers the builder here (``set_builder``), so
+this module never imports the trainer.
 """
 
 from __future__ import annotations
 
-import dataclasses
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..data.crops import CropConfig
 from ..paths import models_dir
+from ..utils.registry import VersionedRegistry
 from .configuration_advae import ADVAEConfig
 
 
 @dataclass(frozen=True)
 class ZooEntry:
+    """One named pretrained model.
+
+    Attributes:
+        name, version: zoo name and entry version (``packaging.version`` order picks the newest).
+        config: architecture and training options; ``config.crop`` is the preprocessing the weights expect.
+        recipe: training recipe (``quick`` / ``paper``), None for the untrained random-init baseline.
+        dataset, dataset_version: what it is trained on.
+        hub_repo_id, hub_revision: where the reference build is published.
+        metrics: the reference build's figures (measured by ``advae-hub zoo build``).
+        epochs, max_steps: overrides of the recipe's length (None: the recipe's).
+        eval_dataset: where ``zoo build`` measures the entry's metrics.
+    """
+
     name: str
     config: ADVAEConfig
-    recipe: str | None  # None: not trained (random initialisation, batch-norm calibrated on the dataset)
+    recipe: str | None
     dataset: str
     dataset_version: str
     hub_repo_id: str
     hub_revision: str = "main"
-    transforms: CropConfig = field(default_factory=CropConfig)
-    metrics: dict = field(default_factory=dict)  # the reference build's, measured by `advae-hub zoo build`
+    metrics: dict = field(default_factory=dict)
     description: str = ""
-    epochs: int | None = None  # None: the recipe's
-    max_steps: int | None = None  # a cap for smoke-test entries
-    eval_dataset: str = "advae-hub/tabletop-relations"  # where `zoo build` measures the entry's metrics
+    epochs: int | None = None
+    max_steps: int | None = None
+    eval_dataset: str = "advae-hub/tabletop-relations"
+    version: str = "v1.0"
+
+    @property
+    def transforms(self) -> CropConfig:
+        return self.config.crop
 
 
 _MINI = "advae-hub/tabletop-relations-mini"
-_ZOO: dict[str, ZooEntry] = {}
+_ZOO: VersionedRegistry[ZooEntry] = VersionedRegistry("zoo model")
 
 # The reference build's figures: `advae-hub zoo build NAME` (seed 0) on a 2-core CPU machine, which measures
 # them itself with the evaluation code (advae_hub.eval.evaluate, frozen heads of seeds 1001-1003, the quick
@@ -54,9 +75,9 @@ REFERENCE_METRICS: dict[str, dict] = {
 
 # Every ADVAEConfig field that is a training option (not architecture or provenance): what a zoo entry's
 # config passes to the trainer.
-_TRAINING_FIELDS = ("kld_weight", "pair_kld_weight", "adv_weight", "adv_bound", "adv_input", "adv_steps", "adv_warmup_steps", "adv_ramp_steps",
+TRAINING_FIELDS = ("kld_weight", "pair_kld_weight", "adv_weight", "adv_bound", "adv_input", "adv_steps", "adv_warmup_steps", "adv_ramp_steps",
                     "blind_momentum", "identity_weight", "identity_loss", "identity_clusters", "independence_weight",
-                    "independence", "hidden_dims", "latent_dim")
+                    "independence", "hidden_dims", "latent_dim", "crop")
 
 
 # The identity-removal settings of advae-tabletop beyond the paper's adversary, chosen on validation scenes
@@ -65,8 +86,12 @@ _TRAINING_FIELDS = ("kld_weight", "pair_kld_weight", "adv_weight", "adv_bound", 
 IDENTITY_REMOVAL = {"independence_weight": 1.0}
 
 
-def _register(entry: ZooEntry) -> None:
-    _ZOO[entry.name] = entry
+def register_zoo_model(entry: ZooEntry, overwrite: bool = False) -> ZooEntry:
+    """Add a named entry (your own recipe, or a model published on the Hub) to the zoo."""
+    return _ZOO.register(entry.name, entry.version, entry, overwrite=overwrite)
+
+
+_register = register_zoo_model
 
 
 for _name, _config, _desc in (
@@ -120,95 +145,34 @@ _register(
 
 
 def list_models() -> list[str]:
-    return sorted(_ZOO)
+    return _ZOO.names()
 
 
 def is_zoo_name(name: str) -> bool:
-    return name in _ZOO
+    return str(name) in _ZOO
 
 
-def get_zoo_entry(name: str) -> ZooEntry:
-    try:
-        return _ZOO[name]
-    except KeyError:
-        raise KeyError(f"unknown zoo model {name!r}; available: {list_models()}") from None
+def get_zoo_entry(name: str, version: str | None = None) -> ZooEntry:
+    """``name`` or ``name@version``; unknown names get the closest zoo names in the error."""
+    return _ZOO.get(name, version)
 
 
 def installed_path(name: str) -> Path:
     return models_dir() / name
 
 
-def build_zoo_model(name: str, output_dir: str | Path | None = None, seed: int = 0, progress: bool = True,
-                    evaluate: bool = True, **train_overrides) -> Path:
-    """Train (or, for random-init, initialise and calibrate) a zoo entry, measure its metrics with the
-    evaluation code (``evaluate=True``) and install it into the zoo cache."""
-    import torch
-
-    from ..data.loading import load_dataset
-    from .modeling_advae import MODEL_CLASSES
-
-    entry = get_zoo_entry(name)
-    dest = installed_path(name)
-    ds = load_dataset(entry.dataset, entry.dataset_version, progress=progress)
-    if entry.recipe is None:
-        torch.manual_seed(seed)
-        config = dataclasses.replace(entry.config, dataset=ds.name, dataset_version=ds.version, recipe=None)
-        model = MODEL_CLASSES[config.model_type](config)
-        pairs = ds.pairs(entry.transforms, progress=progress)
-        calibrate_batchnorm(model, pairs)
-        model.config.metrics = {"calibration_pairs": len(pairs)}
-    else:
-        from ..train.trainer import TrainConfig, train
-
-        out = Path(output_dir) if output_dir else models_dir() / ".runs" / name
-        overrides = {f: getattr(entry.config, f) for f in _TRAINING_FIELDS}
-        fields = {"epochs": entry.epochs, "max_steps": entry.max_steps, **train_overrides}
-        cfg = TrainConfig(model=entry.config.model_type, recipe=entry.recipe, dataset=ds.name, dataset_version=ds.version,
-                          output_dir=str(out), seed=seed, progress=progress, model_overrides=overrides, **fields)
-        model = MODEL_CLASSES[entry.config.model_type].from_pretrained(train(cfg, dataset=ds))
-    if evaluate:
-        model.config.metrics = {**model.config.metrics, **measure_zoo_metrics(name, model, progress=progress)}
-    return model.eval().save_pretrained(dest)
+# name, seed, progress -> installed directory. Registered by advae_hub.train.zoo (a higher layer).
+_BUILDER: Callable[..., Path] | None = None
 
 
-def measure_zoo_metrics(name: str, model, progress: bool = True) -> dict:
-    """The figures a zoo entry carries, from the evaluation code on the entry's eval_dataset: frozen selection
-    per Table 2 condition (mean of three head seeds), identity attackers on the pair embeddings and the linear
-    relation probe."""
-    import tempfile
-
-    from ..eval.evaluate import EvalConfig, evaluate
-
-    entry = get_zoo_entry(name)
-    label = "random-init" if entry.recipe is None else name
-    with tempfile.TemporaryDirectory() as tmp:
-        cfg = EvalConfig(dataset=entry.eval_dataset, output_dir=tmp, finetune=False, max_train_scenes=300, max_test_scenes=600,
-                         baselines=False, progress=progress)
-        res = evaluate({label: [model]}, cfg)
-    sel = res["selection"][f"{label}/frozen"]
-    leak = res["leakage"][label]
-    return {"eval_dataset": entry.eval_dataset, **{f"selection_c{c}": round(sel[c]["mean"], 4) for c in sel},
-            "knn_identity": round(leak["knn_accuracy"]["mean"], 4), "mlp_identity": round(leak["mlp_accuracy"]["mean"], 4),
-            "linear_identity": round(leak["linear_probe_accuracy"]["mean"], 4),
-            "fresh_adversary_over_blind": round(leak["fresh_adversary_relative_error"]["mean"], 4),
-            "relation_probe": round(res["relation_probe"][label]["accuracy"]["mean"], 4)}
+def set_builder(builder: Callable[..., Path]) -> None:
+    global _BUILDER
+    _BUILDER = builder
 
 
-def calibrate_batchnorm(model, pairs, batches: int = 20, batch_size: int = 64) -> None:
-    """A randomly initialised encoder's batch-norm statistics are meaningless: recompute them as cumulative
-    averages over training crops (objects and pairs), without touching any weight."""
-    import torch
+def build(name: str, seed: int = 0, progress: bool = True) -> Path:
+    """Build and install a zoo entry with the registered builder (``advae_hub.train.zoo.build_zoo_model``)."""
+    if _BUILDER is None:
+        raise RuntimeError("no zoo builder registered: import advae_hub (advae_hub.train.zoo registers it)")
+    return _BUILDER(name, seed=seed, progress=progress)
 
-    bns = [m for m in model.modules() if isinstance(m, torch.nn.BatchNorm2d)]
-    for m in bns:
-        m.reset_running_stats()
-        m.momentum = None
-    model.train()
-    g = torch.Generator().manual_seed(0)
-    perm = torch.randperm(len(pairs), generator=g)
-    with torch.no_grad():
-        for b in range(min(batches, len(pairs) // batch_size or 1)):
-            model(*pairs.batch(perm[b * batch_size : (b + 1) * batch_size]), sample=False)
-    for m in bns:
-        m.momentum = 0.1
-    model.eval()

@@ -99,7 +99,7 @@ class PolicyEvalConfig:
     n_videos: int = 2
 
     def validate(self) -> None:
-        from ..eval.splits import PAPER_CONDITIONS
+        from ..data.splits import PAPER_CONDITIONS
 
         if self.condition not in PAPER_CONDITIONS:
             raise ValueError(f"condition must be one of {sorted(PAPER_CONDITIONS)}, got {self.condition}")
@@ -111,7 +111,7 @@ class PolicyEvalConfig:
 
 def held_out_tasks(env, cfg: PolicyEvalConfig) -> list[tuple[object, str]]:
     """(layout, relation) pairs whose instructed object belongs to the split and that the expert can reach."""
-    from ..eval.splits import PAPER_CONDITIONS
+    from ..data.splits import PAPER_CONDITIONS
     from ..robot.episodes import CANONICAL_EXPERT, sample_pick_task
 
     cfg.validate()

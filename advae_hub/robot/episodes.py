@@ -21,9 +21,10 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
-from .._chunked import ChunkedBuild
+from ..utils.chunked import ChunkedBuild
+from ..utils.registry import VersionedRegistry
 from ..paths import datasets_dir
-from ..eval.splits import PAPER_CONDITIONS
+from ..data.splits import PAPER_CONDITIONS
 from ..sim.layout import RELATIONS, Layout, compute_relations, sample_layout, scene_rng
 from .env import ACTION_DIM, STATE_DIM, ArmEnvConfig, TabletopArmEnv
 from .expert import PickConfig, PickExpert, WanderExpert, lifted_objects, picked_only
@@ -88,30 +89,21 @@ class EpisodeRecipe:
         return json.dumps(d, sort_keys=True, default=str)
 
 
-_EPISODES: dict[str, EpisodeRecipe] = {}
+_EPISODES: VersionedRegistry[EpisodeRecipe] = VersionedRegistry("episode dataset")
 
 
 def register_episodes(recipe: EpisodeRecipe, overwrite: bool = False) -> EpisodeRecipe:
     recipe.validate()
-    key = f"{recipe.name}@{recipe.version}"
-    if key in _EPISODES and not overwrite:
-        raise ValueError(f"{key} is already registered; pass overwrite=True or pick a new version")
-    _EPISODES[key] = recipe
-    return recipe
+    return _EPISODES.register(recipe.name, recipe.version, recipe, overwrite=overwrite)
 
 
 def list_episode_datasets() -> list[str]:
-    return sorted(_EPISODES)
+    return _EPISODES.keys()
 
 
 def get_episode_recipe(name: str, version: str | None = None) -> EpisodeRecipe:
-    versions = sorted(k.split("@")[1] for k in _EPISODES if k.split("@")[0] == name)
-    if not versions:
-        raise KeyError(f"no episode dataset {name!r}; registered: {list_episode_datasets()}")
-    v = version or versions[-1]
-    if f"{name}@{v}" not in _EPISODES:
-        raise KeyError(f"{name} has no version {v!r}; versions: {versions}")
-    return _EPISODES[f"{name}@{v}"]
+    """``name`` or ``name@version``; the newest version (``packaging.version`` order) when none is given."""
+    return _EPISODES.get(name, version)
 
 
 for _name, _kind, _n, _seed in (("advae-hub/tabletop-pick", "pick", 80, 31), ("advae-hub/tabletop-undirected", "undirected", 40, 37),

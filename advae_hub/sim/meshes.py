@@ -39,12 +39,10 @@ def half_sphere_obj(rings: int = 12, segments: int = 32) -> str:
 def cached_mesh(name: str, text: str) -> Path:
     """Write a generated mesh once into the user cache (content-addressed, atomic) and return its path."""
     from ..paths import cache_dir
+    from ..utils.io import atomic_write
 
     digest = hashlib.sha256(text.encode()).hexdigest()[:12]
     path = cache_dir() / "meshes" / f"{name}-{digest}.obj"
     if not path.exists():
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_suffix(f".tmp{os.getpid()}")
-        tmp.write_text(text)
-        os.replace(tmp, path)
+        atomic_write(path, text)
     return path

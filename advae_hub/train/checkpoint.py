@@ -14,7 +14,7 @@ import numpy as np
 import torch
 from safetensors.torch import load_file, save_file
 
-from ..models._hub import _atomic_dir_write
+from ..utils.io import atomic_dir_write
 
 
 def _split_optimizer(opt: torch.optim.Optimizer, prefix: str, tensors: dict) -> dict:
@@ -55,7 +55,7 @@ def save_checkpoint(path: Path, model, optimizers: dict, schedulers: dict, train
         save_file({"torch": torch.get_rng_state()}, str(tmp / "rng.safetensors"))
         (tmp / "state.json").write_text(json.dumps(meta))
 
-    return _atomic_dir_write(path, write)
+    return atomic_dir_write(path, write)
 
 
 def load_checkpoint(path: Path, model, optimizers: dict, schedulers: dict) -> dict:

@@ -27,7 +27,7 @@ import torch.distributed as dist
 import torch.nn.functional as F
 from tqdm.auto import tqdm
 
-from .._amp import autocast, autocast_dtype
+from ..utils.amp import autocast, autocast_dtype
 from ..models.configuration_advae import ADVAEConfig
 from ..models.modeling_advae import MODEL_CLASSES, RelationAutoencoder
 from .checkpoint import load_checkpoint, save_checkpoint
@@ -176,10 +176,10 @@ def train(cfg: TrainConfig, dataset=None) -> Path:
     out = Path(cfg.output_dir)
     ds_name = cfg.dataset or recipe.dataset
     dataset = dataset or load_dataset(ds_name, cfg.dataset_version, progress=cfg.progress and rank == 0)
-    pairs = dataset.pairs(progress=cfg.progress and rank == 0)
-    n = len(pairs)
     torch.manual_seed(cfg.seed)
     model = build_model(cfg, recipe, dataset)
+    pairs = dataset.pairs(model.transforms(), progress=cfg.progress and rank == 0)  # the crops the weights expect
+    n = len(pairs)
     # The noise stream starts after initialisation, so variants that share modules (DVAE, ADVAE, its lambda=0
     # control) share their initialisation, data order and noise at the same seed.
     torch.manual_seed(cfg.seed if cfg.noise_seed is None else cfg.noise_seed)

@@ -11,7 +11,7 @@ from advae_hub.eval import features as F
 from advae_hub.eval.evaluate import EvalConfig, evaluate, random_init_group
 from advae_hub.eval.probes import fresh_adversary_error, identity_leakage, knn_relation_probe, variance_explained
 from advae_hub.eval.selection import FitConfig, RelationSelectionHead, finetuned_selector, fit_selector, frozen_selector, selection_accuracy
-from advae_hub.eval.splits import PAPER_CONDITIONS, make_split
+from advae_hub.data.splits import PAPER_CONDITIONS, make_split
 from advae_hub.models import ADVAE, VAE
 from advae_hub.sim.catalog import novel_catalog
 

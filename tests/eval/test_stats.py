@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from advae_hub.eval.selection import FitConfig, fit_frozen_heads
-from advae_hub.eval.splits import SceneSplit
+from advae_hub.data.splits import SceneSplit
 from advae_hub.eval.stats import bootstrap_ci, noise_floor, paired_difference, summarize, wilson_interval
 
 

@@ -130,8 +130,89 @@ def test_zoo_registry_and_unbuilt_entry_message():
 
     e = get_zoo_entry("advae-tabletop")
     assert e.config.model_type == "advae" and e.recipe == "quick" and e.hub_repo_id and e.transforms.size == 64
-    with pytest.raises(PretrainedLoadError, match="zoo build advae-tabletop"):
-        ADVAE.from_pretrained("advae-tabletop")
+    from advae_hub.models.zoo import installed_path
+
+    assert not installed_path("advae-tabletop").exists()  # the session's empty cache; the Hub is unreachable
+    with pytest.raises(PretrainedLoadError, match="local_files_only=True never builds.*zoo build advae-tabletop"):
+        ADVAE.from_pretrained("advae-tabletop", local_files_only=True)
+    assert not installed_path("advae-tabletop").exists()  # and nothing was built
+
+
+def test_mistyped_zoo_name_suggests_the_closest():
+    with pytest.raises(PretrainedLoadError, match="did you mean 'advae-tabletop'"):
+        ADVAE.from_pretrained("advae-tabletp")
+    with pytest.raises(KeyError, match="did you mean 'advae-tabletop'"):
+        advae_hub.models.get_zoo_entry("advae-tabletp")
+
+
+def test_zoo_name_missing_everywhere_is_built_from_its_recipe(mini, capsys):
+    """cache -> Hub -> build, as load_dataset does; the build is the registered recipe's, announced in one line."""
+    from advae_hub.models.zoo import ZooEntry, register_zoo_model
+
+    register_zoo_model(ZooEntry(name="test-build-on-miss", config=advae_hub.ADVAEConfig(model_type="dvae", **SMALL), recipe=None,
+                                dataset="advae-hub/tabletop-relations-mini", dataset_version="v1.0",
+                                hub_repo_id="advae-hub/test-build-on-miss"), overwrite=True)
+    with pytest.raises(PretrainedLoadError, match="never builds"):
+        DVAE.from_pretrained("test-build-on-miss", build=False)
+    m = DVAE.from_pretrained("test-build-on-miss")
+    notice = capsys.readouterr().out
+    assert "test-build-on-miss is not cached and the Hub is unreachable; building it" in notice
+    installed = advae_hub.models.zoo.installed_path("test-build-on-miss")
+    assert (installed / "model.safetensors").is_file() and m.config.metrics["calibration_pairs"] > 0
+    again = DVAE.from_pretrained("test-build-on-miss", local_files_only=True)  # now cached: no second build
+    assert capsys.readouterr().out == ""
+    x = torch.rand(2, 3, 64, 64)
+    assert torch.equal(again.embed_pairs(x), m.embed_pairs(x))
+
+
+def test_crop_preprocessing_is_saved_and_returned(tmp_path):
+    from advae_hub import CropConfig
+
+    crop = CropConfig(size=64, margin_px=5.0, keep_aspect=True)
+    m = ADVAE(crop=crop, **SMALL)
+    d = m.save_pretrained(tmp_path / "m")
+    assert json.loads((d / "config.json").read_text())["crop"] == {"size": 64, "margin_px": 5.0, "keep_aspect": True}
+    assert ADVAE.from_pretrained(d).transforms() == crop
+    assert "margin 5.0 px, letterboxed" in (d / "README.md").read_text()
+    with pytest.raises(ValueError, match="crop.size 32 must equal image_size 64"):
+        ADVAE(crop=CropConfig(size=32), **SMALL)
+
+
+def test_push_to_hub_uploads_through_huggingface_hub_and_loads_back_from_its_cache(tmp_path, monkeypatch):
+    """huggingface_hub's upload calls are redirected to a local folder laid out as its cache; the model then
+    loads back through that cache, offline, with the model card's metadata intact."""
+    import huggingface_hub
+    from huggingface_hub import HfApi, ModelCard, constants
+
+    cache = tmp_path / "hf"
+    commit = "b" * 40
+    calls = {}
+
+    def create_repo(self, repo_id, **kw):
+        calls["create_repo"] = repo_id
+        return huggingface_hub.RepoUrl(f"https://huggingface.co/{repo_id}")
+
+    def upload_folder(self, *, repo_id, folder_path, commit_message=None, revision=None, **kw):
+        calls["upload_folder"] = (repo_id, commit_message)
+        repo = cache / f"models--{repo_id.replace('/', '--')}"
+        shutil.copytree(folder_path, repo / "snapshots" / commit)
+        (repo / "refs").mkdir(parents=True)
+        (repo / "refs" / (revision or "main")).write_text(commit)
+        return f"https://huggingface.co/{repo_id}/commit/{commit}"
+
+    monkeypatch.setattr(HfApi, "create_repo", create_repo)
+    monkeypatch.setattr(HfApi, "upload_folder", upload_folder)
+    monkeypatch.setattr(constants, "HF_HUB_OFFLINE", False)
+    m = DVAE(**SMALL).eval()
+    url = m.push_to_hub("someone/dvae-small", commit_message="first")
+    assert url.endswith(commit) and calls == {"create_repo": "someone/dvae-small", "upload_folder": ("someone/dvae-small", "first")}
+    monkeypatch.setattr(constants, "HF_HUB_OFFLINE", True)
+    back = DVAE.from_pretrained("someone/dvae-small", cache_dir=str(cache), local_files_only=True)
+    x = torch.rand(2, 3, 64, 64)
+    assert torch.equal(back.embed_pairs(x), m.embed_pairs(x))
+    card = ModelCard.load(cache / "models--someone--dvae-small" / "snapshots" / commit / "README.md")
+    assert card.data.library_name == "advae_hub" and "pytorch_model_hub_mixin" in card.data.tags
+    assert card.data.license == "apache-2.0"
 
 
 def test_push_to_hub_offline_fails_clearly():

@@ -4,7 +4,9 @@ reference figures (checked on the smoke-test entry, cheap enough for CI)."""
 import pytest
 
 from advae_hub import ADVAE
-from advae_hub.models.zoo import REFERENCE_METRICS, build_zoo_model, get_zoo_entry, list_models
+from advae_hub.eval import measure_zoo_metrics
+from advae_hub.models.zoo import REFERENCE_METRICS, get_zoo_entry, list_models
+from advae_hub.train.zoo import build_zoo_model
 
 
 def test_entries_carry_their_training_options():
@@ -15,7 +17,8 @@ def test_entries_carry_their_training_options():
 
 
 def test_a_build_reproduces_its_reference_figures(mini, val, tmp_path):
-    path = build_zoo_model("test-advae-tiny", output_dir=tmp_path / "run", progress=False)
+    path = build_zoo_model("test-advae-tiny", output_dir=tmp_path / "run", progress=False,
+                           measure=lambda m: measure_zoo_metrics("test-advae-tiny", m, progress=False))
     m = ADVAE.from_pretrained(path)
     assert m.config.independence_weight == get_zoo_entry("test-advae-tiny").config.independence_weight
     assert m.config.hidden_dims == (8, 16, 16, 32, 32)

@@ -90,7 +90,7 @@ def test_short_rollout_and_eval(trained, arm_env, tmp_path):
 
 
 def test_held_out_tasks_follow_the_condition_split(arm_env):
-    from advae_hub.eval.splits import PAPER_CONDITIONS
+    from advae_hub.data.splits import PAPER_CONDITIONS
     from advae_hub.sim.layout import RELATIONS, compute_relations
 
     cat = arm_env.cfg.scene.catalog

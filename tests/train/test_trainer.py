@@ -128,14 +128,14 @@ def test_gradient_sync_keeps_ranks_identical(tmp_path, mini):
 
 
 def test_finetune_and_random_init_zoo_entry(tmp_path, mini):
-    from advae_hub.models.zoo import build_zoo_model, calibrate_batchnorm
+    from advae_hub.train.zoo import build_zoo_model
 
     base = train(_cfg(tmp_path / "base", model="vae", max_steps=3), dataset=mini)
     tuned = train(_cfg(tmp_path / "tuned", model="vae", max_steps=3, init_from=str(base)), dataset=mini)
     a, b = VAE.from_pretrained(base), VAE.from_pretrained(tuned)
     assert a.config.hidden_dims == b.config.hidden_dims
     assert not torch.equal(a.pair_encoder.fc_mu.weight, b.pair_encoder.fc_mu.weight)
-    path = build_zoo_model("random-init", progress=False, evaluate=False)
+    path = build_zoo_model("random-init", progress=False)
     m = ADVAE.from_pretrained("random-init")
     bn = m.pair_encoder.features[1]
     assert int(bn.num_batches_tracked) > 0 and not torch.allclose(bn.running_mean, torch.zeros_like(bn.running_mean))

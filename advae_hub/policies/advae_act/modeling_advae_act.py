@@ -14,8 +14,9 @@ from lerobot.configs.types import FeatureType, PolicyFeature
 from lerobot.policies.act.modeling_act import ACTPolicy
 from lerobot.utils.constants import OBS_ENV_STATE, OBS_STATE
 
-from ...data.crops import CropConfig, scene_crops
-from ...eval.selection import RelationSelectionHead
+from ...data.crops import scene_crops
+from ...models.configuration_advae import ADVAEConfig
+from ...models.heads import RelationSelectionHead
 from ...sim.layout import RELATIONS
 from .configuration_advae_act import ADVAEACTConfig
 
@@ -63,6 +64,7 @@ class ADVAEACTPolicy(ACTPolicy):
         super().__init__(config, **kwargs)
         if config.use_relation_embeddings:
             self.pair_encoder = encoder
+            self.crop = ADVAEConfig.from_dict(config.encoder_arch).crop  # the encoder's own preprocessing
             if config.freeze_encoder:
                 self.pair_encoder.requires_grad_(False)
             self.selection_head = RelationSelectionHead(d + len(RELATIONS), config.head_hidden)
@@ -102,8 +104,7 @@ class ADVAEACTPolicy(ACTPolicy):
         images = batch[cfg.image_key]
         b = images.shape[0]
         boxes = batch[cfg.boxes_feature].reshape(b, cfg.n_objects, 4).float()
-        _, pairs = scene_crops(images.float().cpu(), boxes.cpu(), CropConfig())
-        pairs = pairs.to(images.device)
+        _, pairs = scene_crops(images.float(), boxes, self.crop)  # on the batch's device
         self.pair_encoder.train(self.training and not cfg.freeze_encoder)
         with torch.set_grad_enabled(self.training and not cfg.freeze_encoder):
             mu, _ = self.pair_encoder(pairs.flatten(0, 1))
@@ -146,13 +147,12 @@ class ADVAEACTPolicy(ACTPolicy):
 
 
 def _pair_encoder(config: ADVAEACTConfig):
-    from ...models.configuration_advae import ADVAEConfig
     from ...models.modeling_advae import Encoder, RelationAutoencoder
 
     if config.encoder:
         model = RelationAutoencoder.from_pretrained(config.encoder)
         config.encoder_arch = {k: getattr(model.config, k) for k in ("image_size", "in_channels", "latent_dim")} | {
-            "hidden_dims": list(model.config.hidden_dims)}
+            "hidden_dims": list(model.config.hidden_dims), "crop": model.config.crop.to_dict()}
         return model.pair_encoder
     if not config.encoder_arch:
         raise ValueError("advae_act needs `encoder` (a zoo name, directory or Hub id) or `encoder_arch` from a saved policy")

@@ -4,7 +4,7 @@ Layout on disk, for a final directory ``D``:
 
     D.build/recipe.json                              fingerprint of the recipe (a different one is an error)
     D.build/shards/shard-002-of-004/chunk-00006/     a finished chunk: a complete LeRobot dataset
-    D.build/shards/shard-002-of-004/chunk-00010.tmp  a chunk in progress (deleted and redone on rerun)
+    D.build/shards/shard-002-of-004/.chunk-00010.tmp-*  a chunk in progress (deleted and redone on rerun)
     D/                                               the merged dataset, renamed into place only when complete
 
 A kill -9 loses at most the chunk in progress; a rerun skips finished chunks. Shard I of N builds the chunks
@@ -15,10 +15,12 @@ joins the finished chunks of every shard with LeRobot's own ``aggregate_datasets
 
 from __future__ import annotations
 
-import os
-import shutil
 from collections.abc import Callable
 from pathlib import Path
+
+import shutil
+
+from .io import atomic_dir_write, atomic_write, remove_stale
 
 
 class ChunkedBuild:
@@ -38,9 +40,7 @@ class ChunkedBuild:
                                  f"delete {self.dir} to start over")
             return
         (self.dir / "shards").mkdir(parents=True, exist_ok=True)
-        tmp = stamp.with_suffix(f".tmp{os.getpid()}")
-        tmp.write_text(self.fingerprint)
-        os.replace(tmp, stamp)
+        atomic_write(stamp, self.fingerprint)
 
     def shard_dir(self, shard: tuple[int, int]) -> Path:
         i, n = shard
@@ -50,7 +50,7 @@ class ChunkedBuild:
         """Finished chunks by index, whichever shard built them (chunk c is the same data under any sharding)."""
         found: dict[int, Path] = {}
         for p in sorted((self.dir / "shards").glob("shard-*/chunk-*")):
-            if p.is_dir() and not p.name.endswith(".tmp"):
+            if p.is_dir():
                 found.setdefault(int(p.name.split("-")[1]), p)
         return found
 
@@ -58,13 +58,8 @@ class ChunkedBuild:
         """Run ``write(tmp_dir)`` (which creates a LeRobot dataset there) and rename the result into place.
         Only shard ``shard`` writes into its folder, so a leftover temporary chunk there is always its own."""
         folder = self.shard_dir(shard)
-        folder.mkdir(parents=True, exist_ok=True)
-        tmp = folder / f"chunk-{chunk:05d}.tmp"
-        shutil.rmtree(tmp, ignore_errors=True)
-        write(tmp)
-        done = folder / f"chunk-{chunk:05d}"
-        os.rename(tmp, done)
-        return done
+        remove_stale(folder, f".chunk-{chunk:05d}.tmp-*")
+        return atomic_dir_write(folder / f"chunk-{chunk:05d}", write, create=False)
 
     def merge(self, repo_id: str, n_chunks: int, finish: Callable[[Path], None]) -> Path:
         """Aggregate chunks 0..n_chunks-1, let ``finish(merged_dir)`` verify it and write the manifest, then
@@ -75,19 +70,14 @@ class ChunkedBuild:
         missing = [c for c in range(n_chunks) if c not in chunks]
         if missing:
             raise self.error(f"cannot merge {self.final}: chunks {missing[:5]} are not built")
-        merged = self.dir / f"merged.tmp-{os.getpid()}-{os.uname().nodename}"
-        shutil.rmtree(merged, ignore_errors=True)
-        aggregate_datasets(repo_ids=[repo_id] * n_chunks, aggr_repo_id=repo_id,
-                           roots=[chunks[c] for c in range(n_chunks)], aggr_root=merged)
-        finish(merged)
-        self.final.parent.mkdir(parents=True, exist_ok=True)
-        try:
-            os.rename(merged, self.final)
-        except OSError:
-            shutil.rmtree(merged, ignore_errors=True)
-            if not self.final.exists():
-                raise
-            # another merge of the same chunks finished first: its result is the same dataset
+
+        def write(merged: Path) -> None:
+            aggregate_datasets(repo_ids=[repo_id] * n_chunks, aggr_repo_id=repo_id,
+                               roots=[chunks[c] for c in range(n_chunks)], aggr_root=merged)
+            finish(merged)
+
+        # replace=False: another merge of the same chunks that finished first wrote the same dataset
+        atomic_dir_write(self.final, write, replace=False, create=False)
         shutil.rmtree(self.dir, ignore_errors=True)
         return self.final
 
