@@ -93,7 +93,7 @@ def seeds_at_once(k: int, batch: int = 16) -> dict[str, float]:
     """Seconds per forward + backward of K paper pair encoders, four ways (see the module docstring)."""
     from torch.func import functional_call, stack_module_state, vmap
 
-    from advae_hub._amp import autocast, autocast_dtype
+    from advae_hub.utils.amp import autocast, autocast_dtype
     from advae_hub.models.modeling_advae import Encoder
 
     cfg = ADVAEConfig()

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from advae_hub.eval.splits import PAPER_CONDITIONS
+from advae_hub.data.splits import PAPER_CONDITIONS
 from advae_hub.policies.advae_act import ADVAEACTConfig
 from advae_hub.policies.evaluation import PolicyEvalConfig, RolloutResult, evaluate_policy, held_out_tasks, summarize_rollouts
 from advae_hub.policies.training import train_policy

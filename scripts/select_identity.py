@@ -29,7 +29,7 @@ from advae_hub import load_dataset
 from advae_hub.eval import features as F
 from advae_hub.eval.probes import identity_leakage, relation_probe
 from advae_hub.eval.selection import fit_frozen_heads
-from advae_hub.eval.splits import PAPER_CONDITIONS, make_split
+from advae_hub.data.splits import PAPER_CONDITIONS, make_split
 from advae_hub.models.modeling_advae import RelationAutoencoder
 from advae_hub.train.trainer import TrainConfig, train
 
