@@ -330,7 +330,7 @@ def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=logging.WARNING, format="%(message)s")
     logging.getLogger("advae_hub").setLevel(logging.INFO)
     from .data.writer import DatasetIntegrityError
-    from .models._hub import PretrainedLoadError
+    from .models import PretrainedLoadError
     from .robot.assets import RobotAssetsMissing
     from .sim.device import RenderDeviceError
 
