@@ -2,6 +2,7 @@
 
 import json
 
+import numpy as np
 import pytest
 import torch
 
@@ -73,8 +74,9 @@ def test_short_rollout_and_eval(trained, arm_env, tmp_path):
     assert r.selected == int(policy.select_object(pre(first)))
     cfg = PolicyEvalConfig(condition=1, split="unseen", n_layouts=2, max_steps=3, n_videos=1)
     rep = evaluate_policy(trained, cfg, env=arm_env, progress=False, output_dir=tmp_path)
-    assert rep["n_rollouts"] == 2 and 0.0 <= rep["success_rate"] <= 1.0
-    assert rep["head_selection_accuracy"] in (0.0, 0.5, 1.0)
+    rolls = rep["rollouts"]
+    assert rep["n_rollouts"] == 2 and rep["success_rate"] == np.mean([x["success"] for x in rolls])
+    assert rep["head_selection_accuracy"] == np.mean([x["selected"] == x["target"] for x in rolls])
     # Two layouts cycle through the relations: one rollout each for "left" and "right", in the per-relation split.
     assert [x["relation"] for x in rep["rollouts"]] == ["left", "right"]
     assert {k: v["n_rollouts"] for k, v in rep["per_relation"].items()} == {"left": 1, "right": 1}

@@ -45,5 +45,5 @@ def test_study_rows_and_report(study):
     assert rates(rows[1], "top") == {"success_rate": 1.0, "head_selection_accuracy": None}
     text = study.report(rows, [1], ["relation", "pixels"], "# test")
     pooled = next(line for line in text.splitlines() if line.startswith("| 1 | unseen | 1 / 4 | 1 / 4 |"))
-    assert 0.0 < float(pooled.split("|")[-2]) <= 1.0  # equal counts: no evidence either way
+    assert float(pooled.split("|")[-2]) == pytest.approx(1.0)  # equal counts: two-sided p is exactly 1
     assert "| 0 / 0 | 100 / 100 | 0 / 0 | 0 / 100 | 1 / 1.3 / 2 |" in text

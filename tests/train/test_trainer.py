@@ -24,8 +24,11 @@ def _cfg(out, **kw):
     return TrainConfig(**base)
 
 
-def _torchrun(script: Path, code: str, port: int) -> None:
-    """Run ``code`` in two CPU processes (gloo) with torch's own launcher."""
+def _torchrun(script: Path, code: str) -> None:
+    """Run ``code`` in two CPU processes (gloo) with torch's own launcher, on a free port."""
+    from ..helpers import free_port
+
+    port = free_port()
     script.write_text(code)
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
     res = subprocess.run(
@@ -94,7 +97,7 @@ def test_two_process_data_parallel_gloo(tmp_path, mini):
         "train(TrainConfig(model='dvae', recipe='quick', batch_size=8, epochs=1, seed=1, checkpoint_every=100,"
         " model_overrides=%r, output_dir=%r, progress=False, max_steps=4))\n"
     ) % (str(REPO), SMALL, str(out))
-    _torchrun(tmp_path / "ddp.py", code, 29533)
+    _torchrun(tmp_path / "ddp.py", code)
     hist = json.loads((out / "history.json").read_text())
     assert len(hist) == 4 and all(torch.isfinite(torch.tensor(h["vae"])) for h in hist)
     assert (out / "model" / "model.safetensors").exists()
@@ -120,7 +123,7 @@ def test_gradient_sync_keeps_ranks_identical(tmp_path, mini):
         " model_overrides=%r, output_dir=%r, progress=False, max_steps=3))\n"
         "open(os.path.join(%r, 'rank%%d.txt' %% dist.get_rank()), 'w').write(captured['h'] + ' ' + captured['b'])\n"
     ) % (str(REPO), SMALL, str(tmp_path / "run"), str(tmp_path))
-    _torchrun(tmp_path / "sync.py", code, 29534)
+    _torchrun(tmp_path / "sync.py", code)
     w0, b0 = (tmp_path / "rank0.txt").read_text().split()
     w1, b1 = (tmp_path / "rank1.txt").read_text().split()
     assert b0 != b1  # different data on each rank
