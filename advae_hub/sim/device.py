@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import glob
 import os
+import re
 import shutil
 import subprocess
 
+MIN_MESA = (23,)  # SAPIEN needs Mesa >= 23 lavapipe; Debian 12's 22.3 lacks descriptorBindingPartiallyBound
 LAVAPIPE_ICD = "/usr/share/vulkan/icd.d/lvp_icd.json"
 _ICD_DIRS = ("/usr/share/vulkan/icd.d", "/etc/vulkan/icd.d", "/usr/local/share/vulkan/icd.d")
 
@@ -36,13 +38,27 @@ def mesa_version() -> str | None:
     return out.stdout.strip() or None
 
 
+def debian_upstream_version(version: str) -> tuple[int, ...] | None:
+    """The numeric upstream part of a Debian package version, "1:24.2.8-1~bpo12+1" -> (24, 2, 8); None when it
+    does not start with a number."""
+    m = re.match(r"(?:\d+:)?(\d+(?:\.\d+)*)", version.strip())
+    return tuple(int(x) for x in m.group(1).split(".")) if m else None
+
+
+def mesa_too_old(version: str) -> bool:
+    """True when a mesa-vulkan-drivers version is older than SAPIEN's lavapipe needs (compared as numbers,
+    so "9.0" < "23"); False when the version cannot be read."""
+    parsed = debian_upstream_version(version)
+    return parsed is not None and parsed < MIN_MESA
+
+
 def no_device_message(original: BaseException | None = None) -> str:
     mesa = mesa_version()
     lines = [
         "SAPIEN found no Vulkan rendering device, so nothing can be rendered.",
         f"  Vulkan ICDs installed: {installed_icds() or 'none'}",
         f"  mesa-vulkan-drivers: {mesa or 'not installed'}"
-        + ("  (too old: SAPIEN needs Mesa >= 23 lavapipe)" if mesa and mesa.split('.')[0].split(':')[-1] < "23" else ""),
+        + ("  (too old: SAPIEN needs Mesa >= 23 lavapipe)" if mesa and mesa_too_old(mesa) else ""),
         f"  VK_ICD_FILENAMES={os.environ.get('VK_ICD_FILENAMES', '')!r}",
         "To fix it, either:",
         "  - run `bash scripts/setup.sh` from the advae_hub repository (installs everything below), or",
