@@ -11,6 +11,8 @@ import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from .meshes import obj_bounds
+
 SHAPES = ("box", "cylinder", "half_sphere", "sphere", "mesh")
 
 
@@ -66,7 +68,7 @@ class ObjectSpec:
             return (s[0], s[0], s[0] / 2)
         if self.shape == "sphere":
             return (s[0], s[0], s[0])
-        lo, hi = _obj_bounds(self.mesh_path)
+        lo, hi = obj_bounds(self.mesh_path)  # type: ignore[arg-type]
         return tuple(float((h - l) / 2 * s[0]) for l, h in zip(lo, hi))  # type: ignore[return-value]
 
     def footprint_radius(self) -> float:
@@ -76,18 +78,6 @@ class ObjectSpec:
 
     def height(self) -> float:
         return 2 * self.half_extents()[2]
-
-
-def _obj_bounds(path: str | None) -> tuple[list[float], list[float]]:
-    verts = []
-    for line in Path(path).read_text().splitlines():  # type: ignore[arg-type]
-        if line.startswith("v "):
-            verts.append([float(x) for x in line.split()[1:4]])
-    if not verts:
-        raise ValueError(f"mesh {path} has no vertices")
-    lo = [min(v[k] for v in verts) for k in range(3)]
-    hi = [max(v[k] for v in verts) for k in range(3)]
-    return lo, hi
 
 
 @dataclass(frozen=True)

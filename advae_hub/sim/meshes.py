@@ -36,6 +36,19 @@ def half_sphere_obj(rings: int = 12, segments: int = 32) -> str:
     return "\n".join(lines) + "\n"
 
 
+def obj_bounds(path: str | os.PathLike) -> tuple[list[float], list[float]]:
+    """Axis-aligned bounding box (min xyz, max xyz) of an OBJ file's vertices, in the file's units."""
+    verts = []
+    for line in Path(path).read_text().splitlines():
+        if line.startswith("v "):
+            verts.append([float(x) for x in line.split()[1:4]])
+    if not verts:
+        raise ValueError(f"mesh {path} has no vertices")
+    lo = [min(v[k] for v in verts) for k in range(3)]
+    hi = [max(v[k] for v in verts) for k in range(3)]
+    return lo, hi
+
+
 def cached_mesh(name: str, text: str) -> Path:
     """Write a generated mesh once into the user cache (content-addressed, atomic) and return its path."""
     from ..paths import cache_dir

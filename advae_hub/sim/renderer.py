@@ -14,7 +14,7 @@ import numpy as np
 from .catalog import ObjectSpec
 from .device import RenderDeviceError, configure_vulkan_env, no_device_message
 from .layout import Layout, SceneConfig
-from .meshes import cached_mesh, half_sphere_obj
+from .meshes import cached_mesh, half_sphere_obj, obj_bounds
 
 _PARK = (0.0, 0.0, -10.0)  # below the table, outside the camera's frustum
 _TABLE_HALF = (0.8, 0.8, 0.02)  # large enough to fill the view behind the objects
@@ -117,9 +117,7 @@ class SceneRenderer:
                 str(path), pose=sapien.Pose([0, 0, -s[0] / 2]), scale=[s[0]] * 3, material=mat
             )
         else:  # mesh: centre the mesh's bounding box on the object centre
-            from .catalog import _obj_bounds
-
-            lo, hi = _obj_bounds(spec.mesh_path)
+            lo, hi = obj_bounds(spec.mesh_path)
             c = [-(l + h) / 2 * s[0] for l, h in zip(lo, hi)]
             b.add_visual_from_file(spec.mesh_path, pose=sapien.Pose(c), scale=[s[0]] * 3, material=mat)
         return b.build_kinematic(name=spec.name)
