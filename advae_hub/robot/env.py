@@ -1,5 +1,6 @@
 """A Franka Panda at the tabletop of the relation dataset, with physics: the same catalog objects (now
-dynamic, with collision shapes), the same fixed camera, and joint-position control through PD drives.
+dynamic, with collision shapes), the same fixed camera, and joint-position control through PD drives. Lights,
+table, camera and objects come from ``sim.scene``, the builder the renderer uses, so both place objects alike.
 
 ``TabletopArmEnv.reset(layout)`` places a layout's objects; ``step(action)`` applies an 8-d action (7 arm joint
 targets in radians, then the gripper opening in metres, 0 closed to 0.04 open) for one control period and
@@ -9,13 +10,13 @@ exact pixel box from the segmentation picture.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from ..sim.layout import Layout, SceneConfig
 from ..sim.renderer import mask_boxes
+from ..sim.scene import Collision, add_camera, add_lights, build_object, build_table, import_sapien, new_scene
 from .assets import panda_urdf
 
 ARM_DOF = 7
@@ -61,42 +62,27 @@ class TabletopArmEnv:
     """One physics scene per instance. Rendering shares the process-wide SAPIEN renderer context."""
 
     def __init__(self, cfg: ArmEnvConfig | None = None):
-        from ..sim.renderer import import_sapien, new_render_system
-
         self.cfg = cfg = cfg or ArmEnvConfig()
         cfg.scene.validate()
         sapien = self._sapien = import_sapien()
-        sapien.render.set_camera_shader_dir("minimal")
-        self.scene = sapien.Scene([sapien.physx.PhysxCpuSystem(), new_render_system()])
-        self.scene.set_timestep(1.0 / cfg.sim_hz)
-        self.scene.set_ambient_light([0.45, 0.45, 0.45])
-        self.scene.add_directional_light([0.4, 0.3, -1.0], [0.7, 0.7, 0.7])
+        self.scene = new_scene(timestep=1.0 / cfg.sim_hz)
+        add_lights(self.scene)
         self._material = sapien.physx.PhysxMaterial(cfg.friction, cfg.friction, 0.0)
-        self._add_table()
+        build_table(self.scene, collision=Collision(self._material))
         self.robot = self._load_robot()
         self.joints = self.robot.get_active_joints()
         self.links = {link.name: link for link in self.robot.get_links()}
         self.tcp_link = self.links["panda_hand_tcp"]
         self.pinocchio = self.robot.create_pinocchio_model()
         self._tcp_index = [link.name for link in self.robot.get_links()].index("panda_hand_tcp")
-        self.actors = [self._build(spec) for spec in cfg.scene.catalog.objects]
+        objects = Collision(self._material, cfg.object_density)
+        self.actors = [build_object(self.scene, spec, collision=objects, dynamic=True) for spec in cfg.scene.catalog.objects]
         self._park_all()
-        cam = cfg.scene.camera
-        self.camera = self.scene.add_camera("front", cfg.image_size, cfg.image_size, math.radians(cam.fovy_deg), cam.near, cam.far)
-        self.camera.set_entity_pose(sapien.Pose(list(cam.eye), list(cam.quaternion_wxyz())))
+        self.camera = add_camera(self.scene, cfg.scene.camera, cfg.image_size, shader="minimal")
         self._ids = np.array([a.per_scene_id for a in self.actors], dtype=np.int64)
         self.layout: Layout | None = None
 
     # ---- construction ---------------------------------------------------------------------------------
-    def _add_table(self) -> None:
-        sapien = self._sapien
-        b = self.scene.create_actor_builder()
-        half = [0.8, 0.8, 0.02]
-        pose = sapien.Pose([0.3, 0, -half[2]])
-        b.add_box_collision(pose=pose, half_size=half, material=self._material)
-        b.add_box_visual(pose=pose, half_size=half, material=sapien.render.RenderMaterial(base_color=[0.78, 0.74, 0.68, 1.0], roughness=0.9))
-        b.build_static(name="table")
-
     def _load_robot(self):
         loader = self.scene.create_urdf_loader()
         loader.fix_root_link = True
@@ -113,30 +99,6 @@ class TabletopArmEnv:
             for shape in link.get_collision_shapes():
                 shape.set_physical_material(self._material)
         return robot
-
-    def _build(self, spec):
-        from ..sim.meshes import cached_mesh, half_sphere_obj
-
-        sapien = self._sapien
-        b = self.scene.create_actor_builder()
-        mat = sapien.render.RenderMaterial(base_color=list(spec.color), roughness=0.6)
-        s, d, m = spec.size, self.cfg.object_density, self._material
-        if spec.shape == "box":
-            b.add_box_collision(half_size=list(s), material=m, density=d)
-            b.add_box_visual(half_size=list(s), material=mat)
-        elif spec.shape == "cylinder":
-            q = [math.cos(math.pi / 4), 0.0, math.sin(math.pi / 4), 0.0]  # SAPIEN's cylinder axis is x
-            b.add_cylinder_collision(pose=sapien.Pose(q=q), radius=s[0], half_length=s[1], material=m, density=d)
-            b.add_cylinder_visual(pose=sapien.Pose(q=q), radius=s[0], half_length=s[1], material=mat)
-        elif spec.shape == "sphere":
-            b.add_sphere_collision(radius=s[0], material=m, density=d)
-            b.add_sphere_visual(radius=s[0], material=mat)
-        else:
-            path = str(cached_mesh("half_sphere", half_sphere_obj())) if spec.shape == "half_sphere" else spec.mesh_path
-            pose = sapien.Pose([0, 0, -s[0] / 2]) if spec.shape == "half_sphere" else sapien.Pose()
-            b.add_convex_collision_from_file(path, pose=pose, scale=[s[0]] * 3, material=m, density=d)
-            b.add_visual_from_file(path, pose=pose, scale=[s[0]] * 3, material=mat)
-        return b.build(name=spec.name)
 
     def _park_all(self) -> None:
         for k, a in enumerate(self.actors):  # far from the table, spaced so parked objects never touch

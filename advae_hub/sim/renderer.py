@@ -1,23 +1,21 @@
 """SAPIEN rendering of a layout: colour image, per-object masks and exact pixel boxes.
 
-SAPIEN is imported here and in advae_hub.robot (the arm scene) only. Pipeline compilation makes the first frame of a
+The scene (lights, table, camera, objects) comes from ``sim.scene``, the builder the arm env shares; SAPIEN
+is imported there and in advae_hub.robot only. Pipeline compilation makes the first frame of a
 process take 10-25 s on lavapipe, so one ``SceneRenderer`` (one scene with every catalog object built once)
 is created per process and reused; objects not in the current layout are parked out of view.
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
-from .catalog import ObjectSpec
-from .device import RenderDeviceError, configure_vulkan_env, no_device_message
+
 from .layout import Layout, SceneConfig
-from .meshes import cached_mesh, half_sphere_obj, obj_bounds
+from .scene import add_camera, add_lights, build_object, build_table, import_sapien, new_render_system, new_scene
 
 _PARK = (0.0, 0.0, -10.0)  # below the table, outside the camera's frustum
-_TABLE_HALF = (0.8, 0.8, 0.02)  # large enough to fill the view behind the objects
 # Shader packs shipped with SAPIEN and where each puts the per-actor segmentation id.
 _SEGMENTATION = {"minimal": ("PositionSegmentation", 3), "default": ("Segmentation", 1)}
 
@@ -33,27 +31,10 @@ class RenderedScene:
     visible_px: np.ndarray  # (N,) int64
 
 
-def import_sapien():
-    configure_vulkan_env()
-    import sapien  # noqa: PLC0415  (kept local: importing the package must not need Vulkan)
-
-    return sapien
-
-
 def render_device_name() -> str:
     """The device SAPIEN renders on, or raise RenderDeviceError with what to install."""
     dev = getattr(new_render_system(), "device", None)
     return getattr(dev, "name", None) or str(dev)
-
-
-def new_render_system():
-    # A RenderSystem is one scene's render world (two scenes sharing one would see each other's objects);
-    # SAPIEN keeps the Vulkan context and compiled pipelines process-wide, so later ones are cheap.
-    sapien = import_sapien()
-    try:
-        return sapien.render.RenderSystem()
-    except RuntimeError as e:
-        raise RenderDeviceError(no_device_message(e)) from e
 
 
 class SceneRenderer:
@@ -68,59 +49,16 @@ class SceneRenderer:
         if shader not in _SEGMENTATION:
             raise ValueError(f"shader must be one of {sorted(_SEGMENTATION)}, got {shader!r}")
         self.cfg = cfg
-        sapien = import_sapien()
-        self._sapien = sapien
+        sapien = self._sapien = import_sapien()
         self._seg_picture, self._seg_channel = _SEGMENTATION[shader]
-        sapien.render.set_camera_shader_dir(shader)  # process-wide; read when a camera is created
-        render_system = new_render_system()
-        try:
-            self.scene = sapien.Scene([sapien.physx.PhysxCpuSystem(), render_system])
-        except RuntimeError as e:
-            raise RenderDeviceError(no_device_message(e)) from e
-        self.scene.set_ambient_light([0.45, 0.45, 0.45])
-        self.scene.add_directional_light([0.4, 0.3, -1.0], [0.7, 0.7, 0.7])
-        self._add_table()
-        self.actors = [self._build(spec) for spec in cfg.catalog.objects]
+        self.scene = new_scene()
+        add_lights(self.scene)
+        build_table(self.scene)
+        self.actors = [build_object(self.scene, spec) for spec in cfg.catalog.objects]
         for a in self.actors:
             a.set_pose(sapien.Pose(_PARK))
-        cam = cfg.camera
-        self.camera = self.scene.add_camera(
-            "front", cfg.image_size, cfg.image_size, math.radians(cam.fovy_deg), cam.near, cam.far
-        )
-        self.camera.set_entity_pose(sapien.Pose(list(cam.eye), list(cam.quaternion_wxyz())))
+        self.camera = add_camera(self.scene, cfg.camera, cfg.image_size, shader=shader)
         self._ids = np.array([a.per_scene_id for a in self.actors], dtype=np.int64)
-
-    def _add_table(self) -> None:
-        sapien = self._sapien
-        b = self.scene.create_actor_builder()
-        mat = sapien.render.RenderMaterial(base_color=[0.78, 0.74, 0.68, 1.0], roughness=0.9)
-        b.add_box_visual(pose=sapien.Pose([0.3, 0, -_TABLE_HALF[2]]), half_size=list(_TABLE_HALF), material=mat)
-        b.build_static(name="table")
-
-    def _build(self, spec: ObjectSpec):
-        sapien = self._sapien
-        b = self.scene.create_actor_builder()
-        mat = sapien.render.RenderMaterial(base_color=list(spec.color), roughness=0.6, metallic=0.0)
-        s = spec.size
-        if spec.shape == "box":
-            b.add_box_visual(half_size=list(s), material=mat)
-        elif spec.shape == "cylinder":
-            # SAPIEN's cylinder runs along x; stand it up along z.
-            q = [math.cos(math.pi / 4), 0.0, math.sin(math.pi / 4), 0.0]
-            b.add_cylinder_visual(pose=sapien.Pose(q=q), radius=s[0], half_length=s[1], material=mat)
-        elif spec.shape == "sphere":
-            b.add_sphere_visual(radius=s[0], material=mat)
-        elif spec.shape == "half_sphere":
-            path = cached_mesh("half_sphere", half_sphere_obj())
-            # The unit dome's base is at z = 0; object centres sit at half height, so shift down by r/2.
-            b.add_visual_from_file(
-                str(path), pose=sapien.Pose([0, 0, -s[0] / 2]), scale=[s[0]] * 3, material=mat
-            )
-        else:  # mesh: centre the mesh's bounding box on the object centre
-            lo, hi = obj_bounds(spec.mesh_path)
-            c = [-(l + h) / 2 * s[0] for l, h in zip(lo, hi)]
-            b.add_visual_from_file(spec.mesh_path, pose=sapien.Pose(c), scale=[s[0]] * 3, material=mat)
-        return b.build_kinematic(name=spec.name)
 
     def render(self, layout: Layout) -> RenderedScene:
         sapien = self._sapien
