@@ -53,6 +53,24 @@ PAPER_CONDITIONS: dict[int, Condition] = {
 }
 
 
+def dataset_conditions(catalog: Catalog, defined: tuple[Condition, ...] | None = None) -> dict[int, Condition]:
+    """The conditions a dataset is evaluated under: condition 0 always; the ones its dataset file defines when
+    it defines any; otherwise the paper's 1 and 2 when the catalog has their objects."""
+    out = {0: PAPER_CONDITIONS[0]}
+    if defined:
+        for c in defined:
+            c.catalog_ids(catalog)  # names every object the catalog lacks
+            out[c.index] = c
+        return out
+    for c in (1, 2):
+        try:
+            PAPER_CONDITIONS[c].catalog_ids(catalog)
+        except KeyError:
+            continue
+        out[c] = PAPER_CONDITIONS[c]
+    return out
+
+
 @dataclass(frozen=True)
 class SceneSplit:
     """Scene rows (into a ``RelationPairs`` view) of each split."""

@@ -21,7 +21,7 @@ from tqdm.auto import tqdm
 from . import features as F
 from .probes import identity_leakage, knn_relation_probe, relation_probe
 from .selection import FitConfig, finetuned_selector, fit_frozen_heads, fit_selector, selection_accuracy
-from ..data.splits import PAPER_CONDITIONS, make_split
+from ..data.splits import dataset_conditions, make_split
 from .paper import PAPER_TABLE2, PAPER_TABLE3, paper_key
 from .stats import noise_floor, paired_difference, summarize
 
@@ -34,7 +34,12 @@ class EvalConfig:
         an encoder whose ``config.dataset`` is this dataset is refused).
     output_dir: where results.json, report.md and the PNGs go.
     relation: the target relation of relation selection ("top" as in the paper).
-    conditions: Table 2 conditions to run.
+    conditions: Table 2 conditions to run (None: the dataset's own, see ``dataset_conditions``: its dataset
+        file's, else the paper's 0-2 on the paper's catalog, else condition 0).
+    transfer_dataset: a dataset of unseen shapes (e.g. ``advae-hub/tabletop-relations-novel``): heads trained on
+        this dataset's condition-0 training scenes are tested on half of its scenes (None: no transfer rows).
+    transfer_adapt_epochs: also fine-tune each trained encoder without labels on the other half for this many
+        epochs before the transfer heads (0: frozen rows only).
     head_seeds: seeds of the frozen selection heads, the same for every encoder and drawn independently of
         the encoder seeds; an encoder's figure is the mean over its heads.
     comparisons: (a, b) group labels compared seed by seed (same seed = same init and data order).
@@ -57,7 +62,9 @@ class EvalConfig:
     dataset_version: str | None = None
     output_dir: str = "outputs/eval"
     relation: str = "top"
-    conditions: tuple[int, ...] = (0, 1, 2)
+    conditions: tuple[int, ...] | None = None
+    transfer_dataset: str | None = None
+    transfer_adapt_epochs: int = 0
     head_seeds: tuple[int, ...] = (1001, 1002, 1003)
     comparisons: tuple[tuple[str, str], ...] = ()
     noise_pair: tuple[str, str] | None = None
@@ -138,8 +145,23 @@ def evaluate(groups: dict[str, list], cfg: EvalConfig, dataset=None, calibration
     pairs = ds.pairs(progress=cfg.progress)
     n_seeds = max((len(g) for g in groups.values()), default=3)
     targets, target_ids = F.scene_targets(pairs, cfg.relation)
-    splits = {c: make_split(target_ids, ds.catalog, PAPER_CONDITIONS[c], seed=cfg.split_seed,
-                            max_train=cfg.max_train_scenes, max_test=cfg.max_test_scenes) for c in cfg.conditions}
+    available = dataset_conditions(ds.catalog, getattr(ds.entry.recipe, "conditions", None))
+    conds = tuple(sorted(available)) if cfg.conditions is None else tuple(cfg.conditions)
+    unknown = [c for c in conds if c not in available]
+    if unknown:
+        raise ValueError(f"conditions {unknown} are not defined for {ds.name}@{ds.version} (catalog {ds.catalog.name!r}); "
+                         f"it has {sorted(available)}: define them in its dataset file or pass --conditions {' '.join(map(str, sorted(available)))}")
+    splits = {c: make_split(target_ids, ds.catalog, available[c], seed=cfg.split_seed,
+                            max_train=cfg.max_train_scenes, max_test=cfg.max_test_scenes) for c in conds}
+    transfer = None
+    if cfg.transfer_dataset:
+        from .transfer import TransferSet
+
+        novel = load_dataset(cfg.transfer_dataset, progress=cfg.progress)
+        check_disjoint(groups, novel)  # the unseen shapes must be unseen
+        transfer = TransferSet.build(novel, cfg.relation, cfg.split_seed, progress=cfg.progress)
+        source_split = splits[0] if 0 in splits else make_split(target_ids, ds.catalog, available[0], seed=cfg.split_seed,
+                                                                 max_train=cfg.max_train_scenes, max_test=cfg.max_test_scenes)
     groups = dict(groups)
     if cfg.baselines and not any(paper_key(k) == "pixels" for k in groups):
         template = next((g[0] for g in groups.values() if g), None)
@@ -174,15 +196,22 @@ def evaluate(groups: dict[str, list], cfg: EvalConfig, dataset=None, calibration
 
     results: dict = {"selection": {}, "knn": {}, "leakage": {}, "relation_probe": {}, "splits": {}, "runs": {}}
     for c, sp in splits.items():
-        cond = PAPER_CONDITIONS[c]
-        results["splits"][str(c)] = {**sp.sizes(), "train_objects": cond.codes[0], "test_objects": cond.codes[1],
+        cond = available[c]
+        codes = cond.codes if cond.codes != ("All", "All") or cond.train_objects is None else (
+            ", ".join(cond.train_objects), ", ".join(cond.test_objects or ()))
+        results["splits"][str(c)] = {**sp.sizes(), "train_objects": codes[0], "test_objects": codes[1],
                                      "binomial_se_at_50pct": float(np.sqrt(0.25 / len(sp.test)))}
-    head_jobs = [(c, h) for c in cfg.conditions for h in cfg.head_seeds]
+    head_jobs = [(c, h) for c in conds for h in cfg.head_seeds]
 
     def frozen_runs(es: np.ndarray) -> dict[int, list[float]]:
         """Test accuracy of every (condition, head seed) head on per-scene features, trained as one batch."""
         r = fit_frozen_heads(es, targets, [splits[c] for c, _ in head_jobs], [h for _, h in head_jobs], cfg.head)
-        return {c: [float(a) for (cc, _), a in zip(head_jobs, r["test"]) if cc == c] for c in cfg.conditions}
+        return {c: [float(a) for (cc, _), a in zip(head_jobs, r["test"]) if cc == c] for c in conds}
+
+    def transfer_runs(model) -> list[float]:
+        src = F.per_scene(F.pair_embeddings(model, pairs), pairs)
+        novel_feats = F.per_scene(F.pair_embeddings(model, transfer.pairs), transfer.pairs)
+        return transfer.accuracy(src, targets, source_split, novel_feats, cfg.head_seeds, cfg.head)
 
     def leakage_of(feats: np.ndarray, seed: int, objects=probe_o_j) -> dict:
         return identity_leakage(feats[probe_rows], ids[probe_rows], objects, probe_tr, probe_te, seed)
@@ -200,14 +229,24 @@ def evaluate(groups: dict[str, list], cfg: EvalConfig, dataset=None, calibration
     for label, feats in (("displacement", disp_pairs), ("raw_pixels", pix)):
         results["relation_probe"][label] = {k: summarize([v]) for k, v in
                                             relation_probe(feats, lab["relation"], ids, probe_fit, probe_test, 0).items()}
+    if transfer is not None:
+        novel_disp = F.per_scene(F.displacement_features(transfer.pairs), transfer.pairs)
+        v = transfer.accuracy(F.per_scene(disp_pairs, pairs), targets, source_split, novel_disp, cfg.head_seeds, cfg.head)
+        results["transfer"] = {"dataset": f"{transfer.dataset.name}@{transfer.dataset.version}",
+                               "source_train_scenes": len(source_split.train), "test_scenes": len(transfer.test),
+                               "adapt_scenes": len(transfer.adapt), "adapt_epochs": cfg.transfer_adapt_epochs,
+                               "binomial_se_at_50pct": float(np.sqrt(0.25 / len(transfer.test))),
+                               "rows": {"displacement/frozen": summarize([float(np.mean(v))]) | {"head_values": [v]}}}
     bar.update(1)
 
     tsne_panels = {}
     n_tsne = cfg.tsne_arrangements * per
     for label, models in groups.items():
-        frozen = {c: [] for c in cfg.conditions}
-        heads = {c: [] for c in cfg.conditions}
-        tuned = {c: [] for c in cfg.conditions}
+        frozen = {c: [] for c in conds}
+        heads = {c: [] for c in conds}
+        tuned = {c: [] for c in conds}
+        moved = {"frozen": [], "adapted": []}
+        do_adapt = transfer is not None and cfg.transfer_adapt_epochs > 0 and label != "pixels"
         embeds, leak, relp = [], [], []
         do_ft = cfg.finetune and (cfg.finetune_labels is None or label in cfg.finetune_labels)
         for seed, model in enumerate(models):
@@ -222,12 +261,20 @@ def evaluate(groups: dict[str, list], cfg: EvalConfig, dataset=None, calibration
                     ft = finetuned_selector(model.pair_encoder, model.config.latent_dim, seed)
                     ft, _ = fit_selector(ft, crop_inputs, targets, sp.train, sp.val, cfg.finetune_fit, seed)
                     tuned[c].append(selection_accuracy(ft, crop_inputs, targets, sp.test))
+            if transfer is not None:
+                moved["frozen"].append(transfer_runs(model))
+                if do_adapt:
+                    moved["adapted"].append(transfer_runs(transfer.adapted(model, seed, cfg.transfer_adapt_epochs)))
             leak.append(leakage_of(e, seed))
             relp.append(relation_probe(e, lab["relation"], ids, probe_fit, probe_test, seed))
             bar.update(1)
         results["selection"][f"{label}/frozen"] = {str(c): summarize(v) | {"head_values": heads[c]} for c, v in frozen.items()}
         if do_ft:
             results["selection"][f"{label}/finetuned"] = {str(c): summarize(v) for c, v in tuned.items()}
+        if transfer is not None:
+            for mode, runs in moved.items():
+                if runs:
+                    results["transfer"]["rows"][f"{label}/{mode}"] = summarize([float(np.mean(r)) for r in runs]) | {"head_values": runs}
         results["knn"][label] = _knn_group(embeds, lab, cfg)
         results["leakage"][label] = {k: summarize([d[k] for d in leak]) for k in leak[0]}
         results["relation_probe"][label] = {k: summarize([d[k] for d in relp]) for k in relp[0]}
@@ -248,7 +295,7 @@ def evaluate(groups: dict[str, list], cfg: EvalConfig, dataset=None, calibration
     paper_rows = {k: PAPER_TABLE2[(paper_key(k.split("/")[0]), k.split("/")[1])] for k in rows
                   if (paper_key(k.split("/")[0]), k.split("/")[1]) in PAPER_TABLE2}
     plot_selection(rows, paper_rows, out / "selection.png")
-    if {1, 2} <= set(cfg.conditions):
+    if {1, 2} <= set(conds):
         plot_leakage_vs_selection(results, out / "leakage_vs_selection.png")
     results["meta"] = {
         "dataset": f"{ds.name}@{ds.version}",

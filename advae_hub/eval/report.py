@@ -44,6 +44,28 @@ def _paper(v: float | None) -> str:
     return "-" if v is None else f"{100 * v:.1f}"
 
 
+SMALL_SPLIT_SE = 0.05  # a test split whose binomial s.e. at 50 % exceeds this is flagged as too small
+
+
+def _transfer_section(results: dict) -> list[str]:
+    t = results.get("transfer")
+    if not t:
+        return []
+    lines = [f"## Transfer to unseen shapes: heads trained on this set, tested on {t['dataset']}, in %", "",
+             f"Frozen heads (the same head seeds) trained on {t['source_train_scenes']} condition-0 training scenes of "
+             f"the evaluation set and tested on {t['test_scenes']} scenes of {t['dataset']} (shapes and colours no "
+             f"encoder or head has seen; binomial s.e. {100 * t['binomial_se_at_50pct']:.1f} points at 50 %). "
+             + (f"Adapted: each encoder first fine-tuned without labels (its own VAE objective) for {t['adapt_epochs']} "
+                f"epochs on the other {t['adapt_scenes']} scenes of that set. " if t["adapt_epochs"] else "")
+             + "Displacement (box geometry only) is the upper bound.", "",
+             "| Features | frozen encoder | adapted encoder |", "|---|---|---|"]
+    rows = t["rows"]
+    labels = list(dict.fromkeys(k.split("/")[0] for k in rows))
+    for label in labels:
+        lines.append(f"| {display(label)} | {_pct(rows.get(f'{label}/frozen'))} | {_pct(rows.get(f'{label}/adapted'))} |")
+    return lines + [""]
+
+
 def write_report(results: dict, path: Path) -> Path:
 
     meta = results["meta"]
@@ -83,13 +105,20 @@ def write_report(results: dict, path: Path) -> Path:
         cells = [f"{_pct(results['selection'][key].get(c))} {{{_paper(paper.get(c, paper.get(int(c))))}}}" for c in conds]
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
     lines += ["", "![relation selection](selection.png)", ""]
+    small = [c for c in conds if results["splits"][c]["binomial_se_at_50pct"] > SMALL_SPLIT_SE]
+    if small:
+        lines += [f"Too small for a reliable figure: condition(s) {', '.join(small)} test on fewer than "
+                  f"{int(0.25 / SMALL_SPLIT_SE ** 2)} scenes (binomial s.e. above {100 * SMALL_SPLIT_SE:.0f} points at 50 %); "
+                  "render more arrangements for them.", ""]
+    lines += _transfer_section(results)
     lines += _paired_section(results)
     lines += _targets_section(results)
     knn0 = next(iter(results["knn"].values()))
     lines += ["## k-NN relation probes (Table 3), in %", "",
               f"k-NN (k=5) on standardised embeddings, trained on {knn0['top_bottom']['n_train']} pairs per relation type, "
               f"tested on {knn0['top_bottom']['n_test']} (top-bottom) and {knn0['left_right']['n_test']} (left-right) held-out "
-              "pairs. The control task (Hewitt & Liang, 2019) gives each (object, relation) a random but consistent label: "
+              f"pairs (binomial s.e. {100 * (0.25 / max(1, min(knn0['top_bottom']['n_test'], knn0['left_right']['n_test']))) ** 0.5:.1f} "
+              "points at 50 %). The control task (Hewitt & Liang, 2019) gives each (object, relation) a random but consistent label: "
               "features that score well on it memorise identity. Selectivity = accuracy - control accuracy (higher is better). "
               "The paper's k-NN data had a moving arm in view; ours does not.", "",
               "| Features | top-bottom | left-right | control (tb / lr) | selectivity (tb / lr) | majority class (tb / lr) |",

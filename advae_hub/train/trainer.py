@@ -162,8 +162,9 @@ def _gen_step(model, batch, opts, world, amp_dtype=None, step: int = 0):
     return {k: float(v.detach()) for k, v in losses.items()}
 
 
-def train(cfg: TrainConfig, dataset=None) -> Path:
-    """Train (or resume) and return the directory of the saved model (``output_dir/model``)."""
+def train(cfg: TrainConfig, dataset=None, scenes=None) -> Path:
+    """Train (or resume) and return the directory of the saved model (``output_dir/model``). ``scenes``
+    restricts training to those scene indices of the dataset (e.g. the adaptation half of a held-out set)."""
     from ..data.loading import load_dataset
 
     rank, world = _dist()
@@ -178,7 +179,7 @@ def train(cfg: TrainConfig, dataset=None) -> Path:
     dataset = dataset or load_dataset(ds_name, cfg.dataset_version, progress=cfg.progress and rank == 0)
     torch.manual_seed(cfg.seed)
     model = build_model(cfg, recipe, dataset)
-    pairs = dataset.pairs(model.transforms(), progress=cfg.progress and rank == 0)  # the crops the weights expect
+    pairs = dataset.pairs(model.transforms(), scenes=scenes, progress=cfg.progress and rank == 0)  # the crops the weights expect
     n = len(pairs)
     # The noise stream starts after initialisation, so variants that share modules (DVAE, ADVAE, its lambda=0
     # control) share their initialisation, data order and noise at the same seed.

@@ -220,3 +220,64 @@ def test_reproduce_chains_train_and_eval(tmp_path, mini, renderer, monkeypatch):
     rp.reproduce("tiny", tmp_path, progress=False)  # finished models are reused, not retrained
     assert (tmp_path / "train" / "vae-seed0" / "model" / "model.safetensors").stat().st_mtime == mtime
     assert load_dataset(train_recipe.name).name == train_recipe.name
+
+
+def test_conditions_come_from_the_dataset():
+    from advae_hub.data.splits import Condition, dataset_conditions
+    from advae_hub.sim.catalog import paper_catalog
+
+    assert sorted(dataset_conditions(paper_catalog())) == [0, 1, 2]
+    assert sorted(dataset_conditions(novel_catalog())) == [0]  # the paper's 1 and 2 name objects it lacks
+    own = Condition(3, ("orange_sphere", "purple_cylinder"), ("cyan_slab", "white_cube"))
+    assert dataset_conditions(novel_catalog(), (own,)) == {0: PAPER_CONDITIONS[0], 3: own}
+    with pytest.raises(KeyError, match="lacks"):
+        dataset_conditions(novel_catalog(), (Condition(4, ("red_cube",), ("white_cube",)),))
+
+
+@pytest.fixture(scope="module")
+def tiny_novel(mini):
+    """24 arrangements of the novel catalog (unseen shapes and colours)."""
+    import dataclasses
+
+    from advae_hub import load_dataset
+    from advae_hub.data.registry import DatasetEntry, get_dataset_entry, register_dataset
+    from advae_hub.data.writer import render_dataset
+
+    base = get_dataset_entry("advae-hub/tabletop-relations-novel").recipe
+    recipe = dataclasses.replace(base, name="advae-hub/test-novel-tiny", n_scenes=24, chunk_size=12, seed=5)
+    register_dataset(DatasetEntry(recipe, checksum=None), overwrite=True)
+    render_dataset(recipe.name, progress=False)
+    return load_dataset(recipe.name)
+
+
+def test_transfer_to_unseen_shapes_frozen_and_adapted(tmp_path, mini, tiny_novel):
+    from advae_hub.eval.transfer import TransferSet
+
+    t = TransferSet.build(tiny_novel, "top", seed=0)
+    assert not set(t.test) & set(t.adapt) and sorted([*t.test, *t.adapt]) == list(range(24))  # adapt never on test scenes
+    torch.manual_seed(0)
+    m = ADVAE(**NARROW)
+    m.config.recipe = "quick"
+    adapted = t.adapted(m, seed=0, epochs=1)
+    assert adapted.config.dataset == tiny_novel.name  # fine-tuned, without labels, on the novel set
+    assert not torch.equal(adapted.pair_encoder.fc_mu.weight, m.pair_encoder.fc_mu.weight)
+    cfg = EvalConfig(dataset=mini.name, output_dir=str(tmp_path), conditions=(0,), max_train_scenes=60, max_test_scenes=40,
+                     head=FitConfig(epochs=3), head_seeds=(5,), finetune=False, knn_train_per_type=100, probe_pairs=200,
+                     tsne_arrangements=10, transfer_dataset=tiny_novel.name, transfer_adapt_epochs=1, progress=False)
+    results = evaluate({"advae": [m]}, cfg, dataset=mini)
+    tr = results["transfer"]
+    assert set(tr["rows"]) == {"displacement/frozen", "advae/frozen", "advae/adapted", "pixels/frozen"}
+    assert tr["test_scenes"] == 12 and tr["adapt_scenes"] == 12 and tr["dataset"] == f"{tiny_novel.name}@v1.0"
+    # box geometry transfers to any shape: far above the 25 % of a guess among four objects
+    assert tr["rows"]["displacement/frozen"]["mean"] > 0.5
+    report = (tmp_path / "report.md").read_text()
+    section = report.split("## Transfer to unseen shapes")[1].split("## ")[0]
+    rows = [line for line in section.splitlines() if line.startswith("| ") and "---" not in line][1:]
+    assert [r.split(" | ")[0] for r in rows] == ["| Displacement", "| ADVAE", "| Pixels"]
+    assert rows[2].endswith("| - |")  # the untrained baseline is not adapted
+    assert "Too small for a reliable figure" in report  # 12 novel test scenes, flagged
+
+
+def test_unknown_conditions_are_refused_with_the_available_ones(mini, tiny_novel):
+    with pytest.raises(ValueError, match=r"conditions \[1\] are not defined .*it has \[0\]"):
+        evaluate({"vae": [VAE(**NARROW)]}, EvalConfig(dataset=tiny_novel.name, conditions=(0, 1), progress=False), dataset=tiny_novel)

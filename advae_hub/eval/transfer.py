@@ -1,0 +1,61 @@
+"""Transfer to unseen shapes: relation-selection heads trained on scenes of the evaluation set's catalog are
+tested on scenes of another catalog (``advae-hub/tabletop-relations-novel``: shapes and colours no encoder or
+head has seen), with the encoder frozen as trained, and after unsupervised fine-tuning (the VAE objective, no
+labels) on the novel set's *other* scenes. Displacement (box geometry, no pixels) is the upper bound."""
+
+from __future__ import annotations
+
+import copy
+import tempfile
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..data.splits import SceneSplit
+from . import features as F
+from .selection import FitConfig, fit_frozen_heads
+
+
+@dataclass
+class TransferSet:
+    """The novel dataset's pairs, its test scenes (a seeded half) and its adaptation scenes (the other half)."""
+
+    dataset: object
+    pairs: object
+    targets: np.ndarray
+    test: np.ndarray
+    adapt: np.ndarray
+
+    @classmethod
+    def build(cls, dataset, relation: str, seed: int, progress: bool = False) -> "TransferSet":
+        pairs = dataset.pairs(progress=progress)
+        targets, _ = F.scene_targets(pairs, relation)
+        perm = np.random.default_rng(seed).permutation(len(targets))
+        half = len(perm) // 2
+        return cls(dataset, pairs, targets, np.sort(perm[half:]), np.sort(perm[:half]))
+
+    def accuracy(self, source_feats: np.ndarray, source_targets: np.ndarray, source_split: SceneSplit,
+                 novel_feats: np.ndarray, head_seeds, fit: FitConfig) -> list[float]:
+        """Test accuracy on the novel test scenes of heads trained on the source split (one per head seed).
+
+        ``source_feats`` (S, N - 1, d) and ``novel_feats`` (S', N - 1, d) are per-scene features."""
+        if source_feats.shape[1:] != novel_feats.shape[1:]:
+            raise ValueError(f"transfer needs scenes with the same number of objects: source {source_feats.shape[1] + 1}, "
+                             f"novel {novel_feats.shape[1] + 1}")
+        n = len(source_feats)
+        feats = np.concatenate([source_feats, novel_feats[self.test]])
+        targets = np.concatenate([source_targets, self.targets[self.test]])
+        split = SceneSplit(source_split.train, source_split.val, np.arange(n, n + len(self.test)))
+        return [float(a) for a in fit_frozen_heads(feats, targets, [split] * len(head_seeds), list(head_seeds), fit)["test"]]
+
+    def adapted(self, model, seed: int, epochs: int):
+        """``model`` fine-tuned without labels on the adaptation scenes (its own recipe's objective)."""
+        from ..train.trainer import TrainConfig, train
+
+        with tempfile.TemporaryDirectory() as tmp:
+            src = copy.deepcopy(model).save_pretrained(f"{tmp}/init")
+            cfg = TrainConfig(model=model.config.model_type, recipe="quick", dataset=self.dataset.name,
+                              dataset_version=self.dataset.version, init_from=str(src), output_dir=f"{tmp}/run",
+                              seed=seed, epochs=epochs, progress=False, checkpoint_every=10**9)
+            out = train(cfg, dataset=self.dataset, scenes=self.adapt)
+            return type(model).from_pretrained(out)
