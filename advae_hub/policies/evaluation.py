@@ -17,9 +17,8 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
+from ..robot.episodes import EVAL_SPLITS as SPLITS, check_held_out
 from ..sim.layout import RELATIONS
-
-SPLITS = ("seen", "unseen")
 
 
 @dataclass
@@ -99,32 +98,18 @@ class PolicyEvalConfig:
     n_videos: int = 2
 
     def validate(self) -> None:
-        from ..eval.splits import PAPER_CONDITIONS
-
-        if self.condition not in PAPER_CONDITIONS:
-            raise ValueError(f"condition must be one of {sorted(PAPER_CONDITIONS)}, got {self.condition}")
-        if self.split not in SPLITS:
-            raise ValueError(f"split must be one of {SPLITS}, got {self.split!r}")
+        check_held_out(self.condition, self.split, self.relations)
         if self.n_layouts < 1 or self.max_steps < 1:
             raise ValueError("n_layouts and max_steps must be >= 1")
 
 
 def held_out_tasks(env, cfg: PolicyEvalConfig) -> list[tuple[object, str]]:
     """(layout, relation) pairs whose instructed object belongs to the split and that the expert can reach."""
-    from ..eval.splits import PAPER_CONDITIONS
-    from ..robot.episodes import CANONICAL_EXPERT, sample_pick_task
+    from ..robot.episodes import held_out_task
 
     cfg.validate()
-    train_ids, test_ids = PAPER_CONDITIONS[cfg.condition].catalog_ids(env.cfg.scene.catalog)
-    ids = train_ids if cfg.split == "seen" else test_ids
-    # Distinct seeds per (condition, split) so "seen" and "unseen" never share a layout.
-    seed = cfg.seed + 10 * cfg.condition + SPLITS.index(cfg.split)
-    tasks = []
-    for i in range(cfg.n_layouts):
-        relation = cfg.relations[i % len(cfg.relations)]
-        layout, _, _ = sample_pick_task(env, seed, i, relation, ids, expert=CANONICAL_EXPERT)  # the newest expert decides reachability
-        tasks.append((layout, relation))
-    return tasks
+    tasks = (held_out_task(env, cfg.condition, cfg.split, i, cfg.seed, cfg.relations) for i in range(cfg.n_layouts))
+    return [(t.layout, t.relation) for t in tasks]
 
 
 def save_video(frames: list[np.ndarray], path: str | Path, fps: int = 10) -> Path:

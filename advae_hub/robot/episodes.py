@@ -16,6 +16,7 @@ from __future__ import annotations
 import json
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 import torch
@@ -162,6 +163,41 @@ def sample_pick_task(env: TabletopArmEnv, seed: int, index: int, relation: str, 
             continue
     raise RuntimeError(f"task {index}: no reachable layout with an allowed target in {attempts} attempts; move "
                        "ArmEnvConfig.robot_base closer or allow more target objects")
+
+
+EVAL_SPLITS = ("seen", "unseen")
+
+
+def check_held_out(condition: int, split: str, relations=RELATIONS) -> None:
+    """Raise ValueError unless (condition, split, relations) name held-out pick tasks."""
+    if condition not in PAPER_CONDITIONS:
+        raise ValueError(f"condition must be one of {sorted(PAPER_CONDITIONS)}, got {condition}")
+    if split not in EVAL_SPLITS:
+        raise ValueError(f"split must be one of {EVAL_SPLITS}, got {split!r}")
+    if not relations or any(r not in RELATIONS for r in relations):
+        raise ValueError(f"relations must be a non-empty subset of {RELATIONS}, got {tuple(relations)}")
+
+
+class HeldOutTask(NamedTuple):
+    layout: Layout
+    relation: str
+    target: int  # layout index of the instructed object
+    expert_actions: list[np.ndarray]  # the scripted expert's plan (what makes the task reachable)
+
+
+def held_out_task(env: TabletopArmEnv, condition: int, split: str, index: int, seed: int = 1000,
+                  relations: tuple[str, ...] = RELATIONS) -> HeldOutTask:
+    """The ``index``-th pick task no demo saw, the env left reset to it. Its instructed object is one of the
+    ``split`` (``seen``: the objects the condition's demos pick, ``unseen``: the held-out ones) of Table 2
+    condition ``condition``; instructions cycle through ``relations``. Keep ``seed`` apart from the demo
+    sets' seeds (31-47)."""
+    check_held_out(condition, split, relations)
+    train_ids, test_ids = PAPER_CONDITIONS[condition].catalog_ids(env.cfg.scene.catalog)
+    ids = train_ids if split == "seen" else test_ids
+    relation = relations[index % len(relations)]
+    seed = seed + 10 * condition + EVAL_SPLITS.index(split)  # distinct per (condition, split): no shared layout
+    layout, target, actions = sample_pick_task(env, seed, index, relation, ids, expert=CANONICAL_EXPERT)  # the newest expert decides reachability
+    return HeldOutTask(layout, relation, target, actions)
 
 
 def run_episode(env: TabletopArmEnv, recipe: EpisodeRecipe, index: int):
