@@ -72,8 +72,10 @@ find_python312() {
 }
 
 python_env() {
-  local stamp=.venv/.advae-setup-stamp want
-  want=$(cat pyproject.toml constraints.txt | sha256sum | cut -d' ' -f1)
+  local stamp=.venv/.advae-setup-stamp want plugin plugins=()
+  # The LeRobot plugin distributions (plugins/lerobot_*): lerobot-train/-eval import them by name.
+  for plugin in plugins/*/; do plugins+=(-e "$plugin"); done
+  want=$(cat pyproject.toml constraints.txt plugins/*/pyproject.toml | sha256sum | cut -d' ' -f1)
   if [ -x .venv/bin/python ] && [ -f "$stamp" ] && [ "$(cat "$stamp")" = "$want" ]; then
     log "venv up to date"; return
   fi
@@ -83,9 +85,9 @@ python_env() {
     log "creating .venv with $py"
     "$py" -m venv .venv
   fi
-  log "installing the package and pinned dependencies (first time: a few minutes, ~5 GB)"
+  log "installing the package, its LeRobot plugins and pinned dependencies (first time: a few minutes, ~5 GB)"
   .venv/bin/python -m pip install -q --upgrade pip >&2
-  .venv/bin/python -m pip install -q -c constraints.txt -e ".[dev]" >&2
+  .venv/bin/python -m pip install -q -c constraints.txt -e ".[dev]" "${plugins[@]}" >&2
   echo "$want" > "$stamp"
   log "venv ready"
 }
