@@ -8,7 +8,8 @@ import platform
 
 def report() -> tuple[str, bool]:
     lines = [f"python {platform.python_version()} ({platform.machine()})"]
-    for dist in ("advae-hub", "torch", "torchvision", "lerobot", "datasets", "huggingface-hub", "sapien", "safetensors"):
+    for dist in ("advae-hub", "torch", "torchvision", "lerobot", "accelerate", "datasets", "huggingface-hub", "sapien", "safetensors",
+                 "lerobot_policy_advae_act", "lerobot_env_advae_tabletop"):  # the last two: LeRobot plugins (plugins/)
         try:
             lines.append(f"{dist} {md.version(dist)}")
         except md.PackageNotFoundError:

@@ -1,9 +1,9 @@
 """Train a LeRobot policy on recorded episodes and roll it out in the SAPIEN arm scene.
 
 ``train_policy`` is a compact loop over LeRobot's own pieces (``make_policy``, the policy's processors, a
-``LeRobotDataset`` with action chunks); ``lerobot-train --policy.type=advae_act
---policy.discover_packages_path=advae_hub.policies.advae_act`` runs the same policy in LeRobot's trainer.
-Closed-loop evaluation is in ``advae_hub.policies.evaluation``.
+``LeRobotDataset`` with action chunks); ``lerobot-train --policy.type=advae_act`` runs the same policy in
+LeRobot's trainer (through the ``lerobot_policy_advae_act`` plugin). Closed-loop evaluation is in
+``advae_hub.policies.evaluation``; ``lerobot-eval --env.type=advae_tabletop`` runs LeRobot's on the same tasks.
 """
 
 from __future__ import annotations
