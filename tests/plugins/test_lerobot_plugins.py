@@ -215,3 +215,22 @@ def test_lerobot_eval_measures_the_trained_policy_on_our_tasks(lerobot_trained, 
         assert len(frames) == EPISODE_LENGTH and frames[0].shape == (128, 128, 3)
         dist = [float(np.abs(frames[0] - img).mean()) for img in (starts[k], starts[1 - k], *defaults)]
         assert dist[0] < min(dist[1:]), dist
+
+
+@pytest.mark.slow
+def test_lerobot_eval_measures_a_stock_lerobot_policy(tiny_demos, tmp_path):
+    """Stock ACT (images and joint state) trained by lerobot-train on the recorded demos runs in the env too."""
+    recipe, root = tiny_demos
+    _run(["lerobot-train", "--policy.type=act", "--policy.pretrained_backbone_weights=null", "--policy.dim_model=32",
+          "--policy.dim_feedforward=64", "--policy.n_heads=2", "--policy.n_encoder_layers=1", "--policy.n_decoder_layers=1",
+          "--policy.chunk_size=5", "--policy.n_action_steps=5", "--policy.device=cpu", "--policy.push_to_hub=false",
+          f"--dataset.repo_id={recipe.name}", f"--dataset.root={root}", "--dataset.video_backend=pyav", "--steps=2",
+          "--batch_size=2", "--save_freq=2", "--num_workers=0", "--wandb.enable=false", f"--output_dir={tmp_path / 'act'}"],
+         cwd=tmp_path)
+    ckpt = tmp_path / "act" / "checkpoints" / "last" / "pretrained_model"
+    features = json.loads((ckpt / "config.json").read_text())["input_features"]
+    assert {"observation.images.front", "observation.state"} <= set(features)
+    _run(["lerobot-eval", "--env.type=advae_tabletop", f"--env.episode_length={EPISODE_LENGTH}", f"--policy.path={ckpt}",
+          "--eval.n_episodes=1", "--eval.batch_size=1", f"--output_dir={tmp_path / 'eval'}"], cwd=tmp_path)
+    info = json.loads((tmp_path / "eval" / "eval_info.json").read_text())
+    assert info["overall"]["n_episodes"] == 1 and info["overall"]["pc_success"] in (0.0, 100.0)
