@@ -69,18 +69,17 @@ class TabletopPickEnv(gym.Env):
         self.index = self._next_index if seed is None else int(seed)
         self._next_index = self.index + 1
         self.held_out = held_out_task(self.arm, self.condition, self.split, self.index, self.layout_seed, self.relations)
-        self.relation, self.target = self.held_out.relation, self.held_out.target
-        self.task = self.task_description = task_string(self.relation)
+        self.task = self.task_description = task_string(self.held_out.relation)
         self._obs = self.arm.reset(self.held_out.layout)
         self._z0 = self._obs.object_poses[:, 2].copy()
         self._steps = 0
-        return self._observation(), {"is_success": False, "task_index": self.index, "target": self.target}
+        return self._observation(), {"is_success": False, "task_index": self.index, "target": self.held_out.target}
 
     def step(self, action):
         self._obs = self.arm.step(np.asarray(action, dtype=np.float64))
         self._steps += 1
         truncated = self._steps >= self.episode_length
-        success = truncated and picked_only(lifted_objects(self.arm, self._z0), self.target)
+        success = truncated and picked_only(lifted_objects(self.arm, self._z0), self.held_out.target)
         return self._observation(), float(success), False, truncated, {"is_success": success}
 
     def render(self) -> np.ndarray:
