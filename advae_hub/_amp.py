@@ -6,6 +6,8 @@ import logging
 
 import torch
 
+from .errors import ConfigError
+
 log = logging.getLogger(__name__)
 
 
@@ -14,7 +16,7 @@ def autocast_dtype(precision: str, device: torch.device) -> torch.dtype | None:
     if precision == "fp32":
         return None
     if precision != "bf16":
-        raise ValueError(f"precision must be 'fp32' or 'bf16', got {precision!r}")
+        raise ConfigError(f"precision must be 'fp32' or 'bf16', got {precision!r}")
     if device.type == "cpu" and not torch.ops.mkldnn._is_mkldnn_bf16_supported():
         log.warning("this CPU has no bf16 kernels (AVX512-BF16/AMX); running in fp32 instead")
         return None

@@ -12,6 +12,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from .errors import UnknownNameError
 from .eval.evaluate import EvalConfig
 from .eval.selection import FitConfig
 
@@ -95,7 +96,7 @@ def reproduce(recipe: str = "quick", output_dir: str | Path = "outputs/reproduce
     try:
         r = REPRODUCE_RECIPES[recipe]
     except KeyError:
-        raise KeyError(f"unknown reproduce recipe {recipe!r}; choose one of {sorted(REPRODUCE_RECIPES)}") from None
+        raise UnknownNameError(f"unknown reproduce recipe {recipe!r}; choose one of {sorted(REPRODUCE_RECIPES)}") from None
     out = Path(output_dir)
     t0 = time.perf_counter()
     _stage(f"[1/3] datasets: {r.train_dataset} (training) and {r.eval.dataset} (evaluation)")

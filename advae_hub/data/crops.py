@@ -13,6 +13,8 @@ from dataclasses import dataclass
 import torch
 from torchvision.ops import box_area, roi_align
 
+from ..errors import ConfigError
+
 
 @dataclass(frozen=True)
 class CropConfig:
@@ -30,9 +32,9 @@ class CropConfig:
 
     def validate(self) -> None:
         if self.size < 8:
-            raise ValueError(f"crop size {self.size} is too small; the paper uses 64")
+            raise ConfigError(f"crop size {self.size} is too small; the paper uses 64")
         if self.margin_px < 0:
-            raise ValueError("margin_px must be >= 0")
+            raise ConfigError("margin_px must be >= 0")
 
 
 def to_continuous(boxes: torch.Tensor, margin: float = 0.0) -> torch.Tensor:

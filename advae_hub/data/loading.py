@@ -20,6 +20,7 @@ import torch
 from torch.utils.data import Dataset
 from tqdm.auto import tqdm
 
+from ..errors import ConfigError
 from ..sim.catalog import Catalog, ObjectSpec
 from ..sim.layout import RELATIONS
 from . import schema
@@ -130,7 +131,7 @@ def load_dataset(
         source: ``auto`` (local, then Hub, then render), or only ``local``, ``hub`` or ``render``.
     """
     if source not in SOURCES:
-        raise ValueError(f"source must be one of {SOURCES}, got {source!r}")
+        raise ConfigError(f"source must be one of {SOURCES}, got {source!r}")
     entry = get_dataset_entry(name, version)
     root = Path(root) if root is not None else default_root(entry.name, entry.version)
     if not is_complete(root):

@@ -9,6 +9,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass, field
 
+from ..errors import ConfigError, UnknownNameError
 from ..sim.catalog import get_catalog
 from ..sim.layout import SceneConfig
 
@@ -42,9 +43,9 @@ class DatasetRecipe:
     def validate(self) -> None:
         self.scene.validate()
         if self.n_scenes < 1:
-            raise ValueError(f"n_scenes must be >= 1, got {self.n_scenes}")
+            raise ConfigError(f"n_scenes must be >= 1, got {self.n_scenes}")
         if self.chunk_size < 1:
-            raise ValueError(f"chunk_size must be >= 1, got {self.chunk_size}")
+            raise ConfigError(f"chunk_size must be >= 1, got {self.chunk_size}")
 
     @property
     def n_chunks(self) -> int:
@@ -96,12 +97,12 @@ def get_dataset_entry(name: str, version: str | None = None) -> DatasetEntry:
     if "@" in name and version is None:
         name, version = name.split("@", 1)
     if name not in _REGISTRY:
-        raise KeyError(f"unknown dataset {name!r}; registered: {list_datasets()} (or register_dataset() your own)")
+        raise UnknownNameError(f"unknown dataset {name!r}; registered: {list_datasets()} (or register_dataset() your own)")
     versions = _REGISTRY[name]
     if version is None:
         return versions[list(versions)[-1]]
     if version not in versions:
-        raise KeyError(f"{name} has no version {version!r}; available versions: {list(versions)}")
+        raise UnknownNameError(f"{name} has no version {version!r}; available versions: {list(versions)}")
     return versions[version]
 
 

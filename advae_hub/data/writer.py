@@ -20,6 +20,7 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from .._chunked import ChunkedBuild
+from ..errors import AdvaeHubError, ConfigError
 from ..paths import datasets_dir
 from ..sim.layout import Layout, compute_relations, sample_layout, scene_rng
 from ..sim.renderer import RenderedScene, SceneRenderer
@@ -30,7 +31,7 @@ log = logging.getLogger(__name__)
 MANIFEST = "meta/advae_hub.json"
 
 
-class DatasetIntegrityError(RuntimeError):
+class DatasetIntegrityError(AdvaeHubError, RuntimeError):
     """A dataset on disk does not match what the registry says it should be."""
 
 
@@ -182,7 +183,7 @@ def render_dataset(
     recipe, expected, final, build = _build_for(name, version, root)
     i, n = shard
     if not (n >= 1 and 0 <= i < n):
-        raise ValueError(f"shard must be I/N with 0 <= I < N, got {i}/{n}")
+        raise ConfigError(f"shard must be I/N with 0 <= I < N, got {i}/{n}")
     if is_complete(final):
         return final
     if final.exists() and any(final.iterdir()):

@@ -18,6 +18,7 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
+from ..errors import ConfigError
 from . import features as F
 from .probes import identity_leakage, knn_relation_probe, relation_probe
 from .selection import FitConfig, finetuned_selector, fit_frozen_heads, fit_selector, selection_accuracy
@@ -140,7 +141,7 @@ def check_disjoint(groups: dict[str, list], ds) -> None:
         for m in models:
             trained = getattr(m.config, "dataset", None)
             if trained == ds.name and getattr(m.config, "dataset_version", None) in (None, ds.version):
-                raise ValueError(
+                raise ConfigError(
                     f"encoder {label!r} was trained on {trained}@{ds.version}, the dataset being evaluated: its test "
                     f"scenes would be training scenes. Evaluate on another dataset (the default evaluation set is "
                     f"advae-hub/tabletop-relations; paper-sized training uses advae-hub/tabletop-relations-train)"
@@ -173,8 +174,8 @@ def evaluate(groups: dict[str, list], cfg: EvalConfig, dataset=None, calibration
             test_scenes = np.unique(np.concatenate([sp.test for sp in splits.values()]))
             calib = np.setdiff1d(train_scenes, test_scenes)
             if len(calib) == 0:
-                raise ValueError("no scene is a training scene without being some condition's test scene, so the "
-                                 "random-init baseline cannot be calibrated; pass calibration_pairs= (training crops)")
+                raise ConfigError("no scene is a training scene without being some condition's test scene, so the "
+                                  "random-init baseline cannot be calibrated; pass calibration_pairs= (training crops)")
             calibration_pairs = _PairSubset(pairs, calib)
         groups["pixels"] = random_init_group(pairs, n_seeds, calibration_pairs, template.config if template else None)
     crops = pairs.pair_crops  # (scenes, objects, 3, H, W) uint8

@@ -10,6 +10,8 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from ..errors import ConfigError
+
 
 @torch.no_grad()
 def pair_embeddings(model, pairs, batch_size: int = 256) -> np.ndarray:
@@ -47,7 +49,7 @@ def scene_targets(pairs, relation: str) -> tuple[np.ndarray, np.ndarray]:
     from ..sim.layout import RELATIONS
 
     if relation not in RELATIONS:
-        raise ValueError(f"unknown relation {relation!r}; choose one of {RELATIONS}")
+        raise ConfigError(f"unknown relation {relation!r}; choose one of {RELATIONS}")
     is_target = per_scene(np.asarray(pairs.labels["is_target"])[:, RELATIONS.index(relation)], pairs)
     pos = is_target.argmax(1)
     ids = per_scene(np.asarray(pairs.labels["catalog_id"]), pairs)[np.arange(len(pos)), pos]

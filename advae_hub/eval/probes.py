@@ -20,6 +20,7 @@ from sklearn.pipeline import make_pipeline
 from sklearn.preprocessing import StandardScaler
 from torch import nn
 
+from ..errors import ConfigError
 from ..sim.layout import RELATIONS
 
 # Table 3's two relation types: pairs whose primary axis is vertical are top/bottom, horizontal left/right.
@@ -54,7 +55,7 @@ def knn_relation_probe(feats: np.ndarray, relation: np.ndarray, axis: np.ndarray
         rows = rng.permutation(np.flatnonzero(axis == ax))
         y = (relation[rows] == RELATIONS.index(rels[0])).astype(int)
         if len(rows) < 20:
-            raise ValueError(f"k-NN probe {name}: only {len(rows)} pairs of this type; render a bigger dataset")
+            raise ConfigError(f"k-NN probe {name}: only {len(rows)} pairs of this type; render a bigger dataset")
         n_tr = min(n_train, len(rows) // 2)
         tr, te = slice(0, n_tr), slice(n_tr, None if max_test is None else n_tr + max_test)
         x = feats[rows]

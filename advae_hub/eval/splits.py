@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..errors import ConfigError, UnknownNameError
 from ..sim.catalog import Catalog
 
 
@@ -37,7 +38,7 @@ class Condition:
             try:
                 return np.asarray([catalog.index(n) for n in names])
             except KeyError as e:
-                raise KeyError(
+                raise UnknownNameError(
                     f"condition {self.index} names objects that catalog {catalog.name!r} lacks ({e}); conditions 1 "
                     "and 2 are defined for the paper's catalog, use condition 0 or define a Condition for yours"
                 ) from None
@@ -98,7 +99,7 @@ def make_split(
     if max_test is not None:
         test = test[:max_test]
     if min(len(train), len(val), len(test)) == 0:
-        raise ValueError(
+        raise ConfigError(
             f"condition {condition.index} leaves an empty split ({len(train)} train, {len(val)} val, {len(test)} "
             "test scenes); the dataset is too small or its objects never satisfy the target relation"
         )

@@ -13,14 +13,20 @@ import torch
 from safetensors import safe_open
 from safetensors.torch import save_file
 
+from ..errors import AdvaeHubError
+
 CONFIG_NAME = "config.json"
 WEIGHTS_NAME = "model.safetensors"
 CARD_NAME = "README.md"
 _PICKLED = ("pytorch_model.bin", "model.pt", "model.pth", "model.ckpt", "pytorch_model.pt")
 
 
-class PretrainedLoadError(RuntimeError):
+class PretrainedLoadError(AdvaeHubError, RuntimeError):
     """A checkpoint directory is incomplete or does not fit the architecture."""
+
+
+class HubUnavailableError(AdvaeHubError, RuntimeError):
+    """The Hub cannot be used from here: offline mode, no network or no token."""
 
 
 def _atomic_dir_write(target: Path, write) -> Path:
@@ -160,12 +166,12 @@ class HubMixin:
         from huggingface_hub import HfApi, constants
 
         if constants.HF_HUB_OFFLINE:
-            raise RuntimeError("push_to_hub: HF_HUB_OFFLINE is set; unset it on a machine with network access")
+            raise HubUnavailableError("push_to_hub: HF_HUB_OFFLINE is set; unset it on a machine with network access")
         api = HfApi(token=token)
         try:
             api.whoami()
         except Exception as e:
-            raise RuntimeError(
+            raise HubUnavailableError(
                 f"push_to_hub: not logged in to the Hub or no network ({type(e).__name__}); run `hf auth login` "
                 "or pass token=..., on a machine that can reach the Hub"
             ) from e

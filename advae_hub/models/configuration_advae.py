@@ -5,6 +5,8 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass, field
 
+from ..errors import ConfigError
+
 MODEL_TYPES = ("vae", "dvae", "advae")
 
 
@@ -79,24 +81,24 @@ class ADVAEConfig:
     def __post_init__(self):
         self.hidden_dims = tuple(self.hidden_dims)
         if self.model_type not in MODEL_TYPES:
-            raise ValueError(f"model_type must be one of {MODEL_TYPES}, got {self.model_type!r}")
+            raise ConfigError(f"model_type must be one of {MODEL_TYPES}, got {self.model_type!r}")
         down = 2 ** len(self.hidden_dims)
         if self.image_size % down:
-            raise ValueError(f"image_size {self.image_size} must be a multiple of {down} for {len(self.hidden_dims)} convs")
+            raise ConfigError(f"image_size {self.image_size} must be a multiple of {down} for {len(self.hidden_dims)} convs")
         if self.latent_dim < 1:
-            raise ValueError("latent_dim must be >= 1")
+            raise ConfigError("latent_dim must be >= 1")
         choices = {"adv_input": ("mean", "sample"), "identity_loss": ("confusion", "reversal"), "independence": ("hsic", "xcov")}
         for name, allowed in choices.items():
             if getattr(self, name) not in allowed:
-                raise ValueError(f"{name} must be one of {allowed}, got {getattr(self, name)!r}")
+                raise ConfigError(f"{name} must be one of {allowed}, got {getattr(self, name)!r}")
         if self.adv_steps < 1 or self.adv_warmup_steps < 0 or self.adv_ramp_steps < 0:
-            raise ValueError("adv_steps must be >= 1 and adv_warmup_steps, adv_ramp_steps >= 0")
+            raise ConfigError("adv_steps must be >= 1 and adv_warmup_steps, adv_ramp_steps >= 0")
         if self.identity_clusters < 2:
-            raise ValueError("identity_clusters must be >= 2")
+            raise ConfigError("identity_clusters must be >= 2")
         if not 0.0 <= self.blind_momentum < 1.0:
-            raise ValueError("blind_momentum must lie in [0, 1)")
+            raise ConfigError("blind_momentum must lie in [0, 1)")
         if self.model_type != "advae" and (self.identity_weight or self.independence_weight):
-            raise ValueError("identity_weight and independence_weight are ADVAE options: use model_type='advae'")
+            raise ConfigError("identity_weight and independence_weight are ADVAE options: use model_type='advae'")
 
     def adversarial_scale(self, step: int) -> float:
         """Share of the adversarial weights in force at generator step ``step`` (warm-up, then a linear ramp)."""
@@ -116,5 +118,5 @@ class ADVAEConfig:
         known = {f.name for f in dataclasses.fields(cls)}
         unknown = set(d) - known
         if unknown:
-            raise ValueError(f"config.json has unknown fields {sorted(unknown)}: written by a newer advae_hub?")
+            raise ConfigError(f"config.json has unknown fields {sorted(unknown)}: written by a newer advae_hub?")
         return cls(**d)

@@ -7,6 +7,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from ..errors import ConfigError
 from ._hub import HubMixin
 from ._identity import BlindBound, IdentityAdversary, PseudoLabels, cross_correlation, hsic, identity_generator_loss
 from ._inputs import check_images
@@ -76,7 +77,7 @@ class RelationAutoencoder(HubMixin, nn.Module):
         super().__init__()
         config = config or ADVAEConfig(model_type=self.model_type, **overrides)
         if self.model_type and config.model_type != self.model_type:
-            raise ValueError(
+            raise ConfigError(
                 f"{type(self).__name__} needs model_type={self.model_type!r}, the config says {config.model_type!r}; "
                 f"load it with {config.model_type.upper()}.from_pretrained or advae_hub.load_model"
             )

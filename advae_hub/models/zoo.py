@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..data.crops import CropConfig
+from ..errors import UnknownNameError
 from ..paths import models_dir
 from .configuration_advae import ADVAEConfig
 
@@ -131,7 +132,7 @@ def get_zoo_entry(name: str) -> ZooEntry:
     try:
         return _ZOO[name]
     except KeyError:
-        raise KeyError(f"unknown zoo model {name!r}; available: {list_models()}") from None
+        raise UnknownNameError(f"unknown zoo model {name!r}; available: {list_models()}") from None
 
 
 def installed_path(name: str) -> Path:

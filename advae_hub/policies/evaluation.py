@@ -17,6 +17,7 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
+from ..errors import ConfigError
 from ..sim.layout import RELATIONS
 
 SPLITS = ("seen", "unseen")
@@ -102,11 +103,11 @@ class PolicyEvalConfig:
         from ..eval.splits import PAPER_CONDITIONS
 
         if self.condition not in PAPER_CONDITIONS:
-            raise ValueError(f"condition must be one of {sorted(PAPER_CONDITIONS)}, got {self.condition}")
+            raise ConfigError(f"condition must be one of {sorted(PAPER_CONDITIONS)}, got {self.condition}")
         if self.split not in SPLITS:
-            raise ValueError(f"split must be one of {SPLITS}, got {self.split!r}")
+            raise ConfigError(f"split must be one of {SPLITS}, got {self.split!r}")
         if self.n_layouts < 1 or self.max_steps < 1:
-            raise ValueError("n_layouts and max_steps must be >= 1")
+            raise ConfigError("n_layouts and max_steps must be >= 1")
 
 
 def held_out_tasks(env, cfg: PolicyEvalConfig) -> list[tuple[object, str]]:

@@ -17,6 +17,8 @@ from pathlib import Path
 import torch
 from tqdm.auto import tqdm
 
+from ..errors import ConfigError
+
 
 class FrameCache(torch.utils.data.Dataset):
     """Every item of a LeRobotDataset decoded once and kept in memory, images as uint8 (49 kB per 128 px
@@ -53,7 +55,7 @@ def train_policy(episodes, config, output_dir: str | Path, steps: int = 200, bat
     without it, ``num_workers`` processes decode video in the background. ``lr_schedule``: ``cosine`` (decay to
     zero over ``steps``: the last steps refine the reach, which matters for grasping) or ``constant``."""
     if lr_schedule not in ("cosine", "constant"):
-        raise ValueError(f"lr_schedule must be 'cosine' or 'constant', got {lr_schedule!r}")
+        raise ConfigError(f"lr_schedule must be 'cosine' or 'constant', got {lr_schedule!r}")
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
     from lerobot.policies.factory import make_policy, make_pre_post_processors
 

@@ -15,13 +15,15 @@ import tempfile
 import zipfile
 from pathlib import Path
 
+from ..errors import AdvaeHubError
+
 PANDA_WHEEL = ("mani-skill", "3.0.1")
 _PREFIX = "mani_skill/assets/robots/panda/"
 _KEEP = ("panda_v2.urdf", "panda_v2.srdf", "franka_description/")
 URDF_NAME = "panda_v2.urdf"
 
 
-class RobotAssetsMissing(FileNotFoundError):
+class RobotAssetsMissing(AdvaeHubError, FileNotFoundError):
     pass
 
 

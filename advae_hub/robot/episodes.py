@@ -22,8 +22,10 @@ import torch
 from tqdm.auto import tqdm
 
 from .._chunked import ChunkedBuild
-from ..paths import datasets_dir
+from ..data.writer import DatasetIntegrityError
+from ..errors import ConfigError, UnknownNameError
 from ..eval.splits import PAPER_CONDITIONS
+from ..paths import datasets_dir
 from ..sim.layout import RELATIONS, Layout, compute_relations, sample_layout, scene_rng
 from .env import ACTION_DIM, STATE_DIM, ArmEnvConfig, TabletopArmEnv
 from .expert import PickConfig, PickExpert, WanderExpert, lifted_objects, picked_only
@@ -67,12 +69,12 @@ class EpisodeRecipe:
 
     def validate(self) -> None:
         if self.kind not in KINDS:
-            raise ValueError(f"kind must be one of {KINDS}, got {self.kind!r}")
+            raise ConfigError(f"kind must be one of {KINDS}, got {self.kind!r}")
         bad = [r for r in self.relations if r not in RELATIONS]
         if bad or not self.relations:
-            raise ValueError(f"relations must be a non-empty subset of {RELATIONS}, got {self.relations}")
+            raise ConfigError(f"relations must be a non-empty subset of {RELATIONS}, got {self.relations}")
         if self.n_episodes < 1 or self.chunk_size < 1:
-            raise ValueError("n_episodes and chunk_size must be >= 1")
+            raise ConfigError("n_episodes and chunk_size must be >= 1")
         self.target_ids()  # names an object the catalog lacks -> KeyError naming the catalog's objects
 
     def target_ids(self) -> np.ndarray | None:
@@ -107,10 +109,10 @@ def list_episode_datasets() -> list[str]:
 def get_episode_recipe(name: str, version: str | None = None) -> EpisodeRecipe:
     versions = sorted(k.split("@")[1] for k in _EPISODES if k.split("@")[0] == name)
     if not versions:
-        raise KeyError(f"no episode dataset {name!r}; registered: {list_episode_datasets()}")
+        raise UnknownNameError(f"no episode dataset {name!r}; registered: {list_episode_datasets()}")
     v = version or versions[-1]
     if f"{name}@{v}" not in _EPISODES:
-        raise KeyError(f"{name} has no version {v!r}; versions: {versions}")
+        raise UnknownNameError(f"{name} has no version {v!r}; versions: {versions}")
     return _EPISODES[f"{name}@{v}"]
 
 
@@ -297,5 +299,5 @@ def load_episodes(name: str, version: str | None = None, root: str | Path | None
     path = record_episodes(recipe, root=root, progress=progress, env=env)
     manifest = json.loads((path / MANIFEST).read_text())
     if manifest["recipe"] != json.loads(recipe.fingerprint()):
-        raise RuntimeError(f"{path} was recorded from a different recipe than {recipe.name}@{recipe.version}; move it away")
+        raise DatasetIntegrityError(f"{path} was recorded from a different recipe than {recipe.name}@{recipe.version}; move it away")
     return InteractionEpisodes(recipe, path, manifest)

@@ -7,6 +7,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..errors import ConfigError
+
 
 @dataclass(frozen=True)
 class CameraConfig:
@@ -32,7 +34,7 @@ class CameraConfig:
         fwd /= np.linalg.norm(fwd)
         left = np.cross([0.0, 0.0, 1.0], fwd)
         if np.linalg.norm(left) < 1e-9:
-            raise ValueError("camera looks straight down; tilt it so the image has a 'top' direction")
+            raise ConfigError("camera looks straight down; tilt it so the image has a 'top' direction")
         left /= np.linalg.norm(left)
         up = np.cross(fwd, left)
         return np.stack([fwd, left, up], axis=1)

@@ -11,6 +11,8 @@ import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from ..errors import ConfigError, UnknownNameError
+
 SHAPES = ("box", "cylinder", "half_sphere", "sphere", "mesh")
 
 
@@ -41,19 +43,19 @@ class ObjectSpec:
 
     def validate(self) -> None:
         if self.shape not in SHAPES:
-            raise ValueError(f"object {self.name!r}: unknown shape {self.shape!r}; use one of {SHAPES}")
+            raise ConfigError(f"object {self.name!r}: unknown shape {self.shape!r}; use one of {SHAPES}")
         want = {"box": 3, "cylinder": 2, "half_sphere": 1, "sphere": 1, "mesh": 1}[self.shape]
         if len(self.size) != want:
-            raise ValueError(f"object {self.name!r}: shape {self.shape!r} takes {want} size values, got {self.size}")
+            raise ConfigError(f"object {self.name!r}: shape {self.shape!r} takes {want} size values, got {self.size}")
         if any(not (s > 0 and math.isfinite(s)) for s in self.size):
-            raise ValueError(f"object {self.name!r}: sizes must be positive metres, got {self.size} (zero-size object)")
+            raise ConfigError(f"object {self.name!r}: sizes must be positive metres, got {self.size} (zero-size object)")
         if len(self.color) != 4 or any(not 0 <= c <= 1 for c in self.color):
-            raise ValueError(f"object {self.name!r}: color must be RGBA in [0, 1], got {self.color}")
+            raise ConfigError(f"object {self.name!r}: color must be RGBA in [0, 1], got {self.color}")
         if self.shape == "mesh":
             if not self.mesh_path or not Path(self.mesh_path).is_file():
-                raise ValueError(f"object {self.name!r}: mesh_path {self.mesh_path!r} is not a file")
+                raise ConfigError(f"object {self.name!r}: mesh_path {self.mesh_path!r} is not a file")
             if Path(self.mesh_path).suffix.lower() != ".obj":
-                raise ValueError(f"object {self.name!r}: only .obj meshes are supported, convert {self.mesh_path}")
+                raise ConfigError(f"object {self.name!r}: only .obj meshes are supported, convert {self.mesh_path}")
 
     def half_extents(self) -> tuple[float, float, float]:
         """Axis-aligned half extents (x, y, z) of the object in its own frame, resting on z = 0 at its base."""
@@ -84,7 +86,7 @@ def _obj_bounds(path: str | None) -> tuple[list[float], list[float]]:
         if line.startswith("v "):
             verts.append([float(x) for x in line.split()[1:4]])
     if not verts:
-        raise ValueError(f"mesh {path} has no vertices")
+        raise ConfigError(f"mesh {path} has no vertices")
     lo = [min(v[k] for v in verts) for k in range(3)]
     hi = [max(v[k] for v in verts) for k in range(3)]
     return lo, hi
@@ -99,20 +101,20 @@ class Catalog:
 
     def validate(self) -> None:
         if not self.objects:
-            raise ValueError(f"catalog {self.name!r} is empty; add a reference object and at least one other")
+            raise ConfigError(f"catalog {self.name!r} is empty; add a reference object and at least one other")
         for o in self.objects:
             o.validate()
         names = [o.name for o in self.objects]
         if len(set(names)) != len(names):
-            raise ValueError(f"catalog {self.name!r}: object names must be unique, got {names}")
+            raise ConfigError(f"catalog {self.name!r}: object names must be unique, got {names}")
         refs = [o.name for o in self.objects if o.reference]
         if len(refs) != 1:
-            raise ValueError(
+            raise ConfigError(
                 f"catalog {self.name!r} has {len(refs)} reference objects ({refs}); mark exactly one ObjectSpec "
                 "with reference=True (the paper's green cube)"
             )
         if len(self.objects) < 2:
-            raise ValueError(f"catalog {self.name!r} needs at least one object besides the reference")
+            raise ConfigError(f"catalog {self.name!r} needs at least one object besides the reference")
 
     @property
     def reference_index(self) -> int:
@@ -126,7 +128,7 @@ class Catalog:
         for i, o in enumerate(self.objects):
             if o.name == name:
                 return i
-        raise KeyError(f"no object {name!r} in catalog {self.name!r}; have {[o.name for o in self.objects]}")
+        raise UnknownNameError(f"no object {name!r} in catalog {self.name!r}; have {[o.name for o in self.objects]}")
 
 
 GREEN = (0.1, 0.75, 0.2, 1.0)
@@ -168,4 +170,4 @@ def get_catalog(name: str) -> Catalog:
     try:
         return CATALOGS[name]()
     except KeyError:
-        raise KeyError(f"unknown catalog {name!r}; built-in catalogs: {sorted(CATALOGS)}") from None
+        raise UnknownNameError(f"unknown catalog {name!r}; built-in catalogs: {sorted(CATALOGS)}") from None

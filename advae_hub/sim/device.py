@@ -7,6 +7,8 @@ import os
 import shutil
 import subprocess
 
+from ..errors import AdvaeHubError
+
 LAVAPIPE_ICD = "/usr/share/vulkan/icd.d/lvp_icd.json"
 _ICD_DIRS = ("/usr/share/vulkan/icd.d", "/etc/vulkan/icd.d", "/usr/local/share/vulkan/icd.d")
 
@@ -57,5 +59,5 @@ def no_device_message(original: BaseException | None = None) -> str:
     return "\n".join(lines)
 
 
-class RenderDeviceError(RuntimeError):
+class RenderDeviceError(AdvaeHubError, RuntimeError):
     """Raised by every rendering entry point when no usable Vulkan device exists."""

@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..errors import ConfigError
 from .camera import CameraConfig, yaw_quaternion
 from .catalog import Catalog, paper_catalog
 
@@ -61,24 +62,24 @@ class SceneConfig:
         self.catalog.validate()
         n = self.n_objects
         if not 2 <= n <= len(self.catalog.objects):
-            raise ValueError(
+            raise ConfigError(
                 f"objects_per_scene={n} must be between 2 and the catalog size {len(self.catalog.objects)}"
             )
         if not 0 < self.min_angle_sep_deg < 180:
-            raise ValueError(f"min_angle_sep_deg must be in (0, 180), got {self.min_angle_sep_deg}")
+            raise ConfigError(f"min_angle_sep_deg must be in (0, 180), got {self.min_angle_sep_deg}")
         fit = int(math.floor(360.0 / self.min_angle_sep_deg + 1e-9))
         if n - 1 > fit:
-            raise ValueError(
+            raise ConfigError(
                 f"{n - 1} objects around the reference cannot be {self.min_angle_sep_deg} degrees apart (at most "
                 f"{fit} fit); lower objects_per_scene or min_angle_sep_deg"
             )
         lo, hi = self.distance_range
         if not 0 < lo < hi:
-            raise ValueError(f"distance_range must be 0 < low < high, got {self.distance_range}")
+            raise ConfigError(f"distance_range must be 0 < low < high, got {self.distance_range}")
         if self.image_size < 64:
-            raise ValueError(f"image_size={self.image_size} is under 64, the crop size of the paper; use >= 64")
+            raise ConfigError(f"image_size={self.image_size} is under 64, the crop size of the paper; use >= 64")
         if self.max_attempts < 1:
-            raise ValueError("max_attempts must be >= 1")
+            raise ConfigError("max_attempts must be >= 1")
 
 
 @dataclass(frozen=True)

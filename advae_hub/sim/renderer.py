@@ -11,6 +11,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from ..errors import ConfigError
 from .catalog import ObjectSpec
 from .device import RenderDeviceError, configure_vulkan_env, no_device_message
 from .layout import Layout, SceneConfig
@@ -66,7 +67,7 @@ class SceneRenderer:
     def __init__(self, cfg: SceneConfig, shader: str = "minimal"):
         cfg.validate()
         if shader not in _SEGMENTATION:
-            raise ValueError(f"shader must be one of {sorted(_SEGMENTATION)}, got {shader!r}")
+            raise ConfigError(f"shader must be one of {sorted(_SEGMENTATION)}, got {shader!r}")
         self.cfg = cfg
         sapien = import_sapien()
         self._sapien = sapien

@@ -5,6 +5,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from ..errors import UnknownNameError
+
 
 @dataclass(frozen=True)
 class TrainRecipe:
@@ -46,4 +48,4 @@ def get_recipe(name: str) -> TrainRecipe:
     try:
         return RECIPES[name]
     except KeyError:
-        raise KeyError(f"unknown recipe {name!r}; recipes: {sorted(RECIPES)}") from None
+        raise UnknownNameError(f"unknown recipe {name!r}; recipes: {sorted(RECIPES)}") from None

@@ -28,6 +28,7 @@ import torch.nn.functional as F
 from tqdm.auto import tqdm
 
 from .._amp import autocast, autocast_dtype
+from ..errors import ConfigError
 from ..models.configuration_advae import ADVAEConfig
 from ..models.modeling_advae import MODEL_CLASSES, RelationAutoencoder
 from .checkpoint import load_checkpoint, save_checkpoint
@@ -172,7 +173,7 @@ def train(cfg: TrainConfig, dataset=None) -> Path:
     batch_size = cfg.batch_size or recipe.batch_size
     lr = cfg.lr or recipe.lr
     if batch_size % world:
-        raise ValueError(f"batch_size {batch_size} must be divisible by the number of processes {world}")
+        raise ConfigError(f"batch_size {batch_size} must be divisible by the number of processes {world}")
     out = Path(cfg.output_dir)
     ds_name = cfg.dataset or recipe.dataset
     dataset = dataset or load_dataset(ds_name, cfg.dataset_version, progress=cfg.progress and rank == 0)
@@ -194,7 +195,7 @@ def train(cfg: TrainConfig, dataset=None) -> Path:
     scheds = {k: torch.optim.lr_scheduler.ExponentialLR(o, gamma=recipe.gamma) for k, o in opts.items()}
     steps_per_epoch = n // batch_size
     if steps_per_epoch == 0:
-        raise ValueError(f"batch_size {batch_size} is larger than the dataset's {n} pairs")
+        raise ConfigError(f"batch_size {batch_size} is larger than the dataset's {n} pairs")
     state = {"epoch": 0, "step_in_epoch": 0, "global_step": 0, "history": [], "train_seconds": 0.0, "config": asdict(cfg)}
     ckpt = out / "checkpoint"
     if (ckpt / "state.json").exists():

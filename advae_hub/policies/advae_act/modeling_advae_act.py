@@ -15,6 +15,7 @@ from lerobot.policies.act.modeling_act import ACTPolicy
 from lerobot.utils.constants import OBS_ENV_STATE, OBS_STATE
 
 from ...data.crops import CropConfig, scene_crops
+from ...errors import ConfigError
 from ...eval.selection import RelationSelectionHead
 from ...sim.layout import RELATIONS
 from .configuration_advae_act import ADVAEACTConfig
@@ -53,7 +54,7 @@ class ADVAEACTPolicy(ACTPolicy):
             env_dim = d + 4 * (1 + 2 * config.box_frequencies)
             config.image_key = config.image_key or next(iter(config.image_features), None)
             if config.image_key is None:
-                raise ValueError("advae_act with relation embeddings needs a camera image feature to cut pair crops from")
+                raise ConfigError("advae_act with relation embeddings needs a camera image feature to cut pair crops from")
             if not config.act_sees_images:  # ACT gets no ResNet stream; the image only feeds the pair encoder
                 config.input_features = {k: f for k, f in config.input_features.items() if f.type is not FeatureType.VISUAL}
         elif config.instruct_pixels_only:
@@ -155,5 +156,5 @@ def _pair_encoder(config: ADVAEACTConfig):
             "hidden_dims": list(model.config.hidden_dims)}
         return model.pair_encoder
     if not config.encoder_arch:
-        raise ValueError("advae_act needs `encoder` (a zoo name, directory or Hub id) or `encoder_arch` from a saved policy")
+        raise ConfigError("advae_act needs `encoder` (a zoo name, directory or Hub id) or `encoder_arch` from a saved policy")
     return Encoder(ADVAEConfig(**config.encoder_arch))
