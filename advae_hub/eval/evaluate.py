@@ -19,9 +19,10 @@ import torch
 from tqdm.auto import tqdm
 
 from ..errors import ConfigError
+from ..sim.layout import RELATIONS
 from . import features as F
 from .probes import identity_leakage, knn_relation_probe, relation_probe
-from .selection import FitConfig, finetuned_selector, fit_frozen_heads, fit_selector, selection_accuracy
+from .selection import FinetuneFitConfig, FitConfig, finetuned_selector, fit_frozen_heads, fit_selector, selection_accuracy
 from .splits import PAPER_CONDITIONS, make_split
 from .stats import noise_floor, paired_difference, summarize
 
@@ -88,12 +89,50 @@ class EvalConfig:
     max_train_scenes: int | None = 400
     max_test_scenes: int | None = 600
     head: FitConfig = field(default_factory=FitConfig)
-    finetune_fit: FitConfig = field(default_factory=lambda: FitConfig(epochs=3, batch_scenes=16))
+    finetune_fit: FinetuneFitConfig = field(default_factory=FinetuneFitConfig)
     knn_train_per_type: int = 400
     probe_pairs: int = 2000
     tsne_arrangements: int = 100
     split_seed: int = 0
     progress: bool = True
+
+    def __post_init__(self):
+        if self.relation not in RELATIONS:
+            raise ConfigError(f"relation must be one of {RELATIONS}, got {self.relation!r}")
+        bad = [c for c in self.conditions if c not in PAPER_CONDITIONS]
+        if bad or not self.conditions:
+            raise ConfigError(f"conditions must be a non-empty subset of {sorted(PAPER_CONDITIONS)}, got {list(self.conditions)}")
+        if not self.head_seeds:
+            raise ConfigError("head_seeds needs at least one seed")
+
+
+@dataclass
+class EvalRunConfig(EvalConfig):
+    """``advae-hub eval``: an EvalConfig plus the encoders to evaluate.
+
+    models: ``[LABEL=]SPEC[,SPEC...]`` entries; a SPEC is a zoo name, directory or Hub id, the specs of one
+        label are its seeds, and a bare SPEC is its own label.
+    """
+
+    models: tuple[str, ...] = ()
+
+    def __post_init__(self):
+        super().__post_init__()
+        if not self.models:
+            raise ConfigError("eval needs models: zoo names, directories or Hub ids ([LABEL=]SPEC[,SPEC...])")
+
+    def eval_config(self) -> EvalConfig:
+        return EvalConfig(**{f.name: getattr(self, f.name) for f in dataclasses.fields(EvalConfig)})
+
+    def load_groups(self) -> dict[str, list]:
+        """label -> the loaded encoders of that label."""
+        from .. import load_model
+
+        groups: dict[str, list] = {}
+        for spec in self.models:
+            label, _, paths = spec.rpartition("=") if "=" in spec else (spec, "", spec)
+            groups.setdefault(label, []).extend(load_model(p) for p in paths.split(",") if p)
+        return groups
 
 
 def paper_key(label: str) -> str | None:

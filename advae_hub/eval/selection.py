@@ -18,6 +18,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from ..errors import ConfigError
+
 
 class RelationSelectionHead(nn.Module):
     """feature (..., d) -> energy (...). Inputs are standardized with statistics of the training features."""
@@ -69,6 +71,22 @@ class FitConfig:
     lr: float = 1e-3
     encoder_lr: float = 1e-4
     weight_decay: float = 1e-4
+
+    def __post_init__(self):
+        if self.epochs < 1 or self.batch_scenes < 1:
+            raise ConfigError(f"epochs and batch_scenes must be >= 1, got {self.epochs} and {self.batch_scenes}")
+        if not (self.lr > 0 and self.encoder_lr > 0 and self.weight_decay >= 0):
+            raise ConfigError("lr and encoder_lr must be > 0 and weight_decay >= 0")
+
+
+@dataclass(frozen=True)
+class FinetuneFitConfig(FitConfig):
+    """FitConfig with the defaults for fine-tuning an encoder with its head. A class of its own, not a
+    ``default_factory`` with other values: draccus builds a nested config that is given on the command line
+    (``--finetune_fit.lr=...``) from its class's defaults, not from the factory's."""
+
+    epochs: int = 3
+    batch_scenes: int = 16
 
 
 def selection_accuracy(model: nn.Module, inputs: Callable[[np.ndarray], torch.Tensor], targets: np.ndarray, scenes: np.ndarray, batch: int = 64) -> float:

@@ -10,7 +10,7 @@ object, which object it closed on, and the relation head's choice; it saves a fe
 from __future__ import annotations
 
 import json
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -99,6 +99,9 @@ class PolicyEvalConfig:
     max_steps: int = 50
     n_videos: int = 2
 
+    def __post_init__(self):
+        self.validate()
+
     def validate(self) -> None:
         from ..eval.splits import PAPER_CONDITIONS
 
@@ -108,6 +111,31 @@ class PolicyEvalConfig:
             raise ConfigError(f"split must be one of {SPLITS}, got {self.split!r}")
         if self.n_layouts < 1 or self.max_steps < 1:
             raise ConfigError("n_layouts and max_steps must be >= 1")
+
+
+@dataclass
+class PolicyEvalRunConfig:
+    """``advae-hub eval-policy``: roll every policy out on every split.
+
+    policy: policy directories written by ``train_policy``.
+    split: the object splits to evaluate, one run each (each run's ``eval.split``).
+    output_dir: videos, frame strips, per-rollout records and ``policy_results.json``.
+    eval: the rollouts of each run (``--eval.condition``, ``--eval.n_layouts``...).
+    """
+
+    policy: tuple[str, ...] = ()
+    split: tuple[str, ...] = SPLITS
+    output_dir: str = "outputs/eval-policy"
+    eval: PolicyEvalConfig = field(default_factory=PolicyEvalConfig)
+
+    def __post_init__(self):
+        if not self.policy:
+            raise ConfigError("eval-policy needs policy: one or more directories written by train-policy")
+        if not self.split or any(s not in SPLITS for s in self.split):
+            raise ConfigError(f"split must be a non-empty subset of {SPLITS}, got {list(self.split)}")
+
+    def run_configs(self) -> list[PolicyEvalConfig]:
+        return [replace(self.eval, split=s) for s in self.split]
 
 
 def held_out_tasks(env, cfg: PolicyEvalConfig) -> list[tuple[object, str]]:

@@ -12,12 +12,51 @@ import json
 import math
 import shutil
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import torch
 from tqdm.auto import tqdm
 
 from ..errors import ConfigError
+from .advae_act.configuration_advae_act import ADVAEACTConfig
+
+LR_SCHEDULES = ("cosine", "constant")
+
+
+@dataclass
+class TrainPolicyConfig:
+    """``advae-hub train-policy``: train ``policy`` on an episode dataset with ``train_policy``.
+
+    episodes: registered episode dataset (``advae-hub record`` lists them).
+    output_dir: where the policy and its processors are saved.
+    steps / batch_size / seed: the training loop.
+    successful_only: drop the demos in which the scripted expert failed.
+    lr_schedule: ``cosine`` (decay to zero over ``steps``) or ``constant``.
+    cache_frames / num_workers: decode the videos once into memory, or in ``num_workers`` processes.
+    progress: progress bar.
+    policy: the advae_act policy (``--policy.encoder``, ``--policy.freeze_encoder``, ``--policy.dim_model``...;
+        the pixels-only baseline is ``--policy.use_relation_embeddings=false --policy.encoder=null
+        --policy.act_sees_images=true``).
+    """
+
+    episodes: str = "advae-hub/tabletop-pick"
+    output_dir: str = "outputs/policy"
+    steps: int = 2000
+    batch_size: int = 8
+    seed: int = 0
+    successful_only: bool = True
+    lr_schedule: str = "cosine"
+    cache_frames: bool = True
+    num_workers: int = 0
+    progress: bool = True
+    policy: ADVAEACTConfig = field(default_factory=ADVAEACTConfig)
+
+    def __post_init__(self):
+        if self.steps < 1 or self.batch_size < 1 or self.num_workers < 0:
+            raise ConfigError("steps and batch_size must be >= 1 and num_workers >= 0")
+        if self.lr_schedule not in LR_SCHEDULES:
+            raise ConfigError(f"lr_schedule must be one of {LR_SCHEDULES}, got {self.lr_schedule!r}")
 
 
 class FrameCache(torch.utils.data.Dataset):
@@ -54,8 +93,8 @@ def train_policy(episodes, config, output_dir: str | Path, steps: int = 200, bat
     they would teach the policy to miss). ``cache_frames`` decodes the videos once into memory (``FrameCache``);
     without it, ``num_workers`` processes decode video in the background. ``lr_schedule``: ``cosine`` (decay to
     zero over ``steps``: the last steps refine the reach, which matters for grasping) or ``constant``."""
-    if lr_schedule not in ("cosine", "constant"):
-        raise ConfigError(f"lr_schedule must be 'cosine' or 'constant', got {lr_schedule!r}")
+    if lr_schedule not in LR_SCHEDULES:
+        raise ConfigError(f"lr_schedule must be one of {LR_SCHEDULES}, got {lr_schedule!r}")
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
     from lerobot.policies.factory import make_policy, make_pre_post_processors
 

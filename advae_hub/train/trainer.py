@@ -17,6 +17,7 @@ import json
 import logging
 import math
 import os
+import re
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -77,6 +78,36 @@ class TrainConfig:
     precision: str | None = None
     device: str = "auto"
     progress: bool = True
+
+    def __post_init__(self):
+        if self.model not in MODEL_CLASSES:
+            raise ConfigError(f"model must be one of {sorted(MODEL_CLASSES)}, got {self.model!r}")
+        get_recipe(self.recipe)  # an unknown recipe -> UnknownNameError listing the recipes
+        if self.precision not in (None, "fp32", "bf16"):
+            raise ConfigError(f"precision must be fp32, bf16 or null (the recipe's), got {self.precision!r}")
+        if not re.fullmatch(r"auto|cpu|mps|cuda(:\d+)?", self.device):
+            raise ConfigError(f"device must be auto, cpu, mps, cuda or cuda:N, got {self.device!r}")
+        for name in ("epochs", "batch_size", "max_steps"):
+            if getattr(self, name) is not None and getattr(self, name) < 1:
+                raise ConfigError(f"{name} must be >= 1 (or null for the recipe's), got {getattr(self, name)}")
+        if self.lr is not None and not self.lr > 0:
+            raise ConfigError(f"lr must be > 0 (or null for the recipe's), got {self.lr}")
+        if self.checkpoint_every < 1:
+            raise ConfigError(f"checkpoint_every must be >= 1, got {self.checkpoint_every}")
+
+
+@dataclass
+class FinetuneConfig(TrainConfig):
+    """``advae-hub finetune``: a TrainConfig that starts from ``init_from`` (required) and by default trains
+    on the novel-object dataset; ``model`` is taken from the pretrained model's config."""
+
+    dataset: str | None = "advae-hub/tabletop-relations-novel"
+    output_dir: str = "outputs/finetune"
+
+    def __post_init__(self):
+        if not self.init_from:
+            raise ConfigError("finetune needs init_from (--from): a directory, Hub id or zoo name")
+        super().__post_init__()
 
 
 def _dist():
