@@ -1,24 +1,150 @@
-"""`advae-hub` command line: thin wrappers that parse arguments and call the Python API."""
+"""`advae-hub` command line: ``advae-hub COMMAND [--field=value ...]``.
+
+Each command parses its arguments with draccus into a config dataclass, as LeRobot's scripts do: every field
+is ``--field=value`` (nested: ``--group.field=value``), ``--config_path=FILE.yaml`` (or .json) loads a whole
+config, and arguments after it override the file. ``advae-hub COMMAND --help`` lists the fields. The older
+argparse spellings (``render NAME --shard 0/4``, ``--output-dir``, ``--no-finetune``, ``--models a b``) still
+work: ``legacy_args`` rewrites them first.
+
+Errors in the input (``advae_hub.errors.AdvaeHubError``, and draccus's parse errors) print one line and exit
+with status 2; any other exception is a bug and keeps its traceback.
+"""
 
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
+import importlib
+import json
 import logging
 import sys
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from .errors import AdvaeHubError, ConfigError
+
+# ---------------------------------------------------------------------------------------------------------
+# Configs of the commands whose arguments are not a config of the Python API
 
 
-def _shard(text: str) -> tuple[int, int]:
-    try:
-        i, n = (int(x) for x in text.split("/"))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"--shard takes I/N such as 0/4, got {text!r}") from None
-    if not (n >= 1 and 0 <= i < n):
-        raise argparse.ArgumentTypeError(f"--shard I/N needs 0 <= I < N, got {text!r}")
-    return i, n
+@dataclass
+class NoArgs:
+    """This command takes no arguments."""
 
 
-def cmd_doctor(args) -> int:
+@dataclass
+class RenderConfig:
+    """name: registered dataset (``advae-hub datasets`` lists them). version: its version (default: newest).
+    root: dataset directory (default: the advae_hub cache).
+    shard: ``I/N``: render only the chunks c with c % N == I, as an independent job; then ``advae-hub merge``.
+    """
+
+    name: str
+    version: str | None = None
+    root: str | None = None
+    shard: str = "0/1"
+
+    def __post_init__(self):
+        self.shard_index()  # a malformed shard fails here, at parse time
+
+    def shard_index(self) -> tuple[int, int]:
+        try:
+            i, n = (int(x) for x in str(self.shard).split("/"))
+        except ValueError:
+            raise ConfigError(f"--shard takes I/N such as 0/4, got {self.shard!r}") from None
+        if not (n >= 1 and 0 <= i < n):
+            raise ConfigError(f"--shard I/N needs 0 <= I < N, got {self.shard!r}")
+        return i, n
+
+
+@dataclass
+class MergeConfig:
+    """Join the shards of a sharded render of ``name`` (at ``root``, default the advae_hub cache)."""
+
+    name: str
+    version: str | None = None
+    root: str | None = None
+
+
+@dataclass
+class SummaryConfig:
+    """Load (rendering if needed) dataset ``name``, print a summary and write its PNGs to ``out``."""
+
+    name: str = "advae-hub/tabletop-relations-mini"
+    version: str | None = None
+    root: str | None = None
+    out: str = "outputs/summary"
+
+
+@dataclass
+class CardsConfig:
+    """Write the registered datasets' cards into ``out``."""
+
+    out: str = "dataset_cards"
+
+
+@dataclass
+class ReproduceConfig:
+    """recipe: ``quick`` or ``paper``. workers: training processes (default: 2 single-thread processes on a
+    CPU-only machine, 1 with a GPU)."""
+
+    recipe: str = "quick"
+    output_dir: str = "outputs/reproduce"
+    workers: int | None = None
+
+    def __post_init__(self):
+        from .reproduce import REPRODUCE_RECIPES
+
+        if self.recipe not in REPRODUCE_RECIPES:
+            raise ConfigError(f"unknown reproduce recipe {self.recipe!r}; choose one of {sorted(REPRODUCE_RECIPES)}")
+        if self.workers is not None and self.workers < 1:
+            raise ConfigError(f"workers must be >= 1, got {self.workers}")
+
+
+@dataclass
+class FetchRobotConfig:
+    """force: reinstall the Franka Panda description even if it is there."""
+
+    force: bool = False
+
+
+@dataclass
+class RecordConfig:
+    """name: episode dataset to record (e.g. advae-hub/tabletop-pick); none lists them."""
+
+    name: str | None = None
+    version: str | None = None
+    root: str | None = None
+
+
+ZOO_ACTIONS = ("list", "build", "push")
+
+
+@dataclass
+class ZooConfig:
+    """action: list, build (train and install locally) or push (to the Hub; needs a token and network).
+    name: the zoo entry (build, push). seed: training seed (build). repo_id: Hub repo (push; default the entry's).
+    """
+
+    action: str
+    name: str | None = None
+    seed: int = 0
+    repo_id: str | None = None
+
+    def __post_init__(self):
+        if self.action not in ZOO_ACTIONS:
+            raise ConfigError(f"zoo action must be one of {ZOO_ACTIONS}, got {self.action!r}")
+        if self.action != "list" and not self.name:
+            from .models.zoo import list_models
+
+            raise ConfigError(f"zoo {self.action} needs a NAME; one of {list_models()}")
+
+
+# ---------------------------------------------------------------------------------------------------------
+# Commands
+
+
+def cmd_doctor(cfg: NoArgs) -> int:
     from .doctor import report
 
     text, ok = report()
@@ -26,50 +152,48 @@ def cmd_doctor(args) -> int:
     return 0 if ok else 1
 
 
-def cmd_datasets(args) -> int:
+def cmd_datasets(cfg: NoArgs) -> int:
     from .data.registry import get_dataset_entry, list_datasets
 
     for key in list_datasets():
-        e = get_dataset_entry(key)
-        r = e.recipe
+        r = get_dataset_entry(key).recipe
         print(f"{key:45s} {r.n_scenes:5d} scenes  {r.scene.image_size}px  {r.description}")
     return 0
 
 
-def cmd_render(args) -> int:
+def cmd_render(cfg: RenderConfig) -> int:
     from .data.writer import render_dataset
 
-    path = render_dataset(args.name, args.version, root=args.root, shard=args.shard)
+    shard = cfg.shard_index()
+    path = render_dataset(cfg.name, cfg.version, root=cfg.root, shard=shard)
     if path is None:
-        print(f"shard {args.shard[0]}/{args.shard[1]} finished; when every shard has, run: advae-hub merge {args.name}"
-              + (f" --root {args.root}" if args.root else ""))
+        print(f"shard {shard[0]}/{shard[1]} finished; when every shard has, run: advae-hub merge {cfg.name}"
+              + (f" --root {cfg.root}" if cfg.root else ""))
     else:
         print(f"dataset ready at {path}")
     return 0
 
 
-def cmd_merge(args) -> int:
+def cmd_merge(cfg: MergeConfig) -> int:
     from .data.writer import merge_dataset
 
-    print(f"dataset ready at {merge_dataset(args.name, args.version, root=args.root)}")
+    print(f"dataset ready at {merge_dataset(cfg.name, cfg.version, root=cfg.root)}")
     return 0
 
 
-def cmd_summary(args) -> int:
+def cmd_summary(cfg: SummaryConfig) -> int:
     from .data.loading import load_dataset
     from .data.summary import summarize
 
-    ds = load_dataset(args.name, args.version, root=args.root)
-    text = summarize(ds, args.out)
-    print(text)
+    print(summarize(load_dataset(cfg.name, cfg.version, root=cfg.root), cfg.out))
     return 0
 
 
-def cmd_cards(args) -> int:
+def cmd_cards(cfg: CardsConfig) -> int:
     from .data.card import dataset_card
     from .data.registry import get_dataset_entry, list_datasets
 
-    out = Path(args.out)
+    out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
     for key in list_datasets():
         e = get_dataset_entry(key)
@@ -79,136 +203,102 @@ def cmd_cards(args) -> int:
     return 0
 
 
-def _train_config(args, **extra):
-    from .train.trainer import TrainConfig
-
-    return TrainConfig(
-        model=args.model, recipe=args.recipe, dataset=args.dataset, dataset_version=args.version,
-        output_dir=args.output_dir, seed=args.seed, epochs=args.epochs, batch_size=args.batch_size,
-        max_steps=args.max_steps, **extra,
-    )
-
-
-def cmd_train(args) -> int:
+def cmd_train(cfg) -> int:
     from .train.trainer import train
 
-    print(f"model saved to {train(_train_config(args))}")
+    print(f"model saved to {train(cfg)}")
     return 0
 
 
-def cmd_finetune(args) -> int:
+def cmd_finetune(cfg) -> int:
     from .models.modeling_advae import RelationAutoencoder
     from .train.trainer import train
 
-    args.model = RelationAutoencoder.from_pretrained(args.init_from).config.model_type
-    print(f"fine-tuned model saved to {train(_train_config(args, init_from=args.init_from))}")
+    cfg.model = RelationAutoencoder.from_pretrained(cfg.init_from).config.model_type
+    print(f"fine-tuned model saved to {train(cfg)}")
     return 0
 
 
-def cmd_zoo(args) -> int:
+def cmd_zoo(cfg: ZooConfig) -> int:
     from .models.zoo import build_zoo_model, get_zoo_entry, list_models
 
-    if args.action == "list":
+    if cfg.action == "list":
         for name in list_models():
             e = get_zoo_entry(name)
             print(f"{name:16s} {e.config.model_type:6s} recipe={e.recipe or '-':6s} {e.dataset}@{e.dataset_version}  {e.description}")
             if e.metrics:
                 print(" " * 17 + "measured: " + ", ".join(f"{k}={v:g}" for k, v in e.metrics.items()))
         return 0
-    if not args.name:
-        raise ValueError(f"zoo {args.action} needs a NAME; one of {list_models()}")
-    if args.action == "build":
-        print(f"installed {args.name} at {build_zoo_model(args.name, seed=args.seed)}")
+    if cfg.action == "build":
+        print(f"installed {cfg.name} at {build_zoo_model(cfg.name, seed=cfg.seed)}")
         return 0
     from .models.modeling_advae import RelationAutoencoder
 
-    entry = get_zoo_entry(args.name)
-    model = RelationAutoencoder.from_pretrained(args.name)
-    print(model.push_to_hub(args.repo_id or entry.hub_repo_id))
+    entry = get_zoo_entry(cfg.name)
+    print(RelationAutoencoder.from_pretrained(cfg.name).push_to_hub(cfg.repo_id or entry.hub_repo_id))
     return 0
 
 
-def _model_groups(specs: list[str]) -> dict[str, list]:
-    """``LABEL=SPEC[,SPEC...]`` or ``SPEC`` (a zoo name, directory or Hub id; label = the spec) -> loaded groups."""
-    from . import load_model
+def cmd_eval(cfg) -> int:
+    from .eval.evaluate import evaluate
 
-    groups: dict[str, list] = {}
-    for spec in specs:
-        label, _, paths = spec.rpartition("=") if "=" in spec else (spec, "", spec)
-        groups.setdefault(label, []).extend(load_model(p) for p in paths.split(",") if p)
-    return groups
-
-
-def cmd_eval(args) -> int:
-    from .eval.evaluate import EvalConfig, evaluate
-
-    cfg = EvalConfig(dataset=args.dataset, dataset_version=args.version, output_dir=args.output_dir,
-                     relation=args.relation, conditions=tuple(args.conditions), finetune=not args.no_finetune,
-                     max_train_scenes=args.max_train_scenes, max_test_scenes=args.max_test_scenes,
-                     head_seeds=tuple(args.head_seeds))
-    evaluate(_model_groups(args.models), cfg)
-    print(f"wrote {Path(args.output_dir) / 'report.md'} and results.json")
+    evaluate(cfg.load_groups(), cfg.eval_config())
+    print(f"wrote {Path(cfg.output_dir) / 'report.md'} and results.json")
     return 0
 
 
-def cmd_reproduce(args) -> int:
+def cmd_reproduce(cfg: ReproduceConfig) -> int:
     from .reproduce import reproduce
 
-    reproduce(args.recipe, args.output_dir, workers=args.workers)
-    print(f"report: {Path(args.output_dir) / 'eval' / 'report.md'}")
+    reproduce(cfg.recipe, cfg.output_dir, workers=cfg.workers)
+    print(f"report: {Path(cfg.output_dir) / 'eval' / 'report.md'}")
     return 0
 
 
-def cmd_fetch_robot(args) -> int:
+def cmd_fetch_robot(cfg: FetchRobotConfig) -> int:
     from .robot.assets import fetch_panda
 
-    print(f"Panda description at {fetch_panda(force=args.force)}")
+    print(f"Panda description at {fetch_panda(force=cfg.force)}")
     return 0
 
 
-def cmd_record(args) -> int:
+def cmd_record(cfg: RecordConfig) -> int:
     from .robot.episodes import list_episode_datasets, load_episodes
 
-    if args.name is None:
+    if cfg.name is None:
         print("\n".join(list_episode_datasets()))
         return 0
-    ep = load_episodes(args.name, args.version, root=args.root)
+    ep = load_episodes(cfg.name, cfg.version, root=cfg.root)
     rate = ep.manifest["expert_success_rate"]
     print(f"{ep.root}: {ep.manifest['n_episodes']} {ep.manifest['kind']} episodes"
           + (f", expert success {100 * rate:.1f} %" if rate is not None else ""))
     return 0
 
 
-def cmd_train_policy(args) -> int:
-    from .policies.advae_act import ADVAEACTConfig
+def cmd_train_policy(cfg) -> int:
     from .policies.training import train_policy
     from .robot.episodes import load_episodes
 
-    ep = load_episodes(args.episodes)
-    cfg = ADVAEACTConfig(encoder=None if args.pixels_only else args.encoder, use_relation_embeddings=not args.pixels_only,
-                         freeze_encoder=not args.finetune_encoder, act_sees_images=args.pixels_only or args.act_images)
-    out = train_policy(ep, cfg, args.output_dir, steps=args.steps, batch_size=args.batch_size, seed=args.seed,
-                       successful_only=not args.all_demos)
+    out = train_policy(load_episodes(cfg.episodes), cfg.policy, cfg.output_dir, steps=cfg.steps,
+                       batch_size=cfg.batch_size, seed=cfg.seed, progress=cfg.progress,
+                       successful_only=cfg.successful_only, cache_frames=cfg.cache_frames,
+                       num_workers=cfg.num_workers, lr_schedule=cfg.lr_schedule)
     print(f"policy saved to {out}")
     return 0
 
 
-def cmd_eval_policy(args) -> int:
-    import json
-
-    from .policies.evaluation import PolicyEvalConfig, evaluate_policy
+def cmd_eval_policy(cfg) -> int:
+    from .policies.evaluation import evaluate_policy
     from .robot.env import TabletopArmEnv
 
     env = TabletopArmEnv()
     results = []
-    for p in args.policy:
-        for split in args.split:
-            cfg = PolicyEvalConfig(condition=args.condition, split=split, n_layouts=args.layouts, seed=args.seed,
-                                   max_steps=args.max_steps, n_videos=args.videos)
-            r = evaluate_policy(p, cfg, env=env, output_dir=args.output_dir)
+    for p in cfg.policy:
+        for run in cfg.run_configs():
+            r = evaluate_policy(p, run, env=env, output_dir=cfg.output_dir)
             results.append({k: v for k, v in r.items() if k != "rollouts"})
             reach = r["median_reach_error_m"]
-            print(f"{p} [condition {args.condition}, {split} objects, {r['n_rollouts']} layouts]: success "
+            print(f"{p} [condition {run.condition}, {run.split} objects, {r['n_rollouts']} layouts]: success "
                   f"{100 * r['success_rate']:.1f} % ± {100 * r['binomial_se']:.1f}; closed on the instructed object "
                   f"{100 * r['closed_on_target_rate']:.1f} %; median reach error "
                   + (f"{100 * reach:.1f} cm" if reach is not None else "- (never closed)")
@@ -216,125 +306,176 @@ def cmd_eval_policy(args) -> int:
             print("  per relation (success" + ("" if r["head_selection_accuracy"] is None else ", head picked it") + "): " + "; ".join(
                 f"{rel} {100 * v['success_rate']:.0f} %" + ("" if v["head_selection_accuracy"] is None else f", {100 * v['head_selection_accuracy']:.0f} %")
                 for rel, v in r["per_relation"].items()))
-    out = Path(args.output_dir)
+    out = Path(cfg.output_dir)
     out.mkdir(parents=True, exist_ok=True)
     (out / "policy_results.json").write_text(json.dumps(results, indent=1))
     print(f"videos, frame strips and per-rollout records in {out}")
     return 0
 
 
-def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="advae-hub", description=__doc__)
-    sub = p.add_subparsers(dest="command", required=True)
-    sub.add_parser("doctor", help="versions, render device, and what to install").set_defaults(func=cmd_doctor)
-    sub.add_parser("datasets", help="list registered datasets").set_defaults(func=cmd_datasets)
-    r = sub.add_parser("render", help="render a registered dataset (resumable, shardable)")
-    r.add_argument("name")
-    r.add_argument("--version", default=None)
-    r.add_argument("--root", default=None, help="dataset directory (default: the advae_hub cache)")
-    r.add_argument("--shard", type=_shard, default=(0, 1), metavar="I/N",
-                   help="render only chunks c with c %% N == I, as an independent job; then `advae-hub merge NAME`")
-    r.set_defaults(func=cmd_render)
-    mg = sub.add_parser("merge", help="join the shards of a sharded render (LeRobot aggregate_datasets) and verify it")
-    mg.add_argument("name")
-    mg.add_argument("--version", default=None)
-    mg.add_argument("--root", default=None, help="dataset directory (default: the advae_hub cache)")
-    mg.set_defaults(func=cmd_merge)
-    s = sub.add_parser("summary", help="load (rendering if needed) a dataset, print and plot a summary")
-    s.add_argument("name", nargs="?", default="advae-hub/tabletop-relations-mini")
-    s.add_argument("--version", default=None)
-    s.add_argument("--root", default=None)
-    s.add_argument("--out", default="outputs/summary", help="folder for the summary PNGs")
-    s.set_defaults(func=cmd_summary)
-    c = sub.add_parser("cards", help="write the registered datasets' cards")
-    c.add_argument("--out", default="dataset_cards")
-    c.set_defaults(func=cmd_cards)
-    for name, helptext in (("train", "train VAE / DVAE / ADVAE"), ("finetune", "continue training a pretrained model on a new dataset")):
-        t = sub.add_parser(name, help=helptext)
-        if name == "train":
-            t.add_argument("--model", choices=["vae", "dvae", "advae"], default="advae")
+# ---------------------------------------------------------------------------------------------------------
+# Dispatch
+
+
+@dataclass(frozen=True)
+class Command:
+    """A subcommand: ``run(config)`` on the draccus-parsed ``config``.
+
+    config: the config class, or ``"module:Class"`` for one imported only when the command runs (LeRobot and
+        torch are slow to import).
+    The rest describe the argparse CLI's spellings for ``legacy_args``: positional arguments (field names, in
+    order), renamed options, list options (argparse ``nargs``) and store_true flags (the draccus arguments
+    each stands for). Option names are written with underscores.
+    """
+
+    help: str
+    run: Callable[[object], int]
+    config: type | str
+    positional: tuple[str, ...] = ()
+    renames: Mapping[str, str] = field(default_factory=dict)
+    lists: tuple[str, ...] = ()
+    flags: Mapping[str, tuple[str, ...]] = field(default_factory=dict)
+
+    def config_class(self) -> type:
+        if isinstance(self.config, type):
+            return self.config
+        module, _, name = self.config.partition(":")
+        return getattr(importlib.import_module(module), name)
+
+
+_DATASET_VERSION = {"version": "dataset_version"}
+
+COMMANDS: dict[str, Command] = {
+    "doctor": Command("versions, render device, and what to install", cmd_doctor, NoArgs),
+    "datasets": Command("list registered datasets", cmd_datasets, NoArgs),
+    "render": Command("render a registered dataset (resumable, shardable)", cmd_render, RenderConfig, positional=("name",)),
+    "merge": Command("join the shards of a sharded render (LeRobot aggregate_datasets) and verify it", cmd_merge,
+                     MergeConfig, positional=("name",)),
+    "summary": Command("load (rendering if needed) a dataset, print and plot a summary", cmd_summary, SummaryConfig,
+                       positional=("name",)),
+    "cards": Command("write the registered datasets' cards", cmd_cards, CardsConfig),
+    "train": Command("train VAE / DVAE / ADVAE", cmd_train, "advae_hub.train.trainer:TrainConfig", renames=_DATASET_VERSION),
+    "finetune": Command("continue training a pretrained model on a new dataset", cmd_finetune,
+                        "advae_hub.train.trainer:FinetuneConfig", renames={**_DATASET_VERSION, "from": "init_from"}),
+    "eval": Command("relation selection, k-NN probes, leakage and t-SNE for trained encoders", cmd_eval,
+                    "advae_hub.eval.evaluate:EvalRunConfig", renames=_DATASET_VERSION,
+                    lists=("models", "conditions", "head_seeds"), flags={"no_finetune": ("--finetune=false",)}),
+    "reproduce": Command("render -> train (every variant, 5 seeds) -> evaluate, in one command", cmd_reproduce,
+                         ReproduceConfig),
+    "fetch-robot": Command("install the Franka Panda description from its registry wheel (once)", cmd_fetch_robot,
+                           FetchRobotConfig, flags={"force": ("--force=true",)}),
+    "record": Command("record (or list) robot interaction episode datasets with the scripted expert", cmd_record,
+                      RecordConfig, positional=("name",)),
+    "train-policy": Command(
+        "train the advae_act policy (or its pixels-only baseline) on episodes", cmd_train_policy,
+        "advae_hub.policies.training:TrainPolicyConfig", renames={"encoder": "policy.encoder"},
+        flags={"pixels_only": ("--policy.use_relation_embeddings=false", "--policy.encoder=null",
+                               "--policy.act_sees_images=true"),
+               "finetune_encoder": ("--policy.freeze_encoder=false",),
+               "act_images": ("--policy.act_sees_images=true",),
+               "all_demos": ("--successful_only=false",)}),
+    "eval-policy": Command(
+        "closed-loop success of saved policies on held-out layouts, by condition", cmd_eval_policy,
+        "advae_hub.policies.evaluation:PolicyEvalRunConfig", lists=("policy", "split"),
+        renames={"condition": "eval.condition", "layouts": "eval.n_layouts", "max_steps": "eval.max_steps",
+                 "videos": "eval.n_videos", "seed": "eval.seed"}),
+    "zoo": Command("list, build (train and install locally) or push zoo models", cmd_zoo, ZooConfig,
+                   positional=("action", "name")),
+}
+
+
+def legacy_args(args: Sequence[str], cmd: Command) -> list[str]:
+    """Rewrite the argparse CLI's spellings of ``cmd`` into draccus arguments; draccus ones pass unchanged.
+
+    - a positional value fills the next of ``cmd.positional`` (``render NAME`` -> ``--name=NAME``);
+    - dashes in option names become underscores (``--output-dir`` -> ``--output_dir``), then ``cmd.renames``
+      applies (``--version`` -> ``--dataset_version``, ``--layouts`` -> ``--eval.n_layouts``);
+    - a store_true flag becomes the arguments it stands for (``--no-finetune`` -> ``--finetune=false``);
+    - ``--opt VALUE`` becomes ``--opt=VALUE``, and a list option's values (``--models a b``, ``--conditions
+      0 1 2``, or one value ``--split=seen``) one YAML list (``--models=["a", "b"]``).
+    """
+    args, out, positional, i = list(args), [], list(cmd.positional), 0
+    while i < len(args):
+        arg = args[i]
+        i += 1
+        if not arg.startswith("--"):
+            out.append(f"--{positional.pop(0)}={arg}" if positional and not arg.startswith("-") else arg)
+            continue
+        name, eq, value = arg[2:].partition("=")
+        name = name.replace("-", "_")
+        name = cmd.renames.get(name, name)
+        followed = i < len(args) and not args[i].startswith("--")
+        if name in cmd.flags and not eq and not followed:
+            out.extend(cmd.flags[name])
+        elif name in cmd.lists:
+            if eq and value.startswith("["):  # already a list
+                out.append(f"--{name}={value}")
+                continue
+            values = [value] if eq else []
+            while not eq and i < len(args) and not args[i].startswith("--"):
+                values.append(args[i])
+                i += 1
+            out.append(f"--{name}={json.dumps(values)}")
+        elif not eq and followed and name not in ("help", "h"):
+            out.append(f"--{name}={args[i]}")
+            i += 1
         else:
-            t.add_argument("--from", dest="init_from", required=True, help="directory, Hub repo id or zoo name")
-        t.add_argument("--recipe", choices=["quick", "paper"], default="quick")
-        t.add_argument("--dataset", default=None if name == "train" else "advae-hub/tabletop-relations-novel")
-        t.add_argument("--version", default=None)
-        t.add_argument("--output-dir", default=f"outputs/{name}")
-        t.add_argument("--seed", type=int, default=0)
-        t.add_argument("--epochs", type=int, default=None)
-        t.add_argument("--batch-size", type=int, default=None)
-        t.add_argument("--max-steps", type=int, default=None)
-        t.set_defaults(func=cmd_train if name == "train" else cmd_finetune)
-    e = sub.add_parser("eval", help="relation selection, k-NN probes, leakage and t-SNE for trained encoders")
-    e.add_argument("--models", nargs="+", required=True, metavar="[LABEL=]SPEC[,SPEC...]",
-                   help="zoo names, directories or Hub ids; comma-separated specs under one label are seeds")
-    e.add_argument("--dataset", default="advae-hub/tabletop-relations")
-    e.add_argument("--version", default=None)
-    e.add_argument("--output-dir", default="outputs/eval")
-    e.add_argument("--relation", default="top", choices=["left", "right", "top", "bottom"])
-    e.add_argument("--conditions", type=int, nargs="+", default=[0, 1, 2], choices=[0, 1, 2])
-    e.add_argument("--no-finetune", action="store_true", help="frozen heads only (much faster)")
-    e.add_argument("--max-train-scenes", type=int, default=400)
-    e.add_argument("--max-test-scenes", type=int, default=600)
-    e.add_argument("--head-seeds", type=int, nargs="+", default=[1001, 1002, 1003],
-                   help="seeds of the frozen selection heads (the same for every encoder; averaged per encoder)")
-    e.set_defaults(func=cmd_eval)
-    rp = sub.add_parser("reproduce", help="render -> train (every variant, 5 seeds) -> evaluate, in one command")
-    rp.add_argument("--recipe", choices=["quick", "paper"], default="quick")
-    rp.add_argument("--output-dir", default="outputs/reproduce")
-    rp.add_argument("--workers", type=int, default=None,
-                    help="training processes (default: 2 single-thread processes on a CPU-only machine, 1 with a GPU)")
-    rp.set_defaults(func=cmd_reproduce)
-    fr = sub.add_parser("fetch-robot", help="install the Franka Panda description from its registry wheel (once)")
-    fr.add_argument("--force", action="store_true")
-    fr.set_defaults(func=cmd_fetch_robot)
-    rc = sub.add_parser("record", help="record (or list) robot interaction episode datasets with the scripted expert")
-    rc.add_argument("name", nargs="?", help="e.g. advae-hub/tabletop-pick; omit to list")
-    rc.add_argument("--version", default=None)
-    rc.add_argument("--root", default=None)
-    rc.set_defaults(func=cmd_record)
-    tp = sub.add_parser("train-policy", help="train the advae_act policy (or its pixels-only baseline) on episodes")
-    tp.add_argument("--episodes", default="advae-hub/tabletop-pick")
-    tp.add_argument("--encoder", default="advae-tabletop", help="zoo name, directory or Hub id of the pair encoder")
-    tp.add_argument("--pixels-only", action="store_true", help="the baseline: ACT on the image and joint state, told the relation as a one-hot")
-    tp.add_argument("--finetune-encoder", action="store_true")
-    tp.add_argument("--act-images", action="store_true",
-                    help="also give ACT the camera image (by default it sees it only through the pair encoder)")
-    tp.add_argument("--all-demos", action="store_true", help="also train on the demos in which the expert failed")
-    tp.add_argument("--steps", type=int, default=2000)
-    tp.add_argument("--batch-size", type=int, default=8)
-    tp.add_argument("--seed", type=int, default=0)
-    tp.add_argument("--output-dir", default="outputs/policy")
-    tp.set_defaults(func=cmd_train_policy)
-    ep_ = sub.add_parser("eval-policy", help="closed-loop success of saved policies on held-out layouts, by condition")
-    ep_.add_argument("--policy", nargs="+", required=True)
-    ep_.add_argument("--condition", type=int, default=0, choices=[0, 1, 2], help="Table 2 condition of the object split")
-    ep_.add_argument("--split", nargs="+", default=["seen", "unseen"], choices=["seen", "unseen"])
-    ep_.add_argument("--layouts", type=int, default=20)
-    ep_.add_argument("--max-steps", type=int, default=50)
-    ep_.add_argument("--videos", type=int, default=2, help="rollouts saved as MP4 per policy and split")
-    ep_.add_argument("--seed", type=int, default=1000)
-    ep_.add_argument("--output-dir", default="outputs/eval-policy")
-    ep_.set_defaults(func=cmd_eval_policy)
-    z = sub.add_parser("zoo", help="list, build (train and install locally) or push zoo models")
-    z.add_argument("action", choices=["list", "build", "push"])
-    z.add_argument("name", nargs="?")
-    z.add_argument("--seed", type=int, default=0)
-    z.add_argument("--repo-id", default=None)
-    z.set_defaults(func=cmd_zoo)
-    args = p.parse_args(argv)
+            out.append(f"--{name}{eq}{value}")
+    return out
+
+
+def parse_config(command: str, args: Sequence[str]):
+    """The config of ``command`` from its command-line arguments (draccus or legacy spellings). Bad arguments
+    raise ``ConfigError`` (or the config's own ``AdvaeHubError``); ``--help`` and argparse's own errors (an
+    unknown option, a missing value) print and exit, with status 0 and 2."""
+    import draccus
+    import yaml
+    from draccus.utils import DecodingError, ParsingError
+
+    args = legacy_args(args, COMMANDS[command])
+    path = next((a.partition("=")[2] for a in args if a.startswith("--config_path=")), None)
+    if path is not None and not Path(path).is_file():
+        raise ConfigError(f"--config_path {path}: no such file")
+    cls = COMMANDS[command].config_class()
+    try:
+        return draccus.parse(cls, args=args, prog=f"advae-hub {command}")
+    except DecodingError as e:  # a value of the wrong type, an unknown field in the file, a missing field
+        raise ConfigError(" ".join(str(e).split())) from e
+    except ParsingError as e:  # a config's __post_init__ refused a value
+        cause = e.__cause__
+        while isinstance(cause, ParsingError):
+            cause = cause.__cause__
+        if isinstance(cause, AdvaeHubError):
+            raise cause from None
+        if isinstance(cause, ValueError):  # e.g. LeRobot's own config checks
+            raise ConfigError(" ".join(f"{e} {cause}".split())) from e
+        raise
+    except yaml.YAMLError as e:
+        raise ConfigError(f"--config_path {path}: {e}") from e
+
+
+def _top_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="advae-hub", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter,
+                                epilog="`advae-hub COMMAND --help` lists the fields of a command's config.")
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for name, cmd in COMMANDS.items():
+        sub.add_parser(name, help=cmd.help, add_help=False)
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if not argv or argv[0] not in COMMANDS:
+        _top_parser().parse_args(argv)  # prints the help (--help) or the error, and exits
+        return 2
+    command, args = argv[0], argv[1:]
     # LeRobot logs every aggregation step on the root logger; keep ours at INFO and theirs at WARNING.
     logging.basicConfig(level=logging.WARNING, format="%(message)s")
     logging.getLogger("advae_hub").setLevel(logging.INFO)
-    from .data.writer import DatasetIntegrityError
-    from .models._hub import PretrainedLoadError
-    from .robot.assets import RobotAssetsMissing
-    from .sim.device import RenderDeviceError
-
     try:
-        return args.func(args)
-    except (RenderDeviceError, DatasetIntegrityError, PretrainedLoadError, RobotAssetsMissing, KeyError, ValueError, RuntimeError) as e:
-        msg = e.args[0] if isinstance(e, KeyError) and e.args else e
-        print(f"advae-hub {args.command}: error: {msg}", file=sys.stderr)
+        return COMMANDS[command].run(parse_config(command, args))
+    except AdvaeHubError as e:
+        print(f"advae-hub {command}: error: {e}", file=sys.stderr)
         return 2
 
 
