@@ -234,6 +234,14 @@ def test_user_error_classes_keep_their_builtin_types():
     assert isinstance(e.value, UnknownNameError) and str(e.value).startswith("unknown dataset 'advae-hub/nope'")
 
 
+def test_a_missing_policy_directory_is_a_user_error(tmp_path):
+    from advae_hub.models._hub import PretrainedLoadError
+    from advae_hub.policies.training import load_policy
+
+    with pytest.raises(PretrainedLoadError, match="not a policy directory"):
+        load_policy(tmp_path / "no-policy")
+
+
 def test_legacy_args_rewrites_only_the_old_spellings():
     ev = COMMANDS["eval"]
     assert cli.legacy_args(["--models", "a=x,y", "b", "--no-finetune", "--head.lr=0.1", "--max-train-scenes", "-1"], ev) == [

@@ -19,6 +19,7 @@ import torch
 from tqdm.auto import tqdm
 
 from ..errors import ConfigError
+from ..models._hub import PretrainedLoadError
 from .advae_act.configuration_advae_act import ADVAEACTConfig
 
 LR_SCHEDULES = ("cosine", "constant")
@@ -150,6 +151,8 @@ def load_policy(path: str | Path):
 
     import advae_hub.policies.advae_act  # noqa: F401
 
+    if not (Path(path) / "config.json").is_file():
+        raise PretrainedLoadError(f"{path} is not a policy directory written by train_policy (it has no config.json)")
     cfg = PreTrainedConfig.from_pretrained(path)
     cfg.device = "cpu" if not torch.cuda.is_available() else cfg.device
     policy = get_policy_class(cfg.type).from_pretrained(path, config=cfg)

@@ -216,7 +216,7 @@ def record_episodes(name: str | EpisodeRecipe, version: str | None = None, root:
     final = Path(root) if root else datasets_dir() / recipe.name / recipe.version
     if (final / MANIFEST).exists():
         return final
-    build = ChunkedBuild(final, recipe.fingerprint(), f"{recipe.name}@{recipe.version}")
+    build = ChunkedBuild(final, recipe.fingerprint(), f"{recipe.name}@{recipe.version}", DatasetIntegrityError)
     build.claim()
     n_chunks = -(-recipe.n_episodes // recipe.chunk_size)
     todo = [c for c in range(n_chunks) if c not in build.finished()]
