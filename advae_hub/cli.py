@@ -408,14 +408,12 @@ def legacy_args(args: Sequence[str], cmd: Command) -> list[str]:
         if name in cmd.flags and not eq and not followed:
             out.extend(cmd.flags[name])
         elif name in cmd.lists:
-            if eq and value.startswith("["):  # already a list
-                out.append(f"--{name}={value}")
-                continue
             values = [value] if eq else []
             while not eq and i < len(args) and not args[i].startswith("--"):
                 values.append(args[i])
                 i += 1
-            out.append(f"--{name}={json.dumps(values)}")
+            literal = len(values) == 1 and values[0].startswith("[")  # already a YAML list
+            out.append(f"--{name}={values[0] if literal else json.dumps(values)}")
         elif not eq and followed and name not in ("help", "h"):
             out.append(f"--{name}={args[i]}")
             i += 1

@@ -247,4 +247,5 @@ def test_legacy_args_rewrites_only_the_old_spellings():
     assert cli.legacy_args(["--models", "a=x,y", "b", "--no-finetune", "--head.lr=0.1", "--max-train-scenes", "-1"], ev) == [
         '--models=["a=x,y", "b"]', "--finetune=false", "--head.lr=0.1", "--max_train_scenes=-1"]
     assert cli.legacy_args(["--models=[a, b]", "--finetune", "false"], ev) == ["--models=[a, b]", "--finetune=false"]
+    assert cli.legacy_args(["--conditions", "[0, 2]", "--models=x"], ev) == ["--conditions=[0, 2]", '--models=["x"]']
     assert cli.legacy_args(["zoo-name", "--help"], COMMANDS["zoo"]) == ["--action=zoo-name", "--help"]
