@@ -9,6 +9,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass, field
 
+from ..errors import ConfigError, UnknownNameError
 from ..sim.catalog import get_catalog
 from ..sim.layout import SceneConfig
 from ..utils.registry import VersionedRegistry
@@ -43,9 +44,9 @@ class DatasetRecipe:
     def validate(self) -> None:
         self.scene.validate()
         if self.n_scenes < 1:
-            raise ValueError(f"n_scenes must be >= 1, got {self.n_scenes}")
+            raise ConfigError(f"n_scenes must be >= 1, got {self.n_scenes}")
         if self.chunk_size < 1:
-            raise ValueError(f"chunk_size must be >= 1, got {self.chunk_size}")
+            raise ConfigError(f"chunk_size must be >= 1, got {self.chunk_size}")
 
     @property
     def n_chunks(self) -> int:

@@ -1,7 +1,7 @@
 """Render a registered recipe into a LeRobot v3.0 dataset: chunked, shardable, resumable, atomic.
 
 The build machinery (``D.build/`` with finished and in-progress chunks, merged and renamed into
-``D = <cache>/datasets/<name>/<version>`` only once verified) is ``advae_hub._chunked``: a kill -9 loses at
+``D = <cache>/datasets/<name>/<version>`` only once verified) is ``advae_hub.utils.chunked``: a kill -9 loses at
 most the chunk in progress and a rerun skips finished chunks. ``shard=(i, n)`` renders chunks ``c`` with
 ``c % n == i``, so n processes (or machines sharing the folder) split the work; whichever finishes the last
 chunk merges with LeRobot's own ``aggregate_datasets``. Single-process rendering takes the same path, so a
@@ -20,6 +20,8 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from ..utils.chunked import ChunkedBuild
+
+from ..errors import AdvaeHubError, ConfigError
 from ..paths import datasets_dir
 from ..sim.layout import Layout, compute_relations, sample_layout, scene_rng
 from ..sim.renderer import RenderedScene, SceneRenderer
@@ -30,7 +32,7 @@ log = logging.getLogger(__name__)
 MANIFEST = "meta/advae_hub.json"
 
 
-class DatasetIntegrityError(RuntimeError):
+class DatasetIntegrityError(AdvaeHubError, RuntimeError):
     """A dataset on disk does not match what the registry says it should be."""
 
 
@@ -182,7 +184,7 @@ def render_dataset(
     recipe, expected, final, build = _build_for(name, version, root)
     i, n = shard
     if not (n >= 1 and 0 <= i < n):
-        raise ValueError(f"shard must be I/N with 0 <= I < N, got {i}/{n}")
+        raise ConfigError(f"shard must be I/N with 0 <= I < N, got {i}/{n}")
     if is_complete(final):
         return final
     if final.exists() and any(final.iterdir()):

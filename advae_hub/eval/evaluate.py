@@ -18,9 +18,11 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
+from ..errors import ConfigError
+from ..sim.layout import RELATIONS
 from . import features as F
 from .probes import identity_leakage, knn_relation_probe, relation_probe
-from .selection import FitConfig, finetuned_selector, fit_frozen_heads, fit_selector, selection_accuracy
+from .selection import FinetuneFitConfig, FitConfig, finetuned_selector, fit_frozen_heads, fit_selector, selection_accuracy
 from ..data.splits import dataset_conditions, make_split
 from .paper import PAPER_TABLE2, PAPER_TABLE3, paper_key
 from .stats import noise_floor, paired_difference, summarize
@@ -75,12 +77,51 @@ class EvalConfig:
     max_train_scenes: int | None = 400
     max_test_scenes: int | None = 600
     head: FitConfig = field(default_factory=FitConfig)
-    finetune_fit: FitConfig = field(default_factory=lambda: FitConfig(epochs=3, batch_scenes=16))
+    finetune_fit: FinetuneFitConfig = field(default_factory=FinetuneFitConfig)
     knn_train_per_type: int = 400
     probe_pairs: int = 2000
     tsne_arrangements: int = 100
     split_seed: int = 0
     progress: bool = True
+
+    def __post_init__(self):
+        if self.relation not in RELATIONS:
+            raise ConfigError(f"relation must be one of {RELATIONS}, got {self.relation!r}")
+        if self.conditions is not None and (not self.conditions or any(c < 0 for c in self.conditions)):
+            raise ConfigError(f"conditions must be None (the dataset's own) or condition numbers, got {list(self.conditions)}")
+        if self.transfer_adapt_epochs < 0:
+            raise ConfigError("transfer_adapt_epochs must be >= 0")
+        if not self.head_seeds:
+            raise ConfigError("head_seeds needs at least one seed")
+
+
+@dataclass
+class EvalRunConfig(EvalConfig):
+    """``advae-hub eval``: an EvalConfig plus the encoders to evaluate.
+
+    models: ``[LABEL=]SPEC[,SPEC...]`` entries; a SPEC is a zoo name, directory or Hub id, the specs of one
+        label are its seeds, and a bare SPEC is its own label.
+    """
+
+    models: tuple[str, ...] = ()
+
+    def __post_init__(self):
+        super().__post_init__()
+        if not self.models:
+            raise ConfigError("eval needs models: zoo names, directories or Hub ids ([LABEL=]SPEC[,SPEC...])")
+
+    def eval_config(self) -> EvalConfig:
+        return EvalConfig(**{f.name: getattr(self, f.name) for f in dataclasses.fields(EvalConfig)})
+
+    def load_groups(self) -> dict[str, list]:
+        """label -> the loaded encoders of that label."""
+        from ..models.modeling_advae import RelationAutoencoder
+
+        groups: dict[str, list] = {}
+        for spec in self.models:
+            label, _, paths = spec.rpartition("=") if "=" in spec else (spec, "", spec)
+            groups.setdefault(label, []).extend(RelationAutoencoder.from_pretrained(p) for p in paths.split(",") if p)
+        return groups
 
 
 class _PairSubset:
@@ -122,7 +163,7 @@ def check_disjoint(groups: dict[str, list], ds) -> None:
         for m in models:
             trained = getattr(m.config, "dataset", None)
             if trained == ds.name and getattr(m.config, "dataset_version", None) in (None, ds.version):
-                raise ValueError(
+                raise ConfigError(
                     f"encoder {label!r} was trained on {trained}@{ds.version}, the dataset being evaluated: its test "
                     f"scenes would be training scenes. Evaluate on another dataset (the default evaluation set is "
                     f"advae-hub/tabletop-relations; paper-sized training uses advae-hub/tabletop-relations-train)"
@@ -149,7 +190,7 @@ def evaluate(groups: dict[str, list], cfg: EvalConfig, dataset=None, calibration
     conds = tuple(sorted(available)) if cfg.conditions is None else tuple(cfg.conditions)
     unknown = [c for c in conds if c not in available]
     if unknown:
-        raise ValueError(f"conditions {unknown} are not defined for {ds.name}@{ds.version} (catalog {ds.catalog.name!r}); "
+        raise ConfigError(f"conditions {unknown} are not defined for {ds.name}@{ds.version} (catalog {ds.catalog.name!r}); "
                          f"it has {sorted(available)}: define them in its dataset file or pass --conditions {' '.join(map(str, sorted(available)))}")
     splits = {c: make_split(target_ids, ds.catalog, available[c], seed=cfg.split_seed,
                             max_train=cfg.max_train_scenes, max_test=cfg.max_test_scenes) for c in conds}
@@ -170,8 +211,8 @@ def evaluate(groups: dict[str, list], cfg: EvalConfig, dataset=None, calibration
             test_scenes = np.unique(np.concatenate([sp.test for sp in splits.values()]))
             calib = np.setdiff1d(train_scenes, test_scenes)
             if len(calib) == 0:
-                raise ValueError("no scene is a training scene without being some condition's test scene, so the "
-                                 "random-init baseline cannot be calibrated; pass calibration_pairs= (training crops)")
+                raise ConfigError("no scene is a training scene without being some condition's test scene, so the "
+                                  "random-init baseline cannot be calibrated; pass calibration_pairs= (training crops)")
             calibration_pairs = _PairSubset(pairs, calib)
         groups["pixels"] = random_init_group(pairs, n_seeds, calibration_pairs, template.config if template else None)
     crops = pairs.pair_crops  # (scenes, objects, 3, H, W) uint8

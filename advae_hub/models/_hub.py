@@ -17,6 +17,7 @@ from huggingface_hub import ModelCard, ModelCardData, PyTorchModelHubMixin, cons
 from safetensors import safe_open
 from safetensors.torch import save_file
 
+from ..errors import AdvaeHubError
 from ..utils.io import atomic_dir_write
 
 CONFIG_NAME = constants.CONFIG_NAME  # config.json
@@ -26,8 +27,12 @@ _PICKLED = ("pytorch_model.bin", "model.pt", "model.pth", "model.ckpt", "pytorch
 log = logging.getLogger(__name__)
 
 
-class PretrainedLoadError(RuntimeError):
+class PretrainedLoadError(AdvaeHubError, RuntimeError):
     """A checkpoint directory is incomplete or does not fit the architecture, or a name cannot be resolved."""
+
+
+class HubUnavailableError(AdvaeHubError, RuntimeError):
+    """The Hub cannot be used from here: offline mode, no network or no token."""
 
 
 def _complete(directory: Path) -> bool:
@@ -198,10 +203,10 @@ class HubMixin(
                     commit_message: str = "Upload advae_hub model", **kwargs) -> str:
         """Create ``repo_id`` if needed and upload the saved model in one commit (huggingface_hub's own path)."""
         if constants.HF_HUB_OFFLINE:
-            raise RuntimeError("push_to_hub: HF_HUB_OFFLINE is set; unset it on a machine with network access")
+            raise HubUnavailableError("push_to_hub: HF_HUB_OFFLINE is set; unset it on a machine with network access")
         try:
             return str(PyTorchModelHubMixin.push_to_hub(self, repo_id, token=token, private=private,
                                                         commit_message=commit_message, **kwargs))
         except Exception as e:
-            raise RuntimeError(f"push_to_hub {repo_id}: {type(e).__name__}: {e}; log in with `hf auth login` or pass "
-                               "token=..., on a machine that can reach the Hub") from e
+            raise HubUnavailableError(f"push_to_hub {repo_id}: {type(e).__name__}: {e}; log in with `hf auth login` or pass "
+                                         "token=..., on a machine that can reach the Hub") from e

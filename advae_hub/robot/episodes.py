@@ -5,7 +5,7 @@ the green cube", and ``undirected`` episodes, where the arm pushes objects aroun
 frame stores the camera image, the joint state, the action, the task string, each object's pixel box and
 pose, and the target's index in the layout (-1 without a goal), so relation crops can be cut from any frame.
 
-Episodes are written in chunks by the same machinery as the relation datasets (``advae_hub._chunked``): each
+Episodes are written in chunks by the same machinery as the relation datasets (``advae_hub.utils.chunked``): each
 chunk a complete LeRobot dataset renamed into place when done, merged with LeRobot's ``aggregate_datasets``;
 a rerun after an interruption redoes only the unfinished chunk, and the final directory appears (atomically)
 only when every chunk is there.
@@ -26,6 +26,8 @@ from ..utils.chunked import ChunkedBuild
 from ..utils.registry import VersionedRegistry
 from ..paths import datasets_dir
 from ..data.splits import PAPER_CONDITIONS
+from ..data.writer import DatasetIntegrityError
+from ..errors import ConfigError, UnknownNameError
 from ..sim.layout import RELATIONS, Layout, compute_relations, sample_layout, scene_rng
 from .env import ACTION_DIM, STATE_DIM, ArmEnvConfig, TabletopArmEnv
 from .expert import PickConfig, PickExpert, WanderExpert, lifted_objects, picked_only
@@ -69,12 +71,12 @@ class EpisodeRecipe:
 
     def validate(self) -> None:
         if self.kind not in KINDS:
-            raise ValueError(f"kind must be one of {KINDS}, got {self.kind!r}")
+            raise ConfigError(f"kind must be one of {KINDS}, got {self.kind!r}")
         bad = [r for r in self.relations if r not in RELATIONS]
         if bad or not self.relations:
-            raise ValueError(f"relations must be a non-empty subset of {RELATIONS}, got {self.relations}")
+            raise ConfigError(f"relations must be a non-empty subset of {RELATIONS}, got {self.relations}")
         if self.n_episodes < 1 or self.chunk_size < 1:
-            raise ValueError("n_episodes and chunk_size must be >= 1")
+            raise ConfigError("n_episodes and chunk_size must be >= 1")
         self.target_ids()  # names an object the catalog lacks -> KeyError naming the catalog's objects
 
     def target_ids(self) -> np.ndarray | None:
@@ -242,7 +244,7 @@ def record_episodes(name: str | EpisodeRecipe, version: str | None = None, root:
     final = Path(root) if root else datasets_dir() / recipe.name / recipe.version
     if (final / MANIFEST).exists():
         return final
-    build = ChunkedBuild(final, recipe.fingerprint(), f"{recipe.name}@{recipe.version}")
+    build = ChunkedBuild(final, recipe.fingerprint(), f"{recipe.name}@{recipe.version}", DatasetIntegrityError)
     build.claim()
     n_chunks = -(-recipe.n_episodes // recipe.chunk_size)
     todo = [c for c in range(n_chunks) if c not in build.finished()]
@@ -325,5 +327,5 @@ def load_episodes(name: str, version: str | None = None, root: str | Path | None
     path = record_episodes(recipe, root=root, progress=progress, env=env)
     manifest = json.loads((path / MANIFEST).read_text())
     if manifest["recipe"] != json.loads(recipe.fingerprint()):
-        raise RuntimeError(f"{path} was recorded from a different recipe than {recipe.name}@{recipe.version}; move it away")
+        raise DatasetIntegrityError(f"{path} was recorded from a different recipe than {recipe.name}@{recipe.version}; move it away")
     return InteractionEpisodes(recipe, path, manifest)

@@ -8,6 +8,8 @@ import re
 import shutil
 import subprocess
 
+from ..errors import AdvaeHubError
+
 MIN_MESA = (23,)  # SAPIEN needs Mesa >= 23 lavapipe; Debian 12's 22.3 lacks descriptorBindingPartiallyBound
 LAVAPIPE_ICD = "/usr/share/vulkan/icd.d/lvp_icd.json"
 _ICD_DIRS = ("/usr/share/vulkan/icd.d", "/etc/vulkan/icd.d", "/usr/local/share/vulkan/icd.d")
@@ -73,5 +75,5 @@ def no_device_message(original: BaseException | None = None) -> str:
     return "\n".join(lines)
 
 
-class RenderDeviceError(RuntimeError):
+class RenderDeviceError(AdvaeHubError, RuntimeError):
     """Raised by every rendering entry point when no usable Vulkan device exists."""

@@ -7,6 +7,8 @@ import math
 import os
 from pathlib import Path
 
+from ..errors import ConfigError
+
 
 def half_sphere_obj(rings: int = 12, segments: int = 32) -> str:
     """A closed unit hemisphere (dome over z >= 0, flat disk at z = 0), counter-clockwise faces seen from outside."""
@@ -43,7 +45,7 @@ def obj_bounds(path: str | os.PathLike) -> tuple[list[float], list[float]]:
         if line.startswith("v "):
             verts.append([float(x) for x in line.split()[1:4]])
     if not verts:
-        raise ValueError(f"mesh {path} has no vertices")
+        raise ConfigError(f"mesh {path} has no vertices: is it an OBJ file?")
     lo = [min(v[k] for v in verts) for k in range(3)]
     hi = [max(v[k] for v in verts) for k in range(3)]
     return lo, hi

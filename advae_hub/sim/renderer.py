@@ -11,7 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-
+from ..errors import ConfigError
 from .layout import Layout, SceneConfig
 from .scene import add_camera, add_lights, build_object, build_table, import_sapien, new_render_system, new_scene
 
@@ -47,7 +47,7 @@ class SceneRenderer:
     def __init__(self, cfg: SceneConfig, shader: str = "minimal"):
         cfg.validate()
         if shader not in _SEGMENTATION:
-            raise ValueError(f"shader must be one of {sorted(_SEGMENTATION)}, got {shader!r}")
+            raise ConfigError(f"shader must be one of {sorted(_SEGMENTATION)}, got {shader!r}")
         self.cfg = cfg
         sapien = self._sapien = import_sapien()
         self._seg_picture, self._seg_channel = _SEGMENTATION[shader]

@@ -12,6 +12,8 @@ from typing import Generic, TypeVar
 
 from packaging.version import InvalidVersion, Version
 
+from ..errors import ConfigError, UnknownNameError
+
 T = TypeVar("T")
 
 
@@ -20,7 +22,7 @@ def parse_version(version: str) -> Version:
     try:
         return Version(version[1:] if version[:1] in "vV" else version)
     except InvalidVersion:
-        raise ValueError(f"version {version!r} is not a version such as v1.0 or 1.2.3") from None
+        raise ConfigError(f"version {version!r} is not a version such as v1.0 or 1.2.3") from None
 
 
 def split_name(name: str, version: str | None = None) -> tuple[str, str | None]:
@@ -42,7 +44,7 @@ class VersionedRegistry(Generic[T]):
         parse_version(version)
         versions = self._entries.setdefault(name, {})
         if version in versions and not overwrite:
-            raise ValueError(f"{self.kind} {name}@{version} is already registered; pass overwrite=True or pick a new version")
+            raise ConfigError(f"{self.kind} {name}@{version} is already registered; pass overwrite=True or pick a new version")
         versions[version] = entry
         return entry
 
@@ -68,10 +70,10 @@ class VersionedRegistry(Generic[T]):
         if name not in self._entries:
             close = difflib.get_close_matches(name, self.names(), n=3, cutoff=0.6)
             maybe = f" (did you mean {' or '.join(map(repr, close))}?)" if close else ""
-            raise KeyError(f"unknown {self.kind} {name!r}{maybe}; registered: {self.names()}{self.hint}")
+            raise UnknownNameError(f"unknown {self.kind} {name!r}{maybe}; registered: {self.names()}{self.hint}")
         versions = self.versions(name)
         if version is None:
             version = versions[-1]
         if version not in self._entries[name]:
-            raise KeyError(f"{self.kind} {name} has no version {version!r}; available versions: {versions}")
+            raise UnknownNameError(f"{self.kind} {name} has no version {version!r}; available versions: {versions}")
         return self._entries[name][version]
