@@ -178,7 +178,7 @@ def test_user_errors_print_one_line_and_exit_2(tmp_path, capsys):
         ("train", "--precision=fp16"): "precision must be fp32, bf16",
         ("train", "--lr=abc"): "Couldn't parse 'abc' into a float",
         ("train", "--recipe", "slow"): "unknown recipe 'slow'",
-        ("eval", "--models", "x", "--conditions", "0", "5"): "conditions must be a non-empty subset",
+        ("eval", "--models", "x", "--transfer_adapt_epochs=-1"): "transfer_adapt_epochs must be >= 0",
         ("eval",): "eval needs models",
         ("zoo", "build"): "zoo build needs a NAME",
         ("train-policy", "--policy.n_action_steps=50"): "n_action_steps",  # LeRobot's own ACTConfig check
