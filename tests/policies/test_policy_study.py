@@ -45,5 +45,8 @@ def test_study_rows_and_report(study):
     assert rates(rows[1], "top") == {"success_rate": 1.0, "head_selection_accuracy": None}
     text = study.report(rows, [1], ["relation", "pixels"], "# test")
     pooled = next(line for line in text.splitlines() if line.startswith("| 1 | unseen | 1 / 4 | 1 / 4 |"))
-    assert float(pooled.split("|")[-2]) == pytest.approx(1.0)  # equal counts: two-sided p is exactly 1
+    from scipy.stats import fisher_exact
+
+    # equal counts: the one-sided Fisher p of "relation beats pixels", nothing near significance
+    assert float(pooled.split("|")[-2]) == pytest.approx(fisher_exact([[1, 3], [1, 3]], alternative="greater").pvalue, abs=1e-3)
     assert "| 0 / 0 | 100 / 100 | 0 / 0 | 0 / 100 | 1 / 1.3 / 2 |" in text
