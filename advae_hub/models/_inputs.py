@@ -16,6 +16,8 @@ def check_images(x, cfg, name: str) -> torch.Tensor:
         raise ValueError(f"{name} must be (B, {want[0]}, {want[1]}, {want[2]}), got {tuple(x.shape)}{hint}; crop with model.transforms()")
     if not x.is_floating_point():
         raise TypeError(f"{name} has dtype {x.dtype}: convert with x.float() / 255 to float in [0, 1]")
+    if x.dtype == torch.float64:
+        raise TypeError(f"{name} are float64 but the encoders' weights are float32: convert with {name}.float()")
     if not torch.isfinite(x).all():
         raise ValueError(f"{name} contains NaN or Inf values")
     lo, hi = float(x.min()), float(x.max())

@@ -45,6 +45,7 @@ def test_embed_and_reconstruct_shapes():
         (torch.rand(2, 3, 32, 32), ValueError, r"\(B, 3, 64, 64\)"),
         ((torch.rand(2, 3, 64, 64) * 255).to(torch.uint8), TypeError, "255"),
         (torch.rand(2, 3, 64, 64) * 255, ValueError, r"\[0, 1\]"),
+        (torch.rand(2, 3, 64, 64, dtype=torch.float64), TypeError, r"float64 .*convert with pair_images\.float\(\)"),
         (torch.full((2, 3, 64, 64), float("nan")), ValueError, "NaN"),
         (torch.rand(2, 3, 64, 64).numpy(), TypeError, "torch.Tensor"),
     ],
