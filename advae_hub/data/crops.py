@@ -11,7 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import torch
-from torchvision.ops import box_area, roi_align
+from torchvision.ops import roi_align
 
 
 @dataclass(frozen=True)
@@ -63,15 +63,33 @@ def _square(boxes: torch.Tensor) -> torch.Tensor:
     return torch.cat([c - half, c + half], dim=1)
 
 
+def _check_continuous(boxes: torch.Tensor, h: int, w: int) -> None:
+    """Continuous boxes (K, 4) must have positive width and height and lie inside the (h, w) frame."""
+    if boxes.ndim != 2 or boxes.shape[-1] != 4:
+        raise ValueError(f"crop boxes must be (K, 4) as (x1, y1, x2, y2), got {tuple(boxes.shape)}")
+    if not boxes.numel():
+        return
+    if not torch.isfinite(boxes).all():
+        raise ValueError("crop boxes contain NaN or Inf values")
+    empty = (boxes[:, 2] <= boxes[:, 0]) | (boxes[:, 3] <= boxes[:, 1])
+    outside = (boxes[:, :2] < 0).any(1) | (boxes[:, 2] > w) | (boxes[:, 3] > h)
+    for bad, what in ((empty, "has zero or negative width or height (x2 <= x1 or y2 <= y1): an object is not visible in its image, or x and y are swapped"),
+                      (outside, f"reaches outside the {w}x{h} image (continuous boxes lie in [0, {w}] x [0, {h}])")):
+        if bad.any():
+            k = int(bad.nonzero()[0, 0])
+            raise ValueError(f"crop box {k} {[round(float(v), 2) for v in boxes[k]]} {what}; "
+                             f"{int(bad.sum())} of {len(boxes)} boxes are like this")
+
+
 def crop_boxes(images: torch.Tensor, boxes: torch.Tensor, batch_index: torch.Tensor, cfg: CropConfig) -> torch.Tensor:
     """Crop continuous ``boxes`` (K, 4) from ``images`` (B, 3, H, W) float; ``batch_index`` (K,) picks the image.
 
+    Every box must have x1 < x2 and y1 < y2 and lie inside the image ([0, W] x [0, H]).
     Returns (K, 3, size, size) in the images' value range.
     """
     if images.ndim != 4 or images.shape[1] != 3:
         raise ValueError(f"images must be (B, 3, H, W), got {tuple(images.shape)}")
-    if boxes.numel() and (box_area(boxes) <= 0).any():
-        raise ValueError("a crop box has zero area: an object is not visible in its image")
+    _check_continuous(boxes, images.shape[-2], images.shape[-1])
     s = cfg.size
     src = _square(boxes) if cfg.keep_aspect else boxes
     rois = torch.cat([batch_index.to(images.dtype)[:, None], src.to(images.dtype)], dim=1)
@@ -88,21 +106,77 @@ def crop_boxes(images: torch.Tensor, boxes: torch.Tensor, batch_index: torch.Ten
     return out
 
 
+HIDDEN_BOX = (-1.0, -1.0, -1.0, -1.0)  # the box of an object with no visible pixel (renderer, arm env)
+
+
+def _check_images(images) -> None:
+    if not isinstance(images, torch.Tensor):
+        raise TypeError(f"images must be a torch.Tensor (B, 3, H, W) float in [0, 1], got {type(images).__name__}")
+    if images.ndim != 4 or images.shape[1] != 3:
+        hint = " (channels last? use .permute(0, 3, 1, 2))" if images.ndim == 4 and images.shape[-1] == 3 else ""
+        hint = hint or (" (add the batch dimension: images[None])" if images.ndim == 3 else "")
+        raise ValueError(f"images must be (B, 3, H, W), got {tuple(images.shape)}{hint}")
+    if not images.is_floating_point():
+        raise TypeError(f"images have dtype {images.dtype}: convert with images.float() / 255 to float in [0, 1]")
+    if images.dtype == torch.float64:
+        raise TypeError("images are float64, the encoders' weights float32: convert with images.float()")
+
+
+def _check_pixel_boxes(boxes, images: torch.Tensor, allow_hidden: bool, scene_ids) -> torch.Tensor:
+    """Inclusive pixel boxes (B, N, 4) inside the image; returns the (B, N) visible mask."""
+    if not isinstance(boxes, torch.Tensor):
+        raise TypeError(f"boxes must be a torch.Tensor (B, N, 4), got {type(boxes).__name__}")
+    b, _, h, w = images.shape
+    if boxes.ndim != 3 or boxes.shape[-1] != 4 or boxes.shape[0] != b or boxes.shape[1] < 2:
+        raise ValueError(f"boxes must be (B={b}, N >= 2, 4) inclusive pixel boxes (x1, y1, x2, y2), reference first, "
+                         f"one row of N per image; got {tuple(boxes.shape)}")
+    if not torch.isfinite(boxes).all():
+        raise ValueError("boxes contain NaN or Inf values")
+    hidden = (boxes == -1).all(-1)
+    x1, y1, x2, y2 = boxes.unbind(-1)
+    reversed_ = ~hidden & ((x1 > x2) | (y1 > y2))
+    outside = ~hidden & ~reversed_ & ((x1 < 0) | (y1 < 0) | (x2 > w - 1) | (y2 > h - 1))
+    problems = [(reversed_, "is reversed (x1 > x2 or y1 > y2): boxes are (x1, y1, x2, y2) with x1 <= x2, y1 <= y2")]
+    problems.append((outside, f"is not inside the {w}x{h} image: inclusive pixel boxes lie in [0, {w - 1}] x [0, {h - 1}]"))
+    if not allow_hidden:
+        problems.insert(0, (hidden, "is the empty-mask marker (-1, -1, -1, -1): the object is not visible in this "
+                                    "image; drop this frame, or pass allow_hidden=True to get zero crops and a visible mask"))
+    for bad, what in problems:
+        if bad.any():
+            i, k = (int(v) for v in bad.nonzero()[0])
+            scene = f"scene {int(scene_ids[i])}" if scene_ids is not None else f"image {i} of the batch"
+            obj = "the reference object (0)" if k == 0 else f"object {k}"
+            raise ValueError(f"{scene}, {obj}: box {[round(float(v), 2) for v in boxes[i, k]]} {what} "
+                             f"({int(bad.sum())} bad boxes in this batch)")
+    return ~hidden
+
+
 def scene_crops(
-    images: torch.Tensor, boxes: torch.Tensor, cfg: CropConfig = CropConfig()
-) -> tuple[torch.Tensor, torch.Tensor]:
+    images: torch.Tensor, boxes: torch.Tensor, cfg: CropConfig = CropConfig(), allow_hidden: bool = False,
+    scene_ids=None,
+):
     """Object and pair crops for a batch of scenes.
 
     Args:
-        images: (B, 3, H, W) float images.
-        boxes: (B, N, 4) inclusive pixel boxes, reference object first.
+        images: (B, 3, H, W) float32 images in [0, 1].
+        boxes: (B, N, 4) inclusive pixel boxes (x1 <= x2, y1 <= y2, inside the image), reference object first.
+        allow_hidden: accept the empty-mask marker (-1, -1, -1, -1) of an object that is not visible (an arm in
+            front of it): its object crop and every pair crop that involves it are zero, and the visible mask
+            is returned too. Without it such a box is an error.
+        scene_ids: (B,) names of the scenes, used only in error messages.
     Returns:
-        objects (B, N, 3, S, S) and pairs (B, N - 1, 3, S, S): pair k is the reference with object k + 1.
+        objects (B, N, 3, S, S) and pairs (B, N - 1, 3, S, S): pair k is the reference with object k + 1; with
+        ``allow_hidden`` also visible (B, N) bool. Bad boxes raise ValueError naming the scene, object and box.
     """
     cfg.validate()
+    _check_images(images)
+    visible = _check_pixel_boxes(boxes, images, allow_hidden, scene_ids)
     b, n = boxes.shape[:2]
-    obj = to_continuous(boxes, cfg.margin_px)
     h, w = images.shape[-2:]
+    boxes = boxes.to(torch.float32)
+    if not visible.all():  # any valid box in place of the marker; its crops are zeroed below
+        boxes = torch.where(visible[..., None], boxes, boxes.new_tensor([0.0, 0.0, w - 1.0, h - 1.0]))
+    obj = to_continuous(boxes, cfg.margin_px)
     limit = torch.tensor([0, 0, w, h], dtype=obj.dtype, device=obj.device)
     obj = torch.maximum(torch.minimum(obj, limit[[2, 3, 2, 3]]), limit[[0, 1, 0, 1]])
     pairs = pair_boxes(obj)
@@ -110,4 +184,9 @@ def scene_crops(
     o = crop_boxes(images, obj.reshape(-1, 4), idx, cfg).reshape(b, n, 3, cfg.size, cfg.size)
     idx_p = torch.arange(b, device=images.device).repeat_interleave(n - 1)
     p = crop_boxes(images, pairs.reshape(-1, 4), idx_p, cfg).reshape(b, n - 1, 3, cfg.size, cfg.size)
-    return o, p
+    if not allow_hidden:
+        return o, p
+    pair_ok = visible[:, :1] & visible[:, 1:]
+    o = o * visible[..., None, None, None].to(o.dtype)
+    p = p * pair_ok[..., None, None, None].to(p.dtype)
+    return o, p, visible

@@ -219,7 +219,7 @@ class TabletopRelations:
         boxes = torch.from_numpy(self.geometry()["objects.box"])
         objs, pairs, order = [], [], []
         for idx, images in self.images(scenes, progress=progress):
-            o, p = scene_crops(images, boxes[idx], crop)
+            o, p = scene_crops(images, boxes[idx], crop, scene_ids=idx)
             objs.append((o.clamp(0, 1) * 255).round().to(torch.uint8))
             pairs.append((p.clamp(0, 1) * 255).round().to(torch.uint8))
             order.append(idx)

@@ -104,7 +104,8 @@ class ADVAEACTPolicy(ACTPolicy):
         images = batch[cfg.image_key]
         b = images.shape[0]
         boxes = batch[cfg.boxes_feature].reshape(b, cfg.n_objects, 4).float()
-        _, pairs = scene_crops(images.float(), boxes, self.crop)  # on the batch's device
+        # On the batch's device. An object the arm hides has the box (-1, -1, -1, -1): its pair crop is zero.
+        _, pairs, _ = scene_crops(images.float(), boxes, self.crop, allow_hidden=True)
         self.pair_encoder.train(self.training and not cfg.freeze_encoder)
         with torch.set_grad_enabled(self.training and not cfg.freeze_encoder):
             mu, _ = self.pair_encoder(pairs.flatten(0, 1))
