@@ -21,7 +21,7 @@ from tqdm.auto import tqdm
 
 from ..utils.chunked import ChunkedBuild
 from ..paths import datasets_dir
-from ..sim.layout import Layout, compute_relations, sample_layout, scene_rng
+from ..sim.layout import Layout, check_layouts, compute_relations, sample_layout, scene_rng
 from ..sim.renderer import RenderedScene, SceneRenderer
 from . import schema
 from .registry import SCHEMA_VERSION, DatasetRecipe, get_dataset_entry
@@ -81,24 +81,29 @@ class Scene:
 MIN_VISIBLE_PX = 40
 
 
-def generate_scene(recipe: DatasetRecipe, index: int, renderer: SceneRenderer) -> Scene:
+def generate_scene(recipe: DatasetRecipe, index: int, renderer: SceneRenderer, first: Layout | None = None) -> Scene:
     """Scene ``index`` of a recipe. A layout in which some object is (nearly) hidden behind another is
-    redrawn from the next attempt's stream, so the result stays a pure function of (recipe, index)."""
+    redrawn from the next attempt's stream, so the result stays a pure function of (recipe, index).
+    ``first``: the layout of attempt 0 when already sampled (``check_layouts``)."""
     for attempt in range(100):
-        layout = sample_layout(recipe.scene, scene_rng(recipe.seed, index, attempt))
+        if attempt == 0 and first is not None:
+            layout = first
+        else:
+            layout = sample_layout(recipe.scene, scene_rng(recipe.seed, index, attempt))
         rendered = renderer.render(layout)
         if rendered.visible_px.min() >= MIN_VISIBLE_PX:
             return Scene(index, attempt, layout, rendered)
     raise RuntimeError(f"scene {index}: every attempt left an object hidden; spread the objects further apart")
 
 
-def _write_chunk(recipe: DatasetRecipe, chunk: int, out: Path, renderer: SceneRenderer, bar) -> None:
+def _write_chunk(recipe: DatasetRecipe, chunk: int, out: Path, renderer: SceneRenderer, bar,
+                 layouts: dict[int, Layout] | None = None) -> None:
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     feats = schema.features(recipe.scene.n_objects, recipe.scene.image_size)
     ds = LeRobotDataset.create(recipe.name, recipe.fps, feats, root=out, use_videos=False)
     for index in recipe.chunk_range(chunk):
-        ds.add_frame(generate_scene(recipe, index, renderer).frame(recipe))
+        ds.add_frame(generate_scene(recipe, index, renderer, (layouts or {}).get(index)).frame(recipe))
         bar.update(1)
     # One episode per chunk: LeRobot's save_episode costs ~0.1 s, 8x a scene's rendering, so one episode per
     # arrangement would dominate. Frames are independent arrangements; `scene.index` identifies each.
@@ -189,11 +194,15 @@ def render_dataset(
         raise DatasetIntegrityError(
             f"{final} exists but is not a finished advae_hub dataset (no {MANIFEST}); move it away or pick another root"
         )
+    mine = [c for c in range(recipe.n_chunks) if c % n == i]
+    todo = [c for c in mine if c not in build.finished()]
+    # Every layout first (numpy, ~3 ms a scene): a config whose layouts cannot be drawn fails here, before
+    # the build directory is claimed or the renderer started, so it leaves nothing behind.
+    layouts = check_layouts(recipe.scene, recipe.seed, [s for c in todo for s in recipe.chunk_range(c)],
+                            label=f"{recipe.name}@{recipe.version}", progress=progress)
     if final.exists():
         final.rmdir()  # an empty directory left by a failed Hub download
     build.claim()
-    mine = [c for c in range(recipe.n_chunks) if c % n == i]
-    todo = [c for c in mine if c not in build.finished()]
     _quiet_datasets()
     if todo:
         renderer = renderer or SceneRenderer(recipe.scene)
@@ -201,7 +210,7 @@ def render_dataset(
         desc = f"render {recipe.name.split('/')[-1]}@{recipe.version}" + (f" shard {i}/{n}" if n > 1 else "")
         with tqdm(total=total, desc=desc, unit="scene", disable=not progress) as bar:
             for c in todo:
-                build.write_chunk(c, lambda tmp: _write_chunk(recipe, c, tmp, renderer, bar), shard=shard)
+                build.write_chunk(c, lambda tmp: _write_chunk(recipe, c, tmp, renderer, bar, layouts), shard=shard)
     if n > 1:
         log.info("shard %d/%d done; merge with `advae-hub merge %s` once every shard has finished", i, n, recipe.name)
         return None

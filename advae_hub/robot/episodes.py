@@ -25,7 +25,7 @@ from ..utils.chunked import ChunkedBuild
 from ..utils.registry import VersionedRegistry
 from ..paths import datasets_dir
 from ..data.splits import PAPER_CONDITIONS
-from ..sim.layout import RELATIONS, Layout, compute_relations, sample_layout, scene_rng
+from ..sim.layout import RELATIONS, Layout, check_layouts, compute_relations, sample_layout, scene_rng
 from .env import ACTION_DIM, STATE_DIM, ArmEnvConfig, TabletopArmEnv
 from .expert import PickConfig, PickExpert, WanderExpert, lifted_objects, picked_only
 
@@ -207,9 +207,12 @@ def record_episodes(name: str | EpisodeRecipe, version: str | None = None, root:
     if (final / MANIFEST).exists():
         return final
     build = ChunkedBuild(final, recipe.fingerprint(), f"{recipe.name}@{recipe.version}")
-    build.claim()
     n_chunks = -(-recipe.n_episodes // recipe.chunk_size)
     todo = [c for c in range(n_chunks) if c not in build.finished()]
+    # Every episode's first layout before anything is written or the arm scene built (numpy, ~3 ms each).
+    check_layouts(recipe.env.scene, recipe.seed, [i for c in todo for i in range(c * recipe.chunk_size,
+                  c * recipe.chunk_size + _chunk_len(recipe, c))], label=f"{recipe.name}@{recipe.version}")
+    build.claim()
     env = env or (TabletopArmEnv(recipe.env) if todo else None)
 
     def write(c: int, tmp: Path, bar) -> None:

@@ -66,15 +66,25 @@ class SceneConfig:
             )
         if not 0 < self.min_angle_sep_deg < 180:
             raise ValueError(f"min_angle_sep_deg must be in (0, 180), got {self.min_angle_sep_deg}")
-        fit = int(math.floor(360.0 / self.min_angle_sep_deg + 1e-9))
+        # k directions pairwise >= sep apart need k * sep <= 360; at equality only an exactly even spacing
+        # works, which angles drawn at random never hit: the sampler needs k * sep < 360.
+        fit = int(math.ceil(360.0 / self.min_angle_sep_deg - 1e-9)) - 1
         if n - 1 > fit:
             raise ValueError(
-                f"{n - 1} objects around the reference cannot be {self.min_angle_sep_deg} degrees apart (at most "
-                f"{fit} fit); lower objects_per_scene or min_angle_sep_deg"
+                f"{n - 1} objects around the reference cannot be drawn at random angles {self.min_angle_sep_deg} "
+                f"degrees apart ((N - 1) * min_angle_sep_deg must stay under 360; at most {fit} objects fit): lower "
+                f"objects_per_scene to {fit + 1} or less, or min_angle_sep_deg under {360.0 / (n - 1):.4g}"
             )
         lo, hi = self.distance_range
         if not 0 < lo < hi:
             raise ValueError(f"distance_range must be 0 < low < high, got {self.distance_range}")
+        ref = self.catalog.objects[self.catalog.reference_index]
+        nearest = ref.footprint_radius() + min(self.catalog.objects[i].footprint_radius() for i in self.catalog.others) + self.min_gap
+        if hi < nearest:
+            raise ValueError(
+                f"distance_range {self.distance_range} ends before {nearest:.4g} m, the closest any object can stand "
+                "to the reference (footprint radii plus min_gap) without overlapping it: raise distance_range's high end"
+            )
         if self.image_size < 64:
             raise ValueError(f"image_size={self.image_size} is under 64, the crop size of the paper; use >= 64")
         if self.max_attempts < 1:
@@ -179,10 +189,35 @@ def sample_layout(cfg: SceneConfig, rng: np.random.Generator) -> Layout:
             world_angle_deg=np.asarray([0.0, *angles]),
             world_distance=np.asarray([0.0, *dists]),
         )
-    raise LayoutError(
-        f"no valid layout in {cfg.max_attempts} attempts: widen distance_range, shrink objects, or lower "
-        "objects_per_scene / min_angle_sep_deg"
-    )
+    raise LayoutError(f"no valid layout in {cfg.max_attempts} attempts ({layout_settings(cfg)}): {LAYOUT_FIX}")
+
+
+LAYOUT_FIX = ("lower objects_per_scene or min_angle_sep_deg, widen distance_range, lower min_gap or use smaller "
+              "objects (or raise max_attempts)")
+
+
+def layout_settings(cfg: SceneConfig) -> str:
+    return (f"{cfg.n_objects} objects (the reference + {cfg.n_objects - 1}), min_angle_sep_deg={cfg.min_angle_sep_deg}, "
+            f"distance_range={tuple(cfg.distance_range)}, min_gap={cfg.min_gap}, max_attempts={cfg.max_attempts}")
+
+
+def check_layouts(cfg: SceneConfig, seed: int, indices, label: str = "", progress: bool = False) -> dict[int, Layout]:
+    """Sample the first layout of every scene in ``indices`` (numpy only, about 3 ms a scene) so that a config
+    whose layouts cannot be drawn fails before any rendering starts or anything is written. Returns the
+    layouts by scene index (the first attempt of each, what rendering starts from). Raises ValueError naming
+    the first scene without a layout, the settings and what to change."""
+    from tqdm.auto import tqdm
+
+    out = {}
+    for index in tqdm(list(indices), desc="check layouts", unit="scene", leave=False, disable=not progress):
+        try:
+            out[int(index)] = sample_layout(cfg, scene_rng(seed, int(index), 0))
+        except LayoutError:
+            raise ValueError(
+                f"{label + ': ' if label else ''}scene {int(index)} has no valid layout in {cfg.max_attempts} attempts "
+                f"with {layout_settings(cfg)}; nothing was rendered or written. Change the scene config: {LAYOUT_FIX}"
+            ) from None
+    return out
 
 
 @dataclass(frozen=True)

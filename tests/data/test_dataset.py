@@ -221,3 +221,37 @@ def test_crops_are_decoded_once_and_shared(mini, _isolated_cache):
 
     other = mini.crops(CropConfig(margin_px=6.0), scenes=[0], progress=False)  # other settings, other entry
     assert not torch.equal(other[0], a[0][[0]])
+
+
+def _many_objects_recipe(n_objects: int, max_attempts: int = 20):
+    import dataclasses
+
+    from advae_hub.sim.catalog import Catalog, ObjectSpec, paper_catalog
+
+    paper = paper_catalog()
+    small = tuple(ObjectSpec(f"cube_{k}", "box", (0.008,) * 3, (0.9, 0.1, 0.1, 1.0), "boxy", "red") for k in range(12))
+    cat = Catalog("many", (paper.objects[paper.reference_index], *small))
+    base = tiny_recipe()
+    scene = dataclasses.replace(base.scene, catalog=cat, objects_per_scene=n_objects, min_angle_sep_deg=30.0,
+                                max_attempts=max_attempts)
+    return dataclasses.replace(base, scene=scene)
+
+
+def test_impossible_layouts_fail_before_anything_is_written(tmp_path, monkeypatch):
+    from advae_hub.data import writer
+
+    def no_renderer(*a, **k):
+        raise AssertionError("the renderer was started")
+
+    monkeypatch.setattr(writer, "SceneRenderer", no_renderer)
+    root = tmp_path / "cache" / "ds"
+    # the reference + 12 at 30 degrees: provably impossible for random angles, refused by validate()
+    with pytest.raises(ValueError, match=r"12 objects around the reference .*objects_per_scene to 12 or less"):
+        render_dataset(_many_objects_recipe(13), root=root, progress=False)
+    # the reference + 11 at 30 degrees passes validate() but no layout is ever drawn: found by sampling first
+    with pytest.raises(ValueError, match=r"advae-hub/test-tiny@v1.0: scene 0 has no valid layout in 20 attempts with "
+                                         r"12 objects .*min_angle_sep_deg=30.0.*nothing was rendered or written.*"
+                                         r"lower objects_per_scene or min_angle_sep_deg"):
+        render_dataset(_many_objects_recipe(12), root=root, progress=False)
+    assert not root.exists() and not root.with_name("ds.build").exists()
+    assert list(tmp_path.iterdir()) == []  # not even the parent folder

@@ -102,8 +102,12 @@ def test_relation_sectors():
     "change, match",
     [
         (dict(image_size=32), "under 64"),
-        (dict(objects_per_scene=14, min_angle_sep_deg=30), "at most 12 fit"),
-        (dict(min_angle_sep_deg=100), "at most 3 fit"),
+        (dict(objects_per_scene=14, min_angle_sep_deg=30), "at most 11 objects fit"),
+        # the reference + 12 at 30 degrees: only an exact 30-degree spacing works, never drawn at random
+        (dict(objects_per_scene=13, min_angle_sep_deg=30), r"at most 11 objects fit.*objects_per_scene to 12 or less"),
+        (dict(objects_per_scene=5, min_angle_sep_deg=90), r"at most 3 objects fit.*min_angle_sep_deg under 90"),
+        (dict(min_angle_sep_deg=100), "at most 3 objects fit"),
+        (dict(distance_range=(0.01, 0.03)), r"ends before 0.0\d+ m, the closest .* raise distance_range's high end"),
         (dict(distance_range=(0.2, 0.1)), "distance_range"),
     ],
 )
@@ -116,6 +120,11 @@ def test_bad_scene_configs_fail_clearly(change, match):
         cat = Catalog("big", cat.objects + extra)
     with pytest.raises(ValueError, match=match):
         SceneConfig(catalog=cat, **change).validate()
+
+
+def test_feasible_edge_configs_still_validate():
+    SceneConfig(min_angle_sep_deg=89.9).validate()  # 4 objects around the reference, just under 360 degrees
+    SceneConfig(distance_range=(0.01, 0.07)).validate()  # the nearest spot is 0.0686 m
 
 
 def test_bad_catalogs_fail_clearly():
