@@ -25,6 +25,7 @@ from ..sim.layout import RELATIONS
 from . import schema
 from ..utils.io import atomic_dir_write
 from .crops import CropConfig, scene_crops
+from .integrity import check_lerobot_files
 from .registry import SCHEMA_VERSION, DatasetEntry, get_dataset_entry
 from .writer import MANIFEST, DatasetIntegrityError, default_root, is_complete, read_geometry, render_dataset
 
@@ -38,14 +39,20 @@ def _catalog_from_manifest(manifest: dict) -> Catalog:
     return Catalog(name=cat["name"], objects=objs)
 
 
+def render_command(entry: DatasetEntry, root: Path | None = None) -> str:
+    """The CLI command that renders ``entry`` into ``root`` (``--root`` only where it is not the default)."""
+    where = "" if root is None or Path(root) == default_root(entry.name, entry.version) else f" --root {root}"
+    return f"advae-hub render {entry.name} --version {entry.version}{where}"
+
+
 def verify_dataset(root: Path, entry: DatasetEntry) -> dict:
     """Check a finished dataset against its registry entry; return its manifest. Raises DatasetIntegrityError
     naming what differs and how to fix it."""
     root = Path(root)
-    fix = f"delete {root} and run `advae-hub render {entry.name} --version {entry.version}`"
+    fix = f"delete {root} and run `{render_command(entry, root)}`"
     if not is_complete(root):
         build = root.with_name(root.name + ".build")
-        hint = f"a partial render is at {build}: rerun `advae-hub render {entry.name}` to resume it" if build.exists() else fix
+        hint = f"a partial render is at {build}: rerun `{render_command(entry, root)}` to resume it" if build.exists() else fix
         raise DatasetIntegrityError(f"{root} is not a finished advae_hub dataset (no {MANIFEST}); {hint}")
     manifest = json.loads((root / MANIFEST).read_text())
     if manifest.get("name") != entry.name:
@@ -62,7 +69,7 @@ def verify_dataset(root: Path, entry: DatasetEntry) -> dict:
             f"{root} uses dataset schema {manifest.get('schema_version')}, this advae_hub reads schema "
             f"{SCHEMA_VERSION}: {fix}, or install the advae_hub release that wrote it"
         )
-    info = json.loads((root / "meta" / "info.json").read_text())
+    info = check_lerobot_files(root, fix)  # format version, and every file the metadata lists
     want = schema.features(entry.recipe.scene.n_objects, entry.recipe.scene.image_size)
     have = info.get("features", {})
     bad = [
@@ -135,7 +142,7 @@ def load_dataset(
     if not is_complete(root):
         if source == "local":
             raise DatasetIntegrityError(
-                f"{entry.name}@{entry.version} is not at {root}; run `advae-hub render {entry.name}` or use source='auto'"
+                f"{entry.name}@{entry.version} is not at {root}; run `{render_command(entry, root)}` or use source='auto'"
             )
         fetched = source in ("auto", "hub") and _download(entry, root)
         if not fetched:

@@ -24,6 +24,7 @@ from tqdm.auto import tqdm
 from ..utils.chunked import ChunkedBuild
 from ..utils.registry import VersionedRegistry
 from ..paths import datasets_dir
+from ..data.integrity import check_lerobot_files
 from ..data.splits import PAPER_CONDITIONS
 from ..sim.layout import RELATIONS, Layout, check_layouts, compute_relations, sample_layout, scene_rng
 from .env import ACTION_DIM, STATE_DIM, ArmEnvConfig, TabletopArmEnv
@@ -293,4 +294,6 @@ def load_episodes(name: str, version: str | None = None, root: str | Path | None
     manifest = json.loads((path / MANIFEST).read_text())
     if manifest["recipe"] != json.loads(recipe.fingerprint()):
         raise RuntimeError(f"{path} was recorded from a different recipe than {recipe.name}@{recipe.version}; move it away")
+    where = "" if root is None or Path(root) == datasets_dir() / recipe.name / recipe.version else f" --root {path}"
+    check_lerobot_files(path, f"delete {path} and run `advae-hub record {recipe.name} --version {recipe.version}{where}`")
     return InteractionEpisodes(recipe, path, manifest)

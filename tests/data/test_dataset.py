@@ -255,3 +255,38 @@ def test_impossible_layouts_fail_before_anything_is_written(tmp_path, monkeypatc
         render_dataset(_many_objects_recipe(12), root=root, progress=False)
     assert not root.exists() and not root.with_name("ds.build").exists()
     assert list(tmp_path.iterdir()) == []  # not even the parent folder
+
+
+def test_old_lerobot_format_says_to_re_render_not_convert(tmp_path, mini):
+    old = _copy(mini.root, tmp_path / "old")
+    info = json.loads((old / "meta/info.json").read_text())
+    info["codebase_version"] = "v2.1"
+    (old / "meta/info.json").write_text(json.dumps(info))
+    with pytest.raises(DatasetIntegrityError, match=rf"{old} is a LeRobot v2.1 dataset, but the installed lerobot .* reads "
+                                                    rf"v3.0 datasets: delete {old} and run `advae-hub render {MINI} "
+                                                    rf"--version v1.0 --root {old}`"):
+        advae_hub.load_dataset(MINI, root=old, source="local")
+
+
+def test_missing_files_are_named_with_the_fix_before_lerobot_reads(tmp_path, mini):
+    fix = rf"delete {{root}} and run `advae-hub render {MINI} --version v1.0 --root {{root}}`"
+    gone_meta = _copy(mini.root, tmp_path / "no_meta")
+    (gone_meta / "meta/episodes/chunk-000/file-000.parquet").unlink()
+    with pytest.raises(DatasetIntegrityError, match=r"meta/episodes/chunk-000/file-000.parquet is missing: info.json counts "
+                                                    r"6 episodes, .* holds 0 .*" + fix.format(root=gone_meta)):
+        advae_hub.load_dataset(MINI, root=gone_meta, source="local")
+    gone_data = _copy(mini.root, tmp_path / "no_data")
+    (gone_data / "data/chunk-000/file-000.parquet").unlink()
+    with pytest.raises(DatasetIntegrityError, match=r"data/chunk-000/file-000.parquet is missing \(it holds episodes "
+                                                    r"\[0, 1, 2, 3, 4\] ...\); " + fix.format(root=gone_data)):
+        advae_hub.load_dataset(MINI, root=gone_data, source="local")
+
+
+def test_the_fix_leaves_out_root_for_the_default_folder(tmp_path, mini, monkeypatch):
+    monkeypatch.setenv("ADVAE_HUB_CACHE", str(tmp_path))
+    from advae_hub.data.writer import default_root
+
+    root = _copy(mini.root, default_root(MINI, "v1.0"))
+    (root / "data/chunk-000/file-000.parquet").unlink()
+    with pytest.raises(DatasetIntegrityError, match=rf"and run `advae-hub render {MINI} --version v1.0`$"):
+        advae_hub.load_dataset(MINI, source="local")

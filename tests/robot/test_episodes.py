@@ -133,3 +133,21 @@ def test_condition_demo_targets_are_training_objects(arm_env):
         names.add(recipe.env.scene.catalog.objects[int(layout.object_ids[target])].name)
         assert len(actions) == 36
     assert names <= {"red_cube", "blue_cylinder"}
+
+
+def test_missing_episode_files_name_the_file_and_the_record_command(pick_mini, tmp_path):
+    import shutil
+
+    from advae_hub.data.writer import DatasetIntegrityError
+    from advae_hub.robot.episodes import load_episodes
+
+    name = "advae-hub/tabletop-pick-mini"
+    for rel, match in (("videos/observation.images.front/chunk-000/file-000.mp4", r"is missing \(it holds episodes \[0, 1"),
+                       ("meta/episodes/chunk-000/file-000.parquet", r"is missing: info.json counts 8 episodes"),
+                       ("data/chunk-000/file-000.parquet", r"is missing \(it holds episodes")):
+        root = tmp_path / rel.split("/")[0]
+        shutil.copytree(pick_mini.root, root)
+        (root / rel).unlink()
+        fix = rf"; delete {root} and run `advae-hub record {name} --version v1.1 --root {root}`"
+        with pytest.raises(DatasetIntegrityError, match=rf"{root}: {rel} {match}.*{fix}"):
+            load_episodes(name, root=root, progress=False)
