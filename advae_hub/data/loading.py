@@ -24,6 +24,7 @@ from ..sim.catalog import Catalog, ObjectSpec
 from ..sim.layout import RELATIONS
 from . import schema
 from ..utils.io import atomic_dir_write
+from ..utils.progress import quiet_libraries
 from .crops import CropConfig, scene_crops
 from .integrity import check_lerobot_files
 from .registry import SCHEMA_VERSION, DatasetEntry, get_dataset_entry
@@ -98,7 +99,7 @@ def _hub_offline() -> bool:
     return bool(constants.HF_HUB_OFFLINE)
 
 
-def _download(entry: DatasetEntry, root: Path) -> bool:
+def _download(entry: DatasetEntry, root: Path, verbose: bool | None = None) -> bool:
     """Fetch the dataset from the Hub at revision ``version`` into ``root``. False when unreachable."""
     if _hub_offline():
         return False
@@ -107,8 +108,9 @@ def _download(entry: DatasetEntry, root: Path) -> bool:
     from huggingface_hub import hf_hub_download
 
     def fetch(tmp: Path) -> None:
-        LeRobotDataset(entry.name, root=tmp, revision=entry.version)
-        hf_hub_download(entry.name, MANIFEST, repo_type="dataset", revision=entry.version, local_dir=tmp)
+        with quiet_libraries(verbose):
+            LeRobotDataset(entry.name, root=tmp, revision=entry.version)
+            hf_hub_download(entry.name, MANIFEST, repo_type="dataset", revision=entry.version, local_dir=tmp)
         verify_dataset(tmp, entry)
 
     try:
@@ -127,6 +129,7 @@ def load_dataset(
     root: str | Path | None = None,
     source: str = "auto",
     progress: bool = True,
+    verbose: bool | None = None,
 ) -> "TabletopRelations":
     """Load a registered dataset by name (``"advae-hub/tabletop-relations-mini"``, optionally ``name@version``).
 
@@ -134,6 +137,8 @@ def load_dataset(
         version: registry version; default the newest.
         root: the dataset directory; default ``<cache>/datasets/<name>/<version>`` (set ADVAE_HUB_CACHE).
         source: ``auto`` (local, then Hub, then render), or only ``local``, ``hub`` or ``render``.
+        verbose: also show LeRobot's, ``datasets``' and ``huggingface_hub``'s own progress bars (hidden under
+            ours by default); None follows the ``ADVAE_HUB_VERBOSE`` environment variable.
     """
     if source not in SOURCES:
         raise ValueError(f"source must be one of {SOURCES}, got {source!r}")
@@ -144,12 +149,12 @@ def load_dataset(
             raise DatasetIntegrityError(
                 f"{entry.name}@{entry.version} is not at {root}; run `{render_command(entry, root)}` or use source='auto'"
             )
-        fetched = source in ("auto", "hub") and _download(entry, root)
+        fetched = source in ("auto", "hub") and _download(entry, root, verbose)
         if not fetched:
             if source == "hub":
                 raise DatasetIntegrityError(f"{entry.name}@{entry.version} could not be fetched from the Hub")
-            render_dataset(entry.name, entry.version, root=root, progress=progress)
-    return TabletopRelations(root, entry)
+            render_dataset(entry.name, entry.version, root=root, progress=progress, verbose=verbose)
+    return TabletopRelations(root, entry, verbose)
 
 
 @dataclass
@@ -158,6 +163,7 @@ class TabletopRelations:
 
     root: Path
     entry: DatasetEntry
+    verbose: bool | None = None  # show the libraries' own progress bars (None: ADVAE_HUB_VERBOSE)
 
     def __post_init__(self):
         self.root = Path(self.root)
@@ -182,7 +188,8 @@ class TabletopRelations:
         if self._lerobot is None:
             from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-            self._lerobot = LeRobotDataset(self.entry.name, root=self.root)
+            with quiet_libraries(self.verbose):
+                self._lerobot = LeRobotDataset(self.entry.name, root=self.root)
         return self._lerobot
 
     def __len__(self) -> int:

@@ -20,6 +20,7 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from ..utils.chunked import ChunkedBuild
+from ..utils.progress import quiet_libraries
 from ..paths import datasets_dir
 from ..sim.layout import Layout, check_layouts, compute_relations, sample_layout, scene_rng
 from ..sim.renderer import RenderedScene, SceneRenderer
@@ -111,13 +112,6 @@ def _write_chunk(recipe: DatasetRecipe, chunk: int, out: Path, renderer: SceneRe
     ds.finalize()
 
 
-def _quiet_datasets() -> None:
-    # LeRobot's writes print a `datasets` progress bar per chunk; ours already counts scenes.
-    import datasets
-
-    datasets.disable_progress_bars()
-
-
 def read_geometry(root: Path) -> dict[str, np.ndarray]:
     """The geometry columns of a stored dataset, straight from its parquet files (no image decoding)."""
     import pyarrow.parquet as pq
@@ -176,13 +170,15 @@ def render_dataset(
     shard: tuple[int, int] = (0, 1),
     progress: bool = True,
     renderer: SceneRenderer | None = None,
+    verbose: bool | None = None,
 ) -> Path | None:
     """Render a registered dataset (or a ``DatasetRecipe``) into ``root``.
 
     Unsharded (``shard=(0, 1)``), renders every chunk, merges and returns the finished dataset's path. Shard
     ``(I, N)`` renders only its chunks (c % N == I) into a folder of its own and returns None: shards are
     independent jobs sharing only the output filesystem; ``merge_dataset`` joins them when all are done.
-    Safe to interrupt and rerun at any point.
+    Safe to interrupt and rerun at any point. LeRobot's and ``datasets``' own progress bars are hidden under
+    ours unless ``verbose`` (default: the ``ADVAE_HUB_VERBOSE`` environment variable).
     """
     recipe, expected, final, build = _build_for(name, version, root)
     i, n = shard
@@ -203,21 +199,21 @@ def render_dataset(
     if final.exists():
         final.rmdir()  # an empty directory left by a failed Hub download
     build.claim()
-    _quiet_datasets()
     if todo:
         renderer = renderer or SceneRenderer(recipe.scene)
         total = sum(len(recipe.chunk_range(c)) for c in todo)
         desc = f"render {recipe.name.split('/')[-1]}@{recipe.version}" + (f" shard {i}/{n}" if n > 1 else "")
-        with tqdm(total=total, desc=desc, unit="scene", disable=not progress) as bar:
+        with tqdm(total=total, desc=desc, unit="scene", disable=not progress) as bar, quiet_libraries(verbose):
             for c in todo:
                 build.write_chunk(c, lambda tmp: _write_chunk(recipe, c, tmp, renderer, bar, layouts), shard=shard)
     if n > 1:
         log.info("shard %d/%d done; merge with `advae-hub merge %s` once every shard has finished", i, n, recipe.name)
         return None
-    return merge_dataset(recipe, root=final)
+    return merge_dataset(recipe, root=final, verbose=verbose)
 
 
-def merge_dataset(name: str | DatasetRecipe, version: str | None = None, root: str | Path | None = None) -> Path:
+def merge_dataset(name: str | DatasetRecipe, version: str | None = None, root: str | Path | None = None,
+                  verbose: bool | None = None) -> Path:
     """Join the chunks that every shard rendered into the final dataset (LeRobot's ``aggregate_datasets``),
     verify its geometry checksum, and rename it into place. Fails, naming the missing chunks and the shards
     that own them, if any shard has not finished."""
@@ -231,5 +227,4 @@ def merge_dataset(name: str | DatasetRecipe, version: str | None = None, root: s
             f"cannot merge {recipe.name}@{recipe.version}: chunks {missing[:8]}{' ...' if len(missing) > 8 else ''} "
             f"are not rendered yet (with --shard I/N, chunk c belongs to shard c % N); finish those shards first"
         )
-    _quiet_datasets()
-    return build.merge(recipe.name, recipe.n_chunks, lambda merged: _finish(recipe, merged, expected))
+    return build.merge(recipe.name, recipe.n_chunks, lambda merged: _finish(recipe, merged, expected), verbose=verbose)

@@ -17,6 +17,8 @@ from pathlib import Path
 import torch
 from tqdm.auto import tqdm
 
+from ..utils.progress import quiet_libraries
+
 
 class FrameCache(torch.utils.data.Dataset):
     """Every item of a LeRobotDataset decoded once and kept in memory, images as uint8 (49 kB per 128 px
@@ -62,8 +64,9 @@ def train_policy(episodes, config, output_dir: str | Path, steps: int = 200, bat
     torch.manual_seed(seed)
     fps = episodes.recipe.env.control_hz
     chosen = episodes.successful_episodes() if successful_only else None
-    ds = LeRobotDataset(episodes.recipe.name, root=episodes.root, video_backend="pyav", episodes=chosen,
-                        delta_timestamps={"action": [i / fps for i in range(config.chunk_size)]})
+    with quiet_libraries(getattr(episodes, "verbose", None)):
+        ds = LeRobotDataset(episodes.recipe.name, root=episodes.root, video_backend="pyav", episodes=chosen,
+                            delta_timestamps={"action": [i / fps for i in range(config.chunk_size)]})
     config.device = "cpu" if not torch.cuda.is_available() else config.device or "cuda"
     policy = make_policy(config, ds_meta=ds.meta)
     pre, post = make_pre_post_processors(config, dataset_stats=ds.meta.stats)

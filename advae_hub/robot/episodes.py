@@ -22,6 +22,7 @@ import torch
 from tqdm.auto import tqdm
 
 from ..utils.chunked import ChunkedBuild
+from ..utils.progress import quiet_libraries
 from ..utils.registry import VersionedRegistry
 from ..paths import datasets_dir
 from ..data.integrity import check_lerobot_files
@@ -198,8 +199,9 @@ def _frame(obs, action, layout, target, task) -> dict:
 
 
 def record_episodes(name: str | EpisodeRecipe, version: str | None = None, root: str | Path | None = None,
-                    progress: bool = True, env: TabletopArmEnv | None = None) -> Path:
-    """Record (or resume recording) a registered episode dataset; returns its directory."""
+                    progress: bool = True, env: TabletopArmEnv | None = None, verbose: bool | None = None) -> Path:
+    """Record (or resume recording) a registered episode dataset; returns its directory. LeRobot's and
+    ``datasets``' own progress bars show only when ``verbose`` (None: the ``ADVAE_HUB_VERBOSE`` variable)."""
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     recipe = name if isinstance(name, EpisodeRecipe) else get_episode_recipe(name, version)
@@ -229,7 +231,8 @@ def record_episodes(name: str | EpisodeRecipe, version: str | None = None, root:
         (tmp / SUCCESSES).write_text(json.dumps(successes))  # inside the chunk: renamed into place with it
 
     with tqdm(total=recipe.n_episodes, initial=recipe.n_episodes - sum(_chunk_len(recipe, c) for c in todo),
-              desc=f"record {recipe.name.split('/')[-1]}@{recipe.version}", unit="episode", disable=not progress) as bar:
+              desc=f"record {recipe.name.split('/')[-1]}@{recipe.version}", unit="episode", disable=not progress) as bar, \
+            quiet_libraries(verbose):
         for c in todo:
             build.write_chunk(c, lambda tmp: write(c, tmp, bar))
 
@@ -242,7 +245,7 @@ def record_episodes(name: str | EpisodeRecipe, version: str | None = None, root:
                     "expert_success_rate": rate, "recipe": json.loads(recipe.fingerprint())}
         (merged / MANIFEST).write_text(json.dumps(manifest, indent=2))
 
-    return build.merge(recipe.name, n_chunks, finish)
+    return build.merge(recipe.name, n_chunks, finish, verbose=verbose)
 
 
 def _chunk_len(recipe: EpisodeRecipe, c: int) -> int:
@@ -256,13 +259,15 @@ class InteractionEpisodes:
     recipe: EpisodeRecipe
     root: Path
     manifest: dict
+    verbose: bool | None = None  # show the libraries' own progress bars (None: ADVAE_HUB_VERBOSE)
 
     @property
     def lerobot(self):
         from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
         if not hasattr(self, "_lerobot"):
-            self._lerobot = LeRobotDataset(self.recipe.name, root=self.root, video_backend="pyav")
+            with quiet_libraries(self.verbose):
+                self._lerobot = LeRobotDataset(self.recipe.name, root=self.root, video_backend="pyav")
         return self._lerobot
 
     def successful_episodes(self) -> list[int]:
@@ -287,13 +292,14 @@ class InteractionEpisodes:
 
 
 def load_episodes(name: str, version: str | None = None, root: str | Path | None = None, progress: bool = True,
-                  env: TabletopArmEnv | None = None) -> InteractionEpisodes:
-    """Load an episode dataset by name and version, recording it locally when it is not there yet."""
+                  env: TabletopArmEnv | None = None, verbose: bool | None = None) -> InteractionEpisodes:
+    """Load an episode dataset by name and version, recording it locally when it is not there yet.
+    ``verbose``: also show the libraries' own progress bars (None: the ``ADVAE_HUB_VERBOSE`` variable)."""
     recipe = get_episode_recipe(name, version)
-    path = record_episodes(recipe, root=root, progress=progress, env=env)
+    path = record_episodes(recipe, root=root, progress=progress, env=env, verbose=verbose)
     manifest = json.loads((path / MANIFEST).read_text())
     if manifest["recipe"] != json.loads(recipe.fingerprint()):
         raise RuntimeError(f"{path} was recorded from a different recipe than {recipe.name}@{recipe.version}; move it away")
     where = "" if root is None or Path(root) == datasets_dir() / recipe.name / recipe.version else f" --root {path}"
     check_lerobot_files(path, f"delete {path} and run `advae-hub record {recipe.name} --version {recipe.version}{where}`")
-    return InteractionEpisodes(recipe, path, manifest)
+    return InteractionEpisodes(recipe, path, manifest, verbose)

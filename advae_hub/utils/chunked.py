@@ -21,6 +21,7 @@ from pathlib import Path
 import shutil
 
 from .io import atomic_dir_write, atomic_write, remove_stale
+from .progress import quiet_libraries
 
 
 class ChunkedBuild:
@@ -61,9 +62,10 @@ class ChunkedBuild:
         remove_stale(folder, f".chunk-{chunk:05d}.tmp-*")
         return atomic_dir_write(folder / f"chunk-{chunk:05d}", write, create=False)
 
-    def merge(self, repo_id: str, n_chunks: int, finish: Callable[[Path], None]) -> Path:
+    def merge(self, repo_id: str, n_chunks: int, finish: Callable[[Path], None], verbose: bool | None = None) -> Path:
         """Aggregate chunks 0..n_chunks-1, let ``finish(merged_dir)`` verify it and write the manifest, then
-        rename it to the final directory (atomic: the final directory never exists half-written)."""
+        rename it to the final directory (atomic: the final directory never exists half-written). LeRobot's
+        and ``datasets``' progress bars show only when ``verbose`` (``utils.progress``)."""
         from lerobot.datasets.aggregate import aggregate_datasets
 
         chunks = self.finished()
@@ -72,9 +74,10 @@ class ChunkedBuild:
             raise self.error(f"cannot merge {self.final}: chunks {missing[:5]} are not built")
 
         def write(merged: Path) -> None:
-            aggregate_datasets(repo_ids=[repo_id] * n_chunks, aggr_repo_id=repo_id,
-                               roots=[chunks[c] for c in range(n_chunks)], aggr_root=merged)
-            finish(merged)
+            with quiet_libraries(verbose):
+                aggregate_datasets(repo_ids=[repo_id] * n_chunks, aggr_repo_id=repo_id,
+                                   roots=[chunks[c] for c in range(n_chunks)], aggr_root=merged)
+                finish(merged)
 
         # replace=False: another merge of the same chunks that finished first wrote the same dataset
         atomic_dir_write(self.final, write, replace=False, create=False)

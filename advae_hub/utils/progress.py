@@ -1,0 +1,108 @@
+"""Quiet by default: hide the progress bars of the libraries under ours.
+
+LeRobot's writes and merges, ``datasets`` ("Generating train split", "Map") and ``huggingface_hub`` each
+print bars of their own inside every chunk advae_hub writes or loads, which floods the terminal under our
+own per-scene bars. ``quiet_libraries()`` hides them for the duration of a block and restores every setting
+afterwards; ``verbose=True`` (or ``ADVAE_HUB_VERBOSE=1`` in the environment) leaves them on.
+
+A library's own switch set in the environment wins: ``HF_DATASETS_DISABLE_PROGRESS_BARS=0`` keeps the
+``datasets`` bars and ``HF_HUB_DISABLE_PROGRESS_BARS=0`` the ``huggingface_hub`` ones.
+"""
+
+from __future__ import annotations
+
+import importlib
+import os
+import sys
+from collections.abc import Iterator
+from contextlib import ExitStack, contextmanager
+from types import SimpleNamespace
+
+VERBOSE_ENV = "ADVAE_HUB_VERBOSE"
+# LeRobot modules that call tqdm directly (``import tqdm`` / ``from tqdm import tqdm``), patched while quiet.
+LEROBOT_TQDM_MODULES = ("lerobot.datasets.aggregate", "lerobot.datasets.dataset_tools")
+
+
+def verbose_from_env() -> bool:
+    """True when ``ADVAE_HUB_VERBOSE`` is set to 1 / true / yes / on."""
+    return os.environ.get(VERBOSE_ENV, "").strip().lower() in ("1", "true", "yes", "on")
+
+
+def resolve_verbose(verbose: bool | None) -> bool:
+    """An explicit ``verbose`` wins; None means the environment's ``ADVAE_HUB_VERBOSE``."""
+    return verbose_from_env() if verbose is None else bool(verbose)
+
+
+def _patch(stack: ExitStack, obj, attr: str, value) -> None:
+    old = getattr(obj, attr)
+    setattr(obj, attr, value)
+    stack.callback(setattr, obj, attr, old)
+
+
+def _quiet_datasets(stack: ExitStack) -> None:
+    # LeRobot wraps its reads in a context that calls `datasets`' enable_progress_bar() on exit whatever the
+    # state before, so a plain disable_progress_bars() does not last: make the check itself say "disabled".
+    try:
+        bars = importlib.import_module("datasets.utils.tqdm")
+        config = importlib.import_module("datasets.config")
+    except ImportError:
+        return
+    if getattr(config, "HF_DATASETS_DISABLE_PROGRESS_BARS", None) is False:
+        return
+    _patch(stack, bars, "are_progress_bars_disabled", lambda: True)
+
+
+def _quiet_hub(stack: ExitStack) -> None:
+    try:
+        hub = importlib.import_module("huggingface_hub.utils.tqdm")
+        constants = importlib.import_module("huggingface_hub.constants")
+    except ImportError:
+        return
+    if getattr(constants, "HF_HUB_DISABLE_PROGRESS_BARS", None) is not None:
+        return  # the user chose in the environment
+    saved = dict(hub.progress_bar_states)
+    hub.progress_bar_states.clear()
+    hub.progress_bar_states["_global"] = False
+
+    def restore() -> None:
+        hub.progress_bar_states.clear()
+        hub.progress_bar_states.update(saved)
+
+    stack.callback(restore)
+
+
+def _quiet_lerobot(stack: ExitStack) -> None:
+    import tqdm as tqdm_module
+
+    class QuietTqdm(tqdm_module.tqdm):
+        def __init__(self, *args, **kwargs):
+            kwargs["disable"] = True
+            super().__init__(*args, **kwargs)
+
+    quiet_module = SimpleNamespace(**{**vars(tqdm_module), "tqdm": QuietTqdm})
+    for name in LEROBOT_TQDM_MODULES:
+        module = sys.modules.get(name)  # only what is imported: importing LeRobot here would cost seconds
+        if module is None:
+            continue
+        current = getattr(module, "tqdm", None)
+        if current is tqdm_module:
+            _patch(stack, module, "tqdm", quiet_module)
+        elif isinstance(current, type) and issubclass(current, tqdm_module.tqdm):
+            _patch(stack, module, "tqdm", QuietTqdm)
+
+
+@contextmanager
+def quiet_libraries(verbose: bool | None = None) -> Iterator[bool]:
+    """Hide LeRobot's, ``datasets``' and ``huggingface_hub``'s progress bars inside the block (ours stay).
+
+    ``verbose=True`` leaves them on; None follows ``ADVAE_HUB_VERBOSE``. Yields the verbosity in effect.
+    Import the LeRobot modules a block uses before entering it (their tqdm is patched only if imported).
+    """
+    if resolve_verbose(verbose):
+        yield True
+        return
+    with ExitStack() as stack:
+        _quiet_datasets(stack)
+        _quiet_hub(stack)
+        _quiet_lerobot(stack)
+        yield False
