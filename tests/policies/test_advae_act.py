@@ -172,3 +172,15 @@ def test_finetuned_encoder_recipe_updates_the_encoder(pick_mini, encoder_dir, tr
     frozen, _, _ = load_policy(trained)
     for k, v in frozen.pair_encoder.state_dict().items():  # ... the frozen default keeps them
         assert torch.equal(v, start[k])
+
+
+def test_an_object_hidden_by_the_arm_does_not_stop_the_policy(trained, pick_mini):
+    policy, pre, _ = load_policy(trained)
+    item = pick_mini.lerobot[0]
+    batch = {k: item[k] for k in ("observation.images.front", "observation.state", "observation.boxes")} | {"task": item["task"]}
+    boxes = batch["observation.boxes"].clone().view(-1, 4)
+    boxes[2] = -1.0  # object 2 has no visible pixel in this frame: the empty-mask marker
+    hidden = pre(dict(batch) | {"observation.boxes": boxes.reshape(-1)})
+    a = policy.predict_action_chunk(hidden)
+    assert a.shape == policy.predict_action_chunk(pre(dict(batch))).shape and torch.isfinite(a).all()
+    assert 1 <= int(policy.select_object(hidden)) <= 4
