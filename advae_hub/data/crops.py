@@ -78,7 +78,7 @@ def _check_continuous(boxes: torch.Tensor, h: int, w: int) -> None:
         if bad.any():
             k = int(bad.nonzero()[0, 0])
             raise ValueError(f"crop box {k} {[round(float(v), 2) for v in boxes[k]]} {what}; "
-                             f"{int(bad.sum())} of {len(boxes)} boxes are like this")
+                             f"{int(bad.sum())} of {len(boxes)} boxes are like it")
 
 
 def crop_boxes(images: torch.Tensor, boxes: torch.Tensor, batch_index: torch.Tensor, cfg: CropConfig) -> torch.Tensor:
@@ -147,7 +147,7 @@ def _check_pixel_boxes(boxes, images: torch.Tensor, allow_hidden: bool, scene_id
             scene = f"scene {int(scene_ids[i])}" if scene_ids is not None else f"image {i} of the batch"
             obj = "the reference object (0)" if k == 0 else f"object {k}"
             raise ValueError(f"{scene}, {obj}: box {[round(float(v), 2) for v in boxes[i, k]]} {what} "
-                             f"({int(bad.sum())} bad boxes in this batch)")
+                             f"({int(bad.sum())} such box{'es' if int(bad.sum()) > 1 else ''} in this batch)")
     return ~hidden
 
 
