@@ -1,6 +1,7 @@
+import pytest
 import torch
 
-from advae_hub.data.crops import CropConfig, pair_boxes, scene_crops
+from advae_hub.data.crops import CropConfig, crop_boxes, pair_boxes, scene_crops
 
 
 def _image_with_box(h=100, w=120, box=(10, 20, 49, 39)):
@@ -40,10 +41,6 @@ def test_pair_boxes_are_unions_with_the_reference():
     b = torch.tensor([[0, 0, 10, 10], [5, 20, 30, 25], [-5, 3, 4, 4]], dtype=torch.float32)
     assert pair_boxes(b).tolist() == [[0, 0, 30, 25], [-5, 0, 10, 10]]
 
-
-import pytest
-
-from advae_hub.data.crops import crop_boxes
 
 
 def _scene(boxes, h=100, w=120):
