@@ -25,7 +25,9 @@ from ..sim.catalog import Catalog, ObjectSpec
 from ..sim.layout import RELATIONS
 from . import schema
 from ..utils.io import atomic_dir_write
+from ..utils.progress import quiet_libraries
 from .crops import CropConfig, scene_crops
+from .integrity import check_lerobot_files
 from .registry import SCHEMA_VERSION, DatasetEntry, get_dataset_entry
 from .writer import MANIFEST, DatasetIntegrityError, default_root, is_complete, read_geometry, render_dataset
 
@@ -39,14 +41,20 @@ def _catalog_from_manifest(manifest: dict) -> Catalog:
     return Catalog(name=cat["name"], objects=objs)
 
 
+def render_command(entry: DatasetEntry, root: Path | None = None) -> str:
+    """The CLI command that renders ``entry`` into ``root`` (``--root`` only where it is not the default)."""
+    where = "" if root is None or Path(root) == default_root(entry.name, entry.version) else f" --root {root}"
+    return f"advae-hub render {entry.name} --version {entry.version}{where}"
+
+
 def verify_dataset(root: Path, entry: DatasetEntry) -> dict:
     """Check a finished dataset against its registry entry; return its manifest. Raises DatasetIntegrityError
     naming what differs and how to fix it."""
     root = Path(root)
-    fix = f"delete {root} and run `advae-hub render {entry.name} --version {entry.version}`"
+    fix = f"delete {root} and run `{render_command(entry, root)}`"
     if not is_complete(root):
         build = root.with_name(root.name + ".build")
-        hint = f"a partial render is at {build}: rerun `advae-hub render {entry.name}` to resume it" if build.exists() else fix
+        hint = f"a partial render is at {build}: rerun `{render_command(entry, root)}` to resume it" if build.exists() else fix
         raise DatasetIntegrityError(f"{root} is not a finished advae_hub dataset (no {MANIFEST}); {hint}")
     manifest = json.loads((root / MANIFEST).read_text())
     if manifest.get("name") != entry.name:
@@ -63,7 +71,7 @@ def verify_dataset(root: Path, entry: DatasetEntry) -> dict:
             f"{root} uses dataset schema {manifest.get('schema_version')}, this advae_hub reads schema "
             f"{SCHEMA_VERSION}: {fix}, or install the advae_hub release that wrote it"
         )
-    info = json.loads((root / "meta" / "info.json").read_text())
+    info = check_lerobot_files(root, fix)  # format version, and every file the metadata lists
     want = schema.features(entry.recipe.scene.n_objects, entry.recipe.scene.image_size)
     have = info.get("features", {})
     bad = [
@@ -92,7 +100,7 @@ def _hub_offline() -> bool:
     return bool(constants.HF_HUB_OFFLINE)
 
 
-def _download(entry: DatasetEntry, root: Path) -> bool:
+def _download(entry: DatasetEntry, root: Path, verbose: bool | None = None) -> bool:
     """Fetch the dataset from the Hub at revision ``version`` into ``root``. False when unreachable."""
     if _hub_offline():
         return False
@@ -101,8 +109,9 @@ def _download(entry: DatasetEntry, root: Path) -> bool:
     from huggingface_hub import hf_hub_download
 
     def fetch(tmp: Path) -> None:
-        LeRobotDataset(entry.name, root=tmp, revision=entry.version)
-        hf_hub_download(entry.name, MANIFEST, repo_type="dataset", revision=entry.version, local_dir=tmp)
+        with quiet_libraries(verbose):
+            LeRobotDataset(entry.name, root=tmp, revision=entry.version)
+            hf_hub_download(entry.name, MANIFEST, repo_type="dataset", revision=entry.version, local_dir=tmp)
         verify_dataset(tmp, entry)
 
     try:
@@ -121,6 +130,7 @@ def load_dataset(
     root: str | Path | None = None,
     source: str = "auto",
     progress: bool = True,
+    verbose: bool | None = None,
 ) -> "TabletopRelations":
     """Load a registered dataset by name (``"advae-hub/tabletop-relations-mini"``, optionally ``name@version``).
 
@@ -128,6 +138,8 @@ def load_dataset(
         version: registry version; default the newest.
         root: the dataset directory; default ``<cache>/datasets/<name>/<version>`` (set ADVAE_HUB_CACHE).
         source: ``auto`` (local, then Hub, then render), or only ``local``, ``hub`` or ``render``.
+        verbose: also show LeRobot's, ``datasets``' and ``huggingface_hub``'s own progress bars (hidden under
+            ours by default); None follows the ``ADVAE_HUB_VERBOSE`` environment variable.
     """
     if source not in SOURCES:
         raise ConfigError(f"source must be one of {SOURCES}, got {source!r}")
@@ -136,14 +148,14 @@ def load_dataset(
     if not is_complete(root):
         if source == "local":
             raise DatasetIntegrityError(
-                f"{entry.name}@{entry.version} is not at {root}; run `advae-hub render {entry.name}` or use source='auto'"
+                f"{entry.name}@{entry.version} is not at {root}; run `{render_command(entry, root)}` or use source='auto'"
             )
-        fetched = source in ("auto", "hub") and _download(entry, root)
+        fetched = source in ("auto", "hub") and _download(entry, root, verbose)
         if not fetched:
             if source == "hub":
                 raise DatasetIntegrityError(f"{entry.name}@{entry.version} could not be fetched from the Hub")
-            render_dataset(entry.name, entry.version, root=root, progress=progress)
-    return TabletopRelations(root, entry)
+            render_dataset(entry.name, entry.version, root=root, progress=progress, verbose=verbose)
+    return TabletopRelations(root, entry, verbose)
 
 
 @dataclass
@@ -152,6 +164,7 @@ class TabletopRelations:
 
     root: Path
     entry: DatasetEntry
+    verbose: bool | None = None  # show the libraries' own progress bars (None: ADVAE_HUB_VERBOSE)
 
     def __post_init__(self):
         self.root = Path(self.root)
@@ -176,7 +189,8 @@ class TabletopRelations:
         if self._lerobot is None:
             from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-            self._lerobot = LeRobotDataset(self.entry.name, root=self.root)
+            with quiet_libraries(self.verbose):
+                self._lerobot = LeRobotDataset(self.entry.name, root=self.root)
         return self._lerobot
 
     def __len__(self) -> int:
@@ -220,7 +234,7 @@ class TabletopRelations:
         boxes = torch.from_numpy(self.geometry()["objects.box"])
         objs, pairs, order = [], [], []
         for idx, images in self.images(scenes, progress=progress):
-            o, p = scene_crops(images, boxes[idx], crop)
+            o, p = scene_crops(images, boxes[idx], crop, scene_ids=idx)
             objs.append((o.clamp(0, 1) * 255).round().to(torch.uint8))
             pairs.append((p.clamp(0, 1) * 255).round().to(torch.uint8))
             order.append(idx)

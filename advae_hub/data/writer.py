@@ -22,8 +22,9 @@ from tqdm.auto import tqdm
 from ..utils.chunked import ChunkedBuild
 
 from ..errors import AdvaeHubError, ConfigError
+from ..utils.progress import quiet_libraries
 from ..paths import datasets_dir
-from ..sim.layout import Layout, compute_relations, sample_layout, scene_rng
+from ..sim.layout import Layout, check_layouts, compute_relations, sample_layout, scene_rng
 from ..sim.renderer import RenderedScene, SceneRenderer
 from . import schema
 from .registry import SCHEMA_VERSION, DatasetRecipe, get_dataset_entry
@@ -83,36 +84,34 @@ class Scene:
 MIN_VISIBLE_PX = 40
 
 
-def generate_scene(recipe: DatasetRecipe, index: int, renderer: SceneRenderer) -> Scene:
+def generate_scene(recipe: DatasetRecipe, index: int, renderer: SceneRenderer, first: Layout | None = None) -> Scene:
     """Scene ``index`` of a recipe. A layout in which some object is (nearly) hidden behind another is
-    redrawn from the next attempt's stream, so the result stays a pure function of (recipe, index)."""
+    redrawn from the next attempt's stream, so the result stays a pure function of (recipe, index).
+    ``first``: the layout of attempt 0 when already sampled (``check_layouts``)."""
     for attempt in range(100):
-        layout = sample_layout(recipe.scene, scene_rng(recipe.seed, index, attempt))
+        if attempt == 0 and first is not None:
+            layout = first
+        else:
+            layout = sample_layout(recipe.scene, scene_rng(recipe.seed, index, attempt))
         rendered = renderer.render(layout)
         if rendered.visible_px.min() >= MIN_VISIBLE_PX:
             return Scene(index, attempt, layout, rendered)
     raise RuntimeError(f"scene {index}: every attempt left an object hidden; spread the objects further apart")
 
 
-def _write_chunk(recipe: DatasetRecipe, chunk: int, out: Path, renderer: SceneRenderer, bar) -> None:
+def _write_chunk(recipe: DatasetRecipe, chunk: int, out: Path, renderer: SceneRenderer, bar,
+                 layouts: dict[int, Layout] | None = None) -> None:
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     feats = schema.features(recipe.scene.n_objects, recipe.scene.image_size)
     ds = LeRobotDataset.create(recipe.name, recipe.fps, feats, root=out, use_videos=False)
     for index in recipe.chunk_range(chunk):
-        ds.add_frame(generate_scene(recipe, index, renderer).frame(recipe))
+        ds.add_frame(generate_scene(recipe, index, renderer, (layouts or {}).get(index)).frame(recipe))
         bar.update(1)
     # One episode per chunk: LeRobot's save_episode costs ~0.1 s, 8x a scene's rendering, so one episode per
     # arrangement would dominate. Frames are independent arrangements; `scene.index` identifies each.
     ds.save_episode()
     ds.finalize()
-
-
-def _quiet_datasets() -> None:
-    # LeRobot's writes print a `datasets` progress bar per chunk; ours already counts scenes.
-    import datasets
-
-    datasets.disable_progress_bars()
 
 
 def read_geometry(root: Path) -> dict[str, np.ndarray]:
@@ -173,13 +172,15 @@ def render_dataset(
     shard: tuple[int, int] = (0, 1),
     progress: bool = True,
     renderer: SceneRenderer | None = None,
+    verbose: bool | None = None,
 ) -> Path | None:
     """Render a registered dataset (or a ``DatasetRecipe``) into ``root``.
 
     Unsharded (``shard=(0, 1)``), renders every chunk, merges and returns the finished dataset's path. Shard
     ``(I, N)`` renders only its chunks (c % N == I) into a folder of its own and returns None: shards are
     independent jobs sharing only the output filesystem; ``merge_dataset`` joins them when all are done.
-    Safe to interrupt and rerun at any point.
+    Safe to interrupt and rerun at any point. LeRobot's and ``datasets``' own progress bars are hidden under
+    ours unless ``verbose`` (default: the ``ADVAE_HUB_VERBOSE`` environment variable).
     """
     recipe, expected, final, build = _build_for(name, version, root)
     i, n = shard
@@ -191,26 +192,30 @@ def render_dataset(
         raise DatasetIntegrityError(
             f"{final} exists but is not a finished advae_hub dataset (no {MANIFEST}); move it away or pick another root"
         )
+    mine = [c for c in range(recipe.n_chunks) if c % n == i]
+    todo = [c for c in mine if c not in build.finished()]
+    # Every layout first (numpy, ~3 ms a scene): a config whose layouts cannot be drawn fails here, before
+    # the build directory is claimed or the renderer started, so it leaves nothing behind.
+    layouts = check_layouts(recipe.scene, recipe.seed, [s for c in todo for s in recipe.chunk_range(c)],
+                            label=f"{recipe.name}@{recipe.version}", progress=progress)
     if final.exists():
         final.rmdir()  # an empty directory left by a failed Hub download
     build.claim()
-    mine = [c for c in range(recipe.n_chunks) if c % n == i]
-    todo = [c for c in mine if c not in build.finished()]
-    _quiet_datasets()
     if todo:
         renderer = renderer or SceneRenderer(recipe.scene)
         total = sum(len(recipe.chunk_range(c)) for c in todo)
         desc = f"render {recipe.name.split('/')[-1]}@{recipe.version}" + (f" shard {i}/{n}" if n > 1 else "")
-        with tqdm(total=total, desc=desc, unit="scene", disable=not progress) as bar:
+        with tqdm(total=total, desc=desc, unit="scene", disable=not progress) as bar, quiet_libraries(verbose):
             for c in todo:
-                build.write_chunk(c, lambda tmp: _write_chunk(recipe, c, tmp, renderer, bar), shard=shard)
+                build.write_chunk(c, lambda tmp: _write_chunk(recipe, c, tmp, renderer, bar, layouts), shard=shard)
     if n > 1:
         log.info("shard %d/%d done; merge with `advae-hub merge %s` once every shard has finished", i, n, recipe.name)
         return None
-    return merge_dataset(recipe, root=final)
+    return merge_dataset(recipe, root=final, verbose=verbose)
 
 
-def merge_dataset(name: str | DatasetRecipe, version: str | None = None, root: str | Path | None = None) -> Path:
+def merge_dataset(name: str | DatasetRecipe, version: str | None = None, root: str | Path | None = None,
+                  verbose: bool | None = None) -> Path:
     """Join the chunks that every shard rendered into the final dataset (LeRobot's ``aggregate_datasets``),
     verify its geometry checksum, and rename it into place. Fails, naming the missing chunks and the shards
     that own them, if any shard has not finished."""
@@ -224,5 +229,4 @@ def merge_dataset(name: str | DatasetRecipe, version: str | None = None, root: s
             f"cannot merge {recipe.name}@{recipe.version}: chunks {missing[:8]}{' ...' if len(missing) > 8 else ''} "
             f"are not rendered yet (with --shard I/N, chunk c belongs to shard c % N); finish those shards first"
         )
-    _quiet_datasets()
-    return build.merge(recipe.name, recipe.n_chunks, lambda merged: _finish(recipe, merged, expected))
+    return build.merge(recipe.name, recipe.n_chunks, lambda merged: _finish(recipe, merged, expected), verbose=verbose)

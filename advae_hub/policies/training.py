@@ -20,6 +20,7 @@ from tqdm.auto import tqdm
 
 from ..errors import ConfigError
 from ..models import PretrainedLoadError
+from ..utils.progress import quiet_libraries
 from .advae_act.configuration_advae_act import ADVAEACTConfig
 
 LR_SCHEDULES = ("cosine", "constant")
@@ -104,8 +105,9 @@ def train_policy(episodes, config, output_dir: str | Path, steps: int = 200, bat
     torch.manual_seed(seed)
     fps = episodes.recipe.env.control_hz
     chosen = episodes.successful_episodes() if successful_only else None
-    ds = LeRobotDataset(episodes.recipe.name, root=episodes.root, video_backend="pyav", episodes=chosen,
-                        delta_timestamps={"action": [i / fps for i in range(config.chunk_size)]})
+    with quiet_libraries(getattr(episodes, "verbose", None)):
+        ds = LeRobotDataset(episodes.recipe.name, root=episodes.root, video_backend="pyav", episodes=chosen,
+                            delta_timestamps={"action": [i / fps for i in range(config.chunk_size)]})
     config.device = "cpu" if not torch.cuda.is_available() else config.device or "cuda"
     policy = make_policy(config, ds_meta=ds.meta)
     pre, post = make_pre_post_processors(config, dataset_stats=ds.meta.stats)

@@ -221,3 +221,72 @@ def test_crops_are_decoded_once_and_shared(mini, _isolated_cache):
 
     other = mini.crops(CropConfig(margin_px=6.0), scenes=[0], progress=False)  # other settings, other entry
     assert not torch.equal(other[0], a[0][[0]])
+
+
+def _many_objects_recipe(n_objects: int, max_attempts: int = 20):
+    import dataclasses
+
+    from advae_hub.sim.catalog import Catalog, ObjectSpec, paper_catalog
+
+    paper = paper_catalog()
+    small = tuple(ObjectSpec(f"cube_{k}", "box", (0.008,) * 3, (0.9, 0.1, 0.1, 1.0), "boxy", "red") for k in range(12))
+    cat = Catalog("many", (paper.objects[paper.reference_index], *small))
+    base = tiny_recipe()
+    scene = dataclasses.replace(base.scene, catalog=cat, objects_per_scene=n_objects, min_angle_sep_deg=30.0,
+                                max_attempts=max_attempts)
+    return dataclasses.replace(base, scene=scene)
+
+
+def test_impossible_layouts_fail_before_anything_is_written(tmp_path, monkeypatch):
+    from advae_hub.data import writer
+
+    def no_renderer(*a, **k):
+        raise AssertionError("the renderer was started")
+
+    monkeypatch.setattr(writer, "SceneRenderer", no_renderer)
+    root = tmp_path / "cache" / "ds"
+    # the reference + 12 at 30 degrees: provably impossible for random angles, refused by validate()
+    with pytest.raises(ValueError, match=r"12 objects around the reference .*objects_per_scene to 12 or less"):
+        render_dataset(_many_objects_recipe(13), root=root, progress=False)
+    # the reference + 11 at 30 degrees passes validate() but no layout is ever drawn: found by sampling first
+    with pytest.raises(ValueError, match=r"advae-hub/test-tiny@v1.0: scene 0 has no valid layout in 20 attempts with "
+                                         r"12 objects .*min_angle_sep_deg=30.0.*nothing was rendered or written.*"
+                                         r"lower objects_per_scene or min_angle_sep_deg"):
+        render_dataset(_many_objects_recipe(12), root=root, progress=False)
+    assert not root.exists() and not root.with_name("ds.build").exists()
+    assert list(tmp_path.iterdir()) == []  # not even the parent folder
+
+
+def test_old_lerobot_format_says_to_re_render_not_convert(tmp_path, mini):
+    old = _copy(mini.root, tmp_path / "old")
+    info = json.loads((old / "meta/info.json").read_text())
+    info["codebase_version"] = "v2.1"
+    (old / "meta/info.json").write_text(json.dumps(info))
+    with pytest.raises(DatasetIntegrityError, match=rf"{old} is a LeRobot v2.1 dataset, but the installed lerobot .* reads "
+                                                    rf"v3.0 datasets: delete {old} and run `advae-hub render {MINI} "
+                                                    rf"--version v1.0 --root {old}`"):
+        advae_hub.load_dataset(MINI, root=old, source="local")
+
+
+def test_missing_files_are_named_with_the_fix_before_lerobot_reads(tmp_path, mini):
+    fix = rf"delete {{root}} and run `advae-hub render {MINI} --version v1.0 --root {{root}}`"
+    gone_meta = _copy(mini.root, tmp_path / "no_meta")
+    (gone_meta / "meta/episodes/chunk-000/file-000.parquet").unlink()
+    with pytest.raises(DatasetIntegrityError, match=r"meta/episodes/chunk-000/file-000.parquet is missing: info.json counts "
+                                                    r"6 episodes, .* holds 0 .*" + fix.format(root=gone_meta)):
+        advae_hub.load_dataset(MINI, root=gone_meta, source="local")
+    gone_data = _copy(mini.root, tmp_path / "no_data")
+    (gone_data / "data/chunk-000/file-000.parquet").unlink()
+    with pytest.raises(DatasetIntegrityError, match=r"data/chunk-000/file-000.parquet is missing \(it holds episodes "
+                                                    r"\[0, 1, 2, 3, 4\] ...\); " + fix.format(root=gone_data)):
+        advae_hub.load_dataset(MINI, root=gone_data, source="local")
+
+
+def test_the_fix_leaves_out_root_for_the_default_folder(tmp_path, mini, monkeypatch):
+    monkeypatch.setenv("ADVAE_HUB_CACHE", str(tmp_path))
+    from advae_hub.data.writer import default_root
+
+    root = _copy(mini.root, default_root(MINI, "v1.0"))
+    (root / "data/chunk-000/file-000.parquet").unlink()
+    with pytest.raises(DatasetIntegrityError, match=rf"and run `advae-hub render {MINI} --version v1.0`$"):
+        advae_hub.load_dataset(MINI, source="local")
