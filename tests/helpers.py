@@ -36,3 +36,14 @@ def off_centre_box_catalog(folder, scale: float = 0.04):
     paper = paper_catalog()
     box = ObjectSpec("orange_box", "mesh", (scale,), (1.0, 0.55, 0.05, 1.0), "boxy", "orange", mesh_path=str(path))
     return Catalog("user-mesh", (paper.objects[paper.reference_index], box, paper.objects[paper.index("pink_half_sphere")]))
+
+
+def shapes_catalog():
+    """The reference cube with a red capsule (lying along x) and a blue cone (apex up)."""
+    from advae_hub.sim.catalog import GREEN, Catalog, ObjectSpec
+
+    return Catalog("shapes", (
+        ObjectSpec("green_cube", "box", (0.02, 0.02, 0.02), GREEN, "boxy", "green", reference=True),
+        ObjectSpec("red_capsule", "capsule", (0.012, 0.02), (0.9, 0.1, 0.1, 1.0), "round", "red"),
+        ObjectSpec("blue_cone", "cone", (0.022, 0.025), (0.1, 0.2, 0.95, 1.0), "round", "blue"),
+    ))

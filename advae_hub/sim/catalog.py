@@ -2,7 +2,7 @@
 
 A catalog is plain data (shapes, sizes in metres, colours) with exactly one reference object, the green
 cube in the paper. New object sets for fine-tuning are new catalogs: new colours, primitive shapes, or
-OBJ meshes.
+OBJ meshes (``advae_hub.data.dataset_file`` reads them from a YAML file).
 """
 
 from __future__ import annotations
@@ -13,7 +13,17 @@ from pathlib import Path
 
 from .meshes import obj_bounds
 
-SHAPES = ("box", "cylinder", "half_sphere", "sphere", "mesh")
+SHAPES = ("box", "cylinder", "half_sphere", "sphere", "capsule", "cone", "mesh")
+# How many size values each shape takes, and what they are (metres; mesh: a unitless scale).
+SIZE_FIELDS: dict[str, tuple[str, ...]] = {
+    "box": ("half_x", "half_y", "half_z"),
+    "cylinder": ("radius", "half_height"),
+    "half_sphere": ("radius",),
+    "sphere": ("radius",),
+    "capsule": ("radius", "half_length"),
+    "cone": ("radius", "half_height"),
+    "mesh": ("scale",),
+}
 
 
 @dataclass(frozen=True)
@@ -22,9 +32,15 @@ class ObjectSpec:
 
     Attributes:
         name: unique name, e.g. ``"red_cube"``.
-        shape: one of ``box``, ``cylinder``, ``half_sphere``, ``sphere``, ``mesh``.
-        size: shape parameters in metres. box: half extents ``(hx, hy, hz)``; cylinder: ``(radius,
-            half_height)``; half_sphere and sphere: ``(radius,)``; mesh: uniform ``(scale,)``.
+        shape: one of ``SHAPES``: ``box``, ``cylinder``, ``half_sphere``, ``sphere``, ``capsule``, ``cone``,
+            ``mesh``.
+        size: shape parameters in metres (``SIZE_FIELDS``). box: half extents ``(hx, hy, hz)``; cylinder:
+            ``(radius, half_height)``, standing on its base; half_sphere (dome up, flat side down) and sphere:
+            ``(radius,)``; capsule: ``(radius, half_length)``, lying on the table along the object's x axis
+            (SAPIEN's capsule axis; a lying capsule is stable under physics), ``half_length`` the half length
+            of its cylindrical middle, so it is ``2 * (half_length + radius)`` long in all; cone:
+            ``(radius, half_height)``, base disk on the table, apex up; mesh: uniform ``(scale,)``, metres
+            per OBJ file unit.
         color: RGBA in [0, 1].
         shape_class: identity label of the shape used for evaluation splits ("boxy", "round").
         color_name: identity label of the colour.
@@ -44,9 +60,12 @@ class ObjectSpec:
     def validate(self) -> None:
         if self.shape not in SHAPES:
             raise ValueError(f"object {self.name!r}: unknown shape {self.shape!r}; use one of {SHAPES}")
-        want = {"box": 3, "cylinder": 2, "half_sphere": 1, "sphere": 1, "mesh": 1}[self.shape]
+        want = len(SIZE_FIELDS[self.shape])
         if len(self.size) != want:
-            raise ValueError(f"object {self.name!r}: shape {self.shape!r} takes {want} size values, got {self.size}")
+            raise ValueError(
+                f"object {self.name!r}: shape {self.shape!r} takes {want} size values "
+                f"({', '.join(SIZE_FIELDS[self.shape])}), got {self.size}"
+            )
         if any(not (s > 0 and math.isfinite(s)) for s in self.size):
             raise ValueError(f"object {self.name!r}: sizes must be positive metres, got {self.size} (zero-size object)")
         if len(self.color) != 4 or any(not 0 <= c <= 1 for c in self.color):
@@ -68,6 +87,10 @@ class ObjectSpec:
             return (s[0], s[0], s[0] / 2)
         if self.shape == "sphere":
             return (s[0], s[0], s[0])
+        if self.shape == "capsule":  # lying along x
+            return (s[1] + s[0], s[0], s[0])
+        if self.shape == "cone":
+            return (s[0], s[0], s[1])
         lo, hi = obj_bounds(self.mesh_path)  # type: ignore[arg-type]
         return tuple(float((h - l) / 2 * s[0]) for l, h in zip(lo, hi))  # type: ignore[return-value]
 

@@ -36,6 +36,31 @@ def half_sphere_obj(rings: int = 12, segments: int = 32) -> str:
     return "\n".join(lines) + "\n"
 
 
+def cone_obj(height: float, segments: int = 48) -> str:
+    """A closed cone of radius 1 and the given height: base disk at z = 0, apex at z = ``height``,
+    counter-clockwise faces seen from outside. ``segments`` is a multiple of 4 so the base's bounding box is
+    exactly [-1, 1] in x and y."""
+    if not (height > 0 and math.isfinite(height)):
+        raise ValueError(f"cone height must be a positive number, got {height}")
+    if segments < 8 or segments % 4:
+        raise ValueError(f"cone segments must be a multiple of 4 and >= 8, got {segments}")
+    verts: list[tuple[float, float, float]] = [(0.0, 0.0, height)]  # apex
+    for s in range(segments):
+        phi = 2 * math.pi * s / segments
+        verts.append((math.cos(phi), math.sin(phi), 0.0))
+    centre = len(verts)
+    verts.append((0.0, 0.0, 0.0))
+
+    def rim(s: int) -> int:
+        return 1 + (s % segments)
+
+    faces = [(0, rim(s), rim(s + 1)) for s in range(segments)]  # the side, up and out
+    faces += [(centre, rim(s + 1), rim(s)) for s in range(segments)]  # the base disk faces down
+    lines = [f"v {x:.6f} {y:.6f} {z:.6f}" for x, y, z in verts]
+    lines += [f"f {a + 1} {b + 1} {c + 1}" for a, b, c in faces]
+    return "\n".join(lines) + "\n"
+
+
 def obj_bounds(path: str | os.PathLike) -> tuple[list[float], list[float]]:
     """Axis-aligned bounding box (min xyz, max xyz) of an OBJ file's vertices, in the file's units."""
     verts = []
