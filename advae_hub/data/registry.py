@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 from ..sim.catalog import get_catalog
 from ..sim.layout import SceneConfig
 from ..utils.registry import VersionedRegistry
+from .splits import Condition
 
 SCHEMA_VERSION = 1  # bump when the stored features change
 
@@ -29,6 +30,9 @@ class DatasetRecipe:
         chunk_size: scenes per atomically written chunk, the unit of resume and of sharding.
         fps: nominal LeRobot frame rate (the frames are independent arrangements, not a trajectory).
         description: one line for listings and the card.
+        conditions: generalisation conditions defined with the dataset (a dataset file's ``conditions``);
+            None for the built-in datasets, whose conditions are ``splits.PAPER_CONDITIONS``. Part of
+            ``to_dict`` (and so of the recipe's fingerprint) only when set.
     """
 
     name: str
@@ -39,6 +43,7 @@ class DatasetRecipe:
     chunk_size: int = 100
     fps: int = 10
     description: str = ""
+    conditions: tuple[Condition, ...] | None = None
 
     def validate(self) -> None:
         self.scene.validate()
@@ -46,6 +51,12 @@ class DatasetRecipe:
             raise ValueError(f"n_scenes must be >= 1, got {self.n_scenes}")
         if self.chunk_size < 1:
             raise ValueError(f"chunk_size must be >= 1, got {self.chunk_size}")
+        if self.conditions is not None:
+            indices = [c.index for c in self.conditions]
+            if len(set(indices)) != len(indices):
+                raise ValueError(f"condition indices must be unique, got {indices}")
+            for c in self.conditions:
+                c.validate(self.scene.catalog)
 
     @property
     def n_chunks(self) -> int:
@@ -57,6 +68,8 @@ class DatasetRecipe:
     def to_dict(self) -> dict:
         d = dataclasses.asdict(self)
         d["scene"]["catalog"]["objects"] = [dataclasses.asdict(o) for o in self.scene.catalog.objects]
+        if self.conditions is None:  # the built-in recipes' fingerprints predate the field
+            del d["conditions"]
         return d
 
 
@@ -65,6 +78,8 @@ class DatasetEntry:
     recipe: DatasetRecipe
     checksum: str | None  # None: not yet pinned (user datasets); verified when set
     card: str = ""  # file name under dataset_cards/
+    source: str = ""  # the dataset file (YAML) it was read from, if any
+    pinned_in: str = ""  # where ``checksum`` is pinned when not in this registry: a lock file or the dataset file
 
     @property
     def name(self) -> str:

@@ -21,12 +21,27 @@ class Condition:
     train_objects: object names that may be the target in train/val scenes (None: every non-reference object).
     test_objects: object names that are the target in test scenes (None: every non-reference object).
     codes: the paper's two-letter codes, for reports.
+    description: one line for reports (dataset files set it).
     """
 
     index: int
     train_objects: tuple[str, ...] | None
     test_objects: tuple[str, ...] | None
     codes: tuple[str, str] = ("All", "All")
+    description: str = ""
+
+    def validate(self, catalog: Catalog) -> None:
+        """Every named object is in ``catalog`` and is not its reference object (which is never a target)."""
+        names = [o.name for o in catalog.objects]
+        ref = catalog.objects[catalog.reference_index].name
+        for field_name in ("train_objects", "test_objects"):
+            for n in getattr(self, field_name) or ():
+                if n not in names:
+                    raise ValueError(f"condition {self.index}: {field_name} names {n!r}, which catalog "
+                                     f"{catalog.name!r} lacks; have {names}")
+                if n == ref:
+                    raise ValueError(f"condition {self.index}: {field_name} names the reference object {n!r}, which "
+                                     "is never a target; list only other objects")
 
     def catalog_ids(self, catalog: Catalog) -> tuple[np.ndarray, np.ndarray]:
         everything = [i for i, o in enumerate(catalog.objects) if not o.reference]
