@@ -26,7 +26,8 @@ from . import schema
 from ..utils.io import atomic_dir_write
 from .crops import CropConfig, scene_crops
 from .registry import SCHEMA_VERSION, DatasetEntry, get_dataset_entry
-from .writer import MANIFEST, DatasetIntegrityError, default_root, is_complete, read_geometry, render_dataset
+from .writer import (MANIFEST, DatasetIntegrityError, _names_a_file, default_root, is_complete, read_geometry,
+                     render_dataset)
 
 log = logging.getLogger(__name__)
 SOURCES = ("auto", "local", "hub", "render")
@@ -42,10 +43,11 @@ def verify_dataset(root: Path, entry: DatasetEntry) -> dict:
     """Check a finished dataset against its registry entry; return its manifest. Raises DatasetIntegrityError
     naming what differs and how to fix it."""
     root = Path(root)
-    fix = f"delete {root} and run `advae-hub render {entry.name} --version {entry.version}`"
+    render = f"advae-hub render {entry.source}" if entry.source else f"advae-hub render {entry.name} --version {entry.version}"
+    fix = f"delete {root} and run `{render}`"
     if not is_complete(root):
         build = root.with_name(root.name + ".build")
-        hint = f"a partial render is at {build}: rerun `advae-hub render {entry.name}` to resume it" if build.exists() else fix
+        hint = f"a partial render is at {build}: rerun `{render}` to resume it" if build.exists() else fix
         raise DatasetIntegrityError(f"{root} is not a finished advae_hub dataset (no {MANIFEST}); {hint}")
     manifest = json.loads((root / MANIFEST).read_text())
     if manifest.get("name") != entry.name:
@@ -78,11 +80,48 @@ def verify_dataset(root: Path, entry: DatasetEntry) -> dict:
             f"{root}: stored geometry was modified (checksum {checksum} != manifest {manifest.get('checksum')}); {fix}"
         )
     if entry.checksum is not None and checksum != entry.checksum:
+        where = f"the pin in {entry.pinned_in}" if entry.pinned_in else "the registry's"
         raise DatasetIntegrityError(
-            f"{root}: geometry checksum {checksum} differs from the registry's {entry.checksum} for "
+            f"{root}: geometry checksum {checksum} differs from {where} {entry.checksum} for "
             f"{entry.name}@{entry.version}; {fix}"
         )
+    if entry.checksum is None:  # nothing pins the geometry: at least the recipe must be the one rendered
+        want_recipe = json.loads(json.dumps(entry.recipe.to_dict()))
+        if manifest.get("recipe") != want_recipe:
+            changed = recipe_changes(manifest.get("recipe") or {}, want_recipe)
+            raise DatasetIntegrityError(
+                f"{root} holds a render of another recipe for {entry.name}@{entry.version} (changed: "
+                f"{'; '.join(changed[:6]) or 'unknown'}); bump the dataset's version, or {fix}"
+            )
     return manifest
+
+
+def _flatten(value, prefix: str = "") -> dict:
+    """Nested dicts and lists of dicts -> {dotted.path[i]: leaf}; lists of plain values are leaves."""
+    if isinstance(value, dict):
+        out = {}
+        for k, v in value.items():
+            out.update(_flatten(v, f"{prefix}.{k}" if prefix else str(k)))
+        return out
+    if isinstance(value, list) and any(isinstance(v, (dict, list)) for v in value):
+        out = {}
+        for i, v in enumerate(value):
+            out.update(_flatten(v, f"{prefix}[{i}]"))
+        return out
+    return {prefix: value}
+
+
+def recipe_diff(old: dict, new: dict) -> list[tuple[str, object, object]]:
+    """``(path, old, new)`` for every leaf that differs between two (JSON) recipe dicts, in path order;
+    ``"(absent)"`` stands for a leaf only one of them has."""
+    a, b = _flatten(old), _flatten(new)
+    return [(k, a.get(k, "(absent)"), b.get(k, "(absent)")) for k in sorted(set(a) | set(b))
+            if k not in a or k not in b or a[k] != b[k]]
+
+
+def recipe_changes(old: dict, new: dict) -> list[str]:
+    """``path: old -> new`` for every leaf that differs between two (JSON) recipe dicts, in path order."""
+    return [f"{k}: {a} -> {b}" for k, a, b in recipe_diff(old, new)]
 
 
 def _hub_offline() -> bool:
@@ -115,13 +154,15 @@ def _download(entry: DatasetEntry, root: Path) -> bool:
 
 
 def load_dataset(
-    name: str,
+    name: str | os.PathLike,
     version: str | None = None,
     root: str | Path | None = None,
     source: str = "auto",
     progress: bool = True,
 ) -> "TabletopRelations":
-    """Load a registered dataset by name (``"advae-hub/tabletop-relations-mini"``, optionally ``name@version``).
+    """Load a registered dataset by name (``"advae-hub/tabletop-relations-mini"``, optionally ``name@version``),
+    or a dataset file (a ``.yaml`` path, ``data.dataset_file``): registered, rendered if needed, and verified
+    against its pinned geometry (pinned on its first render).
 
     Args:
         version: registry version; default the newest.
@@ -130,6 +171,10 @@ def load_dataset(
     """
     if source not in SOURCES:
         raise ValueError(f"source must be one of {SOURCES}, got {source!r}")
+    if _names_a_file(name):
+        from .dataset_file import load_dataset_from_file
+
+        return load_dataset_from_file(name, version, root=root, source=source, progress=progress)
     entry = get_dataset_entry(name, version)
     root = Path(root) if root is not None else default_root(entry.name, entry.version)
     if not is_complete(root):

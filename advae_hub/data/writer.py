@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import logging
+import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -127,14 +128,16 @@ def read_geometry(root: Path) -> dict[str, np.ndarray]:
     return cols
 
 
-def _finish(recipe: DatasetRecipe, merged: Path, expected: str | None) -> None:
-    """Verify a merged dataset's geometry against the registry's checksum and write its manifest and card."""
+def _finish(recipe: DatasetRecipe, merged: Path, expected: str | None, pinned_in: str = "") -> None:
+    """Verify a merged dataset's geometry against the pinned checksum and write its manifest and card."""
     checksum = schema.geometry_checksum(read_geometry(merged))
     if expected is not None and checksum != expected:
+        where = pinned_in or "the registry"
+        fix = (f"If the new geometry is intended, delete the pin in {pinned_in} to re-pin it, or bump the file's "
+               "version." if pinned_in else "Report it, or render under a new version.")
         raise DatasetIntegrityError(
-            f"rendered {recipe.name}@{recipe.version} has geometry checksum {checksum}, but the registry pins "
-            f"{expected}. The renderer or a dependency changed the geometry (kept for inspection at {merged}). "
-            "Report it, or render under a new version."
+            f"rendered {recipe.name}@{recipe.version} has geometry checksum {checksum}, but {where} pins "
+            f"{expected}. The renderer or a dependency changed the geometry (kept for inspection at {merged}). {fix}"
         )
     manifest = {
         "name": recipe.name,
@@ -154,32 +157,43 @@ def _finish(recipe: DatasetRecipe, merged: Path, expected: str | None) -> None:
 
 def _build_for(name, version, root):
     if isinstance(name, DatasetRecipe):
-        recipe, expected = name, None
+        recipe, expected, pinned_in = name, None, ""
     else:
         entry = get_dataset_entry(name, version)
-        recipe, expected = entry.recipe, entry.checksum
+        recipe, expected, pinned_in = entry.recipe, entry.checksum, entry.pinned_in
     recipe.validate()
     final = Path(root) if root is not None else default_root(recipe.name, recipe.version)
     build = ChunkedBuild(final, json.dumps(recipe.to_dict(), sort_keys=True), f"{recipe.name}@{recipe.version}", DatasetIntegrityError)
-    return recipe, expected, final, build
+    return recipe, (expected, pinned_in), final, build
+
+
+def _names_a_file(name) -> bool:
+    """A YAML dataset file's path rather than a registered name (``data.dataset_file`` reads it)."""
+    return isinstance(name, (str, os.PathLike)) and str(name).lower().endswith((".yaml", ".yml"))
 
 
 def render_dataset(
-    name: str | DatasetRecipe,
+    name: str | os.PathLike | DatasetRecipe,
     version: str | None = None,
     root: str | Path | None = None,
     shard: tuple[int, int] = (0, 1),
     progress: bool = True,
     renderer: SceneRenderer | None = None,
 ) -> Path | None:
-    """Render a registered dataset (or a ``DatasetRecipe``) into ``root``.
+    """Render a registered dataset, a dataset file (a ``.yaml`` path, see ``data.dataset_file``) or a
+    ``DatasetRecipe`` into ``root``. A dataset file's first finished render pins its geometry checksum (a lock
+    file beside it, or its ``checksum:`` field); later renders verify against the pin.
 
     Unsharded (``shard=(0, 1)``), renders every chunk, merges and returns the finished dataset's path. Shard
     ``(I, N)`` renders only its chunks (c % N == I) into a folder of its own and returns None: shards are
     independent jobs sharing only the output filesystem; ``merge_dataset`` joins them when all are done.
     Safe to interrupt and rerun at any point.
     """
-    recipe, expected, final, build = _build_for(name, version, root)
+    if _names_a_file(name):
+        from .dataset_file import render_dataset_file
+
+        return render_dataset_file(name, version, root=root, shard=shard, progress=progress, renderer=renderer)
+    recipe, _, final, build = _build_for(name, version, root)
     i, n = shard
     if not (n >= 1 and 0 <= i < n):
         raise ValueError(f"shard must be I/N with 0 <= I < N, got {i}/{n}")
@@ -205,14 +219,20 @@ def render_dataset(
     if n > 1:
         log.info("shard %d/%d done; merge with `advae-hub merge %s` once every shard has finished", i, n, recipe.name)
         return None
-    return merge_dataset(recipe, root=final)
+    # by name, so the merge verifies the registry's checksum (a bare recipe has none)
+    return merge_dataset(recipe if isinstance(name, DatasetRecipe) else name, version, root=final)
 
 
-def merge_dataset(name: str | DatasetRecipe, version: str | None = None, root: str | Path | None = None) -> Path:
+def merge_dataset(name: str | os.PathLike | DatasetRecipe, version: str | None = None,
+                  root: str | Path | None = None) -> Path:
     """Join the chunks that every shard rendered into the final dataset (LeRobot's ``aggregate_datasets``),
     verify its geometry checksum, and rename it into place. Fails, naming the missing chunks and the shards
-    that own them, if any shard has not finished."""
-    recipe, expected, final, build = _build_for(name, version, root)
+    that own them, if any shard has not finished. A dataset file's merge pins it like its render."""
+    if _names_a_file(name):
+        from .dataset_file import merge_dataset_file
+
+        return merge_dataset_file(name, version, root=root)
+    recipe, (expected, pinned_in), final, build = _build_for(name, version, root)
     if is_complete(final):
         return final
     done = build.finished()
@@ -223,4 +243,4 @@ def merge_dataset(name: str | DatasetRecipe, version: str | None = None, root: s
             f"are not rendered yet (with --shard I/N, chunk c belongs to shard c % N); finish those shards first"
         )
     _quiet_datasets()
-    return build.merge(recipe.name, recipe.n_chunks, lambda merged: _finish(recipe, merged, expected))
+    return build.merge(recipe.name, recipe.n_chunks, lambda merged: _finish(recipe, merged, expected, pinned_in))
