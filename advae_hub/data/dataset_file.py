@@ -385,12 +385,16 @@ def load_dataset_file(path: str | os.PathLike) -> DatasetEntry:
 
 
 def _register(entry: DatasetEntry) -> DatasetEntry:
+    """Register a file's entry. The same file again replaces its earlier entry (the file is the source of truth
+    and its pin was checked); another file's or the code's entry under the same name@version must have the
+    same recipe, and its pinned checksum holds."""
     try:
         old = get_dataset_entry(entry.name, entry.version)
     except KeyError:
-        old = None
-    if old is not None and old.recipe != entry.recipe:
-        if not (old.source and Path(old.source).resolve() == Path(entry.source).resolve()):
+        return register_dataset(entry)
+    same_file = bool(old.source) and Path(old.source).resolve() == Path(entry.source).resolve()
+    if not same_file:
+        if old.recipe != entry.recipe:
             from .loading import recipe_changes
 
             changed = recipe_changes(json.loads(json.dumps(old.recipe.to_dict())), json.loads(json.dumps(entry.recipe.to_dict())))
@@ -398,13 +402,15 @@ def _register(entry: DatasetEntry) -> DatasetEntry:
                 f"{entry.name}@{entry.version} is already registered ({old.source or 'by code'}) with another recipe "
                 f"(changed: {'; '.join(changed[:4])}); give {entry.source} another name or version"
             )
+        if old.checksum and entry.checksum and old.checksum != entry.checksum:
+            raise ValueError(f"{entry.name}@{entry.version} is registered ({old.source or 'by code'}) with checksum "
+                             f"{old.checksum}, but {entry.pinned_in} pins {entry.checksum}; give {entry.source} another "
+                             "name or version")
+        if old.checksum and entry.checksum is None:  # the earlier pin holds for the same recipe
+            entry = dataclasses.replace(entry, checksum=old.checksum, pinned_in=old.pinned_in)
+    elif old.recipe != entry.recipe:
         log.info("%s changed since it was registered in this process; registering its new recipe", entry.source)
-    elif old is not None and old.checksum and entry.checksum and old.checksum != entry.checksum:
-        raise ValueError(f"{entry.name}@{entry.version} is registered with checksum {old.checksum}, but "
-                         f"{entry.pinned_in} pins {entry.checksum}; give {entry.source} another name or version")
-    elif old is not None and old.checksum and not old.source and entry.checksum is None:
-        entry = dataclasses.replace(entry, checksum=old.checksum, pinned_in="")  # the registry's pin holds
-    return register_dataset(entry, overwrite=old is not None)
+    return register_dataset(entry, overwrite=True)
 
 
 def resolve_dataset(spec: str | os.PathLike, version: str | None = None) -> DatasetEntry:
