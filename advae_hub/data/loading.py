@@ -180,7 +180,8 @@ def load_dataset(
     if not is_complete(root):
         if source == "local":
             raise DatasetIntegrityError(
-                f"{entry.name}@{entry.version} is not at {root}; run `advae-hub render {entry.name}` or use source='auto'"
+                f"{entry.name}@{entry.version} is not at {root}; run `advae-hub render {entry.source or entry.name}` or "
+                "use source='auto'"
             )
         fetched = source in ("auto", "hub") and _download(entry, root)
         if not fetched:

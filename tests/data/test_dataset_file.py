@@ -216,3 +216,17 @@ def test_pin_in_file_appends_the_checksum_and_keeps_the_content(tmp_path):
     with pytest.raises(DatasetFileChanged, match=r"image_size: 128 -> 96") as err:
         advae_hub.load_dataset(path)
     assert "delete the checksum: and pinned_recipe: lines" in str(err.value)
+
+
+def test_sharded_render_of_a_file_pins_on_merge(tmp_path):
+    from advae_hub.data.writer import merge_dataset
+
+    path = write_copy(tmp_path, tiny_doc("sharded", n_scenes=2, chunk_size=1))
+    assert render_dataset(path, shard=(0, 2), progress=False) is None
+    assert render_dataset(path, shard=(1, 2), progress=False) is None
+    assert not lock_path(path).exists()  # nothing is pinned before the merge verifies the whole dataset
+    root = merge_dataset(path)
+    pin = json.loads(lock_path(path).read_text())
+    assert pin["checksum"] == json.loads((root / "meta/advae_hub.json").read_text())["checksum"]
+    with pytest.raises(DatasetIntegrityError, match=r"sharded@v1.0 is not at .*advae-hub render .*dataset.yaml"):
+        advae_hub.load_dataset(path, root=tmp_path / "elsewhere", source="local")

@@ -20,8 +20,9 @@ def test_registry_has_paper_and_mini_with_pinned_checksums():
 
 
 def test_committed_cards_match_the_registry():
-    for key in advae_hub.list_datasets():
-        e = get_dataset_entry(key)
+    carded = [e for e in map(get_dataset_entry, advae_hub.list_datasets()) if e.card]  # user datasets have none
+    assert len(carded) >= 5
+    for e in carded:
         text = (CARDS / e.card).read_text()
         assert text == dataset_card(e), f"dataset_cards/{e.card} is stale: run `advae-hub cards`"
         assert text.startswith("---\nlicense:") and "\n---\n" in text[4:]
