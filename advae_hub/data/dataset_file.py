@@ -118,11 +118,15 @@ def _schema_problems(doc) -> list[str]:
 
     validator = jsonschema.Draft202012Validator(schema())
     problems = []
-    for e in sorted(validator.iter_errors(doc), key=lambda e: (list(map(str, e.absolute_path)), e.message)):
+    def order(e):  # by path in the file, list indices numerically
+        return [(0, p, "") if isinstance(p, int) else (1, 0, str(p)) for p in e.absolute_path], e.message
+
+    for e in sorted(validator.iter_errors(doc), key=order):
         where = _path_str(e.absolute_path)
         custom = e.schema.get("x-message") if isinstance(e.schema, dict) else None
         if custom and e.validator not in ("required", "additionalProperties"):
-            got = json.dumps(e.instance) if not isinstance(e.instance, (dict, list)) or len(str(e.instance)) < 60 else "..."
+            got = json.dumps(e.instance, default=str)
+            got = got if len(got) < 60 else got[:56] + " ..."
             msg = f"{where}: {custom} (got {got})"
         elif e.validator == "additionalProperties":
             allowed = sorted(e.schema.get("properties", {}))
