@@ -47,3 +47,20 @@ def shapes_catalog():
         ObjectSpec("red_capsule", "capsule", (0.012, 0.02), (0.9, 0.1, 0.1, 1.0), "round", "red"),
         ObjectSpec("blue_cone", "cone", (0.022, 0.025), (0.1, 0.2, 0.95, 1.0), "round", "blue"),
     ))
+
+
+def closed_and_outward(obj_text: str):
+    """Assert an OBJ text is a closed, consistently oriented triangle mesh; return (vertices, signed volume),
+    the volume positive when the faces point out."""
+    import numpy as np
+
+    lines = obj_text.splitlines()
+    v = np.array([[float(x) for x in l.split()[1:4]] for l in lines if l.startswith("v ")])
+    f = np.array([[int(x) - 1 for x in l.split()[1:4]] for l in lines if l.startswith("f ")])
+    edges = {}
+    for a, b, c in f:
+        for e in ((a, b), (b, c), (c, a)):
+            edges[e] = edges.get(e, 0) + 1
+    assert all(n == 1 for n in edges.values()) and all(edges.get((b, a)) == 1 for (a, b) in edges)
+    vol = np.einsum("ij,ij->i", v[f[:, 0]], np.cross(v[f[:, 1]], v[f[:, 2]])).sum() / 6
+    return v, vol

@@ -5,6 +5,7 @@ import json
 import shutil
 from pathlib import Path
 
+import numpy as np
 import pytest
 import yaml
 
@@ -67,6 +68,16 @@ def test_the_example_loads_and_its_schema_is_valid():
     assert cond.test_objects == ("orange_torus", "blue_cone") and "torus" in cond.description
     assert "conditions" in r.to_dict()  # part of the fingerprint when set ...
     assert "conditions" not in get_dataset_entry("advae-hub/tabletop-relations-mini").recipe.to_dict()  # ... only then
+
+
+def test_the_example_torus_is_closed_and_outward():
+    from ..helpers import closed_and_outward
+
+    text = (EXAMPLE.parent / "torus.obj").read_text()
+    v, vol = closed_and_outward(text)
+    assert sum(l.startswith("f ") for l in text.splitlines()) == 576
+    assert vol == pytest.approx(2 * np.pi**2 * 1.0 * 0.4**2, rel=0.08)  # positive: faces point out (24 x 12 polygons)
+    np.testing.assert_allclose(v.max(0), [1.4, 1.4, 0.4], atol=0.02)
 
 
 def test_the_example_lock_pins_its_geometry():

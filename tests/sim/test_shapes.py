@@ -7,26 +7,13 @@ from advae_hub.sim.catalog import ObjectSpec
 from advae_hub.sim.layout import SceneConfig, sample_layout, scene_rng
 from advae_hub.sim.meshes import cone_obj
 
-from ..helpers import shapes_catalog
+from ..helpers import closed_and_outward, shapes_catalog
 
 RED = (0.9, 0.1, 0.1, 1.0)
 
 
-def _closed_and_outward(text: str) -> tuple[np.ndarray, float]:
-    lines = text.splitlines()
-    v = np.array([[float(x) for x in l.split()[1:]] for l in lines if l.startswith("v ")])
-    f = np.array([[int(x) - 1 for x in l.split()[1:]] for l in lines if l.startswith("f ")])
-    edges = {}
-    for a, b, c in f:
-        for e in ((a, b), (b, c), (c, a)):
-            edges[e] = edges.get(e, 0) + 1
-    assert all(n == 1 for n in edges.values()) and all(edges.get((b, a)) == 1 for (a, b) in edges)  # closed, oriented
-    vol = np.einsum("ij,ij->i", v[f[:, 0]], np.cross(v[f[:, 1]], v[f[:, 2]])).sum() / 6
-    return v, vol
-
-
 def test_cone_mesh_is_closed_outward_and_unit_radius():
-    v, vol = _closed_and_outward(cone_obj(1.5, segments=48))
+    v, vol = closed_and_outward(cone_obj(1.5, segments=48))
     np.testing.assert_allclose(v.min(0), [-1, -1, 0], atol=1e-6)
     np.testing.assert_allclose(v.max(0), [1, 1, 1.5], atol=1e-6)
     assert vol == pytest.approx(np.pi * 1.5 / 3, rel=0.01)  # positive: faces point out
