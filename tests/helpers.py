@@ -36,3 +36,31 @@ def off_centre_box_catalog(folder, scale: float = 0.04):
     paper = paper_catalog()
     box = ObjectSpec("orange_box", "mesh", (scale,), (1.0, 0.55, 0.05, 1.0), "boxy", "orange", mesh_path=str(path))
     return Catalog("user-mesh", (paper.objects[paper.reference_index], box, paper.objects[paper.index("pink_half_sphere")]))
+
+
+def shapes_catalog():
+    """The reference cube with a red capsule (lying along x) and a blue cone (apex up)."""
+    from advae_hub.sim.catalog import GREEN, Catalog, ObjectSpec
+
+    return Catalog("shapes", (
+        ObjectSpec("green_cube", "box", (0.02, 0.02, 0.02), GREEN, "boxy", "green", reference=True),
+        ObjectSpec("red_capsule", "capsule", (0.012, 0.02), (0.9, 0.1, 0.1, 1.0), "round", "red"),
+        ObjectSpec("blue_cone", "cone", (0.022, 0.025), (0.1, 0.2, 0.95, 1.0), "round", "blue"),
+    ))
+
+
+def closed_and_outward(obj_text: str):
+    """Assert an OBJ text is a closed, consistently oriented triangle mesh; return (vertices, signed volume),
+    the volume positive when the faces point out."""
+    import numpy as np
+
+    lines = obj_text.splitlines()
+    v = np.array([[float(x) for x in l.split()[1:4]] for l in lines if l.startswith("v ")])
+    f = np.array([[int(x) - 1 for x in l.split()[1:4]] for l in lines if l.startswith("f ")])
+    edges = {}
+    for a, b, c in f:
+        for e in ((a, b), (b, c), (c, a)):
+            edges[e] = edges.get(e, 0) + 1
+    assert all(n == 1 for n in edges.values()) and all(edges.get((b, a)) == 1 for (a, b) in edges)
+    vol = np.einsum("ij,ij->i", v[f[:, 0]], np.cross(v[f[:, 1]], v[f[:, 2]])).sum() / 6
+    return v, vol
