@@ -2,7 +2,9 @@
 
 - Deterministic order: epoch e visits samples in the permutation drawn from (seed, e), so a resumed run
   replays exactly what the uninterrupted one would have (model, optimizers, schedulers and RNG restored).
-- Atomic checkpoints every ``checkpoint_every`` steps and at each epoch end under ``out/checkpoint``.
+- Atomic checkpoints every ``checkpoint_every`` steps or ``checkpoint_every_s`` seconds, at each epoch end and at
+  the last step, under ``out/checkpoints`` (``advae_hub.train.state.TrainingRun``); the loss history is appended
+  to ``out/history.jsonl`` as training goes, and ``history.json`` is written from it at the end.
 - Data parallel over torch.distributed (launch with ``torchrun --nproc-per-node N``; gloo on CPU, NCCL on
   GPUs): each rank takes a slice of every global batch and gradients are averaged across ranks.
 - ADVAE alternates: the generator (theta, phi) minimises L_VAE - lambda * min(L_ADV, blind) (plus the
@@ -30,7 +32,7 @@ from tqdm.auto import tqdm
 from .._amp import autocast, autocast_dtype
 from ..models.configuration_advae import ADVAEConfig
 from ..models.modeling_advae import MODEL_CLASSES, RelationAutoencoder
-from .checkpoint import load_checkpoint, save_checkpoint
+from .state import TrainingRun, TrainObjects, TrainStateError
 from .recipes import TrainRecipe, get_recipe
 
 log = logging.getLogger(__name__)
@@ -51,7 +53,14 @@ class TrainConfig:
             measure the noise floor of an evaluation.
         epochs / batch_size / lr: override the recipe.
         max_steps: stop after this many steps in total (for smoke runs); the run can be resumed later.
-        checkpoint_every: steps between checkpoints.
+        checkpoint_every / checkpoint_every_s: a checkpoint is written after every step whose count is a multiple
+            of ``checkpoint_every``, and after any step that ends ``checkpoint_every_s`` seconds or more after the
+            last checkpoint (or the start of this process), whichever comes first; also at each epoch's end and
+            at the last step. ``None`` turns either rule off. Checkpoints do not change the weights (except
+            under data parallelism, where each one syncs the buffers from rank 0, as before).
+        resume: continue from the newest checkpoint in ``output_dir`` (it must have been written with the same
+            settings, except epochs, max_steps, checkpointing, device and progress); False deletes it and the
+            history and starts over.
         init_from: start from pretrained weights (a directory, Hub id or zoo name) to fine-tune.
         model_overrides: architecture fields (e.g. ``{"hidden_dims": [8, 16, 32, 32, 32]}`` for tests).
         precision: override the recipe's ``fp32`` / ``bf16``.
@@ -70,12 +79,19 @@ class TrainConfig:
     batch_size: int | None = None
     lr: float | None = None
     max_steps: int | None = None
-    checkpoint_every: int = 50
+    checkpoint_every: int | None = 50
+    checkpoint_every_s: float | None = 300.0
     init_from: str | None = None
     model_overrides: dict = field(default_factory=dict)
     precision: str | None = None
     device: str = "auto"
     progress: bool = True
+    resume: bool = True
+
+
+# TrainConfig fields a resumed run may change: they do not alter the trajectory of the steps already taken.
+_RESUMABLE_CHANGES = ("output_dir", "epochs", "max_steps", "checkpoint_every", "checkpoint_every_s", "device",
+                      "progress", "resume")
 
 
 def _dist():
@@ -94,6 +110,15 @@ def _average_grads(params, world: int) -> None:
         if p.grad is not None:
             dist.all_reduce(p.grad, op=dist.ReduceOp.SUM)
             p.grad /= world
+
+
+def _rank0_decides(flag: bool, world: int, device) -> bool:
+    """Rank 0's ``flag`` on every rank (a decision taken from a clock must be the same everywhere)."""
+    if world == 1:
+        return flag
+    t = torch.tensor([int(flag)], device=device)
+    dist.broadcast(t, 0)
+    return bool(t.item())
 
 
 def _sync_buffers(model, world: int) -> None:
@@ -195,12 +220,18 @@ def train(cfg: TrainConfig, dataset=None) -> Path:
     steps_per_epoch = n // batch_size
     if steps_per_epoch == 0:
         raise ValueError(f"batch_size {batch_size} is larger than the dataset's {n} pairs")
-    state = {"epoch": 0, "step_in_epoch": 0, "global_step": 0, "history": [], "train_seconds": 0.0, "config": asdict(cfg)}
-    ckpt = out / "checkpoint"
-    if (ckpt / "state.json").exists():
-        state = load_checkpoint(ckpt, model, opts, scheds)
-        if rank == 0:
-            log.info("resuming from %s at epoch %d step %d", ckpt, state["epoch"], state["step_in_epoch"])
+    if cfg.resume and (out / "checkpoint" / "state.json").exists() and not (out / "checkpoints").exists():
+        raise TrainStateError(f"{out / 'checkpoint'} is a checkpoint of an earlier advae_hub (one directory, history "
+                              "inside): finish it with that version, or delete it (or pass resume=False) to start over")
+    run = TrainingRun(out, every_steps=cfg.checkpoint_every, every_s=cfg.checkpoint_every_s, writer=rank == 0)
+    objects = TrainObjects(modules={"model": model}, optimizers=opts, schedulers=scheds, device=device)
+    settings = {k: v for k, v in asdict(cfg).items() if k not in _RESUMABLE_CHANGES}
+    settings["dataset_resolved"] = f"{dataset.name}@{dataset.version}"
+    state = run.start(objects, settings, resume=cfg.resume)
+    if state is None:
+        state = {"epoch": 0, "step_in_epoch": 0, "global_step": 0, "train_seconds": 0.0}
+    elif rank == 0:
+        log.info("resuming from %s at epoch %d step %d", run.latest(), state["epoch"], state["step_in_epoch"])
     _sync_buffers(model, world)
     if world > 1:
         for p in model.parameters():
@@ -217,7 +248,8 @@ def train(cfg: TrainConfig, dataset=None) -> Path:
             idx = perm[step * batch_size : (step + 1) * batch_size][rank * per_rank : (rank + 1) * per_rank]
             batch = [t.to(device).contiguous(memory_format=fmt) for t in pairs.batch(idx)]
             losses = _gen_step(model, batch, opts, world, amp_dtype, step=state["global_step"])
-            state["history"].append({"step": state["global_step"], "epoch": state["epoch"], **losses})
+            if rank == 0:
+                run.log({"step": state["global_step"], "epoch": state["epoch"], **losses})
             state["global_step"] += 1
             state["step_in_epoch"] = step + 1
             bar.update(1)
@@ -230,12 +262,15 @@ def train(cfg: TrainConfig, dataset=None) -> Path:
                 state["step_in_epoch"] = 0
             if cfg.max_steps is not None and state["global_step"] >= cfg.max_steps:
                 stopped = True
-            if state["global_step"] % cfg.checkpoint_every == 0 or last or stopped:
+            due = last or stopped or run.due(state["global_step"])
+            if cfg.checkpoint_every_s is not None:
+                due = _rank0_decides(due, world, device)
+            if due:
                 _sync_buffers(model, world)  # a collective: every rank takes part, rank 0 writes
                 if rank == 0:
                     state["train_seconds"] += time.perf_counter() - t0
                     t0 = time.perf_counter()
-                    save_checkpoint(ckpt, model, opts, scheds, state)
+                    run.save(state["global_step"], objects, state)
             if last or stopped:
                 break
     bar.close()
@@ -244,7 +279,8 @@ def train(cfg: TrainConfig, dataset=None) -> Path:
         dist.barrier()
     final = out / "model"
     if rank == 0:
-        hist = state["history"]
+        run.close()
+        hist = run.history()
         tail = hist[-max(1, steps_per_epoch) :]
         metrics = {k: float(np.mean([h[k] for h in tail])) for k in tail[0] if k not in ("step", "epoch")}
         metrics["train_samples_per_s"] = state["global_step"] * batch_size / max(state["train_seconds"], 1e-9)

@@ -11,6 +11,7 @@ import torch
 from safetensors.torch import load_file
 
 from advae_hub import ADVAE, VAE
+from advae_hub.train.state import TrainingRun
 from advae_hub.train.trainer import TrainConfig, train
 
 REPO = Path(__file__).resolve().parents[2]
@@ -59,21 +60,21 @@ def test_exact_resume_after_kill_9(tmp_path, mini):
         " model_overrides=%r, output_dir=%r, progress=False, max_steps=%d))\n"
     ) % (str(REPO), SMALL, str(out), steps)
     proc = subprocess.Popen([sys.executable, "-c", code], env=os.environ.copy(), stderr=subprocess.PIPE)
-    state = out / "checkpoint" / "state.json"
+    run = TrainingRun(out, writer=False)
     deadline = time.time() + 300
     while time.time() < deadline:
-        if state.exists():
-            try:
-                if json.loads(state.read_text())["trainer"]["global_step"] >= 5:
-                    break
-            except (json.JSONDecodeError, FileNotFoundError):
-                pass
+        latest = run.latest()
+        if latest is not None and int(latest.name.split("-")[1]) >= 5:
+            break
         assert proc.poll() is None, proc.stderr.read().decode()[-2000:]
         time.sleep(0.02)
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
-    killed_at = json.loads(state.read_text())["trainer"]["global_step"]
-    assert 5 <= killed_at < steps
+    latest = run.latest()
+    killed_at = json.loads((latest / "state.json").read_text())["counters"]["global_step"]
+    assert 5 <= killed_at < steps and latest.name == f"step-{killed_at:08d}"
+    # Older checkpoints are removed once a newer one is in place (a kill can land between the two).
+    assert len(list((out / "checkpoints").glob("step-*"))) in (1, 2)
     assert not (out / "model").exists()
     resumed = train(_cfg(out, max_steps=steps, epochs=10), dataset=mini)
     a, b = load_file(str(ref / "model.safetensors")), load_file(str(resumed / "model.safetensors"))
