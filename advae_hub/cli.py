@@ -188,7 +188,7 @@ def cmd_train_policy(args) -> int:
     cfg = ADVAEACTConfig(encoder=None if args.pixels_only else args.encoder, use_relation_embeddings=not args.pixels_only,
                          freeze_encoder=not args.finetune_encoder, act_sees_images=args.pixels_only or args.act_images)
     out = train_policy(ep, cfg, args.output_dir, steps=args.steps, batch_size=args.batch_size, seed=args.seed,
-                       successful_only=not args.all_demos)
+                       successful_only=not args.all_demos, resume=args.resume, checkpoint_every=args.checkpoint_every)
     print(f"policy saved to {out}")
     return 0
 
@@ -304,6 +304,11 @@ def main(argv: list[str] | None = None) -> int:
     tp.add_argument("--batch-size", type=int, default=8)
     tp.add_argument("--seed", type=int, default=0)
     tp.add_argument("--output-dir", default="outputs/policy")
+    tp.add_argument("--resume", action=argparse.BooleanOptionalAction, default=True,
+                    help="continue an interrupted run from its newest checkpoint in OUTPUT_DIR-training (default); "
+                         "--no-resume deletes those checkpoints and starts over")
+    tp.add_argument("--checkpoint-every", type=int, default=500, metavar="STEPS",
+                    help="steps between checkpoints (one is also written every 300 s)")
     tp.set_defaults(func=cmd_train_policy)
     ep_ = sub.add_parser("eval-policy", help="closed-loop success of saved policies on held-out layouts, by condition")
     ep_.add_argument("--policy", nargs="+", required=True)

@@ -4,18 +4,28 @@
 ``LeRobotDataset`` with action chunks); ``lerobot-train --policy.type=advae_act
 --policy.discover_packages_path=advae_hub.policies.advae_act`` runs the same policy in LeRobot's trainer.
 Closed-loop evaluation is in ``advae_hub.policies.evaluation``.
+
+Training resumes: checkpoints (policy weights, optimizer, LR scheduler, RNG, the sampler's place in the data
+order, the step) go to ``OUTPUT-training/`` (``advae_hub.train.state.TrainingRun``), so a run killed at any
+point and started again with the same arguments finishes with the weights of an uninterrupted one.
 """
 
 from __future__ import annotations
 
 import json
 import math
-import shutil
 import time
 from pathlib import Path
 
 import torch
 from tqdm.auto import tqdm
+
+from .._atomic import atomic_dir_write
+from ..train.state import ShuffledBatches, TrainingRun, TrainObjects
+
+# Config fields that are filled in while the policy is built or do not change training.
+_UNTRAINED_FIELDS = ("device", "input_features", "output_features", "encoder_arch", "image_key", "push_to_hub",
+                     "repo_id", "private", "tags", "license")
 
 
 class FrameCache(torch.utils.data.Dataset):
@@ -44,16 +54,26 @@ class FrameCache(torch.utils.data.Dataset):
 
 def train_policy(episodes, config, output_dir: str | Path, steps: int = 200, batch_size: int = 8, seed: int = 0,
                  progress: bool = True, successful_only: bool = True, cache_frames: bool = True, num_workers: int = 0,
-                 lr_schedule: str = "cosine") -> Path:
+                 lr_schedule: str = "cosine", *, resume: bool = True, checkpoint_every: int | None = 500,
+                 checkpoint_every_s: float | None = 300.0, training_dir: str | Path | None = None) -> Path:
     """Train ``config`` (e.g. an ``ADVAEACTConfig``) on an ``InteractionEpisodes`` dataset; saves the policy
-    and its processors (``from_pretrained``-loadable) to ``output_dir`` and returns it.
+    and its processors (``from_pretrained``-loadable) to ``output_dir`` (atomically) and returns it.
 
     ``successful_only`` drops the demos in which the scripted expert failed to lift its target (a few percent;
     they would teach the policy to miss). ``cache_frames`` decodes the videos once into memory (``FrameCache``);
     without it, ``num_workers`` processes decode video in the background. ``lr_schedule``: ``cosine`` (decay to
-    zero over ``steps``: the last steps refine the reach, which matters for grasping) or ``constant``."""
+    zero over ``steps``: the last steps refine the reach, which matters for grasping) or ``constant``.
+
+    Checkpoints and the per-step loss history (``history.jsonl``) go to ``training_dir`` (default: a sibling
+    ``OUTPUT-training``): after every ``checkpoint_every`` steps, or after the first step that ends
+    ``checkpoint_every_s`` seconds or more after the last checkpoint, whichever comes first (``None`` turns a
+    rule off). With ``resume`` (the default) a run started again with the same arguments continues from the
+    newest complete checkpoint and ends with the same weights as an uninterrupted run; other arguments are
+    refused. ``resume=False`` deletes an earlier run's checkpoints and starts over. Once the policy is saved,
+    the checkpoints and history.jsonl are removed (the history is in ``train_history.json``)."""
     if lr_schedule not in ("cosine", "constant"):
         raise ValueError(f"lr_schedule must be 'cosine' or 'constant', got {lr_schedule!r}")
+    import draccus
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
     from lerobot.policies.factory import make_policy, make_pre_post_processors
 
@@ -65,17 +85,31 @@ def train_policy(episodes, config, output_dir: str | Path, steps: int = 200, bat
     ds = LeRobotDataset(episodes.recipe.name, root=episodes.root, video_backend="pyav", episodes=chosen,
                         delta_timestamps={"action": [i / fps for i in range(config.chunk_size)]})
     config.device = "cpu" if not torch.cuda.is_available() else config.device or "cuda"
+    out = Path(output_dir)
+    run = TrainingRun(Path(training_dir) if training_dir else out.with_name(out.name + "-training"),
+                      every_steps=checkpoint_every, every_s=checkpoint_every_s)
+    encoded = draccus.encode(config)
+    settings = {"policy_type": config.type, "policy": {k: v for k, v in encoded.items() if k not in _UNTRAINED_FIELDS},
+                "episodes": f"{episodes.recipe.name}@{episodes.recipe.version}", "demos": chosen, "steps": steps,
+                "batch_size": batch_size, "seed": seed, "successful_only": successful_only, "cache_frames": cache_frames,
+                "lr_schedule": lr_schedule}
     policy = make_policy(config, ds_meta=ds.meta)
     pre, post = make_pre_post_processors(config, dataset_stats=ds.meta.stats)
     opt = torch.optim.AdamW(policy.get_optim_params(), lr=config.optimizer_lr, weight_decay=config.optimizer_weight_decay)
     sched = torch.optim.lr_scheduler.LambdaLR(opt, (lambda k: 0.5 * (1 + math.cos(math.pi * k / steps))) if lr_schedule == "cosine" else (lambda k: 1.0))
     data = FrameCache(ds, progress) if cache_frames else ds
     num_workers = 0 if cache_frames else num_workers
-    loader = torch.utils.data.DataLoader(data, batch_size=batch_size, shuffle=True, drop_last=True, num_workers=num_workers,
+    # The order of DataLoader(shuffle=True, generator=Generator().manual_seed(seed)), with its place saved; the
+    # loader's own generator only seeds workers (that have no randomness to draw).
+    sampler = ShuffledBatches(len(data), batch_size, torch.Generator().manual_seed(seed))
+    loader = torch.utils.data.DataLoader(data, batch_sampler=sampler, num_workers=num_workers,
                                          generator=torch.Generator().manual_seed(seed), persistent_workers=num_workers > 0)
+    objects = TrainObjects(modules={"policy": policy}, optimizers={"optimizer": opt}, schedulers={"lr": sched},
+                           stateful={"sampler": sampler}, device=config.device)
+    counters = run.start(objects, settings, resume=resume) or {"step": 0, "seconds": 0.0}
     policy.train()
-    history, step, t0 = [], 0, time.perf_counter()
-    bar = tqdm(total=steps, desc=f"train {config.type}", unit="step", disable=not progress)
+    step, seconds, t0 = counters["step"], counters["seconds"], time.perf_counter()
+    bar = tqdm(total=steps, initial=step, desc=f"train {config.type}", unit="step", disable=not progress)
     while step < steps:
         for batch in loader:
             loss, info = policy.forward(pre(batch))
@@ -83,22 +117,31 @@ def train_policy(episodes, config, output_dir: str | Path, steps: int = 200, bat
             loss.backward()
             opt.step()
             sched.step()
-            history.append({"step": step, "loss": loss.item(), **info})
+            sampler.advance()
+            record = {"step": step, "loss": loss.item(), **info}
+            run.log(record)
             step += 1
             bar.update(1)
-            bar.set_postfix(loss=f"{history[-1]['loss']:.3f}")
+            bar.set_postfix(loss=f"{record['loss']:.3f}")
             if step >= steps:
                 break
+            if run.due(step):
+                seconds, t0 = seconds + time.perf_counter() - t0, time.perf_counter()
+                run.save(step, objects, {"seconds": seconds})
     bar.close()
-    out = Path(output_dir)
-    tmp = out.with_name(out.name + ".tmp")
-    policy.save_pretrained(tmp)
-    pre.save_pretrained(tmp)
-    post.save_pretrained(tmp)
-    (tmp / "train_history.json").write_text(json.dumps({"history": history, "seconds": time.perf_counter() - t0,
-                                                        "episodes": chosen, "frames": len(ds)}))
-    shutil.rmtree(out, ignore_errors=True)
-    tmp.rename(out)  # a half-written policy directory never looks complete
+    seconds += time.perf_counter() - t0
+    run.close()
+    history = run.history()
+
+    def write(tmp: Path) -> None:
+        policy.save_pretrained(tmp)
+        pre.save_pretrained(tmp)
+        post.save_pretrained(tmp)
+        (tmp / "train_history.json").write_text(json.dumps({"history": history, "seconds": seconds,
+                                                            "episodes": chosen, "frames": len(ds)}))
+
+    atomic_dir_write(out, write)  # a half-written policy directory never looks complete
+    run.remove()
     return out
 
 
