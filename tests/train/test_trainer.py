@@ -11,7 +11,7 @@ import torch
 from safetensors.torch import load_file
 
 from advae_hub import ADVAE, VAE
-from advae_hub.train.state import TrainingRun
+from advae_hub.train.state import TrainingRun, TrainStateError
 from advae_hub.train.trainer import TrainConfig, train
 
 REPO = Path(__file__).resolve().parents[2]
@@ -84,6 +84,27 @@ def test_exact_resume_after_kill_9(tmp_path, mini):
     ha = json.loads((tmp_path / "ref" / "history.json").read_text())
     hb = json.loads((out / "history.json").read_text())
     assert ha == hb
+
+
+def test_checkpoints_follow_the_step_and_time_rules(tmp_path, mini, monkeypatch):
+    saved = []
+    real = TrainingRun.save
+    monkeypatch.setattr(TrainingRun, "save", lambda self, step, *a, **k: saved.append(step) or real(self, step, *a, **k))
+    train(_cfg(tmp_path / "time", max_steps=3, checkpoint_every=None, checkpoint_every_s=1e-9), dataset=mini)
+    assert saved == [1, 2, 3]  # every step ends more than a nanosecond after the last checkpoint
+    saved.clear()
+    train(_cfg(tmp_path / "none", max_steps=3, checkpoint_every=None, checkpoint_every_s=None), dataset=mini)
+    assert saved == [3]  # only the stop
+    hist = [json.loads(line) for line in (tmp_path / "none" / "history.jsonl").read_text().splitlines()]
+    assert hist == json.loads((tmp_path / "none" / "history.json").read_text()) and len(hist) == 3
+    # A resumed run may change max_steps, not what its steps were computed from.
+    with pytest.raises(TrainStateError, match="other settings.*lr: None -> 0.5"):
+        train(_cfg(tmp_path / "none", max_steps=4, lr=0.5), dataset=mini)
+    legacy = tmp_path / "legacy"
+    (legacy / "checkpoint").mkdir(parents=True)
+    (legacy / "checkpoint" / "state.json").write_text("{}")
+    with pytest.raises(TrainStateError, match="earlier advae_hub"):
+        train(_cfg(legacy, max_steps=1), dataset=mini)
 
 
 def test_two_process_data_parallel_gloo(tmp_path, mini):
