@@ -86,3 +86,17 @@ def test_policy_training_resumes_exactly_after_kill_9(cli_cache, tmp_path, capsy
     assert [h["step"] for h in hb["history"]] == list(range(STEPS))
     assert ha["history"] == hb["history"] and ha["episodes"] == hb["episodes"]
     assert not (tmp_path / "killed-training").exists()
+
+
+def test_cli_passes_resume_and_checkpoint_interval(monkeypatch):
+    import advae_hub.policies.training as training
+    import advae_hub.robot.episodes as episodes
+
+    calls = []
+    monkeypatch.setattr(episodes, "load_episodes", lambda name, *a, **k: name)
+    monkeypatch.setattr(training, "train_policy", lambda ep, cfg, out, **kw: calls.append((ep, out, kw)) or Path(out))
+    base = ["train-policy", "--episodes", "advae-hub/tabletop-pick-mini", "--output-dir", "o"]
+    assert main(base) == 0
+    assert main([*base, "--no-resume", "--checkpoint-every", "7"]) == 0
+    assert [(c[2]["resume"], c[2]["checkpoint_every"]) for c in calls] == [(True, 500), (False, 7)]
+    assert calls[0][:2] == ("advae-hub/tabletop-pick-mini", "o")
