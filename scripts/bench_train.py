@@ -188,7 +188,7 @@ def main() -> None:
         steps = args.samples // quick.batch_size
         epochs = -(-args.samples // (len(pairs) // quick.batch_size * quick.batch_size))
         cfg = TrainConfig(model=args.model, recipe="quick", dataset=ds.name, output_dir=tmp, seed=args.seed,
-                          epochs=epochs, max_steps=steps, checkpoint_every=10**9, progress=False)
+                          epochs=epochs, max_steps=steps, checkpoint_every=10**9, checkpoint_every_s=None, progress=False)
         final = train(cfg, dataset=ds)
         ours = MODEL_CLASSES[args.model].from_pretrained(final)
         ours_sps = ours.config.metrics["train_samples_per_s"]
