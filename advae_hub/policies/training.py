@@ -86,13 +86,16 @@ def train_policy(episodes, config, output_dir: str | Path, steps: int = 200, bat
                         delta_timestamps={"action": [i / fps for i in range(config.chunk_size)]})
     config.device = "cpu" if not torch.cuda.is_available() else config.device or "cuda"
     out = Path(output_dir)
-    run = TrainingRun(Path(training_dir) if training_dir else out.with_name(out.name + "-training"),
+    beside = out.resolve()
+    run = TrainingRun(Path(training_dir) if training_dir else beside.with_name(beside.name + "-training"),
                       every_steps=checkpoint_every, every_s=checkpoint_every_s)
     encoded = draccus.encode(config)
     settings = {"policy_type": config.type, "policy": {k: v for k, v in encoded.items() if k not in _UNTRAINED_FIELDS},
                 "episodes": f"{episodes.recipe.name}@{episodes.recipe.version}", "demos": chosen, "steps": steps,
                 "batch_size": batch_size, "seed": seed, "successful_only": successful_only, "cache_frames": cache_frames,
                 "lr_schedule": lr_schedule}
+    if resume:
+        run.check(settings)  # refuse other settings before building the policy and decoding the frames
     policy = make_policy(config, ds_meta=ds.meta)
     pre, post = make_pre_post_processors(config, dataset_stats=ds.meta.stats)
     opt = torch.optim.AdamW(policy.get_optim_params(), lr=config.optimizer_lr, weight_decay=config.optimizer_weight_decay)

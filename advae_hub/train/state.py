@@ -194,25 +194,33 @@ class TrainingRun:
                 self.log_file.path.unlink(missing_ok=True)
             self.schedule.written()
             return None
-        ckpt = self.latest()
+        ckpt = self.check(settings)
         if ckpt is None:
             if self.writer:
                 self.log_file.truncate(0)  # a run killed before its first checkpoint starts over
             self.schedule.written()
             return None
-        meta = read_checkpoint_meta(ckpt)
-        if meta["settings"] != self.settings:
-            old, new = meta["settings"] or {}, self.settings or {}
-            diff = ", ".join(f"{k}: {old.get(k)!r} -> {new.get(k)!r}" for k in sorted(set(old) | set(new))
-                             if old.get(k) != new.get(k))
-            raise TrainStateError(f"{ckpt} was written with other settings ({diff}); resume with the same ones, "
-                                  f"start over (resume=False), or use another output directory")
         meta = load_checkpoint(ckpt, objects)
         step = meta["counters"]["step"]
         if self.writer:
             self.log_file.truncate(step)
         self.schedule.written()
         return meta["counters"]
+
+    def check(self, settings: dict | None = None) -> Path | None:
+        """The checkpoint ``start`` would resume (None for none), after checking that it was written with
+        ``settings``; call it early to refuse a mismatch before expensive set-up."""
+        ckpt = self.latest()
+        if ckpt is None:
+            return None
+        saved, settings = read_checkpoint_meta(ckpt)["settings"], _json_normal(settings)
+        if saved != settings:
+            old, new = saved or {}, settings or {}
+            diff = ", ".join(f"{k}: {old.get(k)!r} -> {new.get(k)!r}" for k in sorted(set(old) | set(new))
+                             if old.get(k) != new.get(k))
+            raise TrainStateError(f"{ckpt} was written with other settings ({diff}); resume with the same ones, "
+                                  f"start over (resume=False), or use another output directory")
+        return ckpt
 
     def log(self, record: dict) -> None:
         """Append one step's record (it must hold "step")."""
