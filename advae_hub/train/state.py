@@ -190,7 +190,7 @@ class TrainingRun:
             self._clean()
         if not resume:
             if self.writer:
-                shutil.rmtree(self.checkpoints, ignore_errors=True)
+                self._trash_checkpoints()
                 self.log_file.path.unlink(missing_ok=True)
             self.schedule.written()
             return None
@@ -262,15 +262,19 @@ class TrainingRun:
         that leaves it empty."""
         self._check_writer()
         self.close()
-        if self.checkpoints.exists():
-            trash = self.root / f".trash-{CHECKPOINTS}-{os.getpid()}"
-            os.rename(self.checkpoints, trash)
-            shutil.rmtree(trash, ignore_errors=True)
+        self._trash_checkpoints()
         self.log_file.path.unlink(missing_ok=True)
         try:
             self.root.rmdir()
         except OSError:
             pass
+
+    def _trash_checkpoints(self) -> None:
+        """Delete all checkpoints; renamed away first, so a kill mid-delete leaves no partial one behind."""
+        if self.checkpoints.exists():
+            trash = self.root / f".trash-{CHECKPOINTS}-{os.getpid()}"
+            os.rename(self.checkpoints, trash)
+            shutil.rmtree(trash, ignore_errors=True)
 
     def _check_writer(self) -> None:
         if not self.writer:
