@@ -221,3 +221,30 @@ def load_checkpoint(path: str | Path, objects: TrainObjects) -> dict:
         obj.load_state_dict(_join(meta["stateful"][name], load_file(str(path / "stateful" / f"{name}.safetensors"))))
     set_rng_state(load_file(str(path / "rng.safetensors")), meta["rng"], objects.device)
     return meta
+
+
+LEGACY_FORMAT_FILES = ("model.safetensors", "state.json", "rng.safetensors")
+
+
+def load_legacy_checkpoint(path: str | Path, model, optimizers: dict, schedulers: dict) -> dict:
+    """Restore a checkpoint of the earlier single-directory layout (advae_hub <= 0.1: ``OUTPUT/checkpoint`` with
+    model.safetensors, optim.safetensors, rng.safetensors and a state.json holding the optimizer scalars, the
+    schedulers, the Python/NumPy RNG and the trainer state with its whole loss history); returns that trainer
+    state. The trainer migrates such a checkpoint to the current layout once, then resumes it exactly."""
+    path = Path(path)
+    missing = [f for f in LEGACY_FORMAT_FILES if not (path / f).exists()]
+    if missing:
+        raise CheckpointError(f"{path} is not a complete checkpoint of the earlier layout: it lacks {missing}")
+    meta = json.loads((path / "state.json").read_text())
+    model.load_state_dict(load_file(str(path / "model.safetensors")))
+    tensors = load_file(str(path / "optim.safetensors")) if (path / "optim.safetensors").exists() else {}
+    for name, opt in optimizers.items():
+        saved = meta["optimizers"][name]
+        state = {int(pid): {k: tensors[v["tensor"]] if isinstance(v, dict) and "tensor" in v else v for k, v in s.items()}
+                 for pid, s in saved["state"].items()}
+        opt.load_state_dict({"state": state, "param_groups": saved["param_groups"]})
+    for name, sched in schedulers.items():
+        sched.load_state_dict(meta["schedulers"][name])
+    set_rng_state(load_file(str(path / "rng.safetensors")),
+                  {"python": meta["python_rng"], "numpy": meta["numpy_rng"], "cuda_device": None})
+    return meta["trainer"]

@@ -19,6 +19,7 @@ import json
 import logging
 import math
 import os
+import shutil
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -32,7 +33,8 @@ from tqdm.auto import tqdm
 from .._amp import autocast, autocast_dtype
 from ..models.configuration_advae import ADVAEConfig
 from ..models.modeling_advae import MODEL_CLASSES, RelationAutoencoder
-from .state import TrainingRun, TrainObjects, TrainStateError
+from .checkpoint import load_legacy_checkpoint
+from .state import TrainingRun, TrainObjects
 from .recipes import TrainRecipe, get_recipe
 
 log = logging.getLogger(__name__)
@@ -60,7 +62,8 @@ class TrainConfig:
             under data parallelism, where each one syncs the buffers from rank 0, as before).
         resume: continue from the newest checkpoint in ``output_dir`` (it must have been written with the same
             settings, except epochs, max_steps, checkpointing, device and progress); False deletes it and the
-            history and starts over.
+            history and starts over. A checkpoint of the earlier layout (``out/checkpoint``) is moved to the
+            current one and resumed exactly.
         init_from: start from pretrained weights (a directory, Hub id or zoo name) to fine-tune.
         model_overrides: architecture fields (e.g. ``{"hidden_dims": [8, 16, 32, 32, 32]}`` for tests).
         precision: override the recipe's ``fp32`` / ``bf16``.
@@ -187,6 +190,29 @@ def _gen_step(model, batch, opts, world, amp_dtype=None, step: int = 0):
     return {k: float(v.detach()) for k, v in losses.items()}
 
 
+def _migrate_legacy_checkpoint(legacy: Path, run: TrainingRun, objects: TrainObjects, settings: dict, rank: int,
+                               world: int) -> dict:
+    """Resume a checkpoint of the earlier layout (``out/checkpoint``): restore it, write it and its loss history
+    in the current layout, then delete it. Returns the trainer counters."""
+    if rank == 0:
+        run.start(objects, settings, resume=False)  # nothing of the current layout exists to keep
+    state = load_legacy_checkpoint(legacy, objects.modules["model"], objects.optimizers, objects.schedulers)
+    history = state.pop("history")
+    state.pop("config", None)
+    if rank == 0:
+        for record in history:
+            run.log(record)
+        run.save(state["global_step"], objects, state)
+        log.info("moved the checkpoint of the earlier layout %s to %s", legacy, run.latest())
+    if world > 1:
+        dist.barrier()  # every rank has read it
+    if rank == 0:
+        trash = legacy.with_name(f".{legacy.name}.migrated-{os.getpid()}")
+        os.rename(legacy, trash)
+        shutil.rmtree(trash, ignore_errors=True)
+    return state
+
+
 def train(cfg: TrainConfig, dataset=None) -> Path:
     """Train (or resume) and return the directory of the saved model (``output_dir/model``)."""
     from ..data.loading import load_dataset
@@ -220,14 +246,15 @@ def train(cfg: TrainConfig, dataset=None) -> Path:
     steps_per_epoch = n // batch_size
     if steps_per_epoch == 0:
         raise ValueError(f"batch_size {batch_size} is larger than the dataset's {n} pairs")
-    if cfg.resume and (out / "checkpoint" / "state.json").exists() and not (out / "checkpoints").exists():
-        raise TrainStateError(f"{out / 'checkpoint'} is a checkpoint of an earlier advae_hub (one directory, history "
-                              "inside): finish it with that version, or delete it (or pass resume=False) to start over")
     run = TrainingRun(out, every_steps=cfg.checkpoint_every, every_s=cfg.checkpoint_every_s, writer=rank == 0)
     objects = TrainObjects(modules={"model": model}, optimizers=opts, schedulers=scheds, device=device)
     settings = {k: v for k, v in asdict(cfg).items() if k not in _RESUMABLE_CHANGES}
     settings["dataset_resolved"] = f"{dataset.name}@{dataset.version}"
-    state = run.start(objects, settings, resume=cfg.resume)
+    legacy = out / "checkpoint"
+    if cfg.resume and (legacy / "state.json").exists() and run.latest() is None:
+        state = _migrate_legacy_checkpoint(legacy, run, objects, settings, rank, world)
+    else:
+        state = run.start(objects, settings, resume=cfg.resume)
     if state is None:
         state = {"epoch": 0, "step_in_epoch": 0, "global_step": 0, "train_seconds": 0.0}
     elif rank == 0:
