@@ -41,7 +41,7 @@ def _step(path: Path) -> int:
     return int(path.name.split("-")[1])
 
 
-def test_policy_training_resumes_exactly_after_kill_9(cli_cache, tmp_path, capsys):
+def test_policy_training_resumes_exactly_after_kill_9(cli_cache, tmp_path, capsys, monkeypatch):
     torch.manual_seed(0)
     encoder = ADVAE(**NARROW).eval().save_pretrained(tmp_path / "encoder")
     ref = tmp_path / "ref"
@@ -75,7 +75,10 @@ def test_policy_training_resumes_exactly_after_kill_9(cli_cache, tmp_path, capsy
     assert "other settings" in err and f"steps: {STEPS} -> {STEPS + 1}" in err
     assert _step(run.latest()) == killed_at
 
+    started, real_start = [], TrainingRun.start
+    monkeypatch.setattr(TrainingRun, "start", lambda self, *a, **k: started.append(real_start(self, *a, **k)) or started[-1])
     assert main(_args(encoder, out)) == 0
+    assert started[0]["step"] == killed_at  # resumed, not retrained from scratch
     a, b = load_file(str(ref / "model.safetensors")), load_file(str(out / "model.safetensors"))
     assert a.keys() == b.keys()
     for k in a:

@@ -1,5 +1,6 @@
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -8,10 +9,11 @@ from pathlib import Path
 
 import pytest
 import torch
-from safetensors.torch import load_file
+from safetensors.torch import load_file, save_file
 
 from advae_hub import ADVAE, VAE
 from advae_hub.train.state import TrainingRun, TrainStateError
+from advae_hub.train import trainer
 from advae_hub.train.trainer import TrainConfig, train
 
 REPO = Path(__file__).resolve().parents[2]
@@ -49,7 +51,21 @@ def test_training_logs_losses_and_saves_a_hub_checkpoint(tmp_path, mini):
     assert m.config.metrics["final_vae"] > 0 and "train_samples_per_s" in m.config.metrics
 
 
-def test_exact_resume_after_kill_9(tmp_path, mini):
+def _spy_on_start(monkeypatch) -> list:
+    """Copies of the counters each TrainingRun.start resumed from (None: a fresh start); the trainer goes on
+    updating the dict it got."""
+    started, real = [], TrainingRun.start
+
+    def start(self, *a, **k):
+        counters = real(self, *a, **k)
+        started.append(None if counters is None else dict(counters))
+        return counters
+
+    monkeypatch.setattr(TrainingRun, "start", start)
+    return started
+
+
+def test_exact_resume_after_kill_9(tmp_path, mini, monkeypatch):
     steps = 60
     ref = train(_cfg(tmp_path / "ref", max_steps=steps, epochs=10), dataset=mini)
     out = tmp_path / "killed"
@@ -76,7 +92,9 @@ def test_exact_resume_after_kill_9(tmp_path, mini):
     # Older checkpoints are removed once a newer one is in place (a kill can land between the two).
     assert len(list((out / "checkpoints").glob("step-*"))) in (1, 2)
     assert not (out / "model").exists()
+    started = _spy_on_start(monkeypatch)
     resumed = train(_cfg(out, max_steps=steps, epochs=10), dataset=mini)
+    assert started[0]["global_step"] == killed_at  # resumed, not retrained from scratch
     a, b = load_file(str(ref / "model.safetensors")), load_file(str(resumed / "model.safetensors"))
     assert a.keys() == b.keys()
     for k in a:
@@ -100,11 +118,67 @@ def test_checkpoints_follow_the_step_and_time_rules(tmp_path, mini, monkeypatch)
     # A resumed run may change max_steps, not what its steps were computed from.
     with pytest.raises(TrainStateError, match="other settings.*lr: None -> 0.5"):
         train(_cfg(tmp_path / "none", max_steps=4, lr=0.5), dataset=mini)
-    legacy = tmp_path / "legacy"
-    (legacy / "checkpoint").mkdir(parents=True)
-    (legacy / "checkpoint" / "state.json").write_text("{}")
-    with pytest.raises(TrainStateError, match="earlier advae_hub"):
-        train(_cfg(legacy, max_steps=1), dataset=mini)
+
+
+def _save_legacy_checkpoint(path: Path, model, optimizers: dict, schedulers: dict, trainer_state: dict) -> None:
+    """The checkpoint writer of advae_hub 0.1 (one directory, the history inside state.json), as it was."""
+    import random
+
+    import numpy as np
+
+    path.mkdir(parents=True)
+    save_file({k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()}, str(path / "model.safetensors"))
+    tensors, opt_meta = {}, {}
+    for name, opt in optimizers.items():
+        sd = opt.state_dict()
+        state = {}
+        for pid, st in sd["state"].items():
+            entry = {}
+            for k, v in st.items():
+                tensors[f"{name}.{pid}.{k}"] = v.detach().cpu().contiguous()
+                entry[k] = {"tensor": f"{name}.{pid}.{k}"}
+            state[str(pid)] = entry
+        opt_meta[name] = {"state": state, "param_groups": sd["param_groups"]}
+    a, b, c = random.getstate()
+    ns = np.random.get_state()
+    meta = {"optimizers": opt_meta, "schedulers": {n: s.state_dict() for n, s in schedulers.items()},
+            "trainer": trainer_state, "python_rng": [a, list(b), c],
+            "numpy_rng": [ns[0], ns[1].tolist(), int(ns[2]), int(ns[3]), float(ns[4])]}
+    save_file(tensors, str(path / "optim.safetensors"))
+    save_file({"torch": torch.get_rng_state()}, str(path / "rng.safetensors"))
+    (path / "state.json").write_text(json.dumps(meta))
+
+
+def test_a_checkpoint_of_the_earlier_layout_is_migrated_and_resumed_exactly(tmp_path, mini, monkeypatch):
+    ref = train(_cfg(tmp_path / "ref", max_steps=9), dataset=mini)
+    out = tmp_path / "old"
+    real = TrainingRun.save
+
+    def save_both(self, step, objects, counters=None):
+        if step == 5:  # what advae_hub 0.1 would have left at step 5
+            _save_legacy_checkpoint(out / "checkpoint", objects.modules["model"], objects.optimizers,
+                                    objects.schedulers, {**counters, "history": self.history(), "config": {}})
+        return real(self, step, objects, counters)
+
+    monkeypatch.setattr(TrainingRun, "save", save_both)
+    train(_cfg(out, max_steps=5), dataset=mini)
+    monkeypatch.setattr(TrainingRun, "save", real)
+    for name in ("checkpoints", "history.jsonl", "history.json", "model"):
+        shutil.rmtree(out / name) if (out / name).is_dir() else (out / name).unlink()
+    started, real_migrate = [], trainer._migrate_legacy_checkpoint
+
+    def migrate(*a):
+        counters = real_migrate(*a)
+        started.append(dict(counters))
+        return counters
+
+    monkeypatch.setattr(trainer, "_migrate_legacy_checkpoint", migrate)
+    resumed = train(_cfg(out, max_steps=9), dataset=mini)
+    assert started[0]["global_step"] == 5  # resumed from the migrated checkpoint, not retrained
+    a, b = load_file(str(ref / "model.safetensors")), load_file(str(resumed / "model.safetensors"))
+    assert all(torch.equal(a[k], b[k]) for k in a) and a.keys() == b.keys()
+    assert json.loads((out / "history.json").read_text()) == json.loads((tmp_path / "ref" / "history.json").read_text())
+    assert not (out / "checkpoint").exists() and TrainingRun(out).latest().name == "step-00000009"
 
 
 def test_two_process_data_parallel_gloo(tmp_path, mini):
