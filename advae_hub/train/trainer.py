@@ -251,7 +251,10 @@ def train(cfg: TrainConfig, dataset=None) -> Path:
     settings = {k: v for k, v in asdict(cfg).items() if k not in _RESUMABLE_CHANGES}
     settings["dataset_resolved"] = f"{dataset.name}@{dataset.version}"
     legacy = out / "checkpoint"
-    if cfg.resume and (legacy / "state.json").exists() and run.latest() is None:
+    migrate = cfg.resume and (legacy / "state.json").exists() and run.latest() is None
+    if world > 1:
+        dist.barrier()  # every rank has decided before rank 0 writes anything
+    if migrate:
         state = _migrate_legacy_checkpoint(legacy, run, objects, settings, rank, world)
     else:
         state = run.start(objects, settings, resume=cfg.resume)
