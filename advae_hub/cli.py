@@ -286,7 +286,8 @@ def cmd_train_policy(cfg) -> int:
     out = train_policy(load_episodes(cfg.episodes), cfg.policy, cfg.output_dir, steps=cfg.steps,
                        batch_size=cfg.batch_size, seed=cfg.seed, progress=cfg.progress,
                        successful_only=cfg.successful_only, cache_frames=cfg.cache_frames,
-                       num_workers=cfg.num_workers, lr_schedule=cfg.lr_schedule)
+                       num_workers=cfg.num_workers, lr_schedule=cfg.lr_schedule,
+                       resume=cfg.resume, checkpoint_every=cfg.checkpoint_every)
     print(f"policy saved to {out}")
     return 0
 
@@ -377,7 +378,8 @@ COMMANDS: dict[str, Command] = {
                                "--policy.act_sees_images=true"),
                "finetune_encoder": ("--policy.freeze_encoder=false",),
                "act_images": ("--policy.act_sees_images=true",),
-               "all_demos": ("--successful_only=false",)}),
+               "all_demos": ("--successful_only=false",),
+               "no_resume": ("--resume=false",), "resume": ("--resume=true",)}),
     "eval-policy": Command(
         "closed-loop success of saved policies on held-out layouts, by condition", cmd_eval_policy,
         "advae_hub.policies.evaluation:PolicyEvalRunConfig", lists=("policy", "split"),
