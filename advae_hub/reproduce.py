@@ -75,11 +75,14 @@ class ReproduceRecipe:
 
 
 QUICK_EPOCHS = 10
+NOVEL = "advae-hub/tabletop-relations-novel"  # unseen shapes and colours: the transfer rows beside Table 2
 REPRODUCE_RECIPES = {
     "quick": ReproduceRecipe("quick", "quick", QUICK_EPOCHS, 5, "advae-hub/tabletop-relations-mini",
-                             EvalConfig(max_train_scenes=300, max_test_scenes=600, finetune=False)),
+                             EvalConfig(max_train_scenes=300, max_test_scenes=600, finetune=False,
+                                        transfer_dataset=NOVEL, transfer_adapt_epochs=2)),
     "paper": ReproduceRecipe("paper", "paper", None, 5, "advae-hub/tabletop-relations-train",
-                             EvalConfig(max_train_scenes=None, max_test_scenes=None, finetune_fit=FitConfig(epochs=20, batch_scenes=16))),
+                             EvalConfig(max_train_scenes=None, max_test_scenes=None, finetune_fit=FitConfig(epochs=20, batch_scenes=16),
+                                        transfer_dataset=NOVEL, transfer_adapt_epochs=10)),
 }
 
 

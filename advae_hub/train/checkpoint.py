@@ -31,6 +31,7 @@ import numpy as np
 import torch
 from safetensors.torch import load_file, load_model, save_file, save_model
 
+from ..errors import AdvaeHubError
 from ..utils.io import atomic_dir_write
 
 log = logging.getLogger(__name__)
@@ -39,7 +40,7 @@ FORMAT = "advae_hub.train.checkpoint/2"
 STATE = "state.json"
 
 
-class CheckpointError(RuntimeError):
+class CheckpointError(AdvaeHubError, RuntimeError):
     """A checkpoint is missing, incomplete, of another format or does not fit what is being restored."""
 
 

@@ -29,6 +29,7 @@ from pathlib import Path
 
 import torch
 
+from ..errors import AdvaeHubError
 from ..utils.io import atomic_write_text, fsync_dir
 from .checkpoint import CheckpointError, TrainObjects, load_checkpoint, read_checkpoint_meta, save_checkpoint
 
@@ -40,7 +41,7 @@ HISTORY = "history.jsonl"
 _STEP_DIR = re.compile(r"^step-(\d+)$")
 
 
-class TrainStateError(RuntimeError):
+class TrainStateError(AdvaeHubError, RuntimeError):
     """A run directory cannot be resumed as asked (other settings, a history that does not match)."""
 
 
