@@ -16,6 +16,7 @@ import argparse
 import importlib
 import json
 import logging
+import os
 import sys
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -283,7 +284,7 @@ def cmd_train_policy(cfg) -> int:
     from .policies.training import train_policy
     from .robot.episodes import load_episodes
 
-    out = train_policy(load_episodes(cfg.episodes), cfg.policy, cfg.output_dir, steps=cfg.steps,
+    out = train_policy(load_episodes(cfg.episodes, root=cfg.episodes_root), cfg.policy, cfg.output_dir, steps=cfg.steps,
                        batch_size=cfg.batch_size, seed=cfg.seed, progress=cfg.progress,
                        successful_only=cfg.successful_only, cache_frames=cfg.cache_frames,
                        num_workers=cfg.num_workers, lr_schedule=cfg.lr_schedule,
@@ -348,7 +349,7 @@ class Command:
         return getattr(importlib.import_module(module), name)
 
 
-_DATASET_VERSION = {"version": "dataset_version"}
+_DATASET_VERSION = {"version": "dataset_version", "root": "dataset_root"}
 
 COMMANDS: dict[str, Command] = {
     "doctor": Command("versions, render device, and what to install", cmd_doctor, NoArgs),
@@ -373,7 +374,7 @@ COMMANDS: dict[str, Command] = {
                       RecordConfig, positional=("name",)),
     "train-policy": Command(
         "train the advae_act policy (or its pixels-only baseline) on episodes", cmd_train_policy,
-        "advae_hub.policies.training:TrainPolicyConfig", renames={"encoder": "policy.encoder"},
+        "advae_hub.policies.training:TrainPolicyConfig", renames={"encoder": "policy.encoder", "root": "episodes_root"},
         flags={"pixels_only": ("--policy.use_relation_embeddings=false", "--policy.encoder=null",
                                "--policy.act_sees_images=true"),
                "finetune_encoder": ("--policy.freeze_encoder=false",),
@@ -473,6 +474,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         _top_parser().parse_args(argv)  # prints the help (--help) or the error, and exits
         return 2
     command, args = argv[0], argv[1:]
+    if "--verbose" in args:  # every command: show the libraries' own progress bars too (utils.progress)
+        args = [a for a in args if a != "--verbose"]
+        os.environ["ADVAE_HUB_VERBOSE"] = "1"
     # LeRobot logs every aggregation step on the root logger; keep ours at INFO and theirs at WARNING.
     logging.basicConfig(level=logging.WARNING, format="%(message)s")
     logging.getLogger("advae_hub").setLevel(logging.INFO)

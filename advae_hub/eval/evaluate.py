@@ -32,7 +32,8 @@ log = logging.getLogger(__name__)
 @dataclass
 class EvalConfig:
     """Attributes:
-    dataset / dataset_version: the relation dataset to evaluate on (scenes the encoders were not trained on:
+    dataset / dataset_version / dataset_root: the relation dataset to evaluate on (a registered name or the path
+        of a dataset file; ``dataset_root`` when it is not in the advae_hub cache) (scenes the encoders were not trained on:
         an encoder whose ``config.dataset`` is this dataset is refused).
     output_dir: where results.json, report.md and the PNGs go.
     relation: the target relation of relation selection ("top" as in the paper).
@@ -62,6 +63,7 @@ class EvalConfig:
 
     dataset: str = "advae-hub/tabletop-relations"
     dataset_version: str | None = None
+    dataset_root: str | None = None
     output_dir: str = "outputs/eval"
     relation: str = "top"
     conditions: tuple[int, ...] | None = None
@@ -181,7 +183,7 @@ def evaluate(groups: dict[str, list], cfg: EvalConfig, dataset=None, calibration
     t_start = time.perf_counter()
     out = Path(cfg.output_dir)
     out.mkdir(parents=True, exist_ok=True)
-    ds = dataset or load_dataset(cfg.dataset, cfg.dataset_version, progress=cfg.progress)
+    ds = dataset or load_dataset(cfg.dataset, cfg.dataset_version, root=cfg.dataset_root, progress=cfg.progress)
     check_disjoint(groups, ds)
     pairs = ds.pairs(progress=cfg.progress)
     n_seeds = max((len(g) for g in groups.values()), default=3)

@@ -40,6 +40,7 @@ class TrainPolicyConfig:
     """``advae-hub train-policy``: train ``policy`` on an episode dataset with ``train_policy``.
 
     episodes: registered episode dataset (``advae-hub record`` lists them).
+    episodes_root: its directory when it is not in the advae_hub cache (``--root``).
     output_dir: where the policy and its processors are saved.
     steps / batch_size / seed: the training loop.
     successful_only: drop the demos in which the scripted expert failed.
@@ -55,6 +56,7 @@ class TrainPolicyConfig:
     """
 
     episodes: str = "advae-hub/tabletop-pick"
+    episodes_root: str | None = None
     output_dir: str = "outputs/policy"
     steps: int = 2000
     batch_size: int = 8

@@ -49,7 +49,8 @@ class TrainConfig:
     Attributes:
         model: ``vae``, ``dvae`` or ``advae``.
         recipe: ``quick`` or ``paper`` (see advae_hub.train.recipes).
-        dataset: registered dataset name (default: the recipe's).
+        dataset: registered dataset name or the path of a dataset file (.yaml; default: the recipe's).
+        dataset_root: the dataset's directory when it is not in the advae_hub cache (``--root``).
         dataset_version: its version (default: newest).
         output_dir: where checkpoints, curves, grids and the final model go.
         seed: controls initialisation, sample order and (unless ``noise_seed``) sampling noise.
@@ -77,6 +78,7 @@ class TrainConfig:
     recipe: str = "quick"
     dataset: str | None = None
     dataset_version: str | None = None
+    dataset_root: str | None = None
     output_dir: str = "outputs/train"
     seed: int = 0
     noise_seed: int | None = None
@@ -114,7 +116,7 @@ class TrainConfig:
 
 
 # TrainConfig fields a resumed run may change: they do not alter the trajectory of the steps already taken.
-_RESUMABLE_CHANGES = ("output_dir", "epochs", "max_steps", "checkpoint_every", "checkpoint_every_s", "device",
+_RESUMABLE_CHANGES = ("output_dir", "dataset_root", "epochs", "max_steps", "checkpoint_every", "checkpoint_every_s", "device",
                       "progress", "resume")
 
 
@@ -262,7 +264,7 @@ def train(cfg: TrainConfig, dataset=None, scenes=None) -> Path:
         raise ConfigError(f"batch_size {batch_size} must be divisible by the number of processes {world}")
     out = Path(cfg.output_dir)
     ds_name = cfg.dataset or recipe.dataset
-    dataset = dataset or load_dataset(ds_name, cfg.dataset_version, progress=cfg.progress and rank == 0)
+    dataset = dataset or load_dataset(ds_name, cfg.dataset_version, root=cfg.dataset_root, progress=cfg.progress and rank == 0)
     torch.manual_seed(cfg.seed)
     model = build_model(cfg, recipe, dataset)
     pairs = dataset.pairs(model.transforms(), scenes=scenes, progress=cfg.progress and rank == 0)  # the crops the weights expect

@@ -1,6 +1,6 @@
 # A novel object set around the paper's green reference cube: an OBJ mesh (a torus), a capsule, a cone and a
 # white sphere. Render it with
-#   python -c "import advae_hub; advae_hub.render_dataset('examples/novel-shapes/dataset.yaml')"
+#   advae-hub render examples/novel-shapes/dataset.yaml
 # The first render pins its geometry in dataset.yaml.lock.json beside this file; later renders and loads
 # verify against it. The fields are described in advae_hub/data/dataset_file.schema.json.
 name: my-lab/novel-shapes
