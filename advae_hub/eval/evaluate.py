@@ -23,7 +23,7 @@ from ..sim.layout import RELATIONS
 from . import features as F
 from .probes import identity_leakage, knn_relation_probe, relation_probe
 from .selection import FinetuneFitConfig, FitConfig, finetuned_selector, fit_frozen_heads, fit_selector, selection_accuracy
-from ..data.splits import dataset_conditions, make_split
+from ..data.splits import PAPER_CONDITIONS, dataset_conditions, make_split
 from .paper import PAPER_TABLE2, PAPER_TABLE3, paper_key
 from .stats import noise_floor, paired_difference, summarize
 
@@ -335,8 +335,10 @@ def evaluate(groups: dict[str, list], cfg: EvalConfig, dataset=None, calibration
 
     plot_tsne(tsne_panels, lab["catalog_id"][:n_tsne], lab["axis"][:n_tsne], ds.catalog, out / "tsne.png")
     rows = {k: {int(c): (v["mean"], v["ci95"]) for c, v in d.items()} for k, d in results["selection"].items()}
+    # the paper's figures only beside the paper's objects and conditions
+    comparable = ds.catalog.name == "paper" and all(available[c] == PAPER_CONDITIONS.get(c) for c in conds)
     paper_rows = {k: PAPER_TABLE2[(paper_key(k.split("/")[0]), k.split("/")[1])] for k in rows
-                  if (paper_key(k.split("/")[0]), k.split("/")[1]) in PAPER_TABLE2}
+                  if comparable and (paper_key(k.split("/")[0]), k.split("/")[1]) in PAPER_TABLE2}
     plot_selection(rows, paper_rows, out / "selection.png")
     if {1, 2} <= set(conds):
         plot_leakage_vs_selection(results, out / "leakage_vs_selection.png")
@@ -350,6 +352,7 @@ def evaluate(groups: dict[str, list], cfg: EvalConfig, dataset=None, calibration
         "seconds": time.perf_counter() - t_start,
         "seconds_per_encoder": (time.perf_counter() - t_start) / max(n_jobs, 1),
         "machine": f"{platform.node()} ({torch.get_num_threads()} torch threads)",
+        "paper_comparable": comparable,
         "paper_table2": {f"{k[0]}/{k[1]}": v for k, v in PAPER_TABLE2.items()},
         "paper_table3": PAPER_TABLE3,
         **({"provenance": provenance} if provenance else {}),

@@ -69,7 +69,9 @@ def _transfer_section(results: dict) -> list[str]:
 def write_report(results: dict, path: Path) -> Path:
 
     meta = results["meta"]
-    p2, p3 = meta["paper_table2"], meta["paper_table3"]
+    # The paper's figures only beside the paper's objects (a user catalog has other objects and conditions).
+    comparable = meta.get("paper_comparable", True)
+    p2, p3 = (meta["paper_table2"], meta["paper_table3"]) if comparable else ({}, {})
     conds = sorted(results["splits"], key=int)
     lines = [
         f"# Evaluation report: {meta['dataset']}",
@@ -108,7 +110,7 @@ def write_report(results: dict, path: Path) -> Path:
     small = [c for c in conds if results["splits"][c]["binomial_se_at_50pct"] > SMALL_SPLIT_SE]
     if small:
         lines += [f"Too small for a reliable figure: condition(s) {', '.join(small)} test on fewer than "
-                  f"{int(0.25 / SMALL_SPLIT_SE ** 2)} scenes (binomial s.e. above {100 * SMALL_SPLIT_SE:.0f} points at 50 %); "
+                  f"{round(0.25 / SMALL_SPLIT_SE ** 2)} scenes (binomial s.e. above {100 * SMALL_SPLIT_SE:.0f} points at 50 %); "
                   "render more arrangements for them.", ""]
     lines += _transfer_section(results)
     lines += _paired_section(results)
@@ -150,7 +152,10 @@ def write_report(results: dict, path: Path) -> Path:
                      f"{_pct(rp.get('accuracy'))} | {_pct(rp.get('control_accuracy'))} | {_pct(rp.get('selectivity'))} |")
     lines += ["", "![identity leakage against selection](leakage_vs_selection.png)", "",
               "## Figure 3: t-SNE of pair embeddings", "", "![t-SNE](tsne.png)", ""]
-    path.write_text("\n".join(lines))
+    text = "\n".join(lines)
+    if not comparable:  # no paper figure to show: drop the empty braces
+        text = text.replace(" {-}", "").replace(" The paper's figure follows in braces.", "")
+    path.write_text(text)
     return path
 
 

@@ -281,3 +281,13 @@ def test_transfer_to_unseen_shapes_frozen_and_adapted(tmp_path, mini, tiny_novel
 def test_unknown_conditions_are_refused_with_the_available_ones(mini, tiny_novel):
     with pytest.raises(ValueError, match=r"conditions \[1\] are not defined .*it has \[0\]"):
         evaluate({"vae": [VAE(**NARROW)]}, EvalConfig(dataset=tiny_novel.name, conditions=(0, 1), progress=False), dataset=tiny_novel)
+
+
+def test_no_paper_figures_beside_another_catalog(tmp_path, tiny_novel):
+    cfg = EvalConfig(dataset=tiny_novel.name, output_dir=str(tmp_path), max_train_scenes=30, max_test_scenes=30,
+                     head=FitConfig(epochs=2), head_seeds=(5,), finetune=False, knn_train_per_type=20, probe_pairs=40,
+                     tsne_arrangements=5, progress=False)
+    results = evaluate({"vae": [VAE(**NARROW)]}, cfg, dataset=tiny_novel)
+    assert results["meta"]["paper_comparable"] is False and list(results["splits"]) == ["0"]
+    report = (tmp_path / "report.md").read_text()
+    assert "{99.5}" not in report and "{-}" not in report and "follows in braces" not in report
