@@ -28,7 +28,8 @@ def build_cost(name: str) -> str:
         return f"{name}: random initialisation, batch-norm calibrated on {e.dataset}@{e.dataset_version} (seconds)"
     r = get_recipe(e.recipe)
     epochs = e.epochs or r.epochs
-    what = f"{name}: the {e.recipe} recipe ({epochs} epochs on {e.dataset}@{e.dataset_version}, seed 0, as the reference build)"
+    length = f"{e.max_steps} steps" if e.max_steps else f"{epochs} epochs"
+    what = f"{name}: the {e.recipe} recipe ({length} on {e.dataset}@{e.dataset_version}, seed 0, as the reference build)"
     rate = e.metrics.get("train_samples_per_s")
     if rate:
         from ..data.registry import get_dataset_entry
