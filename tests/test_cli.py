@@ -37,11 +37,14 @@ def test_train_fields_reach_the_trainer(tmp_path, mini):
                "--max_steps=1", "--batch_size=8", f"--model_overrides={SMALL}", f"--output_dir={out}",
                "--progress=false"])
     assert rc == 0
-    state = json.loads((out / "checkpoint" / "state.json").read_text())
-    assert state["trainer"]["global_step"] == 1
-    assert state["optimizers"]["gen"]["param_groups"][0]["lr"] == pytest.approx(0.0123)  # the optimizer used it
-    cfg = state["trainer"]["config"]
-    assert (cfg["model"], cfg["precision"], cfg["device"], cfg["model_overrides"]["latent_dim"]) == ("vae", "fp32", "cpu", 16)
+    ckpt = sorted((out / "checkpoints").iterdir())[-1]
+    state = json.loads((ckpt / "state.json").read_text())
+    assert state["counters"]["global_step"] == 1
+    groups = json.loads(next(ckpt.glob("optimizers/gen/*param_groups*")).read_text())
+    assert groups[0]["lr"] == pytest.approx(0.0123)  # the optimizer used it
+    cfg = state["settings"]
+    assert (cfg["model"], cfg["precision"], cfg["model_overrides"]["latent_dim"]) == ("vae", "fp32", 16)
+    assert json.loads((out / "model" / "config.json").read_text())["latent_dim"] == 16
 
 
 def test_nested_and_policy_fields_parse():
@@ -194,6 +197,7 @@ def test_user_errors_print_one_line_and_exit_2(tmp_path, capsys):
     assert r.stderr.splitlines()[-1].startswith("advae-hub summary: error: unknown dataset 'advae-hub/no-such-set'")
 
 
+@pytest.mark.slow
 def test_argparse_errors_exit_2_with_the_usage():
     r = _cli("render", "NAME", "--bogus", "1")
     assert r.returncode == 2 and "usage: advae-hub render" in r.stderr and "unrecognized arguments: --bogus=1" in r.stderr
@@ -202,6 +206,7 @@ def test_argparse_errors_exit_2_with_the_usage():
     assert "Traceback" not in r.stderr
 
 
+@pytest.mark.slow
 def test_a_bug_keeps_its_traceback(monkeypatch):
     for exc in (RuntimeError, KeyError, ValueError):  # all three were once turned into one-line errors
         def broken(cfg, exc=exc):

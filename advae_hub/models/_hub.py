@@ -141,13 +141,15 @@ class HubMixin(
         save_file(state, str(save_directory / WEIGHTS_NAME), metadata={"format": "pt"})
 
     def save_pretrained(self, save_directory: str | Path, *, model_card: str | None = None, push_to_hub: bool = False,
-                        repo_id: str | None = None, **push_to_hub_kwargs) -> Path:
-        """Write config.json, model.safetensors and README.md (the model card) atomically; returns the folder."""
+                        repo_id: str | None = None, config: dict | None = None, model_card_kwargs: dict | None = None,
+                        **push_to_hub_kwargs) -> Path:
+        """Write config.json, model.safetensors and README.md (the model card) atomically; returns the folder.
+        ``config`` is ignored: config.json is always the model's own ``config`` (the mixin's push passes it)."""
 
         def write(tmp: Path) -> None:
             if model_card is not None:
                 (tmp / CARD_NAME).write_text(model_card)
-            PyTorchModelHubMixin.save_pretrained(self, tmp)
+            PyTorchModelHubMixin.save_pretrained(self, tmp, model_card_kwargs=model_card_kwargs)
 
         out = atomic_dir_write(Path(save_directory), write)
         if push_to_hub:

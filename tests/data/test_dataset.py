@@ -45,6 +45,7 @@ def test_readable_by_plain_lerobot_dataset(mini):
     assert int(item["scene.index"]) == 7
 
 
+@pytest.mark.slow
 def test_pair_view_items(mini):
     pairs = mini.pairs(scenes=np.arange(10), progress=False)
     assert len(pairs) == 40
@@ -67,6 +68,7 @@ def test_pair_view_items(mini):
     assert batch[2].shape == (8, 3, 64, 64) and batch[3]["is_target"].shape == (8, 4)
 
 
+@pytest.mark.slow
 def test_shards_are_independent_processes_and_merge_separately(tmp_path, renderer):
     from advae_hub.data.writer import merge_dataset
 
@@ -108,6 +110,7 @@ def test_merge_names_the_unfinished_shards(tmp_path, renderer):
     assert not (tmp_path / "half").exists()
 
 
+@pytest.mark.slow
 def test_resume_after_kill_9(tmp_path, renderer):
     root = tmp_path / "killed"
     code = (
@@ -193,6 +196,7 @@ def test_foreign_directory_is_not_overwritten(tmp_path, renderer):
     assert (root / "precious.txt").read_text() == "keep me"
 
 
+@pytest.mark.slow
 def test_cli_render_and_datasets(tmp_path):
     out = subprocess.run(
         [sys.executable, "-m", "advae_hub.cli", "datasets"], capture_output=True, text=True, timeout=120
@@ -204,6 +208,7 @@ def test_cli_render_and_datasets(tmp_path):
     assert bad.returncode == 2 and "0 <= I < N" in bad.stderr
 
 
+@pytest.mark.slow
 def test_crops_are_decoded_once_and_shared(mini, _isolated_cache):
     from advae_hub.data import crop_cache
 

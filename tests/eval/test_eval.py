@@ -91,6 +91,7 @@ def test_finetuning_trains_a_copy_of_the_encoder(mini, pairs):
     assert all(torch.equal(before[k], v) for k, v in model.pair_encoder.state_dict().items())
 
 
+@pytest.mark.slow
 def test_random_init_baseline_is_batchnorm_calibrated(pairs):
     (m,) = random_init_group(pairs, 1, config=ADVAE(**NARROW).config)
     bn = m.pair_encoder.features[1]
@@ -99,6 +100,7 @@ def test_random_init_baseline_is_batchnorm_calibrated(pairs):
     assert bn.num_batches_tracked > 0
 
 
+@pytest.mark.slow
 def test_probes_separate_identity_from_noise():
     rng = np.random.default_rng(0)
     ids = rng.integers(1, 5, 800)
@@ -134,6 +136,7 @@ def test_knn_probe_and_its_control_task_tell_relation_from_identity():
         knn_relation_probe(relational[:20], relation[:20], axis[:20], seed=0, n_train=400)
 
 
+@pytest.mark.slow
 def test_mlp_attacker_reads_identity_a_linear_probe_misses():
     from advae_hub.eval.probes import linear_probe, mlp_probe
 
@@ -147,6 +150,7 @@ def test_mlp_attacker_reads_identity_a_linear_probe_misses():
     assert mlp_probe(x, ids, tr, te, seed=0) > linear_probe(x, ids, tr, te) + 0.2
 
 
+@pytest.mark.slow
 def test_evaluate_end_to_end_writes_report(tmp_path, mini):
     torch.manual_seed(0)
     groups = {"vae": [VAE(**NARROW), VAE(**NARROW)], "advae": [ADVAE(**NARROW), ADVAE(**NARROW)]}
@@ -188,6 +192,7 @@ def test_evaluation_refuses_the_encoders_training_scenes(mini):
         evaluate({"vae": [m]}, EvalConfig(dataset=mini.name, progress=False), dataset=mini)
 
 
+@pytest.mark.slow
 def test_reproduce_chains_train_and_eval(tmp_path, mini, renderer, monkeypatch):
     import dataclasses
 
@@ -250,6 +255,7 @@ def tiny_novel(mini):
     return load_dataset(recipe.name)
 
 
+@pytest.mark.slow
 def test_transfer_to_unseen_shapes_frozen_and_adapted(tmp_path, mini, tiny_novel):
     from advae_hub.eval.transfer import TransferSet
 
@@ -278,11 +284,13 @@ def test_transfer_to_unseen_shapes_frozen_and_adapted(tmp_path, mini, tiny_novel
     assert "Too small for a reliable figure" in report  # 12 novel test scenes, flagged
 
 
+@pytest.mark.slow
 def test_unknown_conditions_are_refused_with_the_available_ones(mini, tiny_novel):
     with pytest.raises(ValueError, match=r"conditions \[1\] are not defined .*it has \[0\]"):
         evaluate({"vae": [VAE(**NARROW)]}, EvalConfig(dataset=tiny_novel.name, conditions=(0, 1), progress=False), dataset=tiny_novel)
 
 
+@pytest.mark.slow
 def test_no_paper_figures_beside_another_catalog(tmp_path, tiny_novel):
     cfg = EvalConfig(dataset=tiny_novel.name, output_dir=str(tmp_path), max_train_scenes=30, max_test_scenes=30,
                      head=FitConfig(epochs=2), head_seeds=(5,), finetune=False, knn_train_per_type=20, probe_pairs=40,

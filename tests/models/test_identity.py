@@ -121,6 +121,7 @@ def test_advae_at_lambda_zero_is_dvae_bit_for_bit(tmp_path, mini):
     assert not all(torch.equal(wa[k], wc[k]) for k in wa)  # the noise seed alone changes the run
 
 
+@pytest.mark.slow
 def test_the_penalty_removes_post_hoc_identity(tmp_path, mini, val):
     """The same seeded run (init, data order, noise) with the chosen identity-removal term on and off: with it
     on, fresh attackers trained on held-out validation scenes read measurably less identity."""

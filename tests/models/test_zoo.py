@@ -16,6 +16,7 @@ def test_entries_carry_their_training_options():
     assert "test-advae-tiny" in list_models()
 
 
+@pytest.mark.slow
 def test_a_build_reproduces_its_reference_figures(mini, val, tmp_path):
     path = build_zoo_model("test-advae-tiny", output_dir=tmp_path / "run", progress=False,
                            measure=lambda m: measure_zoo_metrics("test-advae-tiny", m, progress=False))

@@ -15,6 +15,9 @@ import torch
 
 from advae_hub.robot.gym_env import TabletopPickEnv, TabletopPickEnvConfig
 
+# training and rolling out policies (a recorded demo set, ACT steps): the slow tier
+pytestmark = pytest.mark.slow
+
 ROOT = Path(__file__).resolve().parents[2]
 BIN = Path(sys.executable).parent
 PLUGINS = ("lerobot_policy_advae_act", "lerobot_env_advae_tabletop")
@@ -161,7 +164,6 @@ def lerobot_trained(tiny_demos, tmp_path_factory):
     return out, p.stdout + p.stderr
 
 
-@pytest.mark.slow
 def test_lerobot_train_trains_advae_act_without_discover_packages_path(lerobot_trained, tiny_demos):
     from safetensors.torch import load_file
 
@@ -185,7 +187,6 @@ def test_lerobot_train_trains_advae_act_without_discover_packages_path(lerobot_t
     assert chunk.shape == (1, policy.config.chunk_size, 8) and torch.isfinite(chunk).all()
 
 
-@pytest.mark.slow
 def test_lerobot_eval_measures_the_trained_policy_on_our_tasks(lerobot_trained, arm_env, tmp_path):
     import av
 
@@ -217,7 +218,6 @@ def test_lerobot_eval_measures_the_trained_policy_on_our_tasks(lerobot_trained, 
         assert dist[0] < min(dist[1:]), dist
 
 
-@pytest.mark.slow
 def test_lerobot_eval_measures_a_stock_lerobot_policy(tiny_demos, tmp_path):
     """Stock ACT (images and joint state) trained by lerobot-train on the recorded demos runs in the env too."""
     recipe, root = tiny_demos

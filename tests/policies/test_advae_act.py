@@ -14,6 +14,9 @@ from advae_hub.policies.training import FrameCache, load_policy, train_policy
 from advae_hub.robot.episodes import task_string
 from advae_hub.sim.layout import sample_layout, scene_rng
 
+# training and rolling out policies (a recorded demo set, ACT steps): the slow tier
+pytestmark = pytest.mark.slow
+
 NARROW = {"hidden_dims": (8, 8, 16, 16, 16), "latent_dim": 16}
 
 
@@ -184,3 +187,29 @@ def test_an_object_hidden_by_the_arm_does_not_stop_the_policy(trained, pick_mini
     a = policy.predict_action_chunk(hidden)
     assert a.shape == policy.predict_action_chunk(pre(dict(batch))).shape and torch.isfinite(a).all()
     assert 1 <= int(policy.select_object(hidden)) <= 4
+
+
+def test_policy_cuts_crops_with_its_encoders_preprocessing(pick_mini, tmp_path):
+    """The crop settings saved in the encoder's config.json (margin, letterbox) are the policy's, after a
+    save/load round trip too; the pair encoder sees exactly those crops."""
+    from advae_hub import CropConfig
+    from advae_hub.data.crops import scene_crops
+
+    crop = CropConfig(size=64, margin_px=6.0, keep_aspect=True)
+    torch.manual_seed(0)
+    enc = ADVAE(crop=crop, **NARROW).eval().save_pretrained(tmp_path / "enc")
+    cfg = ADVAEACTConfig(encoder=str(enc), dim_model=32, dim_feedforward=64, n_heads=2)
+    out = train_policy(pick_mini, cfg, tmp_path / "pol", steps=1, batch_size=2, progress=False)
+    policy, pre, _ = load_policy(out)
+    assert policy.crop == crop and policy.config.encoder_arch["crop"] == crop.to_dict()
+    item = pick_mini.lerobot[0]
+    batch = pre({k: item[k] for k in ("observation.images.front", "observation.state", "observation.boxes")} | {"task": item["task"]})
+    seen = []
+    handle = policy.pair_encoder.register_forward_pre_hook(lambda m, args: seen.append(args[0].detach().clone()))
+    policy.select_object(batch)
+    handle.remove()
+    images = batch["observation.images.front"].float()
+    boxes = batch["observation.boxes"].reshape(images.shape[0], -1, 4).float()
+    want = scene_crops(images, boxes, crop, allow_hidden=True)[1].flatten(0, 1)
+    assert torch.equal(seen[0], want)
+    assert not torch.equal(seen[0], scene_crops(images, boxes, CropConfig(), allow_hidden=True)[1].flatten(0, 1))

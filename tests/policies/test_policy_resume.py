@@ -16,6 +16,9 @@ from advae_hub.cli import main
 from advae_hub.models import ADVAE
 from advae_hub.train.state import TrainingRun
 
+# training and rolling out policies (a recorded demo set, ACT steps): the slow tier
+pytestmark = pytest.mark.slow
+
 REPO = Path(__file__).resolve().parents[2]
 NARROW = {"hidden_dims": (8, 8, 16, 16, 16), "latent_dim": 16}
 STEPS, EVERY, BATCH, KILL_AFTER = 40, 4, 16, 24  # ~18 batches an epoch: the kill lands in the second

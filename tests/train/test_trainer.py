@@ -68,6 +68,7 @@ def _spy_on_start(monkeypatch) -> list:
     return started
 
 
+@pytest.mark.slow
 def test_exact_resume_after_kill_9(tmp_path, mini, monkeypatch):
     steps = 60
     ref = train(_cfg(tmp_path / "ref", max_steps=steps, epochs=10), dataset=mini)
@@ -152,6 +153,7 @@ def _save_legacy_checkpoint(path: Path, model, optimizers: dict, schedulers: dic
     (path / "state.json").write_text(json.dumps(meta))
 
 
+@pytest.mark.slow
 def test_a_checkpoint_of_the_earlier_layout_is_migrated_and_resumed_exactly(tmp_path, mini, monkeypatch):
     ref = train(_cfg(tmp_path / "ref", max_steps=9), dataset=mini)
     out = tmp_path / "old"
@@ -184,6 +186,7 @@ def test_a_checkpoint_of_the_earlier_layout_is_migrated_and_resumed_exactly(tmp_
     assert not (out / "checkpoint").exists() and TrainingRun(out).latest().name == "step-00000009"
 
 
+@pytest.mark.slow
 def test_two_process_data_parallel_gloo(tmp_path, mini):
     out = tmp_path / "ddp"
     code = (
@@ -199,6 +202,7 @@ def test_two_process_data_parallel_gloo(tmp_path, mini):
     assert (out / "model" / "model.safetensors").exists()
 
 
+@pytest.mark.slow
 def test_gradient_sync_keeps_ranks_identical(tmp_path, mini):
     """Each rank sees a different half of every batch; averaged gradients keep their weights equal."""
     # run a few steps, then every rank writes the hash of its weights and of its last batch
@@ -226,6 +230,7 @@ def test_gradient_sync_keeps_ranks_identical(tmp_path, mini):
     assert w0 == w1  # identical weights
 
 
+@pytest.mark.slow
 def test_finetune_and_random_init_zoo_entry(tmp_path, mini):
     from advae_hub.train.zoo import build_zoo_model
 
