@@ -33,7 +33,7 @@ from importlib import resources
 from pathlib import Path
 
 from ..errors import AdvaeHubError, ConfigError
-from ..sim.catalog import SIZE_FIELDS, Catalog, ObjectSpec
+from ..sim.catalog import Catalog, ObjectSpec
 from ..sim.layout import SceneConfig
 from ..sim.meshes import obj_bounds
 from ..utils.io import atomic_write

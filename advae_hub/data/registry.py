@@ -7,9 +7,9 @@ always give the same geometry, and it is verified after rendering and on load.
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
-from ..errors import ConfigError, UnknownNameError
+from ..errors import ConfigError
 from ..sim.catalog import get_catalog
 from ..sim.layout import SceneConfig
 from ..utils.registry import VersionedRegistry

@@ -15,7 +15,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..data.crops import CropConfig
-from ..errors import UnknownNameError
 from ..paths import models_dir
 from ..utils.registry import VersionedRegistry
 from .configuration_advae import ADVAEConfig

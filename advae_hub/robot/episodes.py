@@ -29,7 +29,7 @@ from ..paths import datasets_dir
 from ..data.integrity import check_lerobot_files
 from ..data.splits import PAPER_CONDITIONS
 from ..data.writer import DatasetIntegrityError
-from ..errors import ConfigError, UnknownNameError
+from ..errors import ConfigError
 from ..sim.layout import RELATIONS, Layout, check_layouts, compute_relations, sample_layout, scene_rng
 from .env import ACTION_DIM, STATE_DIM, ArmEnvConfig, TabletopArmEnv
 from .expert import PickConfig, PickExpert, WanderExpert, lifted_objects, picked_only
