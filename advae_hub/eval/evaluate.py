@@ -251,8 +251,9 @@ def evaluate(groups: dict[str, list], cfg: EvalConfig, dataset=None, calibration
         r = fit_frozen_heads(es, targets, [splits[c] for c, _ in head_jobs], [h for _, h in head_jobs], cfg.head)
         return {c: [float(a) for (cc, _), a in zip(head_jobs, r["test"]) if cc == c] for c in conds}
 
-    def transfer_runs(model) -> list[float]:
-        src = F.per_scene(F.pair_embeddings(model, pairs), pairs)
+    def transfer_runs(model, embeddings: np.ndarray | None = None) -> list[float]:
+        """``embeddings``: the model's pair embeddings of the evaluation set, when already computed."""
+        src = F.per_scene(F.pair_embeddings(model, pairs) if embeddings is None else embeddings, pairs)
         novel_feats = F.per_scene(F.pair_embeddings(model, transfer.pairs), transfer.pairs)
         return transfer.accuracy(src, targets, source_split, novel_feats, cfg.head_seeds, cfg.head)
 
@@ -305,7 +306,7 @@ def evaluate(groups: dict[str, list], cfg: EvalConfig, dataset=None, calibration
                     ft, _ = fit_selector(ft, crop_inputs, targets, sp.train, sp.val, cfg.finetune_fit, seed)
                     tuned[c].append(selection_accuracy(ft, crop_inputs, targets, sp.test))
             if transfer is not None:
-                moved["frozen"].append(transfer_runs(model))
+                moved["frozen"].append(transfer_runs(model, e))
                 if do_adapt:
                     moved["adapted"].append(transfer_runs(transfer.adapted(model, seed, cfg.transfer_adapt_epochs)))
             leak.append(leakage_of(e, seed))

@@ -91,8 +91,6 @@ def register_zoo_model(entry: ZooEntry, overwrite: bool = False) -> ZooEntry:
     return _ZOO.register(entry.name, entry.version, entry, overwrite=overwrite)
 
 
-_register = register_zoo_model
-
 
 for _name, _config, _desc in (
     ("advae-tabletop", ADVAEConfig(model_type="advae", **IDENTITY_REMOVAL),
@@ -102,7 +100,7 @@ for _name, _config, _desc in (
     ("dvae-tabletop", ADVAEConfig(model_type="dvae"), "DVAE: pair generator conditioned on the object embeddings"),
     ("vae-tabletop", ADVAEConfig(model_type="vae"), "VAE: independent object and pair autoencoders"),
 ):
-    _register(
+    register_zoo_model(
         ZooEntry(
             name=_name,
             config=_config,
@@ -114,7 +112,7 @@ for _name, _config, _desc in (
             description=_desc + " (quick recipe, 10 epochs on the mini dataset)",
         )
     )
-_register(
+register_zoo_model(
     ZooEntry(
         name="random-init",
         config=ADVAEConfig(model_type="advae"),
@@ -128,7 +126,7 @@ _register(
 )
 # A smoke-test entry (as timm's test_* models): a narrow ADVAE trained for a few steps, cheap enough for CI to
 # build and check against its reference figures.
-_register(
+register_zoo_model(
     ZooEntry(
         name="test-advae-tiny",
         config=ADVAEConfig(model_type="advae", hidden_dims=(8, 16, 16, 32, 32), latent_dim=16, **IDENTITY_REMOVAL),

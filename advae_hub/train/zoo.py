@@ -20,16 +20,17 @@ from .trainer import TrainConfig, train
 log = logging.getLogger(__name__)
 
 
-def build_cost(name: str) -> str:
-    """One line: what building ``name`` means (recipe, dataset, seed) and, from the reference build's
-    throughput, about how long it takes."""
+def build_cost(name: str, seed: int = 0) -> str:
+    """What building ``name`` means (recipe, dataset, seed) and, from the reference build's throughput, about
+    how long it takes, as one phrase."""
     e = zoo.get_zoo_entry(name)
     if e.recipe is None:
-        return f"{name}: random initialisation, batch-norm calibrated on {e.dataset}@{e.dataset_version} (seconds)"
+        return f"random initialisation, batch-norm calibrated on {e.dataset}@{e.dataset_version} (seconds)"
     r = get_recipe(e.recipe)
     epochs = e.epochs or r.epochs
     length = f"{e.max_steps} steps" if e.max_steps else f"{epochs} epochs"
-    what = f"{name}: the {e.recipe} recipe ({length} on {e.dataset}@{e.dataset_version}, seed 0, as the reference build)"
+    same = ", as the reference build" if seed == 0 else ""
+    what = f"the {e.recipe} recipe ({length} on {e.dataset}@{e.dataset_version}, seed {seed}{same})"
     rate = e.metrics.get("train_samples_per_s")
     if rate:
         from ..data.registry import get_dataset_entry
@@ -52,7 +53,7 @@ def build_zoo_model(name: str, output_dir: str | Path | None = None, seed: int =
     from ..data.loading import load_dataset
 
     entry = zoo.get_zoo_entry(name)
-    log.info("building %s", build_cost(name))
+    log.info("building %s from %s", name, build_cost(name, seed))
     ds = load_dataset(entry.dataset, entry.dataset_version, progress=progress)
     if entry.recipe is None:
         torch.manual_seed(seed)
@@ -76,9 +77,8 @@ def build_zoo_model(name: str, output_dir: str | Path | None = None, seed: int =
 
 def _build_on_miss(name: str, seed: int = 0, progress: bool = True) -> Path:
     """What ``from_pretrained(NAME)`` runs when a zoo model is in no cache and not on the Hub."""
-    notice = build_cost(name)
-    print(f"advae_hub: {notice.split(': ', 1)[0]} is not cached and the Hub is unreachable; building it from "
-          f"{notice.split(': ', 1)[1]}. Install it once with `advae-hub zoo build {name}`.", flush=True)
+    print(f"advae_hub: {name} is not cached and the Hub is unreachable; building it from {build_cost(name, seed)}. "
+          f"Install it once with `advae-hub zoo build {name}`.", flush=True)
     return build_zoo_model(name, seed=seed, progress=progress)
 
 
