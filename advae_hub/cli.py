@@ -87,11 +87,13 @@ class CardsConfig:
 @dataclass
 class ReproduceConfig:
     """recipe: ``quick`` or ``paper``. workers: training processes (default: 2 single-thread processes on a
-    CPU-only machine, 1 with a GPU)."""
+    CPU-only machine, 1 with a GPU). transfer_adapt_epochs: unsupervised adaptation epochs of every encoder
+    before the transfer rows (None: the recipe's; quick 0, paper 10)."""
 
     recipe: str = "quick"
     output_dir: str = "outputs/reproduce"
     workers: int | None = None
+    transfer_adapt_epochs: int | None = None
 
     def __post_init__(self):
         from .reproduce import REPRODUCE_RECIPES
@@ -100,6 +102,8 @@ class ReproduceConfig:
             raise ConfigError(f"unknown reproduce recipe {self.recipe!r}; choose one of {sorted(REPRODUCE_RECIPES)}")
         if self.workers is not None and self.workers < 1:
             raise ConfigError(f"workers must be >= 1, got {self.workers}")
+        if self.transfer_adapt_epochs is not None and self.transfer_adapt_epochs < 0:
+            raise ConfigError(f"transfer_adapt_epochs must be >= 0, got {self.transfer_adapt_epochs}")
 
 
 @dataclass
@@ -255,7 +259,8 @@ def cmd_eval(cfg) -> int:
 def cmd_reproduce(cfg: ReproduceConfig) -> int:
     from .reproduce import reproduce
 
-    reproduce(cfg.recipe, cfg.output_dir, workers=cfg.workers)
+    extra = {} if cfg.transfer_adapt_epochs is None else {"transfer_adapt_epochs": cfg.transfer_adapt_epochs}
+    reproduce(cfg.recipe, cfg.output_dir, workers=cfg.workers, **extra)
     print(f"report: {Path(cfg.output_dir) / 'eval' / 'report.md'}")
     return 0
 

@@ -12,7 +12,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from .errors import UnknownNameError
+from .errors import ConfigError, UnknownNameError
 from .eval.evaluate import EvalConfig
 from .eval.selection import FitConfig
 
@@ -75,11 +75,16 @@ class ReproduceRecipe:
 
 
 QUICK_EPOCHS = 10
+# The quick recipe's encoder: the paper's five stride-2 convs at half the resolution (32 px crops) and half the
+# channels. It trains 2.7x faster per step on 2 CPU cores, which is what fits 25 encoders of 10 epochs into the
+# 20-minute budget; the README compares it with the full-size encoder on the validation set.
+QUICK_ARCHITECTURE = {"image_size": 32, "hidden_dims": (16, 32, 64, 128, 256)}
 NOVEL = "advae-hub/tabletop-relations-novel"  # unseen shapes and colours: the transfer rows beside Table 2
 REPRODUCE_RECIPES = {
     "quick": ReproduceRecipe("quick", "quick", QUICK_EPOCHS, 5, "advae-hub/tabletop-relations-mini",
                              EvalConfig(max_train_scenes=300, max_test_scenes=600, finetune=False,
-                                        transfer_dataset=NOVEL, transfer_adapt_epochs=2)),
+                                        transfer_dataset=NOVEL, transfer_adapt_epochs=0),
+                             model_overrides=QUICK_ARCHITECTURE),
     "paper": ReproduceRecipe("paper", "paper", None, 5, "advae-hub/tabletop-relations-train",
                              EvalConfig(max_train_scenes=None, max_test_scenes=None, finetune_fit=FitConfig(epochs=20, batch_scenes=16),
                                         transfer_dataset=NOVEL, transfer_adapt_epochs=10)),
@@ -105,7 +110,7 @@ def reproduce(recipe: str = "quick", output_dir: str | Path = "outputs/reproduce
     _stage(f"[1/3] datasets: {r.train_dataset} (training) and {r.eval.dataset} (evaluation)")
     train_ds = load_dataset(r.train_dataset, progress=progress)
     eval_ds = load_dataset(r.eval.dataset, r.eval.dataset_version, progress=progress)
-    train_ds.pairs(progress=progress)  # decode once: every run (and worker) reads the crop cache
+    train_ds.pairs(_recipe_crop(r), progress=progress)  # decode once: every run (and worker) reads the crop cache
     runs = [(label, seed) for seed in range(r.seeds) for label in r.variants]
     configs = {}
     for label, seed in runs:
@@ -116,6 +121,8 @@ def reproduce(recipe: str = "quick", output_dir: str | Path = "outputs/reproduce
             output_dir=str(run_dir), seed=seed, noise_seed=seed + v.noise_seed_offset, epochs=r.train_epochs,
             model_overrides={**r.model_overrides, **v.overrides}, progress=progress, **r.train_overrides)
     todo = [k for k in runs if not (Path(configs[k].output_dir) / "model" / "config.json").exists()]  # atomic: present = done
+    for k in set(runs) - set(todo):
+        _check_architecture(Path(configs[k].output_dir) / "model", r.model_overrides | VARIANTS[k[0]].overrides)
     t_train = time.perf_counter()
     n_workers = _train_workers() if workers is None else workers
     if todo and n_workers > 1:
@@ -138,9 +145,32 @@ def reproduce(recipe: str = "quick", output_dir: str | Path = "outputs/reproduce
     provenance = {"reproduce_recipe": r.name, "train_recipe": r.train_recipe, "train_epochs": r.train_epochs,
                   "seeds": r.seeds, "train_dataset": f"{train_ds.name}@{train_ds.version}",
                   "seconds_before_evaluation": round(time.perf_counter() - t0, 1), "training_seconds": round(train_seconds, 1)}
-    results = evaluate(groups, cfg, dataset=eval_ds, calibration_pairs=train_ds.pairs(progress=False), provenance=provenance)
+    crop = next(iter(groups.values()))[0].transforms()  # every variant shares the recipe's architecture
+    results = evaluate(groups, cfg, dataset=eval_ds, calibration_pairs=train_ds.pairs(crop, progress=False), provenance=provenance)
     _stage(f"done in {(time.perf_counter() - t0) / 60:.1f} min: {out / 'eval' / 'report.md'}")
     return results
+
+
+def _check_architecture(model_dir: Path, overrides: dict) -> None:
+    """Refuse to reuse an encoder an older recipe trained with other settings than this recipe's."""
+    import json
+
+    from .models.configuration_advae import ADVAEConfig
+
+    want = ADVAEConfig(**overrides).to_dict()
+    have = json.loads((model_dir / "config.json").read_text())
+    differ = sorted(k for k in ("image_size", "hidden_dims", "latent_dim", "crop", *overrides) if have.get(k) != want.get(k))
+    if differ:
+        raise ConfigError(f"{model_dir} was trained with other settings than this recipe's ({', '.join(differ)}: "
+                          f"{ {k: have.get(k) for k in differ} } vs { {k: want.get(k) for k in differ} }); pass another "
+                          f"--output-dir, or delete {model_dir.parent} to retrain it")
+
+
+def _recipe_crop(r: ReproduceRecipe):
+    from .models.configuration_advae import ADVAEConfig
+
+    arch = {k: v for k, v in r.model_overrides.items() if k in ("image_size", "crop")}
+    return ADVAEConfig(**arch).crop
 
 
 def _train_workers() -> int:

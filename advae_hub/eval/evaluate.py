@@ -21,7 +21,7 @@ from tqdm.auto import tqdm
 from ..errors import ConfigError
 from ..sim.layout import RELATIONS
 from . import features as F
-from .probes import identity_leakage, knn_relation_probe, relation_probe
+from .probes import identity_leakage, identity_leakages, knn_relation_probe, relation_probe, relation_probes
 from .selection import FinetuneFitConfig, FitConfig, finetuned_selector, fit_frozen_heads, fit_selector, selection_accuracy
 from ..data.splits import PAPER_CONDITIONS, dataset_conditions, make_split
 from .paper import PAPER_TABLE2, PAPER_TABLE3, paper_key
@@ -126,6 +126,21 @@ class EvalRunConfig(EvalConfig):
         return groups
 
 
+@dataclass
+class _EncoderRun:
+    """One encoder's features (pass 1 of ``evaluate``) and the probes fitted on them (pass 2)."""
+
+    label: str
+    seed: int
+    embeddings: np.ndarray  # pair embeddings of the evaluation set, one row per pair
+    novel: np.ndarray | None = None  # ... of the transfer set
+    adapted: tuple | None = None  # (evaluation set, transfer set) embeddings after unsupervised adaptation
+    heads: dict = field(default_factory=dict)  # condition -> test accuracy per head seed
+    transfer: dict = field(default_factory=dict)  # "frozen" / "adapted" -> test accuracy per head seed
+    leakage: dict = field(default_factory=dict)
+    relation_probe: dict = field(default_factory=dict)
+
+
 class _PairSubset:
     """The pairs of some scenes of a ``RelationPairs`` view (for batch-norm calibration on training scenes)."""
 
@@ -149,7 +164,7 @@ def random_init_group(pairs, n: int, calibration_pairs=None, config=None) -> lis
     from ..models.modeling_advae import ADVAE
     from ..models.modeling_advae import calibrate_batchnorm
 
-    arch = {k: getattr(config, k) for k in ("image_size", "in_channels", "latent_dim", "hidden_dims")} if config else {}
+    arch = {k: getattr(config, k) for k in ("image_size", "in_channels", "latent_dim", "hidden_dims", "crop")} if config else {}
     group = []
     for seed in range(n):
         torch.manual_seed(seed)
@@ -206,8 +221,21 @@ def evaluate(groups: dict[str, list], cfg: EvalConfig, dataset=None, calibration
         source_split = splits[0] if 0 in splits else make_split(target_ids, ds.catalog, available[0], seed=cfg.split_seed,
                                                                  max_train=cfg.max_train_scenes, max_test=cfg.max_test_scenes)
     groups = dict(groups)
+    by_crop = {pairs.crop: pairs}
+
+    def pairs_for(model):
+        """The evaluation pairs cut as the encoder's weights expect (``transforms()``); same rows as ``pairs``."""
+        crop = model.transforms()
+        if crop not in by_crop:
+            by_crop[crop] = ds.pairs(crop, progress=cfg.progress)
+        return by_crop[crop]
+
     if cfg.baselines and not any(paper_key(k) == "pixels" for k in groups):
         template = next((g[0] for g in groups.values() if g), None)
+        template_pairs = pairs_for(template) if template is not None else pairs
+        if calibration_pairs is not None and getattr(calibration_pairs, "crop", template_pairs.crop) != template_pairs.crop:
+            raise ConfigError(f"calibration_pairs are cut as {calibration_pairs.crop} but the encoders expect "
+                              f"{template_pairs.crop}: pass dataset.pairs(model.transforms())")
         if calibration_pairs is None:  # training scenes of some condition that are no condition's test scenes
             train_scenes = np.unique(np.concatenate([sp.train for sp in splits.values()]))
             test_scenes = np.unique(np.concatenate([sp.test for sp in splits.values()]))
@@ -215,13 +243,8 @@ def evaluate(groups: dict[str, list], cfg: EvalConfig, dataset=None, calibration
             if len(calib) == 0:
                 raise ConfigError("no scene is a training scene without being some condition's test scene, so the "
                                   "random-init baseline cannot be calibrated; pass calibration_pairs= (training crops)")
-            calibration_pairs = _PairSubset(pairs, calib)
-        groups["pixels"] = random_init_group(pairs, n_seeds, calibration_pairs, template.config if template else None)
-    crops = pairs.pair_crops  # (scenes, objects, 3, H, W) uint8
-
-    def crop_inputs(rows):
-        return crops[torch.as_tensor(rows)].float().div_(255.0)
-
+            calibration_pairs = _PairSubset(template_pairs, calib)
+        groups["pixels"] = random_init_group(template_pairs, n_seeds, calibration_pairs, template.config if template else None)
     # Pair-level split for probes: pairs of one half of the scenes fit, the other half scores.
     rng = np.random.default_rng(cfg.split_seed)
     scene_perm = rng.permutation(len(targets))
@@ -251,16 +274,12 @@ def evaluate(groups: dict[str, list], cfg: EvalConfig, dataset=None, calibration
         r = fit_frozen_heads(es, targets, [splits[c] for c, _ in head_jobs], [h for _, h in head_jobs], cfg.head)
         return {c: [float(a) for (cc, _), a in zip(head_jobs, r["test"]) if cc == c] for c in conds}
 
-    def transfer_runs(model, embeddings: np.ndarray | None = None) -> list[float]:
-        """``embeddings``: the model's pair embeddings of the evaluation set, when already computed."""
-        src = F.per_scene(F.pair_embeddings(model, pairs) if embeddings is None else embeddings, pairs)
-        novel_feats = F.per_scene(F.pair_embeddings(model, transfer.pairs), transfer.pairs)
-        return transfer.accuracy(src, targets, source_split, novel_feats, cfg.head_seeds, cfg.head)
-
     def leakage_of(feats: np.ndarray, seed: int, objects=probe_o_j) -> dict:
         return identity_leakage(feats[probe_rows], ids[probe_rows], objects, probe_tr, probe_te, seed)
 
     n_jobs = sum(len(g) for g in groups.values())
+    stages = {"setup": time.perf_counter() - t_start}
+    t_stage = time.perf_counter()
     bar = tqdm(total=n_jobs + 1, desc="evaluate", unit="encoder", disable=not cfg.progress)
     # Displacement: no encoder, no identity by construction (the leakage floor). Raw pixels: the ceiling.
     disp_pairs = F.displacement_features(pairs)
@@ -282,48 +301,96 @@ def evaluate(groups: dict[str, list], cfg: EvalConfig, dataset=None, calibration
                                "binomial_se_at_50pct": float(np.sqrt(0.25 / len(transfer.test))),
                                "rows": {"displacement/frozen": summarize([float(np.mean(v))]) | {"head_values": [v]}}}
     bar.update(1)
+    stages["baselines"], t_stage = time.perf_counter() - t_stage, time.perf_counter()
 
-    tsne_panels = {}
-    n_tsne = cfg.tsne_arrangements * per
+    # Pass 1, one encoder at a time: what needs the encoder itself (pair embeddings of the evaluation set and of
+    # the novel set, fine-tuned heads, unsupervised adaptation).
+    runs: list[_EncoderRun] = []
+    tuned = {label: {c: [] for c in conds} for label in groups}
     for label, models in groups.items():
-        frozen = {c: [] for c in conds}
-        heads = {c: [] for c in conds}
-        tuned = {c: [] for c in conds}
-        moved = {"frozen": [], "adapted": []}
         do_adapt = transfer is not None and cfg.transfer_adapt_epochs > 0 and label != "pixels"
-        embeds, leak, relp = [], [], []
         do_ft = cfg.finetune and (cfg.finetune_labels is None or label in cfg.finetune_labels)
         for seed, model in enumerate(models):
             bar.set_postfix(model=label, seed=seed)
-            e = F.pair_embeddings(model, pairs)
-            embeds.append(e)
-            for c, accs in frozen_runs(F.per_scene(e, pairs)).items():
-                heads[c].append(accs)
-                frozen[c].append(float(np.mean(accs)))  # head seeds averaged within an encoder
+            pm = pairs_for(model)
+            run = _EncoderRun(label, seed, F.pair_embeddings(model, pm))
             if do_ft:
+                crops = pm.pair_crops  # (scenes, objects, 3, H, W) uint8 at the encoder's crop size
+                inputs = lambda rows, crops=crops: crops[torch.as_tensor(rows)].float().div_(255.0)  # noqa: E731
                 for c, sp in splits.items():
                     ft = finetuned_selector(model.pair_encoder, model.config.latent_dim, seed)
-                    ft, _ = fit_selector(ft, crop_inputs, targets, sp.train, sp.val, cfg.finetune_fit, seed)
-                    tuned[c].append(selection_accuracy(ft, crop_inputs, targets, sp.test))
+                    ft, _ = fit_selector(ft, inputs, targets, sp.train, sp.val, cfg.finetune_fit, seed)
+                    tuned[label][c].append(selection_accuracy(ft, inputs, targets, sp.test))
             if transfer is not None:
-                moved["frozen"].append(transfer_runs(model, e))
+                run.novel = F.pair_embeddings(model, transfer.pairs_for(model.transforms()))
                 if do_adapt:
-                    moved["adapted"].append(transfer_runs(transfer.adapted(model, seed, cfg.transfer_adapt_epochs)))
-            leak.append(leakage_of(e, seed))
-            relp.append(relation_probe(e, lab["relation"], ids, probe_fit, probe_test, seed))
+                    m2 = transfer.adapted(model, seed, cfg.transfer_adapt_epochs)
+                    run.adapted = (F.pair_embeddings(m2, pm), F.pair_embeddings(m2, transfer.pairs_for(m2.transforms())))
+            runs.append(run)
             bar.update(1)
-        results["selection"][f"{label}/frozen"] = {str(c): summarize(v) | {"head_values": heads[c]} for c, v in frozen.items()}
-        if do_ft:
-            results["selection"][f"{label}/finetuned"] = {str(c): summarize(v) for c, v in tuned.items()}
-        if transfer is not None:
-            for mode, runs in moved.items():
-                if runs:
-                    results["transfer"]["rows"][f"{label}/{mode}"] = summarize([float(np.mean(r)) for r in runs]) | {"head_values": runs}
-        results["knn"][label] = _knn_group(embeds, lab, cfg)
-        results["leakage"][label] = {k: summarize([d[k] for d in leak]) for k in leak[0]}
-        results["relation_probe"][label] = {k: summarize([d[k] for d in relp]) for k in relp[0]}
-        tsne_panels[label] = embeds[0][:n_tsne]
     bar.close()
+    stages["encoder_features"], t_stage = time.perf_counter() - t_stage, time.perf_counter()
+
+    # Pass 2, every encoder at once: the trained probes of all encoders with one feature size run as one
+    # batched computation each (frozen heads of every condition and head seed, transfer heads, identity
+    # attackers, relation probes), each probe as it would run alone; k-NN probes are cheap and stay per encoder.
+    dims = sorted({r.embeddings.shape[1] for r in runs})
+    probe_bar = tqdm(total=4 * len(dims), desc=f"probes of {len(runs)} encoders", unit="probe", disable=not cfg.progress)
+    for dim in dims:
+        batch = [r for r in runs if r.embeddings.shape[1] == dim]
+        probe_bar.set_postfix(probe="selection heads")
+        es = np.stack([F.per_scene(r.embeddings, pairs) for r in batch])
+        jobs = [(k, c, h) for k in range(len(batch)) for c, h in head_jobs]
+        test = fit_frozen_heads(es, targets, [splits[c] for _, c, _ in jobs], [h for _, _, h in jobs], cfg.head,
+                                feature_index=[k for k, _, _ in jobs])["test"]
+        for k, r in enumerate(batch):
+            r.heads = {c: [float(a) for (kk, cc, _), a in zip(jobs, test) if kk == k and cc == c] for c in conds}
+        probe_bar.update(1)
+        probe_bar.set_postfix(probe="transfer heads")
+        if transfer is not None:
+            novel = [F.per_scene(r.novel, transfer.pairs) for r in batch]
+            for r, acc in zip(batch, transfer.accuracies(list(es), targets, source_split, novel, cfg.head_seeds, cfg.head)):
+                r.transfer["frozen"] = acc
+            moved = [r for r in batch if r.adapted is not None]
+            if moved:
+                accs = transfer.accuracies([F.per_scene(r.adapted[0], pairs) for r in moved], targets, source_split,
+                                           [F.per_scene(r.adapted[1], transfer.pairs) for r in moved], cfg.head_seeds, cfg.head)
+                for r, acc in zip(moved, accs):
+                    r.transfer["adapted"] = acc
+        probe_bar.update(1)
+        probe_bar.set_postfix(probe="identity attackers")
+        seeds = [r.seed for r in batch]
+        leaks = identity_leakages(np.stack([r.embeddings[probe_rows] for r in batch]), ids[probe_rows], probe_o_j,
+                                  probe_tr, probe_te, seeds)
+        probe_bar.update(1)
+        probe_bar.set_postfix(probe="relation probes")
+        relps = relation_probes(np.stack([r.embeddings for r in batch]), lab["relation"], ids, probe_fit, probe_test, seeds)
+        probe_bar.update(1)
+        for r, leak, relp in zip(batch, leaks, relps):
+            r.leakage, r.relation_probe = leak, relp
+
+    probe_bar.close()
+    stages["batched_probes"], t_stage = time.perf_counter() - t_stage, time.perf_counter()
+    tsne_panels = {}
+    n_tsne = cfg.tsne_arrangements * per
+    for label in groups:
+        mine = [r for r in runs if r.label == label]
+        heads = {c: [r.heads[c] for r in mine] for c in conds}
+        frozen = {c: [float(np.mean(h)) for h in heads[c]] for c in conds}  # head seeds averaged within an encoder
+        results["selection"][f"{label}/frozen"] = {str(c): summarize(v) | {"head_values": heads[c]} for c, v in frozen.items()}
+        if any(tuned[label][c] for c in conds):
+            results["selection"][f"{label}/finetuned"] = {str(c): summarize(v) for c, v in tuned[label].items()}
+        if transfer is not None:
+            for mode in ("frozen", "adapted"):
+                values = [r.transfer[mode] for r in mine if mode in r.transfer]
+                if values:
+                    results["transfer"]["rows"][f"{label}/{mode}"] = summarize([float(np.mean(v)) for v in values]) | {"head_values": values}
+        embeds = [r.embeddings for r in mine]
+        results["knn"][label] = _knn_group(embeds, lab, cfg)
+        results["leakage"][label] = {k: summarize([r.leakage[k] for r in mine]) for k in mine[0].leakage}
+        results["relation_probe"][label] = {k: summarize([r.relation_probe[k] for r in mine]) for k in mine[0].relation_probe}
+        tsne_panels[label] = embeds[0][:n_tsne]
+    stages["knn_probes"], t_stage = time.perf_counter() - t_stage, time.perf_counter()
     results["noise_floor"] = _noise_floor(results, cfg)
     results["paired"] = {f"{a} - {b}": _paired(results, a, b, results["noise_floor"]) for a, b in cfg.comparisons
                          if f"{a}/frozen" in results["selection"] and f"{b}/frozen" in results["selection"]}
@@ -343,6 +410,7 @@ def evaluate(groups: dict[str, list], cfg: EvalConfig, dataset=None, calibration
     plot_selection(rows, paper_rows, out / "selection.png")
     if {1, 2} <= set(conds):
         plot_leakage_vs_selection(results, out / "leakage_vs_selection.png")
+    stages["plots"] = time.perf_counter() - t_stage
     results["meta"] = {
         "dataset": f"{ds.name}@{ds.version}",
         "relation": cfg.relation,
@@ -352,6 +420,8 @@ def evaluate(groups: dict[str, list], cfg: EvalConfig, dataset=None, calibration
         "config": _jsonable(dataclasses.asdict(cfg)),
         "seconds": time.perf_counter() - t_start,
         "seconds_per_encoder": (time.perf_counter() - t_start) / max(n_jobs, 1),
+        # where the time went: fixed costs (setup: crops and splits; baselines; plots) and per-encoder work
+        "stage_seconds": {k: round(v, 2) for k, v in stages.items()},
         "machine": f"{platform.node()} ({torch.get_num_threads()} torch threads)",
         "paper_comparable": comparable,
         "paper_table2": {f"{k[0]}/{k[1]}": v for k, v in PAPER_TABLE2.items()},

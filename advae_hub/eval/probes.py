@@ -14,13 +14,12 @@ from __future__ import annotations
 import numpy as np
 import torch
 import torch.nn.functional as F
-from sklearn.linear_model import LogisticRegression
 from sklearn.neighbors import KNeighborsClassifier
-from sklearn.pipeline import make_pipeline
 from sklearn.preprocessing import StandardScaler
 from torch import nn
 
 from ..errors import ConfigError
+from ..utils.amp import autocast, autocast_dtype
 from ..sim.layout import RELATIONS
 
 # Table 3's two relation types: pairs whose primary axis is vertical are top/bottom, horizontal left/right.
@@ -76,40 +75,137 @@ def knn_relation_probe(feats: np.ndarray, relation: np.ndarray, axis: np.ndarray
     return out
 
 
+def _stacked(feats) -> torch.Tensor:
+    """Features of E problems as one float32 tensor (E, N, D); a single (N, D) array is a batch of one."""
+    x = torch.as_tensor(np.asarray(feats), dtype=torch.float32)
+    return x[None] if x.ndim == 2 else x
+
+
+def _standardized(x: torch.Tensor, train: np.ndarray) -> torch.Tensor:
+    """Each problem standardised with the statistics of its fitting rows (population std, as StandardScaler)."""
+    tr = x[:, torch.as_tensor(train)]
+    return (x - tr.mean(1, keepdim=True)) / tr.std(1, unbiased=False, keepdim=True).clamp_min(1e-6)
+
+
+class _StackedMLP(nn.Module):
+    """E independent MLPs evaluated as one batched computation (stacked weights, ``torch.baddbmm``). Problem e is
+    initialised as ``nn.Linear`` layers built right after ``torch.manual_seed(seeds[e])``, so it starts where
+    the same MLP trained alone starts; Adam is element-wise, so it also follows the same trajectory."""
+
+    def __init__(self, sizes: list[int], seeds: list[int]):
+        super().__init__()
+        nets = []
+        with torch.random.fork_rng():
+            for s in seeds:
+                torch.manual_seed(s)
+                nets.append([nn.Linear(a, b) for a, b in zip(sizes[:-1], sizes[1:])])
+        self.weights = nn.ParameterList([nn.Parameter(torch.stack([n[i].weight.detach().T for n in nets])) for i in range(len(sizes) - 1)])
+        self.biases = nn.ParameterList([nn.Parameter(torch.stack([n[i].bias.detach()[None] for n in nets])) for i in range(len(sizes) - 1)])
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:  # (E, B, D) -> (E, B, out)
+        last = len(self.weights) - 1
+        for i, (w, b) in enumerate(zip(self.weights, self.biases)):
+            x = torch.baddbmm(b, x, w)
+            if i < last:
+                x = torch.relu(x)
+        return x
+
+
+def _class_indices(y: np.ndarray) -> tuple[torch.Tensor, int]:
+    y = np.asarray(y)
+    classes, inv = np.unique(y, return_inverse=True)
+    return torch.as_tensor(inv.reshape(y.shape), dtype=torch.long), len(classes)
+
+
+def _labels_per_problem(y, n_problems: int) -> np.ndarray:
+    y = np.asarray(y)
+    return np.broadcast_to(y, (n_problems, y.shape[-1])) if y.ndim == 1 else y
+
+
+def linear_probes(feats, y, train: np.ndarray, test: np.ndarray, C: float = 1.0, max_iter: int = 500) -> np.ndarray:
+    """Held-out accuracy of an L2-regularised multinomial logistic regression (scikit-learn's objective with
+    ``C``: mean cross-entropy + ||W||^2 / (2 C n); intercepts not penalised) on standardized features, for E
+    problems at once: ``feats`` (E, N, D) or (N, D), ``y`` (N,) shared or (E, N). The problems are separate and
+    strictly convex, so L-BFGS on their sum reaches each one's own optimum: fitted together or alone, the
+    same classifiers."""
+    x = _standardized(_stacked(feats), train)
+    n_problems, _, d = x.shape
+    t, k = _class_indices(_labels_per_problem(y, n_problems))
+    tr, te = torch.as_tensor(train), torch.as_tensor(test)
+    xt, tt = x[:, tr], t[:, tr]
+    w = torch.zeros(n_problems, d, k, requires_grad=True)
+    b = torch.zeros(n_problems, 1, k, requires_grad=True)
+    opt = torch.optim.LBFGS([w, b], lr=1.0, max_iter=max_iter, tolerance_grad=1e-6, tolerance_change=1e-10,
+                            history_size=20, line_search_fn="strong_wolfe")
+
+    def closure():
+        opt.zero_grad()
+        logits = torch.baddbmm(b, xt, w)
+        ce = F.cross_entropy(logits.flatten(0, 1), tt.flatten(), reduction="sum") / len(tr)
+        loss = ce + (w * w).sum() / (2 * C * len(tr))
+        loss.backward()
+        return loss
+
+    opt.step(closure)
+    with torch.no_grad():
+        return (torch.baddbmm(b, x[:, te], w).argmax(-1) == t[:, te]).float().mean(1).numpy()
+
+
 def linear_probe(feats: np.ndarray, y: np.ndarray, train: np.ndarray, test: np.ndarray) -> float:
-    """Held-out accuracy of a logistic regression on standardized features."""
-    clf = make_pipeline(StandardScaler(), LogisticRegression(max_iter=2000))
-    return float(clf.fit(feats[train], y[train]).score(feats[test], y[test]))
+    """Held-out accuracy of a logistic regression on standardized features (``linear_probes`` for one)."""
+    return float(linear_probes(feats, y, train, test)[0])
 
 
-def mlp_probe(feats: np.ndarray, y: np.ndarray, train: np.ndarray, test: np.ndarray, seed: int,
-              hidden: int = 256, steps: int = 800, lr: float = 1e-3, weight_decay: float = 1e-4) -> float:
-    """Held-out accuracy of a two-hidden-layer MLP classifier (a non-linear post-hoc attacker) trained with
-    Adam on standardized features, full batch."""
-    torch.manual_seed(seed)
-    x = torch.as_tensor(feats, dtype=torch.float32)
-    mean, std = x[train].mean(0), x[train].std(0).clamp_min(1e-6)
-    x = (x - mean) / std
-    classes, yy = np.unique(y, return_inverse=True)
-    t = torch.as_tensor(yy.reshape(-1), dtype=torch.long)
-    net = nn.Sequential(nn.Linear(x.shape[1], hidden), nn.ReLU(), nn.Linear(hidden, hidden), nn.ReLU(), nn.Linear(hidden, len(classes)))
+def mlp_probes(feats, y, train: np.ndarray, test: np.ndarray, seeds: list[int], hidden: int = 256, steps: int = 800,
+               lr: float = 1e-3, weight_decay: float = 1e-4, precision: str = "bf16") -> np.ndarray:
+    """Held-out accuracy of two-hidden-layer MLP classifiers (non-linear post-hoc attackers) trained with Adam
+    on standardized features, full batch, for E problems at once (``feats`` (E, N, D), one seed each); each
+    equals the same MLP trained alone up to float rounding. ``precision``: matrix products in ``bf16``
+    (autocast, fp32 weights and loss; about 6x faster on CPUs with AMX) or ``fp32``."""
+    x = _standardized(_stacked(feats), train)
+    n_problems, _, d = x.shape
+    if len(seeds) != n_problems:
+        raise ValueError(f"mlp_probes needs one seed per problem: {n_problems} problems, {len(seeds)} seeds")
+    t, k = _class_indices(_labels_per_problem(y, n_problems))
+    net = _StackedMLP([d, hidden, hidden, k], list(seeds))
     opt = torch.optim.Adam(net.parameters(), lr=lr, weight_decay=weight_decay)
     tr, te = torch.as_tensor(train), torch.as_tensor(test)
+    xt, tt = x[:, tr], t[:, tr].flatten()
+    amp = autocast_dtype(precision, torch.device("cpu"))
     for _ in range(steps):
-        loss = F.cross_entropy(net(x[tr]), t[tr])
+        # summed over problems: each problem's gradient is its own mean cross-entropy's
+        with autocast("cpu", amp):
+            logits = net(xt)
+        loss = F.cross_entropy(logits.float().flatten(0, 1), tt, reduction="sum") / len(tr)
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()
     with torch.no_grad():
-        return float((net(x[te]).argmax(1) == t[te]).float().mean())
+        return (net(x[:, te]).argmax(-1) == t[:, te]).float().mean(1).numpy()
+
+
+def mlp_probe(feats: np.ndarray, y: np.ndarray, train: np.ndarray, test: np.ndarray, seed: int, **kw) -> float:
+    """Held-out accuracy of one MLP attacker (``mlp_probes`` for one problem)."""
+    return float(mlp_probes(feats, y, train, test, [seed], **kw)[0])
+
+
+def relation_probes(feats, relation: np.ndarray, catalog_id: np.ndarray, train: np.ndarray, test: np.ndarray,
+                    seeds: list[int]) -> list[dict]:
+    """Linear relation probe (four relations), its control task and the selectivity, for E feature sets at
+    once (``feats`` (E, N, D), one control seed each): the 2E logistic regressions are fitted together."""
+    x = _stacked(feats)
+    controls = [control_labels(catalog_id, relation, len(RELATIONS), s) for s in seeds]
+    y = np.stack([np.asarray(relation)] * len(x) + controls)
+    acc = linear_probes(torch.cat([x, x]), y, train, test)
+    n = len(x)
+    return [{"accuracy": float(acc[e]), "control_accuracy": float(acc[n + e]), "selectivity": float(acc[e] - acc[n + e])}
+            for e in range(n)]
 
 
 def relation_probe(feats: np.ndarray, relation: np.ndarray, catalog_id: np.ndarray, train: np.ndarray,
                    test: np.ndarray, seed: int) -> dict:
     """Linear relation probe (four relations), its control task and the selectivity."""
-    acc = linear_probe(feats, relation, train, test)
-    control = linear_probe(feats, control_labels(catalog_id, relation, len(RELATIONS), seed), train, test)
-    return {"accuracy": acc, "control_accuracy": control, "selectivity": acc - control}
+    return relation_probes(feats, relation, catalog_id, train, test, [seed])[0]
 
 
 def variance_explained(feats: np.ndarray, y: np.ndarray) -> float:
@@ -120,58 +216,70 @@ def variance_explained(feats: np.ndarray, y: np.ndarray) -> float:
     return float(between / max(total, 1e-12))
 
 
-class _FreshAdversary(nn.Module):
-    """An MLP that regenerates the (downsampled) object crop from a frozen pair embedding."""
-
-    def __init__(self, in_dim: int, out_dim: int, hidden: int = 512):
-        super().__init__()
-        self.net = nn.Sequential(nn.Linear(in_dim, hidden), nn.ReLU(), nn.Linear(hidden, hidden), nn.ReLU(), nn.Linear(hidden, out_dim), nn.Sigmoid())
-
-    def forward(self, x):
-        return self.net(x)
-
-
-def fresh_adversary_error(feats: np.ndarray, objects: torch.Tensor, train: np.ndarray, test: np.ndarray, seed: int,
-                          size: int = 16, steps: int = 600, lr: float = 1e-3) -> dict:
-    """Train a new adversary after the fact on frozen embeddings to regenerate the object crop o_j, and compare
-    its held-out error with a blind baseline that always predicts the mean training object image.
-    ``relative_error`` near 1 means the embeddings say nothing about the object's appearance."""
-    torch.manual_seed(seed)
+def fresh_adversary_errors(feats, objects: torch.Tensor, train: np.ndarray, test: np.ndarray, seeds: list[int],
+                           size: int = 16, steps: int = 600, lr: float = 1e-3, hidden: int = 512, batch: int = 256,
+                           precision: str = "bf16") -> list[dict]:
+    """Train a new adversary after the fact on frozen embeddings to regenerate the object crop o_j (an MLP with
+    a sigmoid output, on standardized features), and compare its held-out error with a blind baseline that
+    always predicts the mean training object image. ``relative_error`` near 1 means the embeddings say nothing
+    about the object's appearance. E feature sets at once (``feats`` (E, N, D), one seed each: initialisation
+    and minibatches), each as if trained alone; ``precision`` as in ``mlp_probes``."""
+    x = _standardized(_stacked(feats), train)
+    n_problems, _, d = x.shape
     target = F.adaptive_avg_pool2d(objects.float(), size).flatten(1)
-    x = torch.as_tensor(feats, dtype=torch.float32)
-    mean, std = x[train].mean(0), x[train].std(0).clamp_min(1e-6)
-    x = (x - mean) / std
-    adv = _FreshAdversary(x.shape[1], target.shape[1])
+    adv = _StackedMLP([d, hidden, hidden, target.shape[1]], list(seeds))
     opt = torch.optim.Adam(adv.parameters(), lr=lr)
-    g = torch.Generator().manual_seed(seed)
-    tr = torch.as_tensor(train)
+    gens = [torch.Generator().manual_seed(s) for s in seeds]
+    tr, te = torch.as_tensor(train), torch.as_tensor(test)
+    rows = torch.arange(n_problems)[:, None]
+    amp = autocast_dtype(precision, torch.device("cpu"))
     for _ in range(steps):
-        b = tr[torch.randint(len(tr), (256,), generator=g)]
-        loss = F.mse_loss(adv(x[b]), target[b])
+        b = torch.stack([tr[torch.randint(len(tr), (batch,), generator=g)] for g in gens])  # (E, batch)
+        with autocast("cpu", amp):
+            out = adv(x[rows, b])
+        loss = F.mse_loss(torch.sigmoid(out.float()), target[b], reduction="sum") / (batch * target.shape[1])
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()
     with torch.no_grad():
-        err = float(F.mse_loss(adv(x[test]), target[test]))
-        blind = float(F.mse_loss(target[train].mean(0, keepdim=True).expand(len(test), -1), target[test]))
-    return {"adversary_mse": err, "blind_mse": blind, "relative_error": err / max(blind, 1e-12)}
+        err = ((torch.sigmoid(adv(x[:, te])) - target[te]) ** 2).mean((1, 2))
+        blind = float(F.mse_loss(target[tr].mean(0, keepdim=True).expand(len(te), -1), target[te]))
+    return [{"adversary_mse": float(e), "blind_mse": blind, "relative_error": float(e) / max(blind, 1e-12)} for e in err]
+
+
+def fresh_adversary_error(feats: np.ndarray, objects: torch.Tensor, train: np.ndarray, test: np.ndarray, seed: int, **kw) -> dict:
+    """``fresh_adversary_errors`` for one feature set."""
+    return fresh_adversary_errors(feats, objects, train, test, [seed], **kw)[0]
+
+
+def identity_leakages(feats, catalog_id: np.ndarray, objects: torch.Tensor | None, train: np.ndarray,
+                      test: np.ndarray, seeds: list[int], k: int = 5) -> list[dict]:
+    """Object identity left in pair embeddings, on held-out pairs of other scenes and standardized features:
+    variance explained, k-NN, logistic and MLP attackers, and a fresh adversary regenerating the object crop
+    (skipped when ``objects`` is None). Chance is 1 / number of objects. E feature sets at once (``feats``
+    (E, N, D), one seed each): the trained attackers of all of them run as one batched computation."""
+    x = _standardized(_stacked(feats), train)
+    xs = x.numpy()
+    linear = linear_probes(x, catalog_id, train, test)
+    mlp = mlp_probes(x, catalog_id, train, test, list(seeds))
+    fresh = fresh_adversary_errors(x, objects, train, test, list(seeds)) if objects is not None else None
+    out = []
+    for e in range(len(xs)):
+        knn = KNeighborsClassifier(k).fit(xs[e][train], catalog_id[train])
+        r = {
+            "variance_explained": variance_explained(xs[e][test], catalog_id[test]),
+            "knn_accuracy": float(knn.score(xs[e][test], catalog_id[test])),
+            "linear_probe_accuracy": float(linear[e]),
+            "mlp_accuracy": float(mlp[e]),
+            "chance": 1.0 / len(np.unique(catalog_id)),
+        }
+        if fresh is not None:
+            r.update({f"fresh_adversary_{k_}": v for k_, v in fresh[e].items()})
+        out.append(r)
+    return out
 
 
 def identity_leakage(feats: np.ndarray, catalog_id: np.ndarray, objects: torch.Tensor | None, train: np.ndarray,
                      test: np.ndarray, seed: int, k: int = 5) -> dict:
-    """Object identity left in pair embeddings, on held-out pairs of other scenes and standardized features:
-    variance explained, k-NN, logistic and MLP attackers, and a fresh adversary regenerating the object crop
-    (skipped when ``objects`` is None). Chance is 1 / number of objects."""
-    x = StandardScaler().fit(feats[train]).transform(feats).astype(np.float32)
-    knn = KNeighborsClassifier(k).fit(x[train], catalog_id[train])
-    out = {
-        "variance_explained": variance_explained(x[test], catalog_id[test]),
-        "knn_accuracy": float(knn.score(x[test], catalog_id[test])),
-        "linear_probe_accuracy": linear_probe(x, catalog_id, train, test),
-        "mlp_accuracy": mlp_probe(x, catalog_id, train, test, seed),
-        "chance": 1.0 / len(np.unique(catalog_id)),
-    }
-    if objects is not None:
-        out.update({f"fresh_adversary_{k_}": v for k_, v in fresh_adversary_error(x, objects, train, test, seed).items()})
-    return out
-
+    """``identity_leakages`` for one feature set."""
+    return identity_leakages(feats, catalog_id, objects, train, test, [seed], k)[0]

@@ -170,15 +170,25 @@ def fit_frozen_heads(
     seeds: list[int],
     cfg: FitConfig = FitConfig(),
     hidden: int = 128,
+    feature_index: list[int] | None = None,
 ) -> dict[str, np.ndarray]:
     """Train one frozen relation-selection head per (split, seed) pair, all at once, on per-scene features
     ``feats`` (scenes x objects x d), each head standardised on its own training scenes, shuffled by its own
-    seed and kept at its best validation epoch. Returns ``val`` and ``test`` accuracies, shape (H,)."""
+    seed and kept at its best validation epoch. Returns ``val`` and ``test`` accuracies, shape (H,).
+
+    With ``feature_index``, ``feats`` holds several feature sets (F x scenes x objects x d, e.g. one per
+    encoder) and head h reads ``feats[feature_index[h]]``: the heads of many encoders train as one batched
+    computation, each as it would alone (Adam is element-wise and every head has its own permutation)."""
     if len(splits) != len(seeds):
         raise ValueError("fit_frozen_heads needs one seed per split")
     x = torch.as_tensor(feats, dtype=torch.float32)
+    if feature_index is None:
+        x, feature_index = x[None], [0] * len(splits)
+    if len(feature_index) != len(splits):
+        raise ValueError("fit_frozen_heads needs one feature_index entry per split")
+    fi = torch.as_tensor(feature_index)[:, None]  # (H, 1): each head's feature set
     tgt = torch.as_tensor(targets)
-    heads = [frozen_selector(feats, sp.train, seed, hidden).head for sp, seed in zip(splits, seeds)]
+    heads = [frozen_selector(x[f].numpy(), sp.train, seed, hidden).head for sp, seed, f in zip(splits, seeds, feature_index)]
     model = BatchedHeads(heads)
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     gens = [torch.Generator().manual_seed(seed) for seed in seeds]
@@ -190,7 +200,7 @@ def fit_frozen_heads(
             out = np.zeros(n_heads)
             width = max(len(r) for r in rows)
             idx = torch.stack([torch.as_tensor(np.resize(r, width)) for r in rows])  # pad by repetition
-            pred = model(x[idx]).argmax(-1)
+            pred = model(x[fi, idx]).argmax(-1)
             for h, r in enumerate(rows):
                 out[h] = float((pred[h, : len(r)] == tgt[torch.as_tensor(r)]).float().mean())
             return out
@@ -202,7 +212,7 @@ def fit_frozen_heads(
         perms = [sp.train[np.resize(torch.randperm(len(sp.train), generator=g).numpy(), steps * bs)] for sp, g in zip(splits, gens)]
         for s in range(steps):
             idx = torch.stack([torch.as_tensor(p[s * bs : (s + 1) * bs]) for p in perms])  # (H, bs)
-            energies = model(x[idx])
+            energies = model(x[fi, idx])
             loss = F.cross_entropy(energies.flatten(0, 1), tgt[idx].flatten(), reduction="sum") / bs
             opt.zero_grad(set_to_none=True)
             loss.backward()

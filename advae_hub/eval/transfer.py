@@ -34,19 +34,41 @@ class TransferSet:
         half = len(perm) // 2
         return cls(dataset, pairs, targets, np.sort(perm[half:]), np.sort(perm[:half]))
 
+    def pairs_for(self, crop) -> object:
+        """The novel set's pairs cut as ``crop`` says (an encoder's ``transforms()``); the default crop's are ``pairs``."""
+        if crop == self.pairs.crop:
+            return self.pairs
+        cache = self.__dict__.setdefault("_pairs_by_crop", {})
+        if crop not in cache:
+            cache[crop] = self.dataset.pairs(crop, progress=False)
+        return cache[crop]
+
     def accuracy(self, source_feats: np.ndarray, source_targets: np.ndarray, source_split: SceneSplit,
                  novel_feats: np.ndarray, head_seeds, fit: FitConfig) -> list[float]:
         """Test accuracy on the novel test scenes of heads trained on the source split (one per head seed).
 
         ``source_feats`` (S, N - 1, d) and ``novel_feats`` (S', N - 1, d) are per-scene features."""
-        if source_feats.shape[1:] != novel_feats.shape[1:]:
-            raise ValueError(f"transfer needs scenes with the same number of objects: source {source_feats.shape[1] + 1}, "
-                             f"novel {novel_feats.shape[1] + 1}")
-        n = len(source_feats)
-        feats = np.concatenate([source_feats, novel_feats[self.test]])
+        return self.accuracies([source_feats], source_targets, source_split, [novel_feats], head_seeds, fit)[0]
+
+    def accuracies(self, source_feats: list[np.ndarray], source_targets: np.ndarray, source_split: SceneSplit,
+                   novel_feats: list[np.ndarray], head_seeds, fit: FitConfig) -> list[list[float]]:
+        """``accuracy`` for several feature sets (one per encoder) at once: all their heads train as one
+        batched computation (``fit_frozen_heads`` with a feature index)."""
+        stacked = []
+        for src, nov in zip(source_feats, novel_feats):
+            if src.shape[1:] != nov.shape[1:]:
+                raise ValueError(f"transfer needs scenes with the same number of objects and feature size: source "
+                                 f"{src.shape[1:]}, novel {nov.shape[1:]}")
+            stacked.append(np.concatenate([src, nov[self.test]]))
+        if len({f.shape for f in stacked}) > 1:
+            raise ValueError("transfer.accuracies needs feature sets of one shape; call it per feature size")
+        n = len(source_feats[0])
         targets = np.concatenate([source_targets, self.targets[self.test]])
         split = SceneSplit(source_split.train, source_split.val, np.arange(n, n + len(self.test)))
-        return [float(a) for a in fit_frozen_heads(feats, targets, [split] * len(head_seeds), list(head_seeds), fit)["test"]]
+        seeds = list(head_seeds)
+        acc = fit_frozen_heads(np.stack(stacked), targets, [split] * (len(seeds) * len(stacked)), seeds * len(stacked), fit,
+                               feature_index=[f for f in range(len(stacked)) for _ in seeds])["test"]
+        return [[float(a) for a in acc[f * len(seeds):(f + 1) * len(seeds)]] for f in range(len(stacked))]
 
     def adapted(self, model, seed: int, epochs: int):
         """``model`` fine-tuned without labels on the adaptation scenes (its own recipe's objective)."""

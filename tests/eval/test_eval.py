@@ -10,7 +10,8 @@ import torch
 from advae_hub.eval import features as F
 from advae_hub.eval.evaluate import EvalConfig, evaluate, random_init_group
 from advae_hub.eval.probes import fresh_adversary_error, identity_leakage, knn_relation_probe, variance_explained
-from advae_hub.eval.selection import FitConfig, RelationSelectionHead, finetuned_selector, fit_selector, frozen_selector, selection_accuracy
+from advae_hub.eval.selection import (FitConfig, RelationSelectionHead, finetuned_selector, fit_frozen_heads, fit_selector,
+                                      frozen_selector, selection_accuracy)
 from advae_hub.data.splits import PAPER_CONDITIONS, make_split
 from advae_hub.models import ADVAE, VAE
 from advae_hub.sim.catalog import novel_catalog
@@ -299,3 +300,64 @@ def test_no_paper_figures_beside_another_catalog(tmp_path, tiny_novel):
     assert results["meta"]["paper_comparable"] is False and list(results["splits"]) == ["0"]
     report = (tmp_path / "report.md").read_text()
     assert "{99.5}" not in report and "{-}" not in report and "follows in braces" not in report
+
+
+def _identity_features(n_problems: int, n: int = 600, seed: int = 0):
+    """Features whose first columns carry the object id with problem-dependent strength (so problems differ)."""
+    rng = np.random.default_rng(seed)
+    ids = rng.integers(0, 4, n)
+    x = rng.normal(size=(n_problems, n, 16)).astype(np.float32)
+    for e in range(n_problems):
+        x[e, :, :4] += (0.5 + e) * np.eye(4, dtype=np.float32)[ids]
+    return x, ids, np.arange(n // 2), np.arange(n // 2, n)
+
+
+def test_linear_probes_reach_scikit_learns_optimum_together_or_alone():
+    from sklearn.linear_model import LogisticRegression
+    from sklearn.pipeline import make_pipeline
+    from sklearn.preprocessing import StandardScaler
+
+    from advae_hub.eval.probes import linear_probe, linear_probes
+
+    x, ids, tr, te = _identity_features(3)
+    together = linear_probes(x, ids, tr, te)
+    for e in range(3):
+        alone = linear_probe(x[e], ids, tr, te)
+        sk = make_pipeline(StandardScaler(), LogisticRegression(max_iter=2000)).fit(x[e][tr], ids[tr]).score(x[e][te], ids[te])
+        assert abs(together[e] - alone) <= 1 / len(te) and abs(alone - sk) <= 2 / len(te)
+    assert together[0] < together[2]  # the problems really are different ones
+
+
+def test_batched_attackers_follow_the_trajectory_each_would_follow_alone():
+    from advae_hub.eval.probes import fresh_adversary_error, fresh_adversary_errors, mlp_probe, mlp_probes
+
+    x, ids, tr, te = _identity_features(3)
+    objects = torch.rand(4, 3, 16, 16)[torch.as_tensor(ids)]
+    seeds = [3, 4, 5]
+    mlp = mlp_probes(x, ids, tr, te, seeds, steps=40, precision="fp32")
+    adv = fresh_adversary_errors(x, objects, tr, te, seeds, steps=40, precision="fp32")
+    for e, s in enumerate(seeds):
+        assert abs(mlp[e] - mlp_probe(x[e], ids, tr, te, s, steps=40, precision="fp32")) <= 1 / len(te)
+        alone = fresh_adversary_error(x[e], objects, tr, te, s, steps=40, precision="fp32")
+        assert adv[e]["adversary_mse"] == pytest.approx(alone["adversary_mse"], rel=1e-4)
+    # different seeds and features give different attackers: a batch that shared weights would not
+    assert len({round(a["adversary_mse"], 6) for a in adv}) == 3
+    assert fresh_adversary_error(x[0], objects, tr, te, 4, steps=40, precision="fp32")["adversary_mse"] != pytest.approx(
+        adv[0]["adversary_mse"], rel=1e-4)
+
+
+def test_frozen_heads_of_several_feature_sets_train_as_they_would_alone():
+    from advae_hub.data.splits import SceneSplit
+
+    rng = np.random.default_rng(2)
+    targets = rng.integers(0, 4, 200)
+    feats = rng.normal(size=(2, 200, 4, 8)).astype(np.float32)
+    feats[0, np.arange(200), targets, 0] += 3.0  # feature set 0 marks the target, set 1 is noise
+    sp = SceneSplit(np.arange(100), np.arange(100, 140), np.arange(140, 200))
+    cfg = FitConfig(epochs=4)
+    together = fit_frozen_heads(feats, targets, [sp] * 4, [1, 2, 1, 2], cfg, feature_index=[0, 0, 1, 1])
+    for f in range(2):
+        alone = fit_frozen_heads(feats[f], targets, [sp] * 2, [1, 2], cfg)
+        np.testing.assert_allclose(together["test"][2 * f:2 * f + 2], alone["test"], atol=1e-9)
+        np.testing.assert_allclose(together["val"][2 * f:2 * f + 2], alone["val"], atol=1e-9)
+    assert together["test"][:2].min() > 0.9 > 0.5 > together["test"][2:].max()
