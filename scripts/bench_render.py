@@ -20,7 +20,7 @@ import numpy as np
 import torch
 from torchvision.ops import masks_to_boxes
 
-from advae_hub.data.crops import scene_crops
+from advae_hub.data.crops import rendered_crops, scene_crops
 from advae_hub.data.registry import get_dataset_entry
 from advae_hub.sim.layout import SceneConfig, sample_layout, scene_rng
 from advae_hub.sim.meshes import cached_mesh, half_sphere_obj
@@ -86,13 +86,12 @@ def _pipeline(render, layouts) -> float:
     return time.perf_counter() - t
 
 
-def _pipeline_batched(render, layouts, batch: int = 32) -> float:
-    """Ours: render and box each scene, then cut the crops of ``batch`` scenes in one RoIAlign call."""
+def _pipeline_batched(renderer, layouts, batch: int = 32) -> float:
+    """Ours (``advae_hub.data.crops.rendered_crops``): render and box each scene; the crops of ``batch`` scenes
+    are cut in one RoIAlign call, in a worker thread while the next batch renders."""
     t = time.perf_counter()
-    for start in range(0, len(layouts), batch):
-        images, boxes = zip(*(render(lay) for lay in layouts[start : start + batch]))
-        img = torch.from_numpy(np.stack(images)).permute(0, 3, 1, 2).float().div_(255)
-        scene_crops(img, torch.as_tensor(np.stack(boxes), dtype=torch.float32))
+    for _ in rendered_crops(renderer, layouts, batch=batch):
+        pass
     return time.perf_counter() - t
 
 
@@ -123,11 +122,11 @@ def main() -> None:
         ours.render(lay)
         pyb.render(lay)
     sapien_render = lambda lay: (lambda r: (r.image, r.boxes))(ours.render(lay))  # noqa: E731
-    t_ours = _pipeline_batched(sapien_render, layouts)
+    t_ours = _pipeline_batched(ours, layouts)
     t_ours_single = _pipeline(sapien_render, layouts)
     t_pyb = _pipeline(pyb.render, layouts)
     print(f"scene -> render -> boxes -> crops, {args.scenes} scenes at {cfg.image_size}px, same layouts:")
-    print(f"  SAPIEN (advae_hub):       {args.scenes / t_ours:7.1f} scenes/s  ({1000 * t_ours / args.scenes:.1f} ms/scene; crops batched per 32 scenes)")
+    print(f"  SAPIEN (advae_hub):       {args.scenes / t_ours:7.1f} scenes/s  ({1000 * t_ours / args.scenes:.1f} ms/scene; crops of 32 scenes per RoIAlign call, cut while the next 32 render)")
     print(f"  SAPIEN, one at a time:    {args.scenes / t_ours_single:7.1f} scenes/s  ({1000 * t_ours_single / args.scenes:.1f} ms/scene)")
     print(f"  PyBullet TinyRenderer:    {args.scenes / t_pyb:7.1f} scenes/s  ({1000 * t_pyb / args.scenes:.1f} ms/scene)")
     print(f"  ratio SAPIEN / PyBullet:  {t_pyb / t_ours:7.2f}x  (target >= 3x)")

@@ -192,3 +192,38 @@ def scene_crops(
     o = o * visible[..., None, None, None].to(o.dtype)
     p = p * pair_ok[..., None, None, None].to(p.dtype)
     return o, p, visible
+
+
+def rendered_crops(renderer, layouts, cfg: CropConfig = CropConfig(), batch: int = 32):
+    """Render ``layouts`` and cut their crops: yields ``(rendered, objects, pairs)`` per batch of up to
+    ``batch`` scenes (``rendered``: the renderer's results; ``objects`` (B, N, 3, S, S) and ``pairs``
+    (B, N - 1, 3, S, S) as ``scene_crops`` returns them).
+
+    ``renderer`` is anything with ``render(layout)`` returning an ``image`` (H, W, 3) uint8 and ``boxes``
+    (N, 4), such as ``advae_hub.sim.renderer.SceneRenderer``. The crops of one batch are cut in a worker
+    thread with one torch thread while the next batch renders: on 2 CPU cores that hides most of RoIAlign's
+    cost behind SAPIEN's lavapipe frame (8.9 vs 12.7 ms per 256 px scene measured, ``scripts/bench_render.py``).
+    """
+    from concurrent.futures import ThreadPoolExecutor
+
+    import numpy as np
+
+    if batch < 1:
+        raise ConfigError(f"batch must be >= 1, got {batch}")
+    layouts = list(layouts)
+
+    def cut(rendered):
+        images = torch.from_numpy(np.stack([r.image for r in rendered])).permute(0, 3, 1, 2).float().div_(255)
+        boxes = torch.as_tensor(np.stack([r.boxes for r in rendered]), dtype=torch.float32)
+        return (rendered, *scene_crops(images, boxes, cfg))
+
+    # one torch thread in the worker: its pool would otherwise compete with the renderer's threads
+    with ThreadPoolExecutor(1, initializer=torch.set_num_threads, initargs=(1,)) as pool:
+        pending = None
+        for start in range(0, len(layouts), batch):
+            rendered = [renderer.render(lay) for lay in layouts[start : start + batch]]
+            if pending is not None:
+                yield pending.result()
+            pending = pool.submit(cut, rendered)
+        if pending is not None:
+            yield pending.result()

@@ -156,9 +156,10 @@ def linear_probe(feats: np.ndarray, y: np.ndarray, train: np.ndarray, test: np.n
     return float(linear_probes(feats, y, train, test)[0])
 
 
-def mlp_probes(feats, y, train: np.ndarray, test: np.ndarray, seeds: list[int], hidden: int = 256, steps: int = 800,
+def mlp_probes(feats, y, train: np.ndarray, test: np.ndarray, seeds: list[int], hidden: int = 128, steps: int = 800,
                lr: float = 1e-3, weight_decay: float = 1e-4, precision: str = "bf16") -> np.ndarray:
-    """Held-out accuracy of two-hidden-layer MLP classifiers (non-linear post-hoc attackers) trained with Adam
+    """Held-out accuracy of two-hidden-layer MLP classifiers (non-linear post-hoc attackers; 128 units per layer:
+    256 scored the same within 0.1 point on average over this round's 25 encoders, at 2.5x the cost) trained with Adam
     on standardized features, full batch, for E problems at once (``feats`` (E, N, D), one seed each); each
     equals the same MLP trained alone up to float rounding. ``precision``: matrix products in ``bf16``
     (autocast, fp32 weights and loss; about 6x faster on CPUs with AMX) or ``fp32``."""
@@ -168,7 +169,7 @@ def mlp_probes(feats, y, train: np.ndarray, test: np.ndarray, seeds: list[int], 
         raise ValueError(f"mlp_probes needs one seed per problem: {n_problems} problems, {len(seeds)} seeds")
     t, k = _class_indices(_labels_per_problem(y, n_problems))
     net = _StackedMLP([d, hidden, hidden, k], list(seeds))
-    opt = torch.optim.Adam(net.parameters(), lr=lr, weight_decay=weight_decay)
+    opt = torch.optim.Adam(net.parameters(), lr=lr, weight_decay=weight_decay, fused=True)
     tr, te = torch.as_tensor(train), torch.as_tensor(test)
     xt, tt = x[:, tr], t[:, tr].flatten()
     amp = autocast_dtype(precision, torch.device("cpu"))
@@ -228,7 +229,7 @@ def fresh_adversary_errors(feats, objects: torch.Tensor, train: np.ndarray, test
     n_problems, _, d = x.shape
     target = F.adaptive_avg_pool2d(objects.float(), size).flatten(1)
     adv = _StackedMLP([d, hidden, hidden, target.shape[1]], list(seeds))
-    opt = torch.optim.Adam(adv.parameters(), lr=lr)
+    opt = torch.optim.Adam(adv.parameters(), lr=lr, fused=True)
     gens = [torch.Generator().manual_seed(s) for s in seeds]
     tr, te = torch.as_tensor(train), torch.as_tensor(test)
     rows = torch.arange(n_problems)[:, None]

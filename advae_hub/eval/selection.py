@@ -190,7 +190,7 @@ def fit_frozen_heads(
     tgt = torch.as_tensor(targets)
     heads = [frozen_selector(x[f].numpy(), sp.train, seed, hidden).head for sp, seed, f in zip(splits, seeds, feature_index)]
     model = BatchedHeads(heads)
-    opt = torch.optim.Adam(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    opt = torch.optim.Adam(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay, fused=True)  # same steps, fewer passes
     gens = [torch.Generator().manual_seed(seed) for seed in seeds]
     n_heads, bs = len(splits), cfg.batch_scenes
     steps = max(-(-len(sp.train) // bs) for sp in splits)

@@ -75,3 +75,33 @@ def test_missing_vulkan_gives_the_install_message(tmp_path):
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120)
     assert "MSG SAPIEN found no Vulkan rendering device" in out.stdout, out.stdout + out.stderr
     assert "mesa-vulkan-drivers" in out.stdout and "scripts/setup.sh" in out.stdout
+
+
+def test_image_is_the_rounded_colour_picture(renderer):
+    """The renderer's uint8 image is round-half-up of SAPIEN's float colour picture (the conversion was rewritten
+    for speed: it must give the same pixels)."""
+    lay = sample_layout(renderer.cfg, scene_rng(0, 3))
+    r = renderer.render(lay)
+    rgba = renderer.camera.get_picture("Color")  # the same frame, not converted yet
+    expected = np.clip(rgba[..., :3] * np.float32(255.0) + np.float32(0.5), 0, 255).astype(np.uint8)
+    assert r.image.dtype == np.uint8 and r.image.flags["C_CONTIGUOUS"]
+    np.testing.assert_array_equal(r.image, expected)
+
+
+def test_rendered_crops_equal_crops_of_each_render(renderer):
+    import torch
+
+    from advae_hub.data.crops import CropConfig, rendered_crops, scene_crops
+
+    layouts = [sample_layout(renderer.cfg, scene_rng(1, i)) for i in range(5)]
+    cfg = CropConfig(size=32)
+    batches = list(rendered_crops(renderer, layouts, cfg, batch=2))
+    assert [len(b[0]) for b in batches] == [2, 2, 1]  # every layout, in order, the last batch short
+    for rendered, objects, pairs in batches:
+        for k, r in enumerate(rendered):
+            img = torch.from_numpy(r.image).permute(2, 0, 1)[None].float() / 255
+            o, p = scene_crops(img, torch.as_tensor(r.boxes)[None], cfg)
+            torch.testing.assert_close(objects[k], o[0], rtol=0, atol=1e-6)
+            torch.testing.assert_close(pairs[k], p[0], rtol=0, atol=1e-6)
+    first = batches[0][0][0]
+    np.testing.assert_array_equal(first.boxes, renderer.render(layouts[0]).boxes)
