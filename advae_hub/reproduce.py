@@ -76,8 +76,8 @@ class ReproduceRecipe:
 
 QUICK_EPOCHS = 10
 # The quick recipe's encoder: the paper's five stride-2 convs at half the resolution (32 px crops) and half the
-# channels. It trains 2.7x faster per step on 2 CPU cores, which is what fits 25 encoders of 10 epochs into the
-# 20-minute budget; the README compares it with the full-size encoder on the validation set.
+# channels. It trains about 4.5x more samples per second on a CPU thread, which is what fits 25 encoders of
+# 10 epochs into the 20-minute budget; the README compares it with the full-size encoder on validation scenes.
 QUICK_ARCHITECTURE = {"image_size": 32, "hidden_dims": (16, 32, 64, 128, 256)}
 NOVEL = "advae-hub/tabletop-relations-novel"  # unseen shapes and colours: the transfer rows beside Table 2
 REPRODUCE_RECIPES = {

@@ -8,12 +8,9 @@ uses), on the same layouts in the same run; then peak memory of a full dataset r
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
-import math
 import subprocess
 import sys
-import tempfile
 import time
 
 import numpy as np

@@ -89,14 +89,15 @@ def _timed(fn, repeats: int = 6) -> float:
     return (time.perf_counter() - t) / repeats
 
 
-def seeds_at_once(k: int, batch: int = 16) -> dict[str, float]:
-    """Seconds per forward + backward of K paper pair encoders, four ways (see the module docstring)."""
+def seeds_at_once(k: int, batch: int = 16, architecture: dict | None = None) -> dict[str, float]:
+    """Seconds per forward + backward of K pair encoders (the paper's, or ``architecture``'s ADVAEConfig
+    fields), four ways (see the module docstring)."""
     from torch.func import functional_call, stack_module_state, vmap
 
     from advae_hub.utils.amp import autocast, autocast_dtype
     from advae_hub.models.modeling_advae import Encoder
 
-    cfg = ADVAEConfig()
+    cfg = ADVAEConfig(**(architecture or {}))
     amp = autocast_dtype("bf16", torch.device("cpu"))
     cl = torch.channels_last
     torch.manual_seed(0)
@@ -172,6 +173,8 @@ def main() -> None:
     ap.add_argument("--dataset", default="advae-hub/tabletop-relations-mini")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--seeds", type=int, default=5, help="K of the seeds-at-once measurement")
+    ap.add_argument("--seeds-architecture", choices=("paper", "quick"), default="paper",
+                    help="encoder of the seeds-at-once measurement: the paper's, or the quick reproduction's (32 px, half width)")
     args = ap.parse_args()
 
     ds = load_dataset(args.dataset)
@@ -197,8 +200,10 @@ def main() -> None:
     ratio = ours_sps / ref_sps
     verdict = "met" if ratio >= 3 and ours_loss <= ref_loss else "NOT met"
     print(f"speed-up {ratio:.2f}x; loss ours/reference {ours_loss / ref_loss:.3f} (target >= 3x at <= loss: {verdict})")
-    seeds = seeds_at_once(args.seeds)
-    print(f"{args.seeds} seeds, forward + backward of the pair encoder (batch 16 each):")
+    from advae_hub.reproduce import QUICK_ARCHITECTURE
+
+    seeds = seeds_at_once(args.seeds, architecture=QUICK_ARCHITECTURE if args.seeds_architecture == "quick" else None)
+    print(f"{args.seeds} seeds, forward + backward of the {args.seeds_architecture} pair encoder (batch 16 each):")
     for k, v in seeds.items():
         print(f"  {k:>22}: {1000 * v:7.1f} ms   ({seeds['sequential'] / v:.2f}x sequential)")
     best = max((k for k in seeds if k not in ("sequential", "shared_weights_bound")), key=lambda k: -seeds[k])

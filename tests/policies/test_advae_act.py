@@ -189,6 +189,25 @@ def test_an_object_hidden_by_the_arm_does_not_stop_the_policy(trained, pick_mini
     assert 1 <= int(policy.select_object(hidden)) <= 4
 
 
+def test_objects_the_arm_hides_are_masked_out_of_the_selection(trained, pick_mini):
+    from advae_hub.policies.advae_act.modeling_advae_act import mask_hidden
+
+    policy, pre, _ = load_policy(trained)
+    item = pick_mini.lerobot[0]
+    batch = {k: item[k] for k in ("observation.images.front", "observation.state", "observation.boxes")} | {"task": item["task"]}
+    boxes = batch["observation.boxes"].clone().view(-1, 4)
+    boxes[2] = -1.0
+    with torch.no_grad():
+        _, energies = policy._relations(pre(dict(batch) | {"observation.boxes": boxes.reshape(-1)}))
+    assert energies[0, 1] == float("-inf") and torch.isfinite(energies[0, [0, 2, 3]]).all()  # object 2 = position 1
+    assert energies.softmax(-1)[0, 1] == 0 and int(policy.last_selection[0]) != 2
+    # a hidden reference hides every pair: nothing to choose among, the energies stay as they are
+    e = torch.randn(2, 4)
+    vis = torch.tensor([[False, True, True, True, True], [True, True, False, True, True]])
+    out = mask_hidden(e, vis)
+    assert torch.equal(out[0], e[0]) and out[1, 1] == float("-inf") and torch.equal(out[1, [0, 2, 3]], e[1, [0, 2, 3]])
+
+
 def test_policy_cuts_crops_with_its_encoders_preprocessing(pick_mini, tmp_path):
     """The crop settings saved in the encoder's config.json (margin, letterbox) are the policy's, after a
     save/load round trip too; the pair encoder sees exactly those crops."""

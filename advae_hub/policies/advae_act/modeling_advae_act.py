@@ -106,13 +106,14 @@ class ADVAEACTPolicy(ACTPolicy):
         b = images.shape[0]
         boxes = batch[cfg.boxes_feature].reshape(b, cfg.n_objects, 4).float()
         # On the batch's device. An object the arm hides has the box (-1, -1, -1, -1): its pair crop is zero.
-        _, pairs, _ = scene_crops(images.float(), boxes, self.crop, allow_hidden=True)
+        _, pairs, visible = scene_crops(images.float(), boxes, self.crop, allow_hidden=True)
         self.pair_encoder.train(self.training and not cfg.freeze_encoder)
         with torch.set_grad_enabled(self.training and not cfg.freeze_encoder):
             mu, _ = self.pair_encoder(pairs.flatten(0, 1))
         e = mu.view(b, cfg.n_objects - 1, -1)
         rel = self._instruction(batch, b, e.device)
         energies = self.selection_head(torch.cat([e, rel[:, None].expand(-1, e.shape[1], -1)], dim=-1))
+        energies = mask_hidden(energies, visible)
         w = energies.softmax(-1)
         feats = torch.cat([e, box_features(boxes[:, 1:], float(images.shape[-1]), cfg.box_frequencies)], dim=-1)
         batch[OBS_ENV_STATE] = (w[..., None] * feats).sum(1)
@@ -140,12 +141,23 @@ class ADVAEACTPolicy(ACTPolicy):
         if target is not None:
             t = target.reshape(-1).long() - 1  # layout index 1.. -> position among the non-reference objects
             keep = t >= 0
+            # a hidden target has no evidence in the frame (and an infinite masked energy): no selection loss
+            keep[keep.clone()] &= torch.isfinite(energies[keep].gather(1, t[keep, None]))[:, 0]
             if keep.any():
                 ce = F.cross_entropy(energies[keep], t[keep])
                 loss = loss + self.config.selection_weight * ce
                 info["selection_loss"] = ce.item()
                 info["selection_accuracy"] = (energies[keep].argmax(-1) == t[keep]).float().mean().item()
         return loss, info
+
+
+def mask_hidden(energies: torch.Tensor, visible: torch.Tensor) -> torch.Tensor:
+    """Selection energies (B, N - 1) with the objects the frame does not show masked out of the softmax: an
+    object whose box is empty (the arm in front of it), or every object when the reference is hidden. A scene
+    with no visible pair keeps its energies (nothing to choose among: the head's prior decides)."""
+    pair_ok = visible[:, :1] & visible[:, 1:]
+    pair_ok = pair_ok | ~pair_ok.any(1, keepdim=True)
+    return energies.masked_fill(~pair_ok, float("-inf"))
 
 
 def _pair_encoder(config: ADVAEACTConfig):
