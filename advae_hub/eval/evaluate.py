@@ -221,14 +221,11 @@ def evaluate(groups: dict[str, list], cfg: EvalConfig, dataset=None, calibration
         source_split = splits[0] if 0 in splits else make_split(target_ids, ds.catalog, available[0], seed=cfg.split_seed,
                                                                  max_train=cfg.max_train_scenes, max_test=cfg.max_test_scenes)
     groups = dict(groups)
-    by_crop = {pairs.crop: pairs}
-
     def pairs_for(model):
-        """The evaluation pairs cut as the encoder's weights expect (``transforms()``); same rows as ``pairs``."""
+        """The evaluation pairs cut as the encoder's weights expect (``transforms()``); same rows as ``pairs``.
+        Cheap after the first call per crop setting: the dataset keeps its decoded crops (data.crop_cache)."""
         crop = model.transforms()
-        if crop not in by_crop:
-            by_crop[crop] = ds.pairs(crop, progress=cfg.progress)
-        return by_crop[crop]
+        return pairs if crop == pairs.crop else ds.pairs(crop, progress=cfg.progress)
 
     if cfg.baselines and not any(paper_key(k) == "pixels" for k in groups):
         template = next((g[0] for g in groups.values() if g), None)

@@ -16,11 +16,11 @@ import torch
 import torch.nn.functional as F
 from sklearn.neighbors import KNeighborsClassifier
 from sklearn.preprocessing import StandardScaler
-from torch import nn
 
 from ..errors import ConfigError
 from ..utils.amp import autocast, autocast_dtype
 from ..sim.layout import RELATIONS
+from ._stacked import StackedMLP
 
 # Table 3's two relation types: pairs whose primary axis is vertical are top/bottom, horizontal left/right.
 RELATION_TYPES = {"top_bottom": (1, ("top", "bottom")), "left_right": (0, ("left", "right"))}
@@ -87,30 +87,6 @@ def _standardized(x: torch.Tensor, train: np.ndarray) -> torch.Tensor:
     return (x - tr.mean(1, keepdim=True)) / tr.std(1, unbiased=False, keepdim=True).clamp_min(1e-6)
 
 
-class _StackedMLP(nn.Module):
-    """E independent MLPs evaluated as one batched computation (stacked weights, ``torch.baddbmm``). Problem e is
-    initialised as ``nn.Linear`` layers built right after ``torch.manual_seed(seeds[e])``, so it starts where
-    the same MLP trained alone starts; Adam is element-wise, so it also follows the same trajectory."""
-
-    def __init__(self, sizes: list[int], seeds: list[int]):
-        super().__init__()
-        nets = []
-        with torch.random.fork_rng():
-            for s in seeds:
-                torch.manual_seed(s)
-                nets.append([nn.Linear(a, b) for a, b in zip(sizes[:-1], sizes[1:])])
-        self.weights = nn.ParameterList([nn.Parameter(torch.stack([n[i].weight.detach().T for n in nets])) for i in range(len(sizes) - 1)])
-        self.biases = nn.ParameterList([nn.Parameter(torch.stack([n[i].bias.detach()[None] for n in nets])) for i in range(len(sizes) - 1)])
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:  # (E, B, D) -> (E, B, out)
-        last = len(self.weights) - 1
-        for i, (w, b) in enumerate(zip(self.weights, self.biases)):
-            x = torch.baddbmm(b, x, w)
-            if i < last:
-                x = torch.relu(x)
-        return x
-
-
 def _class_indices(y: np.ndarray) -> tuple[torch.Tensor, int]:
     y = np.asarray(y)
     classes, inv = np.unique(y, return_inverse=True)
@@ -168,7 +144,7 @@ def mlp_probes(feats, y, train: np.ndarray, test: np.ndarray, seeds: list[int], 
     if len(seeds) != n_problems:
         raise ValueError(f"mlp_probes needs one seed per problem: {n_problems} problems, {len(seeds)} seeds")
     t, k = _class_indices(_labels_per_problem(y, n_problems))
-    net = _StackedMLP([d, hidden, hidden, k], list(seeds))
+    net = StackedMLP.seeded([d, hidden, hidden, k], list(seeds))
     opt = torch.optim.Adam(net.parameters(), lr=lr, weight_decay=weight_decay, fused=True)
     tr, te = torch.as_tensor(train), torch.as_tensor(test)
     xt, tt = x[:, tr], t[:, tr].flatten()
@@ -228,7 +204,7 @@ def fresh_adversary_errors(feats, objects: torch.Tensor, train: np.ndarray, test
     x = _standardized(_stacked(feats), train)
     n_problems, _, d = x.shape
     target = F.adaptive_avg_pool2d(objects.float(), size).flatten(1)
-    adv = _StackedMLP([d, hidden, hidden, target.shape[1]], list(seeds))
+    adv = StackedMLP.seeded([d, hidden, hidden, target.shape[1]], list(seeds))
     opt = torch.optim.Adam(adv.parameters(), lr=lr, fused=True)
     gens = [torch.Generator().manual_seed(s) for s in seeds]
     tr, te = torch.as_tensor(train), torch.as_tensor(test)

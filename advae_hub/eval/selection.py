@@ -20,6 +20,7 @@ from torch import nn
 
 from ..errors import ConfigError
 from ..models.heads import RelationSelectionHead
+from ._stacked import StackedMLP
 
 
 class FrozenSelector(nn.Module):
@@ -147,20 +148,13 @@ class BatchedHeads(nn.Module):
 
     def __init__(self, heads: list[RelationSelectionHead]):
         super().__init__()
-        lin = [[m for m in h.mlp if isinstance(m, nn.Linear)] for h in heads]
-        self.weights = nn.ParameterList([nn.Parameter(torch.stack([l_[i].weight.detach().T for l_ in lin])) for i in range(3)])
-        self.biases = nn.ParameterList([nn.Parameter(torch.stack([l_[i].bias.detach()[None] for l_ in lin])) for i in range(3)])
+        self.mlp = StackedMLP([[m for m in h.mlp if isinstance(m, nn.Linear)] for h in heads])
         self.register_buffer("mean", torch.stack([h.mean for h in heads])[:, None])
         self.register_buffer("std", torch.stack([h.std for h in heads])[:, None])
 
     def forward(self, feats: torch.Tensor) -> torch.Tensor:  # (H, scenes, objects, d) -> (H, scenes, objects)
         h_, s, n, d = feats.shape
-        x = (feats.reshape(h_, s * n, d) - self.mean) / self.std
-        for i, (w, b) in enumerate(zip(self.weights, self.biases)):
-            x = torch.baddbmm(b, x, w)
-            if i < 2:
-                x = torch.relu(x)
-        return x.view(h_, s, n)
+        return self.mlp((feats.reshape(h_, s * n, d) - self.mean) / self.std).view(h_, s, n)
 
 
 def fit_frozen_heads(

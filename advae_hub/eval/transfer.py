@@ -36,12 +36,8 @@ class TransferSet:
 
     def pairs_for(self, crop) -> object:
         """The novel set's pairs cut as ``crop`` says (an encoder's ``transforms()``); the default crop's are ``pairs``."""
-        if crop == self.pairs.crop:
-            return self.pairs
-        cache = self.__dict__.setdefault("_pairs_by_crop", {})
-        if crop not in cache:
-            cache[crop] = self.dataset.pairs(crop, progress=False)
-        return cache[crop]
+        # cheap after the first call: the dataset keeps decoded crops per crop setting (data.crop_cache)
+        return self.pairs if crop == self.pairs.crop else self.dataset.pairs(crop, progress=False)
 
     def accuracy(self, source_feats: np.ndarray, source_targets: np.ndarray, source_split: SceneSplit,
                  novel_feats: np.ndarray, head_seeds, fit: FitConfig) -> list[float]:
