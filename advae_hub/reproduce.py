@@ -98,6 +98,7 @@ def reproduce(recipe: str = "quick", output_dir: str | Path = "outputs/reproduce
     measured 1.12x the throughput of one process of two threads; 1 on a GPU machine)."""
     from .data.loading import load_dataset
     from .eval.evaluate import evaluate
+    from .models.configuration_advae import ADVAEConfig
     from .models.modeling_advae import RelationAutoencoder
     from .train.trainer import TrainConfig, train
 
@@ -110,7 +111,8 @@ def reproduce(recipe: str = "quick", output_dir: str | Path = "outputs/reproduce
     _stage(f"[1/3] datasets: {r.train_dataset} (training) and {r.eval.dataset} (evaluation)")
     train_ds = load_dataset(r.train_dataset, progress=progress)
     eval_ds = load_dataset(r.eval.dataset, r.eval.dataset_version, progress=progress)
-    train_ds.pairs(_recipe_crop(r), progress=progress)  # decode once: every run (and worker) reads the crop cache
+    crop = ADVAEConfig(**r.model_overrides).crop  # every variant shares the recipe's architecture and crops
+    train_ds.pairs(crop, progress=progress)  # decode once: every run (and worker) reads the crop cache
     runs = [(label, seed) for seed in range(r.seeds) for label in r.variants]
     configs = {}
     for label, seed in runs:
@@ -145,7 +147,6 @@ def reproduce(recipe: str = "quick", output_dir: str | Path = "outputs/reproduce
     provenance = {"reproduce_recipe": r.name, "train_recipe": r.train_recipe, "train_epochs": r.train_epochs,
                   "seeds": r.seeds, "train_dataset": f"{train_ds.name}@{train_ds.version}",
                   "seconds_before_evaluation": round(time.perf_counter() - t0, 1), "training_seconds": round(train_seconds, 1)}
-    crop = next(iter(groups.values()))[0].transforms()  # every variant shares the recipe's architecture
     results = evaluate(groups, cfg, dataset=eval_ds, calibration_pairs=train_ds.pairs(crop, progress=False), provenance=provenance)
     _stage(f"done in {(time.perf_counter() - t0) / 60:.1f} min: {out / 'eval' / 'report.md'}")
     return results
@@ -164,13 +165,6 @@ def _check_architecture(model_dir: Path, overrides: dict) -> None:
         raise ConfigError(f"{model_dir} was trained with other settings than this recipe's ({', '.join(differ)}: "
                           f"{ {k: have.get(k) for k in differ} } vs { {k: want.get(k) for k in differ} }); pass another "
                           f"--output-dir, or delete {model_dir.parent} to retrain it")
-
-
-def _recipe_crop(r: ReproduceRecipe):
-    from .models.configuration_advae import ADVAEConfig
-
-    arch = {k: v for k, v in r.model_overrides.items() if k in ("image_size", "crop")}
-    return ADVAEConfig(**arch).crop
 
 
 def _train_workers() -> int:

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
 import torch
 from torchvision.ops import roi_align
 
@@ -205,8 +206,6 @@ def rendered_crops(renderer, layouts, cfg: CropConfig = CropConfig(), batch: int
     cost behind SAPIEN's lavapipe frame (8.9 vs 12.7 ms per 256 px scene measured, ``scripts/bench_render.py``).
     """
     from concurrent.futures import ThreadPoolExecutor
-
-    import numpy as np
 
     if batch < 1:
         raise ConfigError(f"batch must be >= 1, got {batch}")

@@ -135,7 +135,8 @@ def linear_probe(feats: np.ndarray, y: np.ndarray, train: np.ndarray, test: np.n
 def mlp_probes(feats, y, train: np.ndarray, test: np.ndarray, seeds: list[int], hidden: int = 128, steps: int = 800,
                lr: float = 1e-3, weight_decay: float = 1e-4, precision: str = "bf16") -> np.ndarray:
     """Held-out accuracy of two-hidden-layer MLP classifiers (non-linear post-hoc attackers; 128 units per layer:
-    256 scored the same within 0.1 point on average over this round's 25 encoders, at 2.5x the cost) trained with Adam
+    256 scored the same within 0.1 point on average over this round's 25 encoders, on validation scenes as on
+    the evaluation set, at 2.5x the cost) trained with Adam
     on standardized features, full batch, for E problems at once (``feats`` (E, N, D), one seed each); each
     equals the same MLP trained alone up to float rounding. ``precision``: matrix products in ``bf16``
     (autocast, fp32 weights and loss; about 6x faster on CPUs with AMX) or ``fp32``."""

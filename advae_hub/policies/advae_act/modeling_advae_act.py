@@ -140,9 +140,8 @@ class ADVAEACTPolicy(ACTPolicy):
         target = batch.get(self.config.target_feature)
         if target is not None:
             t = target.reshape(-1).long() - 1  # layout index 1.. -> position among the non-reference objects
-            keep = t >= 0
-            # a hidden target has no evidence in the frame (and an infinite masked energy): no selection loss
-            keep[keep.clone()] &= torch.isfinite(energies[keep].gather(1, t[keep, None]))[:, 0]
+            # no target (-1), or a hidden one (no evidence in the frame, a masked energy): no selection loss
+            keep = (t >= 0) & torch.isfinite(energies.gather(1, t.clamp_min(0)[:, None]))[:, 0]
             if keep.any():
                 ce = F.cross_entropy(energies[keep], t[keep])
                 loss = loss + self.config.selection_weight * ce
