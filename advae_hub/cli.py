@@ -208,10 +208,19 @@ def cmd_cards(cfg: CardsConfig) -> int:
     return 0
 
 
+def _episode_dataset(cfg):
+    """The episode dataset ``--episodes`` names (recorded if missing), or None."""
+    if not cfg.episodes:
+        return None
+    from .robot.episodes import load_episodes
+
+    return load_episodes(cfg.episodes, cfg.dataset_version, root=cfg.dataset_root, progress=cfg.progress)
+
+
 def cmd_train(cfg) -> int:
     from .train.trainer import train
 
-    print(f"model saved to {train(cfg)}")
+    print(f"model saved to {train(cfg, dataset=_episode_dataset(cfg))}")
     return 0
 
 
@@ -220,7 +229,7 @@ def cmd_finetune(cfg) -> int:
     from .train.trainer import train
 
     cfg.model = RelationAutoencoder.from_pretrained(cfg.init_from).config.model_type
-    print(f"fine-tuned model saved to {train(cfg)}")
+    print(f"fine-tuned model saved to {train(cfg, dataset=_episode_dataset(cfg))}")
     return 0
 
 
@@ -310,7 +319,7 @@ def cmd_eval_policy(cfg) -> int:
             results.append({k: v for k, v in r.items() if k != "rollouts"})
             reach = r["median_reach_error_m"]
             print(f"{p} [condition {run.condition}, {run.split} objects, {r['n_rollouts']} layouts]: success "
-                  f"{100 * r['success_rate']:.1f} % ± {100 * r['binomial_se']:.1f}; closed on the instructed object "
+                  f"{100 * r['success_rate']:.1f} % [{100 * r['wilson95'][0]:.1f}, {100 * r['wilson95'][1]:.1f}] (95 % Wilson); closed on the instructed object "
                   f"{100 * r['closed_on_target_rate']:.1f} %; median reach error "
                   + (f"{100 * reach:.1f} cm" if reach is not None else "- (never closed)")
                   + ("" if r["head_selection_accuracy"] is None else f"; head picked it {100 * r['head_selection_accuracy']:.1f} %"))

@@ -1,13 +1,29 @@
-"""Relation-embedding policy vs pixels-only policy, closed loop, by Table 2 condition and seed.
+"""Relation policy vs its bounds and the pixels-only baseline, closed loop, by Table 2 condition and seed.
 
-For every condition (0: all objects; 1 and 2: the demos pick only the condition's training objects) and seed,
-trains ``advae_act`` with the frozen zoo encoder and the pixels-only baseline (same ACT, told the relation as
-a one-hot) on that condition's demos, then rolls both out on held-out layouts whose instructed object is a
-seen or an unseen one. Resumable: finished policies and evaluations are kept and skipped on a rerun.
-Prints and writes a Markdown report (mean ± std over seeds, a pooled test of relation vs pixels-only, results
-per instructed relation, and where the relation head's wrong picks went) and a JSON of every run.
+For every condition (1 and 2: the demos pick only the condition's training objects; 0: all objects) and
+seed, trains each policy variant on that condition's demos and rolls it out on held-out layouts whose
+instructed object is a seen or an unseen one:
 
-    .venv/bin/python scripts/policy_study.py --steps 3000 --seeds 0 1 2 --layouts 16
+- ``relation``: ``advae_act`` with the frozen zoo encoder (the relation head picks the object);
+- ``oracle``: the same ACT given the instructed object itself (perfect selection: what is left is imitation);
+- ``displacement``: the same head and ACT on reference-to-object box displacements instead of pair embeddings
+  (Table 2's upper bound: what the embeddings add beyond the boxes);
+- ``pixels``: ACT on the image, told the relation (``--pixels-backbone``);
+- ``relation-adapted``: the relation policy on the zoo encoder adapted to the arm's camera without labels
+  (``advae-hub finetune --episodes advae-hub/tabletop-undirected``: its own losses on the relation crops of the
+  undirected episodes, no selection loss), trained once for the study;
+- ``relation-ft``: the relation policy with the encoder fine-tuned by the policy's losses.
+
+Every seed gets its own held-out layouts (layout seed 1000 + 100 * seed) and every variant of a seed the same
+ones, so comparisons are paired by layout: one-sided paired permutation tests of each variant against
+pixels-only, Holm-corrected over all the tests the report makes, with cluster-bootstrap intervals (seeds, then
+layouts) of the differences and Wilson intervals of the rates. Per-seed spreads use ddof = 1.
+
+Resumable: finished policies and evaluations are kept and skipped on a rerun; a changed setting that would
+make them disagree is refused. Writes ``results.md``, ``results.json`` (every run) and ``summary.json`` (one
+row per condition, split and variant) to ``--out``, and rollout videos of the first seed.
+
+    .venv/bin/python scripts/policy_study.py --conditions 1 2 --seeds 0 1 2 --layouts 64 --steps 3000
 """
 
 from __future__ import annotations
@@ -20,161 +36,266 @@ from pathlib import Path
 import numpy as np
 
 from advae_hub.data.splits import PAPER_CONDITIONS
+from advae_hub.eval.stats import cluster_bootstrap_difference, holm, layout_paired_test, wilson_interval
 from advae_hub.policies.advae_act import ADVAEACTConfig
-from advae_hub.policies.evaluation import PolicyEvalConfig, RolloutResult, evaluate_policy, held_out_tasks, summarize_rollouts
+from advae_hub.policies.evaluation import PolicyEvalConfig, RolloutResult, evaluate_policy, summarize_rollouts
 from advae_hub.policies.training import train_policy
-from advae_hub.robot.env import TabletopArmEnv
-from advae_hub.robot.episodes import load_episodes
 from advae_hub.sim.catalog import paper_catalog
 from advae_hub.sim.layout import RELATIONS
 
 DEMOS = {0: "advae-hub/tabletop-pick", 1: "advae-hub/tabletop-pick-c1", 2: "advae-hub/tabletop-pick-c2"}
 METRICS = ("success_rate", "closed_on_target_rate", "median_reach_error_m", "head_selection_accuracy")
 SPLITS = ("seen", "unseen")
+BASELINE = "pixels"
 
 VARIANTS = {
     "relation": "advae_act, frozen zoo encoder",
-    "relation-ft": "advae_act, zoo encoder fine-tuned with the policy",
-    "pixels": "pixels only (same ACT on the image, told the relation)",
+    "oracle": "oracle: ACT given the instructed object",
+    "displacement": "head and ACT on box displacements",
+    "relation-adapted": "advae_act, encoder adapted to the arm's frames (no labels)",
+    "relation-ft": "advae_act, encoder fine-tuned with the policy",
+    "pixels": "pixels only (ACT on the image, told the relation)",
 }
+# Settings that decide what a finished policy or evaluation is: a rerun with others would mix studies.
+STUDY_SETTINGS = ("encoder", "act_images", "steps", "batch_size", "pixels_backbone", "demos_version", "max_steps",
+                  "adapt_epochs", "adapt_lr")
+ADAPT_EPISODES = "advae-hub/tabletop-undirected"
 
 
-def variant_config(variant: str, encoder: str, act_images: bool) -> ADVAEACTConfig:
+def layout_seed(seed: int) -> int:
+    """Held-out layouts of policy seed ``seed`` (``held_out_task`` adds 10 * condition + split; demos use 31-47)."""
+    return 1000 + 100 * seed
+
+
+def variant_config(variant: str, encoder: str, act_images: bool, pixels_backbone: str = "encoder") -> ADVAEACTConfig:
     if variant == "pixels":
-        return ADVAEACTConfig(encoder=None, use_relation_embeddings=False)
-    return ADVAEACTConfig(encoder=encoder, act_sees_images=act_images, freeze_encoder=variant == "relation")
+        return ADVAEACTConfig(use_relation_embeddings=False, pixels_backbone=pixels_backbone,
+                              encoder=encoder if pixels_backbone == "encoder" else None)
+    if variant == "displacement":
+        return ADVAEACTConfig(encoder=None, pair_features="displacement", act_sees_images=act_images)
+    return ADVAEACTConfig(encoder=encoder, act_sees_images=act_images, freeze_encoder=variant != "relation-ft",
+                          selection="oracle" if variant == "oracle" else "head")
 
 
-class LayoutNames:
-    """Object names of each rollout's layout: from the record, or (records written before rollouts carried
-    them) by redrawing the same held-out tasks."""
+def adapted_encoder(out: Path, encoder: str, epochs: int, lr: float, env=None) -> str:
+    """The study's encoder adapted to the arm's camera: ``encoder`` fine-tuned with its own (unsupervised) losses
+    on the relation crops of the undirected episodes (resumable; trained once, shared by every seed)."""
+    from advae_hub.robot.episodes import load_episodes
+    from advae_hub.train.trainer import FinetuneConfig, train
 
-    def __init__(self, layouts: int, env: TabletopArmEnv | None = None):
-        self.layouts, self.env, self.cache = layouts, env, {}
-
-    def __call__(self, condition: int, split: str, rollouts: list[dict]) -> list[list[str]]:
-        if all("objects" in x for x in rollouts):
-            return [x["objects"] for x in rollouts]
-        if (condition, split) not in self.cache:
-            self.env = self.env or TabletopArmEnv()
-            cat = self.env.cfg.scene.catalog
-            tasks = held_out_tasks(self.env, PolicyEvalConfig(condition=condition, split=split, n_layouts=self.layouts))
-            self.cache[condition, split] = [[cat.objects[int(i)].name for i in lay.object_ids] for lay, _ in tasks]
-        return self.cache[condition, split][: len(rollouts)]
+    model = out / "adapted-encoder" / "model"
+    if not (model / "config.json").exists():
+        train(FinetuneConfig(init_from=encoder, episodes=ADAPT_EPISODES, epochs=epochs, lr=lr, seed=0,
+                             output_dir=str(model.parent)), dataset=load_episodes(ADAPT_EPISODES, env=env))
+    return str(model)
 
 
-def run_row(condition: int, seed: int, variant: str, split: str, report: dict, names: list[list[str]], training: set[str]) -> dict:
-    """One (condition, seed, variant, split) evaluation as a row of the study."""
-    rolls = [RolloutResult(**(x | {"objects": n}), frames=[]) for x, n in zip(report["rollouts"], names)]
+def run_row(condition: int, seed: int, variant: str, split: str, report: dict, training: set[str]) -> dict:
+    """One (condition, seed, variant, split) evaluation as a row of the study; ``outcomes`` are per layout."""
+    rolls = [RolloutResult(**x, frames=[]) for x in report["rollouts"]]
     # Where the head's wrong picks went: to one of the condition's training objects, against the share of
     # training objects among the objects it could wrongly pick (chance).
     wrong = [r for r in rolls if r.selected is not None and r.selected != r.target]
     chance = [np.mean([o in training for k, o in enumerate(r.objects[1:], 1) if k != r.target]) for r in wrong]
     return ({"condition": condition, "seed": seed, "variant": variant, "split": split} | {m: report[m] for m in METRICS}
             | {"successes": int(sum(r.success for r in rolls)), "n_rollouts": len(rolls),
+               "outcomes": [int(r.success) for r in rolls], "layout_seed": report.get("seed"),
                "wrong_picks": len(wrong), "wrong_picks_of_training_objects": int(sum(r.objects[r.selected] in training for r in wrong)),
                "wrong_pick_chance": float(np.sum(chance)),
                "per_relation": summarize_rollouts(rolls)["per_relation"]})
 
 
-def report(rows: list[dict], conditions, variants, header: str) -> str:
-    def groups():
-        for c in conditions:
-            for split in SPLITS:
-                for variant in variants:
-                    sel = [r for r in rows if (r["condition"], r["split"], r["variant"]) == (c, split, variant)]
-                    if sel:
-                        yield c, split, variant, sel
+def _paired(sel: list[dict], base: list[dict]) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """Outcomes of two variants on the layouts both were rolled out on, aligned by (seed, layout)."""
+    b = {r["seed"]: r["outcomes"] for r in base}
+    a, o, seeds = [], [], []
+    for r in sel:
+        if r["seed"] in b:
+            n = min(len(r["outcomes"]), len(b[r["seed"]]))
+            a += r["outcomes"][:n]
+            o += b[r["seed"]][:n]
+            seeds += [r["seed"]] * n
+    return (np.asarray(a), np.asarray(o), np.asarray(seeds)) if a else None
 
-    def cell(vals, scale=100.0, digits=1):
-        v = np.asarray([x for x in vals if x is not None], dtype=float)
-        return "-" if not len(v) else f"{scale * v.mean():.{digits}f} ± {scale * v.std():.{digits}f}"
 
-    lines = [header, "", "mean ± std over the seeds listed; n = number of seeds with results", "",
-             "| condition | instructed objects | policy | n | success | closed on instructed object | median reach error (cm) | head picked it (%) |",
-             "|---|---|---|---|---|---|---|---|"]
-    for c, split, variant, sel in groups():
-        lines.append(f"| {c} | {split} | {VARIANTS[variant]} | {len(sel)} (seeds {', '.join(str(r['seed']) for r in sel)}) | "
-                     f"{cell([r['success_rate'] for r in sel])} % | {cell([r['closed_on_target_rate'] for r in sel])} % | "
-                     f"{cell([r['median_reach_error_m'] for r in sel])} | {cell([r['head_selection_accuracy'] for r in sel])} |")
-    if "relation" in variants and "pixels" in variants:
-        from scipy.stats import fisher_exact
+def summarize_study(rows: list[dict]) -> list[dict]:
+    """One row per (condition, split, variant): pooled counts over seeds, a Wilson interval, the per-seed rates
+    (ddof = 1), and against pixels-only the layout-paired difference with its cluster-bootstrap interval, the
+    one-sided permutation p and the Holm-adjusted p over every comparison in the summary."""
+    keys = sorted({(r["condition"], r["split"], r["variant"]) for r in rows},
+                  key=lambda k: (k[0], SPLITS.index(k[1]), list(VARIANTS).index(k[2])))
+    out = []
+    for c, split, variant in keys:
+        sel = sorted((r for r in rows if (r["condition"], r["split"], r["variant"]) == (c, split, variant)), key=lambda r: r["seed"])
+        k, n = sum(r["successes"] for r in sel), sum(r["n_rollouts"] for r in sel)
+        rates = [r["success_rate"] for r in sel]
+        heads = [r["head_selection_accuracy"] for r in sel if r["head_selection_accuracy"] is not None]
+        row = {"condition": c, "split": split, "variant": variant, "successes": k, "rollouts": n, "layouts": n,
+               "seeds": [r["seed"] for r in sel], "success_rate": k / n if n else None,
+               "wilson95": list(wilson_interval(k, n)),
+               "per_seed_rates": rates, "per_seed_std": float(np.std(rates, ddof=1)) if len(rates) > 1 else None,
+               "head_accuracy": float(np.mean(heads)) if heads else None,
+               "closed_on_target_rate": float(np.mean([r["closed_on_target_rate"] for r in sel])),
+               "p_vs_pixels": None, "p_vs_pixels_holm": None, "diff_vs_pixels": None, "diff_ci95": None}
+        base = [r for r in rows if (r["condition"], r["split"], r["variant"]) == (c, split, BASELINE)]
+        paired = _paired(sel, base) if variant != BASELINE and base else None
+        if paired is not None:
+            a, b, seeds = paired
+            row["diff_vs_pixels"] = float(np.mean(a - b))
+            row["diff_ci95"] = list(cluster_bootstrap_difference(a, b, seeds))
+            row["p_vs_pixels"] = layout_paired_test(a, b)
+        out.append(row)
+    for row, p in zip(out, holm([r["p_vs_pixels"] for r in out])):
+        row["p_vs_pixels_holm"] = p
+    return out
 
-        lines += ["", "Relation policy vs pixels-only, rollouts of all seeds pooled (one-sided Fisher exact test that the "
-                  "relation policy succeeds more often; the seeds share the layouts, so the rollouts are not independent "
-                  "and p is optimistic):", "",
-                  "| condition | instructed objects | relation policy | pixels only | p |", "|---|---|---|---|---|"]
-        pooled = {(c, s, v): (sum(r["successes"] for r in sel), sum(r["n_rollouts"] for r in sel)) for c, s, v, sel in groups()}
-        for c in conditions:
-            for split in SPLITS:
-                if (c, split, "relation") in pooled and (c, split, "pixels") in pooled:
-                    (ks, ns), (kp, np_) = pooled[c, split, "relation"], pooled[c, split, "pixels"]
-                    p = fisher_exact([[ks, ns - ks], [kp, np_ - kp]], alternative="greater").pvalue
-                    lines.append(f"| {c} | {split} | {ks} / {ns} | {kp} / {np_} | {'< 0.001' if p < 0.001 else f'{p:.3f}'} |")
-    lines += ["", "Per instructed relation (success % / head picked it %, mean over seeds), and the relation head's wrong "
-              "picks, all seeds pooled: how many went to one of the condition's training objects, against the number "
-              "expected if it picked among the other objects at random:", "",
+
+def check_targets(summary: list[dict]) -> list[tuple[str, bool | None, str]]:
+    """The issue's targets for the frozen-encoder relation policy: (target, met (None: not measured), evidence)."""
+    get = {(r["condition"], r["split"], r["variant"]): r for r in summary}
+    checks = []
+    for c in sorted({r["condition"] for r in summary if r["condition"] in (1, 2)}):
+        seen, unseen = get.get((c, "seen", "relation")), get.get((c, "unseen", "relation"))
+        for row, goal in ((seen, 0.75), (unseen, 0.60)):
+            if row:
+                lo, hi = row["wilson95"]
+                checks.append((f"condition {c} {row['split']}: relation >= {100 * goal:.0f} %", row["success_rate"] >= goal,
+                               f"{100 * row['success_rate']:.1f} % [{100 * lo:.1f}, {100 * hi:.1f}]"))
+        if seen and unseen:
+            ratio = unseen["success_rate"] / seen["success_rate"] if seen["success_rate"] else float("nan")
+            checks.append((f"condition {c}: unseen >= 0.8 x seen", bool(ratio >= 0.8), f"ratio {ratio:.2f}"))
+        if unseen and unseen["p_vs_pixels_holm"] is not None:
+            checks.append((f"condition {c} unseen: relation beats pixels-only, layout-paired p < 0.01 (Holm)",
+                           unseen["p_vs_pixels_holm"] < 0.01, f"p = {unseen['p_vs_pixels_holm']:.2g}"))
+    return checks
+
+
+def _pct(x) -> str:
+    return "-" if x is None else f"{100 * x:.1f}"
+
+
+def report(rows: list[dict], header: str) -> str:
+    summary = summarize_study(rows)
+    lines = [header, "",
+             "Rates pool the seeds' rollouts (one per layout; every seed has its own layouts) with 95 % Wilson intervals; "
+             "per-seed spread is the standard deviation over seeds (ddof = 1). Against pixels-only: the mean per-layout "
+             "difference with a 95 % cluster-bootstrap interval (seeds, then layouts), the one-sided paired permutation "
+             f"p, and that p Holm-adjusted over all {sum(r['p_vs_pixels'] is not None for r in summary)} comparisons "
+             "in this table.", "",
+             "| condition | instructed objects | policy | seeds | success | 95 % Wilson | per-seed std | head picked it (%) | "
+             "closed on it (%) | vs pixels-only (points) | p | p (Holm) |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for r in summary:
+        diff = "-" if r["diff_vs_pixels"] is None else (f"{100 * r['diff_vs_pixels']:+.1f} [{100 * r['diff_ci95'][0]:+.1f}, "
+                                                        f"{100 * r['diff_ci95'][1]:+.1f}]")
+        p = "-" if r["p_vs_pixels"] is None else f"{r['p_vs_pixels']:.2g}"
+        ph = "-" if r["p_vs_pixels_holm"] is None else f"{r['p_vs_pixels_holm']:.2g}"
+        lines.append(f"| {r['condition']} | {r['split']} | {VARIANTS[r['variant']]} | {len(r['seeds'])} | "
+                     f"{r['successes']} / {r['rollouts']} = {_pct(r['success_rate'])} % | "
+                     f"[{_pct(r['wilson95'][0])}, {_pct(r['wilson95'][1])}] | {_pct(r['per_seed_std'])} | "
+                     f"{_pct(r['head_accuracy'])} | {_pct(r['closed_on_target_rate'])} | {diff} | {p} | {ph} |")
+    checks = check_targets(summary)
+    if checks:
+        lines += ["", "Targets (frozen-encoder relation policy):", "", "| target | met | measured |", "|---|---|---|"]
+        lines += [f"| {t} | {'yes' if ok else 'no'} | {ev} |" for t, ok, ev in checks]
+    lines += ["", "Per instructed relation (success % / head picked the instructed object %, mean over seeds), and the "
+              "head's wrong picks, all seeds pooled: how many went to one of the condition's training objects, against "
+              "the number expected if it picked among the other objects at random:", "",
               "| condition | instructed objects | policy | " + " | ".join(RELATIONS) + " | wrong picks: training objects / expected / all |",
               "|---|---|---|" + "---|" * (len(RELATIONS) + 1)]
-    for c, split, variant, sel in groups():
+    for r in summary:
+        sel = [x for x in rows if (x["condition"], x["split"], x["variant"]) == (r["condition"], r["split"], r["variant"])]
+
         def rel_cell(rel):
-            vals = [r["per_relation"][rel] for r in sel if rel in r["per_relation"]]
+            vals = [x["per_relation"][rel] for x in sel if rel in x["per_relation"]]
             head = [v["head_selection_accuracy"] for v in vals if v["head_selection_accuracy"] is not None]
             return "-" if not vals else f"{100 * np.mean([v['success_rate'] for v in vals]):.0f}" + (f" / {100 * np.mean(head):.0f}" if head else "")
 
-        wrong = sum(r["wrong_picks"] for r in sel)
-        biased = (f"{sum(r['wrong_picks_of_training_objects'] for r in sel)} / {sum(r['wrong_pick_chance'] for r in sel):.1f} / {wrong}"
-                  if sel[0]["head_selection_accuracy"] is not None else "-")
-        lines.append(f"| {c} | {split} | {VARIANTS[variant]} | " + " | ".join(rel_cell(rel) for rel in RELATIONS) + f" | {biased} |")
+        wrong = sum(x["wrong_picks"] for x in sel)
+        biased = (f"{sum(x['wrong_picks_of_training_objects'] for x in sel)} / {sum(x['wrong_pick_chance'] for x in sel):.1f} / {wrong}"
+                  if sel[0]["head_selection_accuracy"] is not None and r["variant"] != "oracle" else "-")
+        lines.append(f"| {r['condition']} | {r['split']} | {VARIANTS[r['variant']]} | " + " | ".join(rel_cell(rel) for rel in RELATIONS) + f" | {biased} |")
     return "\n".join(lines)
+
+
+def _check_settings(out: Path, settings: dict) -> None:
+    path = out / "settings.json"
+    if path.exists():
+        saved = json.loads(path.read_text())
+        diff = {k: (saved.get(k), settings.get(k)) for k in STUDY_SETTINGS if saved.get(k) != settings.get(k)}
+        if diff:
+            raise SystemExit(f"{out} holds a study run with other settings ({diff}): rerun with those, or use another --out")
+    else:
+        out.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(settings, indent=1))
 
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--conditions", type=int, nargs="+", default=[0, 1, 2])
+    p.add_argument("--conditions", type=int, nargs="+", default=[1, 2])
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
-    p.add_argument("--variants", nargs="+", default=["relation", "pixels"], choices=sorted(VARIANTS))
+    p.add_argument("--variants", nargs="+", default=["relation", "oracle", "displacement", "pixels"], choices=sorted(VARIANTS))
     p.add_argument("--encoder", default="advae-tabletop")
+    p.add_argument("--pixels-backbone", default="encoder", choices=("resnet18", "resnet18-bn", "encoder"),
+                   help="pixels-only ACT's image stream (see ADVAEACTConfig.pixels_backbone)")
+    p.add_argument("--demos-version", default=None, help="version of the condition's demo set (default: newest)")
+    p.add_argument("--adapt-epochs", type=int, default=3, help="epochs of the relation-adapted variant's encoder adaptation")
+    p.add_argument("--adapt-lr", type=float, default=5e-4)
     p.add_argument("--act-images", action="store_true", help="relation policy's ACT also gets the image (slower)")
     p.add_argument("--steps", type=int, default=3000)
     p.add_argument("--batch-size", type=int, default=16)
-    p.add_argument("--layouts", type=int, default=16)
-    p.add_argument("--videos", type=int, default=1)
+    p.add_argument("--layouts", type=int, default=64, help="held-out layouts per split and seed")
+    p.add_argument("--max-steps", type=int, default=50, help="control steps per rollout")
+    p.add_argument("--videos", type=int, default=2, help="rollout videos per evaluation of the first seed")
     p.add_argument("--out", default="outputs/policy-study")
     p.add_argument("--report-only", action="store_true", help="tabulate the finished runs; train and evaluate nothing")
     a = p.parse_args()
     out = Path(a.out)
-    env = None if a.report_only else TabletopArmEnv()
-    names = LayoutNames(a.layouts, env)
+    settings = {k: getattr(a, k) for k in STUDY_SETTINGS}
+    if not a.report_only:
+        _check_settings(out, settings)
+    env = None
+    if not a.report_only:
+        from advae_hub.robot.env import TabletopArmEnv
+        from advae_hub.robot.episodes import load_episodes
+
+        env = TabletopArmEnv()
     cat = paper_catalog()  # the arm scene's objects
+    training = {c: {cat.objects[int(i)].name for i in PAPER_CONDITIONS[c].catalog_ids(cat)[0]} for c in a.conditions}
+    demos = {} if a.report_only else {c: load_episodes(DEMOS[c], a.demos_version, env=env) for c in a.conditions}
     rows, t0 = [], time.perf_counter()
-    for c in a.conditions:
-        episodes = None if a.report_only else load_episodes(DEMOS[c], env=env)
-        training = {cat.objects[int(i)].name for i in PAPER_CONDITIONS[c].catalog_ids(cat)[0]}
-        for seed in a.seeds:
+    for seed in a.seeds:  # seed by seed: an interrupted study has whole seeds to report
+        for c in a.conditions:
             for variant in a.variants:
-                pol = out / f"c{c}" / f"{variant}-s{seed}"
-                if a.report_only and not (pol / "train_history.json").exists():
-                    continue
+                name = f"pixels-{a.pixels_backbone}" if variant == "pixels" else variant
+                pol = out / f"c{c}" / f"{name}-s{seed}"
                 if not (pol / "train_history.json").exists():
+                    if a.report_only:
+                        continue
                     t = time.perf_counter()
-                    train_policy(episodes, variant_config(variant, a.encoder, a.act_images), pol, steps=a.steps,
-                                 batch_size=a.batch_size, seed=seed)
+                    encoder = adapted_encoder(out, a.encoder, a.adapt_epochs, a.adapt_lr, env) if variant == "relation-adapted" else a.encoder
+                    train_policy(demos[c], variant_config(variant, encoder, a.act_images, a.pixels_backbone), pol,
+                                 steps=a.steps, batch_size=a.batch_size, seed=seed)
                     print(f"trained {pol} in {time.perf_counter() - t:.0f} s", flush=True)
                 for split in SPLITS:
                     rec = out / f"c{c}" / "eval" / f"{pol.name}_c{c}_{split}.json"
-                    if a.report_only and not rec.exists():
-                        continue
                     if not rec.exists():
-                        evaluate_policy(pol, PolicyEvalConfig(condition=c, split=split, n_layouts=a.layouts, n_videos=a.videos),
-                                        env=env, output_dir=rec.parent)
+                        if a.report_only:
+                            continue
+                        cfg = PolicyEvalConfig(condition=c, split=split, n_layouts=a.layouts, seed=layout_seed(seed),
+                                               max_steps=a.max_steps, n_videos=a.videos if seed == a.seeds[0] else 0)
+                        t = time.perf_counter()
+                        evaluate_policy(pol, cfg, env=env, output_dir=rec.parent)
+                        print(f"evaluated {rec.name} in {time.perf_counter() - t:.0f} s", flush=True)
                     r = json.loads(rec.read_text())
-                    rows.append(run_row(c, seed, variant, split, r, names(c, split, r["rollouts"]), training))
-    text = report(rows, a.conditions, a.variants, f"# Policy study ({a.steps} steps of batch {a.batch_size}, {a.layouts} layouts per split)")
-    text += f"\n\ntotal {time.perf_counter() - t0:.0f} s this run (finished steps of earlier runs are skipped)"
+                    rows.append(run_row(c, seed, variant, split, r, training[c]))
+    header = (f"# Policy study ({a.steps} steps of batch {a.batch_size}, {a.layouts} held-out layouts per split and seed, "
+              f"encoder {a.encoder}, pixels-only backbone {a.pixels_backbone})")
+    text = report(rows, header) + f"\n\ntotal {time.perf_counter() - t0:.0f} s this run (finished steps of earlier runs are skipped)"
     out.mkdir(parents=True, exist_ok=True)
     (out / "results.md").write_text(text + "\n")
     (out / "results.json").write_text(json.dumps(rows, indent=1))
+    (out / "summary.json").write_text(json.dumps(summarize_study(rows), indent=1))
     print(text)
 
 

@@ -290,30 +290,17 @@ class TabletopRelations:
         return RelationPairs(self, crop, scenes, progress)
 
 
-class RelationPairs(Dataset):
-    """One item per (scene, non-reference object): o_i is the reference crop, o_j the object crop, p_ij the
-    pair crop (float32 CHW in [0, 1]); labels are ground truth for evaluation only."""
+class PairCrops(Dataset):
+    """One item per (image, non-reference object) of uint8 crops: o_i the reference crop, o_j the object crop,
+    p_ij the pair crop (float32 CHW in [0, 1] when read); ``labels`` are per-item arrays (evaluation only)."""
 
-    def __init__(self, ds: TabletopRelations, crop: CropConfig, scenes=None, progress: bool = True):
-        self.crop = crop
-        self.objects, self.pair_crops, self.scenes = ds.crops(crop, scenes, progress)
-        g = ds.geometry()
-        s = self.scenes
-        n = ds.n_objects
-        self.n_pairs_per_scene = n - 1
-        targets = g["relation.target"][s]  # (S, 4) object index within the scene
-        obj_idx = np.arange(1, n)[None, :]
-        self.labels = {
-            "scene": np.repeat(s, n - 1),
-            "object_index": np.tile(np.arange(1, n), len(s)),
-            "catalog_id": g["objects.catalog_id"][s, 1:].reshape(-1),
-            "relation": g["objects.relation"][s, 1:].reshape(-1),
-            "axis": g["objects.axis"][s, 1:].reshape(-1),
-            "pixel_angle_deg": g["objects.pixel_angle_deg"][s, 1:].reshape(-1),
-            "displacement": (g["objects.pixel_center"][s, 1:] - g["objects.pixel_center"][s, :1]).reshape(-1, 2),
-            "is_target": (targets[:, None, :] == obj_idx[:, :, None]).reshape(-1, len(RELATIONS)),
-        }
-        self.labels = {k: v.astype(np.float32) if v.dtype.kind == "f" else v for k, v in self.labels.items()}
+    def __init__(self, objects: torch.Tensor, pair_crops: torch.Tensor, scenes: np.ndarray, crop: CropConfig,
+                 labels: dict[str, np.ndarray] | None = None):
+        self.crop, self.objects, self.pair_crops, self.scenes = crop, objects, pair_crops, np.asarray(scenes)
+        self.n_pairs_per_scene = pair_crops.shape[1]
+        n = self.n_pairs_per_scene + 1
+        self.labels = {"scene": np.repeat(self.scenes, n - 1), "object_index": np.tile(np.arange(1, n), len(self.scenes))}
+        self.labels.update(labels or {})
 
     def __len__(self) -> int:
         return self.pair_crops.shape[0] * self.n_pairs_per_scene
@@ -333,3 +320,25 @@ class RelationPairs(Dataset):
         s, j = k // self.n_pairs_per_scene, k % self.n_pairs_per_scene
         f = lambda t: t.to(torch.float32).div_(255.0)  # noqa: E731
         return f(self.objects[s, 0]), f(self.objects[s, j + 1]), f(self.pair_crops[s, j])
+
+
+class RelationPairs(PairCrops):
+    """``PairCrops`` of a relation dataset, with its ground-truth labels."""
+
+    def __init__(self, ds: TabletopRelations, crop: CropConfig, scenes=None, progress: bool = True):
+        objects, pair_crops, s = ds.crops(crop, scenes, progress)
+        g = ds.geometry()
+        n = ds.n_objects
+        targets = g["relation.target"][s]  # (S, 4) object index within the scene
+        obj_idx = np.arange(1, n)[None, :]
+        labels = {
+            "catalog_id": g["objects.catalog_id"][s, 1:].reshape(-1),
+            "relation": g["objects.relation"][s, 1:].reshape(-1),
+            "axis": g["objects.axis"][s, 1:].reshape(-1),
+            "pixel_angle_deg": g["objects.pixel_angle_deg"][s, 1:].reshape(-1),
+            "displacement": (g["objects.pixel_center"][s, 1:] - g["objects.pixel_center"][s, :1]).reshape(-1, 2),
+            "is_target": (targets[:, None, :] == obj_idx[:, :, None]).reshape(-1, len(RELATIONS)),
+        }
+        super().__init__(objects, pair_crops, s, crop, {k: v.astype(np.float32) if v.dtype.kind == "f" else v
+                                                        for k, v in labels.items()})
+

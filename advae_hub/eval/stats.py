@@ -81,3 +81,49 @@ def wilson_interval(successes: int, trials: int, confidence: float = 0.95) -> tu
 def binomial_half_width(p: float, n: int) -> float:
     """Half-width of a normal-approximation 95 % interval of a rate p measured on n trials."""
     return float(1.96 * np.sqrt(max(p * (1 - p), 1e-12) / max(n, 1)))
+
+
+# ---- closed-loop studies, whose unit is the layout ------------------------------------------------------------
+def layout_paired_test(a, b, seed: int = 0, n_resamples: int = 100_000) -> float:
+    """One-sided p that policy ``a`` succeeds more often than ``b`` on the same layouts: a paired permutation
+    (sign-flip) test of the mean per-layout difference (``scipy.stats.permutation_test``, exact up to 2^16
+    flips). ``a`` and ``b`` are 0/1 outcomes aligned by layout, one rollout each; layouts of different seeds
+    are different layouts, so every (seed, layout) is one unit."""
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    if a.shape != b.shape or a.ndim != 1:
+        raise ValueError(f"paired outcomes need the same layouts: {a.shape} vs {b.shape}")
+    d = a - b
+    if not d.any():
+        return 1.0
+    res = stats.permutation_test((a, b), lambda x, y, axis: np.mean(x - y, axis=axis), permutation_type="samples",
+                                 alternative="greater", vectorized=True, n_resamples=n_resamples,
+                                 random_state=np.random.default_rng(seed))
+    return float(res.pvalue)
+
+
+def cluster_bootstrap_difference(a, b, clusters, seed: int = 0, n_resamples: int = N_RESAMPLES,
+                                 confidence: float = 0.95) -> tuple[float, float]:
+    """Percentile interval of mean(a - b) over paired layouts, resampling seeds (``clusters``: the policy seed
+    of each layout) and then layouts within each drawn seed: a seed's layouts share one trained policy, so
+    they are not independent of each other."""
+    d = np.asarray(a, dtype=float) - np.asarray(b, dtype=float)
+    clusters = np.asarray(clusters)
+    groups = [d[clusters == c] for c in np.unique(clusters)]
+    rng = np.random.default_rng(seed)
+    means = np.empty(n_resamples)
+    for r in range(n_resamples):
+        drawn = [groups[i] for i in rng.integers(len(groups), size=len(groups))]
+        means[r] = np.mean(np.concatenate([g[rng.integers(len(g), size=len(g))] for g in drawn]))
+    lo, hi = np.quantile(means, [(1 - confidence) / 2, (1 + confidence) / 2])
+    return float(lo), float(hi)
+
+
+def holm(pvalues) -> list[float]:
+    """Holm-Bonferroni adjusted p-values (family-wise error over all the tests given; None entries skipped)."""
+    idx = [i for i, p in enumerate(pvalues) if p is not None]
+    order = sorted(idx, key=lambda i: pvalues[i])
+    adjusted, running = list(pvalues), 0.0
+    for rank, i in enumerate(order):
+        running = max(running, min(1.0, (len(order) - rank) * pvalues[i]))
+        adjusted[i] = running
+    return adjusted

@@ -40,14 +40,18 @@ class RolloutResult:
     frames: list[np.ndarray] = field(repr=False)
 
 
-def observation_batch(obs, task: str) -> dict:
-    """One arm-env observation as the unbatched LeRobot frame the policy's preprocessor expects."""
-    return {
+def observation_batch(obs, task: str, target: int | None = None, target_key: str = "observation.target_index") -> dict:
+    """One arm-env observation as the unbatched LeRobot frame the policy's preprocessor expects; ``target``
+    (the instructed object's layout index) is added only for policies that read it (an oracle)."""
+    batch = {
         "observation.images.front": torch.from_numpy(obs.image).permute(2, 0, 1).float() / 255.0,
         "observation.state": torch.from_numpy(obs.state),
         "observation.boxes": torch.from_numpy(obs.boxes.reshape(-1)),
         "task": task,
     }
+    if target is not None:
+        batch[target_key] = torch.tensor([target], dtype=torch.int64)
+    return batch
 
 
 def rollout(policy, pre, post, env, layout, relation: str, max_steps: int = 50) -> RolloutResult:
@@ -62,8 +66,10 @@ def rollout(policy, pre, post, env, layout, relation: str, max_steps: int = 50) 
     z0 = obs.object_poses[:, 2].copy()
     policy.reset()
     frames, selected, reach, closed_on = [obs.image], None, float("nan"), -1
+    oracle = getattr(policy.config, "selection", "head") == "oracle"  # told the target; every other policy is not
     for _ in range(max_steps):
-        batch = observation_batch(obs, task_string(relation))
+        batch = observation_batch(obs, task_string(relation), target if oracle else None,
+                                  getattr(policy.config, "target_feature", "observation.target_index"))
         with torch.no_grad():
             action = post(policy.select_action(pre(batch))).squeeze(0).cpu().numpy()
         if selected is None and getattr(policy, "last_selection", None) is not None:
@@ -160,20 +166,22 @@ def save_video(frames: list[np.ndarray], path: str | Path, fps: int = 10) -> Pat
 
 
 def summarize_rollouts(results: list[RolloutResult], by_relation: bool = True) -> dict:
-    """Rates with their binomial standard errors, the median reach error of the rollouts that closed, and the
-    same per instructed relation (``per_relation``)."""
+    """Rates (the success rate with its 95 % Wilson interval, which stays honest at 0 or all successes in few
+    rollouts), the median reach error of the rollouts that closed, and the same per instructed relation
+    (``per_relation``)."""
+    from ..eval.stats import wilson_interval
+
     n = len(results)
 
     def rate(xs):
-        p = float(np.mean(xs)) if len(xs) else float("nan")
-        return p, float(np.sqrt(p * (1 - p) / max(1, len(xs))))
+        return float(np.mean(xs)) if len(xs) else float("nan")
 
-    success, success_se = rate([r.success for r in results])
-    closed_on_target, _ = rate([r.closed_on == r.target for r in results])
-    closed, _ = rate([r.closed_on >= 0 for r in results])
+    success = rate([r.success for r in results])
+    closed_on_target = rate([r.closed_on == r.target for r in results])
+    closed = rate([r.closed_on >= 0 for r in results])
     reach = [r.reach_error_m for r in results if np.isfinite(r.reach_error_m)]
     picks = [r.selected == r.target for r in results if r.selected is not None]
-    summary = {"n_rollouts": n, "success_rate": success, "binomial_se": success_se,
+    summary = {"n_rollouts": n, "success_rate": success, "wilson95": list(wilson_interval(sum(r.success for r in results), n)),
                "closed_on_target_rate": closed_on_target,
                "closed_rate": closed,
                "median_reach_error_m": float(np.median(reach)) if reach else None,

@@ -157,6 +157,12 @@ def train_policy(episodes, config, output_dir: str | Path, steps: int = 200, bat
     sampler = ShuffledBatches(len(data), batch_size, torch.Generator().manual_seed(seed))
     loader = torch.utils.data.DataLoader(data, batch_sampler=sampler, num_workers=num_workers,
                                          generator=torch.Generator().manual_seed(seed), persistent_workers=num_workers > 0)
+    if hasattr(policy, "calibrate_selection"):
+        # The selection head's feature statistics from up to 1024 training frames, drawn with their own generator
+        # (the data order and the global RNG are untouched; a resumed run recomputes them, then loads its own).
+        pick = torch.randperm(len(data), generator=torch.Generator().manual_seed(seed))[:1024].tolist()
+        collate = torch.utils.data.default_collate
+        policy.calibrate_selection(pre(collate([data[i] for i in pick[j : j + 64]])) for j in range(0, len(pick), 64))
     objects = TrainObjects(modules={"policy": policy}, optimizers={"optimizer": opt}, schedulers={"lr": sched},
                            stateful={"sampler": sampler}, device=config.device)
     counters = run.start(objects, settings, resume=resume) or {"step": 0, "seconds": 0.0}

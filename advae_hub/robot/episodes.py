@@ -316,6 +316,19 @@ class InteractionEpisodes:
             return sorted(set(ep.tolist()))
         return sorted(set(ep[ok == 1].tolist()))
 
+    @property
+    def name(self) -> str:
+        return self.recipe.name
+
+    @property
+    def version(self) -> str:
+        return self.recipe.version
+
+    def visible_frames(self) -> np.ndarray:
+        """Global indices of the frames in which the arm hides no object (every box is a real box)."""
+        boxes = self.lerobot.hf_dataset.select_columns(["observation.boxes"]).with_format("numpy")[:]["observation.boxes"]
+        return np.flatnonzero((np.asarray(boxes) >= 0).all(axis=1))
+
     def relation_crops(self, frames, crop=None) -> tuple[torch.Tensor, torch.Tensor]:
         """Object and pair crops (as in the relation dataset) of the given global frame indices."""
         from ..data.crops import CropConfig, scene_crops
@@ -327,6 +340,24 @@ class InteractionEpisodes:
         if (boxes < 0).any():
             raise ValueError("an object is hidden (by the arm) in one of these frames; pick frames where every box is visible")
         return scene_crops(images, boxes, crop or CropConfig())
+
+    def pairs(self, crop=None, scenes=None, progress: bool = True, batch: int = 64):
+        """A ``PairCrops`` view of the relation crops of every frame in which the arm hides no object (``scenes``:
+        a subset of those global frame indices), the interface the encoder trainer reads: training an encoder
+        on it (``advae-hub finetune --episodes NAME``) adapts it to the arm's camera without any label."""
+        from ..data.crops import CropConfig
+        from ..data.loading import PairCrops
+
+        crop = crop or CropConfig()
+        frames = self.visible_frames() if scenes is None else np.asarray(scenes)
+        objs, pairs = [], []
+        for start in tqdm(range(0, len(frames), batch), desc=f"crop {self.recipe.name} frames", disable=not progress):
+            o, p = self.relation_crops(frames[start : start + batch], crop)
+            objs.append((o.clamp(0, 1) * 255).round().to(torch.uint8))
+            pairs.append((p.clamp(0, 1) * 255).round().to(torch.uint8))
+        if not objs:
+            raise ValueError(f"{self.recipe.name} has no frame in which every object is visible")
+        return PairCrops(torch.cat(objs), torch.cat(pairs), frames, crop)
 
 
 def load_episodes(name: str, version: str | None = None, root: str | Path | None = None, progress: bool = True,

@@ -49,7 +49,11 @@ class TrainConfig:
         recipe: ``quick`` or ``paper`` (see advae_hub.train.recipes).
         dataset: registered dataset name or the path of a dataset file (.yaml; default: the recipe's).
         dataset_root: the dataset's directory when it is not in the advae_hub cache (``--root``).
-        dataset_version: its version (default: newest).
+        dataset_version: its version (default: newest); with ``episodes``, the episode dataset's version.
+        episodes: train on the relation crops of a recorded episode dataset's frames instead (every frame in which
+            the arm hides no object; ``advae-hub record`` lists them), e.g. ``advae-hub/tabletop-undirected``:
+            unsupervised adaptation of a pretrained encoder (``init_from``) to the arm's camera, no labels. From
+            Python, pass the loaded episodes too: ``train(cfg, dataset=load_episodes(cfg.episodes))``.
         output_dir: where checkpoints, curves, grids and the final model go.
         seed: controls initialisation, sample order and (unless ``noise_seed``) sampling noise.
         noise_seed: seed of the sampling-noise stream alone (default: ``seed``); two runs that differ only here
@@ -77,6 +81,7 @@ class TrainConfig:
     dataset: str | None = None
     dataset_version: str | None = None
     dataset_root: str | None = None
+    episodes: str | None = None
     output_dir: str = "outputs/train"
     seed: int = 0
     noise_seed: int | None = None
@@ -262,6 +267,10 @@ def train(cfg: TrainConfig, dataset=None, scenes=None) -> Path:
         raise ConfigError(f"batch_size {batch_size} must be divisible by the number of processes {world}")
     out = Path(cfg.output_dir)
     ds_name = cfg.dataset or recipe.dataset
+    if cfg.episodes and getattr(dataset, "name", None) != cfg.episodes:
+        raise ConfigError(f"episodes={cfg.episodes!r} trains on an episode dataset the caller loads (the robot layer sits "
+                          f"above this one): train(cfg, dataset=advae_hub.robot.episodes.load_episodes({cfg.episodes!r})); "
+                          "`advae-hub train` and `advae-hub finetune` do it for --episodes")
     dataset = dataset or load_dataset(ds_name, cfg.dataset_version, root=cfg.dataset_root, progress=cfg.progress and rank == 0)
     torch.manual_seed(cfg.seed)
     model = build_model(cfg, recipe, dataset)

@@ -63,3 +63,43 @@ def test_batched_heads_learn_each_split_on_its_own():
     noise = rng.integers(0, 4, 400)  # targets no feature predicts: the heads stay near chance
     r = fit_frozen_heads(feats, noise, [a], [1], FitConfig(epochs=10))
     assert r["test"][0] < 0.45
+
+
+def test_layout_paired_test_counts_layouts_not_rollouts():
+    from advae_hub.eval.stats import layout_paired_test
+
+    # 10 of 16 layouts: a wins on 6, loses on none. Exact sign-flip p = 2^-6 (only the 6 discordant layouts flip).
+    a = np.array([1] * 6 + [1] * 2 + [0] * 8)
+    b = np.array([0] * 6 + [1] * 2 + [0] * 8)
+    assert layout_paired_test(a, b) == pytest.approx(2.0**-6)
+    assert layout_paired_test(b, a) == pytest.approx(1.0)
+    assert layout_paired_test(a, a) == 1.0
+    # the evidence is the number of discordant layouts: 12 of 64 is strong, 4 of 16 is not (p = 2^-4)
+    many = layout_paired_test(np.r_[np.ones(12), np.zeros(52)], np.zeros(64))
+    few = layout_paired_test(np.r_[np.ones(4), np.zeros(12)], np.zeros(16))
+    assert many < 0.001 < few
+    with pytest.raises(ValueError, match="same layouts"):
+        layout_paired_test([1, 0], [1])
+
+
+def test_cluster_bootstrap_widens_when_seeds_disagree():
+    from advae_hub.eval.stats import cluster_bootstrap_difference
+
+    rng = np.random.default_rng(0)
+    b = np.zeros(192)
+    same = (rng.random(192) < 0.5).astype(float)  # every seed +50 points
+    apart = np.r_[np.ones(64), np.ones(32), np.zeros(32), np.zeros(64)]  # seeds at +100, +50, 0: same mean
+    clusters = np.repeat([0, 1, 2], 64)
+    lo_s, hi_s = cluster_bootstrap_difference(same, b, clusters, n_resamples=2000)
+    lo_a, hi_a = cluster_bootstrap_difference(apart, b, clusters, n_resamples=2000)
+    assert lo_s < same.mean() < hi_s and lo_a < apart.mean() < hi_a
+    assert hi_a - lo_a > 3 * (hi_s - lo_s)  # the seed-level spread is in the interval
+
+
+def test_holm_adjusts_in_order_and_keeps_missing_tests_out():
+    from advae_hub.eval.stats import holm
+
+    adj = holm([0.01, 0.04, None, 0.03])
+    assert adj[2] is None
+    assert adj[0] == pytest.approx(0.03) and adj[3] == pytest.approx(0.06) and adj[1] == pytest.approx(0.06)
+    assert holm([0.5, 0.9]) == [pytest.approx(1.0), pytest.approx(1.0)]

@@ -232,3 +232,88 @@ def test_policy_cuts_crops_with_its_encoders_preprocessing(pick_mini, tmp_path):
     want = scene_crops(images, boxes, crop, allow_hidden=True)[1].flatten(0, 1)
     assert torch.equal(seen[0], want)
     assert not torch.equal(seen[0], scene_crops(images, boxes, CropConfig(), allow_hidden=True)[1].flatten(0, 1))
+
+
+def _frame(pick_mini, i=0):
+    item = pick_mini.lerobot[i]
+    keys = ("observation.images.front", "observation.state", "observation.boxes", "observation.target_index")
+    return {k: item[k] for k in keys} | {"task": item["task"]}
+
+
+SMALL_ACT = dict(dim_model=32, dim_feedforward=64, n_heads=2)
+
+
+def test_oracle_selects_the_instructed_object_and_is_told_it_in_rollouts(pick_mini, encoder_dir, arm_env, tmp_path):
+    cfg = ADVAEACTConfig(encoder=str(encoder_dir), selection="oracle", **SMALL_ACT)
+    out = train_policy(pick_mini, cfg, tmp_path / "oracle", steps=2, batch_size=4, progress=False)
+    policy, pre, post = load_policy(out)
+    assert not hasattr(policy, "selection_head")
+    frame = _frame(pick_mini, 3)
+    assert int(policy.select_object(pre(dict(frame)))) == int(frame["observation.target_index"])
+    with pytest.raises(ValueError, match="oracle"):
+        policy.select_object(pre({k: v for k, v in frame.items() if k != "observation.target_index"}))
+    layout = sample_layout(arm_env.cfg.scene, scene_rng(999, 1))
+    r = rollout(policy, pre, post, arm_env, layout, "left", max_steps=2)
+    assert r.selected == r.target  # the rollout gave it the instructed object
+
+
+def test_displacement_row_scores_box_displacements_without_an_encoder(pick_mini, tmp_path):
+    from advae_hub.policies.advae_act.modeling_advae_act import displacement_features
+
+    cfg = ADVAEACTConfig(encoder=None, pair_features="displacement", **SMALL_ACT)
+    out = train_policy(pick_mini, cfg, tmp_path / "disp", steps=2, batch_size=4, progress=False)
+    policy, pre, _ = load_policy(out)
+    assert not hasattr(policy, "pair_encoder") and hasattr(policy, "selection_head")
+    assert policy.config.env_state_feature.shape == (2 * 13 + 4 * 13,)
+    frame = pre(_frame(pick_mini, 2))
+    base = policy.predict_action_chunk(dict(frame))
+    moved = dict(frame)
+    moved["observation.boxes"] = frame["observation.boxes"].clone()
+    moved["observation.boxes"][..., 4:8] += 10.0  # object 1 shifted 10 px right: another displacement
+    assert not torch.equal(policy.predict_action_chunk(moved), base)
+    boxes = torch.tensor([[[10.0, 10, 20, 20], [40, 10, 50, 20], [10, 40, 20, 50]]])
+    d = displacement_features(boxes, 100.0, 0)
+    assert torch.allclose(d, torch.tensor([[[0.3, 0.0], [0.0, 0.3]]]))
+
+
+def test_pixels_baseline_backbones(pick_mini, encoder_dir, tmp_path):
+    from torchvision.ops.misc import FrozenBatchNorm2d
+
+    from advae_hub.policies.advae_act.modeling_advae_act import EncoderFeatureMap
+
+    bn = ADVAEACTConfig(use_relation_embeddings=False, pixels_backbone="resnet18-bn", **SMALL_ACT)
+    policy, _, _ = load_policy(train_policy(pick_mini, bn, tmp_path / "bn", steps=2, batch_size=4, progress=False))
+    norms = [m for m in policy.model.backbone.modules() if isinstance(m, (FrozenBatchNorm2d, torch.nn.BatchNorm2d))]
+    assert norms and all(type(m) is torch.nn.BatchNorm2d for m in norms)
+    assert any(float(m.running_var.sub(1).abs().max()) > 0 for m in norms)  # trained: its statistics moved
+
+    enc = ADVAEACTConfig(use_relation_embeddings=False, pixels_backbone="encoder", encoder=str(encoder_dir), **SMALL_ACT)
+    policy, pre, _ = load_policy(train_policy(pick_mini, enc, tmp_path / "enc", steps=2, batch_size=4, progress=False))
+    assert isinstance(policy.model.backbone, EncoderFeatureMap)
+    zoo = ADVAE.from_pretrained(encoder_dir).pair_encoder.features.state_dict()
+    for k, v in policy.model.backbone.features.state_dict().items():  # frozen, batch-norm statistics included
+        assert torch.equal(v, zoo[k]), k
+    assert policy.predict_action_chunk(pre(_frame(pick_mini, 1))).shape == (1, enc.chunk_size, 8)
+
+
+def test_selection_head_is_standardised_on_training_frames(trained, pick_mini):
+    from torch.utils.data import default_collate
+
+    policy, pre, _ = load_policy(trained)
+    head = policy.selection_head
+    d = policy.config.encoder_arch["latent_dim"]
+    assert not torch.equal(head.std[:d], torch.ones(d)) and torch.equal(head.std[d:], torch.ones(4))
+    # the saved statistics are those of every training frame's visible pairs (fewer than 1024 frames here)
+    frames = [i for i, e in enumerate(pick_mini.lerobot.hf_dataset["episode_index"]) if int(e) in pick_mini.successful_episodes()]
+    e, _, visible, _ = policy._pair_features(pre(default_collate([pick_mini.lerobot[i] for i in frames])))
+    x = e[visible[:, :1] & visible[:, 1:]]
+    assert torch.allclose(head.mean[:d], x.mean(0), atol=1e-5) and torch.allclose(head.std[:d], x.std(0), rtol=1e-4)
+    batch = pre(default_collate([pick_mini.lerobot[i] for i in frames[::4]]))
+    # a policy trained by another loop (lerobot-train) standardises on its first training batch
+    head.mean.zero_(), head.std.fill_(1.0)
+    policy.selection_calibrated = False
+    policy.train()
+    chunk = policy.config.chunk_size  # ACT's loss wants action chunks: the frame's action, repeated
+    policy.forward(batch | {"action": batch["action"][:, None].expand(-1, chunk, -1),
+                            "action_is_pad": torch.zeros(len(frames[::4]), chunk, dtype=torch.bool)})
+    assert policy.selection_calibrated and not torch.equal(head.std[:d], torch.ones(d))

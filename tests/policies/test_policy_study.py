@@ -25,16 +25,23 @@ def _report(rollouts):
             "rollouts": rollouts}
 
 
+def _rollouts(successes, relation_cycle=("left", "right", "top", "bottom"), selected=None):
+    return [dict(relation=relation_cycle[i % 4], target=1, selected=selected, success=bool(ok), lifted=[1] if ok else [],
+                 reach_error_m=0.01, closed_on=1, objects=NAMES) for i, ok in enumerate(successes)]
+
+
 def test_study_rows_and_report(study):
     # (relation, target, head's pick, success): two wrong picks, one of them a training object (blue cylinder).
-    relation = [dict(relation=r, target=t, selected=s, success=ok, lifted=[t] if ok else [], reach_error_m=0.01, closed_on=s)
+    relation = [dict(relation=r, target=t, selected=s, success=ok, lifted=[t] if ok else [], reach_error_m=0.01, closed_on=s,
+                     objects=NAMES)
                 for r, t, s, ok in
                 (("left", 3, 2, False), ("right", 1, 1, True), ("top", 3, 1, False), ("bottom", 1, 1, False))]
     pixels = [dict(x, selected=None, success=x["relation"] == "top") for x in relation]
-    rows = [study.run_row(1, 0, "relation", "unseen", _report(relation), [NAMES] * 4, TRAINING),
-            study.run_row(1, 0, "pixels", "unseen", _report(pixels), [NAMES] * 4, TRAINING)]
+    rows = [study.run_row(1, 0, "relation", "unseen", _report(relation), TRAINING),
+            study.run_row(1, 0, "pixels", "unseen", _report(pixels), TRAINING)]
     rel = rows[0]
     assert (rel["successes"], rel["n_rollouts"], rel["wrong_picks"], rel["wrong_picks_of_training_objects"]) == (1, 4, 2, 1)
+    assert rel["outcomes"] == [0, 1, 0, 0]
     # Each wrong pick had red cube, blue cylinder and pink half-sphere to err to: 2 of 3 are training objects.
     assert rel["wrong_pick_chance"] == pytest.approx(4 / 3)
 
@@ -43,10 +50,49 @@ def test_study_rows_and_report(study):
 
     assert rates(rel, "right") == {"success_rate": 1.0, "head_selection_accuracy": 1.0}
     assert rates(rows[1], "top") == {"success_rate": 1.0, "head_selection_accuracy": None}
-    text = study.report(rows, [1], ["relation", "pixels"], "# test")
-    pooled = next(line for line in text.splitlines() if line.startswith("| 1 | unseen | 1 / 4 | 1 / 4 |"))
-    from scipy.stats import fisher_exact
-
-    # equal counts: the one-sided Fisher p of "relation beats pixels", nothing near significance
-    assert float(pooled.split("|")[-2]) == pytest.approx(fisher_exact([[1, 3], [1, 3]], alternative="greater").pvalue, abs=1e-3)
+    text = study.report(rows, "# test")
     assert "| 0 / 0 | 100 / 100 | 0 / 0 | 0 / 100 | 1 / 1.3 / 2 |" in text
+
+
+def test_summary_pairs_by_seed_and_layout_and_corrects_for_every_comparison(study):
+    from scipy.stats import binomtest
+
+    from advae_hub.eval.stats import holm, layout_paired_test
+
+    rows = []
+    for seed in (0, 1, 2):
+        # the relation policy lifts the object on layouts 0-9 of each seed, pixels-only on layouts 8-11
+        rel = [i < 10 for i in range(16)]
+        pix = [8 <= i < 12 for i in range(16)]
+        rows.append(study.run_row(1, seed, "relation", "unseen", _report(_rollouts(rel, selected=1)), TRAINING))
+        rows.append(study.run_row(1, seed, "pixels", "unseen", _report(_rollouts(pix)), TRAINING))
+        rows.append(study.run_row(1, seed, "oracle", "unseen", _report(_rollouts([True] * 16, selected=1)), TRAINING))
+    rows.append(study.run_row(1, 0, "relation", "seen", _report(_rollouts([True] * 16, selected=1)), TRAINING))
+    summary = study.summarize_study(rows)
+    get = {(r["split"], r["variant"]): r for r in summary}
+    rel = get["unseen", "relation"]
+    assert (rel["successes"], rel["rollouts"], rel["seeds"]) == (30, 48, [0, 1, 2])
+    ci = binomtest(30, 48).proportion_ci(method="wilson")
+    assert rel["wilson95"] == [pytest.approx(ci.low), pytest.approx(ci.high)]
+    assert rel["per_seed_std"] == pytest.approx(0.0)
+    assert rel["diff_vs_pixels"] == pytest.approx((30 - 12) / 48)
+    assert rel["diff_ci95"][0] < rel["diff_vs_pixels"] < rel["diff_ci95"][1]
+    a = [int(i < 10) for i in range(16)] * 3
+    b = [int(8 <= i < 12) for i in range(16)] * 3
+    assert rel["p_vs_pixels"] == pytest.approx(layout_paired_test(a, b))  # paired by (seed, layout)
+    ps = [r["p_vs_pixels"] for r in summary]
+    assert sum(p is not None for p in ps) == 2  # relation and oracle on unseen; seen has no pixels row to pair with
+    assert [r["p_vs_pixels_holm"] for r in summary] == holm(ps)
+    assert get["seen", "relation"]["p_vs_pixels"] is None and get["unseen", "pixels"]["p_vs_pixels"] is None
+    for r in summary:  # the fields summary.json promises
+        assert {"condition", "split", "variant", "successes", "rollouts", "layouts", "seeds", "wilson95", "p_vs_pixels"} <= set(r)
+    checks = {t: ok for t, ok, _ in study.check_targets(summary)}
+    assert checks["condition 1 seen: relation >= 75 %"] is True
+    assert checks["condition 1 unseen: relation >= 60 %"] is True  # 62.5 %
+    assert checks["condition 1: unseen >= 0.8 x seen"] is False  # 0.625 / 1.0
+    assert "condition 1 unseen: relation beats pixels-only, layout-paired p < 0.01 (Holm)" in checks
+
+
+def test_layouts_differ_by_seed_and_stay_clear_of_the_demos(study):
+    seeds = [study.layout_seed(s) + 10 * c + k for s in range(5) for c in (0, 1, 2) for k in (0, 1)]
+    assert len(set(seeds)) == len(seeds) and min(seeds) > 47

@@ -151,3 +151,31 @@ def test_missing_episode_files_name_the_file_and_the_record_command(pick_mini, t
         fix = rf"; delete {root} and run `advae-hub record {name} --version v1.1 --root {root}`"
         with pytest.raises(DatasetIntegrityError, match=rf"{root}: {rel} {match}.*{fix}"):
             load_episodes(name, root=root, progress=False)
+
+
+@pytest.mark.slow
+def test_an_encoder_adapts_to_the_arms_frames_without_labels(pick_mini, tmp_path):
+    from advae_hub import ADVAE
+    from advae_hub.data.crops import CropConfig
+    from advae_hub.errors import ConfigError
+    from advae_hub.train.trainer import TrainConfig, train
+
+    frames = pick_mini.visible_frames()
+    boxes = np.asarray(pick_mini.lerobot.hf_dataset.with_format("numpy")["observation.boxes"])
+    assert len(frames) and (boxes[frames] >= 0).all()
+    pairs = pick_mini.pairs(CropConfig(size=32), scenes=frames[:6], progress=False)
+    assert len(pairs) == 6 * 4
+    o_i, o_j, p_ij = pairs.batch([0, 5])  # frame 0's pair with object 1, frame 1's with object 2
+    o, p = pick_mini.relation_crops(frames[:2], CropConfig(size=32))
+    assert torch.allclose(p_ij, torch.stack([p[0, 0], p[1, 1]]), atol=1 / 255) and torch.allclose(o_j[1], o[1, 2], atol=1 / 255)
+
+    torch.manual_seed(0)
+    base = ADVAE(hidden_dims=(8, 16, 16, 32, 32), latent_dim=16, image_size=32).save_pretrained(tmp_path / "base")
+    cfg = TrainConfig(model="advae", init_from=str(base), episodes=pick_mini.recipe.name, dataset_root=str(pick_mini.root),
+                      batch_size=8, max_steps=3, output_dir=str(tmp_path / "adapted"), progress=False)
+    with pytest.raises(ConfigError, match="load_episodes"):
+        train(cfg)  # the episodes come from the caller: the robot layer sits above the trainer
+    adapted = ADVAE.from_pretrained(train(cfg, dataset=pick_mini))
+    assert (adapted.config.dataset, adapted.config.dataset_version) == (pick_mini.recipe.name, pick_mini.recipe.version)
+    before = ADVAE.from_pretrained(base)
+    assert not torch.equal(adapted.pair_encoder.fc_mu.weight, before.pair_encoder.fc_mu.weight)

@@ -8,6 +8,12 @@ from lerobot.configs.policies import PreTrainedConfig
 from lerobot.configs.types import NormalizationMode
 from lerobot.policies.act.configuration_act import ACTConfig
 
+from ...errors import ConfigError
+
+SELECTIONS = ("head", "oracle")
+PAIR_FEATURES = ("embedding", "displacement")
+PIXELS_BACKBONES = ("resnet18", "resnet18-bn", "encoder")
+
 
 @PreTrainedConfig.register_subclass("advae_act")
 @dataclass
@@ -34,9 +40,20 @@ class ADVAEACTConfig(ACTConfig):
             through the pair encoder): 0.7 M ACT weights instead of 11.9 M with the ResNet18; on 2 CPU cores
             ~14 training steps/s of batch 16 against ~2.6.
         image_key: the camera feature the pair crops are cut from; filled in when the policy is first built.
+    Bounds of the relation policy (the same ACT and the same object features; only the choice differs):
+        selection: ``head`` (the relation head picks the object) or ``oracle`` (the instructed object itself,
+            read from ``target_feature``, which the environment must then supply at inference too: perfect
+            selection, so what is left of the gap is imitation).
+        pair_features: what the head scores and ACT reads beside the box: ``embedding`` (the pair encoder's
+            e_ij) or ``displacement`` (the reference-to-object box-centre displacement, Table 2's upper bound;
+            no encoder: it shows what the embeddings add beyond the boxes).
     Pixels-only baseline (use_relation_embeddings=False):
         instruct_pixels_only: give the baseline the instruction as a one-hot relation (ACT's environment
             state), so it is told what to pick, as the relation policy is; False gives plain ACT.
+        pixels_backbone: ACT's image stream: ``resnet18`` (LeRobot's ResNet18, frozen batch-norm, from random
+            initialisation: no ImageNet weights offline), ``resnet18-bn`` (the same with trainable batch-norm),
+            or ``encoder`` (the conv stack of ``encoder``'s pair encoder on the whole frame: features pretrained on
+            these scenes, no boxes; frozen with ``freeze_encoder``).
     """
 
     use_relation_embeddings: bool = True
@@ -51,7 +68,10 @@ class ADVAEACTConfig(ACTConfig):
     box_frequencies: int = 6
     act_sees_images: bool = False
     image_key: str | None = None
+    selection: str = "head"
+    pair_features: str = "embedding"
     instruct_pixels_only: bool = True
+    pixels_backbone: str = "resnet18"
 
     # ACT, small and offline by default (ResNet18 from scratch; ImageNet weights would need the network).
     # The scripted demos are deterministic, so no CVAE; pre-norm without dropout at lr 1e-3 (cosine-decayed
@@ -80,3 +100,14 @@ class ADVAEACTConfig(ACTConfig):
             "ACTION": NormalizationMode.MEAN_STD,
         }
     )
+
+    def __post_init__(self):
+        super().__post_init__()
+        for name, allowed in (("selection", SELECTIONS), ("pair_features", PAIR_FEATURES), ("pixels_backbone", PIXELS_BACKBONES)):
+            if getattr(self, name) not in allowed:
+                raise ConfigError(f"{name} must be one of {allowed}, got {getattr(self, name)!r}")
+        if self.use_relation_embeddings and self.pair_features == "embedding" and not (self.encoder or self.encoder_arch):
+            raise ConfigError("advae_act with pair_features='embedding' needs `encoder` (a zoo name, directory or Hub id); "
+                              "the pixels-only baseline is use_relation_embeddings=false")
+        if not self.use_relation_embeddings and self.pixels_backbone == "encoder" and not (self.encoder or self.encoder_arch):
+            raise ConfigError("pixels_backbone='encoder' needs `encoder` (the zoo encoder whose conv stack reads the frame)")

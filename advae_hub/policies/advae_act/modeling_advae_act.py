@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import torch
 import torch.nn.functional as F
+from torch import nn
+from torchvision.ops.misc import FrozenBatchNorm2d
 from lerobot.configs.types import FeatureType, PolicyFeature
 from lerobot.policies.act.modeling_act import ACTPolicy
 from lerobot.utils.constants import OBS_ENV_STATE, OBS_STATE
@@ -31,17 +33,60 @@ def relation_of_task(task: str) -> int:
     return hits[0]
 
 
-def box_features(boxes: torch.Tensor, image_size: float, octaves: int) -> torch.Tensor:
-    """(..., 4) pixel boxes -> centre and size as fractions of the image, plus sin/cos of them at ``octaves``
-    frequencies (2^k * pi, k < octaves): (..., 4 * (1 + 2 * octaves)). Fourier features let a small network
-    resolve a pixel's worth of position (NeRF's reason for them)."""
-    x0, y0, x1, y1 = (boxes / image_size).unbind(-1)
-    base = torch.stack([(x0 + x1) / 2, (y0 + y1) / 2, x1 - x0, y1 - y0], dim=-1)
+def fourier_features(base: torch.Tensor, octaves: int) -> torch.Tensor:
+    """(..., k) numbers -> themselves plus sin/cos of them at ``octaves`` frequencies (2^j * pi, j < octaves):
+    (..., k * (1 + 2 * octaves)). Fourier features let a small network resolve a pixel's worth of position
+    (NeRF's reason for them)."""
     if octaves == 0:
         return base
-    freq = torch.pi * 2.0 ** torch.arange(octaves, device=boxes.device, dtype=base.dtype)
+    freq = torch.pi * 2.0 ** torch.arange(octaves, device=base.device, dtype=base.dtype)
     ang = base[..., None] * freq
     return torch.cat([base, ang.sin().flatten(-2), ang.cos().flatten(-2)], dim=-1)
+
+
+def box_features(boxes: torch.Tensor, image_size: float, octaves: int) -> torch.Tensor:
+    """(..., 4) pixel boxes -> centre and size as fractions of the image, with their Fourier features:
+    (..., 4 * (1 + 2 * octaves))."""
+    x0, y0, x1, y1 = (boxes / image_size).unbind(-1)
+    return fourier_features(torch.stack([(x0 + x1) / 2, (y0 + y1) / 2, x1 - x0, y1 - y0], dim=-1), octaves)
+
+
+def displacement_features(boxes: torch.Tensor, image_size: float, octaves: int) -> torch.Tensor:
+    """(B, N, 4) pixel boxes, reference first -> (B, N - 1, 2 * (1 + 2 * octaves)): each object's box-centre
+    displacement from the reference's, as fractions of the image, with its Fourier features (the evaluation's
+    displacement baseline, ``advae_hub.eval.features.displacement_features``, in the policy's frame)."""
+    centre = (boxes[..., :2] + boxes[..., 2:]) / (2 * image_size)
+    return fourier_features(centre[:, 1:] - centre[:, :1], octaves)
+
+
+def _trainable_batchnorm(module: nn.Module) -> None:
+    """Replace torchvision's FrozenBatchNorm2d (ACT's choice for ImageNet weights) by trainable BatchNorm2d with
+    the same affine parameters and statistics: from random initialisation a frozen one normalises nothing."""
+    for name, child in module.named_children():
+        if isinstance(child, FrozenBatchNorm2d):
+            bn = nn.BatchNorm2d(child.weight.numel())
+            with torch.no_grad():
+                for k in ("weight", "bias", "running_mean", "running_var"):
+                    getattr(bn, k).copy_(getattr(child, k))
+            setattr(module, name, bn)
+        else:
+            _trainable_batchnorm(child)
+
+
+class EncoderFeatureMap(nn.Module):
+    """A zoo encoder's conv stack as ACT's image backbone (ACT reads ``backbone(img)["feature_map"]``); a frozen
+    one stays in eval mode, so training the policy does not move its batch-norm statistics."""
+
+    def __init__(self, features: nn.Module, trainable: bool):
+        super().__init__()
+        self.features, self.trainable = features, trainable
+        self.features.requires_grad_(trainable)
+
+    def train(self, mode: bool = True):
+        return super().train(mode and self.trainable)
+
+    def forward(self, img: torch.Tensor) -> dict[str, torch.Tensor]:
+        return {"feature_map": self.features(img)}
 
 
 class ADVAEACTPolicy(ACTPolicy):
@@ -49,27 +94,43 @@ class ADVAEACTPolicy(ACTPolicy):
     name = "advae_act"
 
     def __init__(self, config: ADVAEACTConfig, **kwargs):
+        encoder = None
         if config.use_relation_embeddings:
-            encoder = _pair_encoder(config)
-            d = encoder.fc_mu.out_features
+            if config.pair_features == "embedding":
+                encoder = _pair_encoder(config)
+                d = encoder.fc_mu.out_features
+            else:
+                d = 2 * (1 + 2 * config.box_frequencies)
             env_dim = d + 4 * (1 + 2 * config.box_frequencies)
             config.image_key = config.image_key or next(iter(config.image_features), None)
             if config.image_key is None:
-                raise ConfigError("advae_act with relation embeddings needs a camera image feature to cut pair crops from")
+                raise ConfigError("advae_act with relation embeddings needs a camera image feature (pair crops are cut "
+                                  "from it and boxes are measured in its pixels)")
             if not config.act_sees_images:  # ACT gets no ResNet stream; the image only feeds the pair encoder
                 config.input_features = {k: f for k, f in config.input_features.items() if f.type is not FeatureType.VISUAL}
         elif config.instruct_pixels_only:
             env_dim = len(RELATIONS)
+        if not config.use_relation_embeddings and config.pixels_backbone == "encoder":
+            encoder = _pair_encoder(config)
         if config.use_relation_embeddings or config.instruct_pixels_only:
             config.input_features[OBS_ENV_STATE] = PolicyFeature(type=FeatureType.ENV, shape=(env_dim,))
         super().__init__(config, **kwargs)
         if config.use_relation_embeddings:
-            self.pair_encoder = encoder
-            self.crop = ADVAEConfig.from_dict(config.encoder_arch).crop  # the encoder's own preprocessing
-            if config.freeze_encoder:
-                self.pair_encoder.requires_grad_(False)
-            self.selection_head = RelationSelectionHead(d + len(RELATIONS), config.head_hidden)
+            if encoder is not None:
+                self.pair_encoder = encoder
+                self.crop = ADVAEConfig.from_dict(config.encoder_arch).crop  # the encoder's own preprocessing
+                if config.freeze_encoder:
+                    self.pair_encoder.requires_grad_(False)
+            if config.selection == "head":
+                self.selection_head = RelationSelectionHead(d + len(RELATIONS), config.head_hidden)
+        elif config.image_features:
+            if config.pixels_backbone == "resnet18-bn":
+                _trainable_batchnorm(self.model.backbone)
+            elif config.pixels_backbone == "encoder":
+                self.model.backbone = EncoderFeatureMap(encoder.features, trainable=not config.freeze_encoder)
+                self.model.encoder_img_feat_input_proj = nn.Conv2d(config.encoder_arch["hidden_dims"][-1], config.dim_model, 1)
         self.last_selection: torch.Tensor | None = None  # (B,) head's pick of the latest inference pass
+        self.selection_calibrated = False  # a loaded policy carries its head's statistics (from_pretrained sets it)
 
     def reset(self):
         super().reset()
@@ -82,7 +143,9 @@ class ADVAEACTPolicy(ACTPolicy):
         # The checkpoint holds the encoder's weights: build it from encoder_arch, do not fetch `encoder`.
         config = config or PreTrainedConfig.from_pretrained(pretrained_name_or_path, **{k: v for k, v in kwargs.items() if k in ("revision",)})
         config.encoder = None
-        return super().from_pretrained(pretrained_name_or_path, *args, config=config, **kwargs)
+        policy = super().from_pretrained(pretrained_name_or_path, *args, config=config, **kwargs)
+        policy.selection_calibrated = True
+        return policy
 
     # ---- relation pathway -------------------------------------------------------------------------------
     def _instruction(self, batch, b: int, device) -> torch.Tensor:
@@ -93,6 +156,45 @@ class ADVAEACTPolicy(ACTPolicy):
         tasks = [tasks] * b if isinstance(tasks, str) else list(tasks)
         return F.one_hot(torch.tensor([relation_of_task(t) for t in tasks], device=device), len(RELATIONS)).float()
 
+    def _pair_features(self, batch) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, float]:
+        """(pair features (B, N - 1, d), boxes (B, N, 4), visible (B, N), image side in pixels) of a batch."""
+        cfg = self.config
+        images = batch[cfg.image_key]
+        b, size = images.shape[0], float(images.shape[-1])
+        boxes = batch[cfg.boxes_feature].reshape(b, cfg.n_objects, 4).float()
+        if cfg.pair_features == "embedding":
+            # On the batch's device. An object the arm hides has the box (-1, -1, -1, -1): its pair crop is zero.
+            _, pairs, visible = scene_crops(images.float(), boxes, self.crop, allow_hidden=True)
+            self.pair_encoder.train(self.training and not cfg.freeze_encoder)
+            with torch.set_grad_enabled(self.training and not cfg.freeze_encoder):
+                mu, _ = self.pair_encoder(pairs.flatten(0, 1))
+            return mu.view(b, cfg.n_objects - 1, -1), boxes, visible, size
+        visible = (boxes >= 0).all(-1)
+        pair_ok = visible[:, :1] & visible[:, 1:]
+        return displacement_features(boxes, size, cfg.box_frequencies) * pair_ok[..., None], boxes, visible, size  # hidden: zeros, as crops
+
+    @torch.no_grad()
+    def calibrate_selection(self, batches) -> None:
+        """Standardise the selection head's pair features with their mean and standard deviation over the visible
+        pairs of ``batches`` (preprocessed training frames), as the evaluation standardises its heads on the
+        training scenes: the encoder's e_ij live at its own scale (an HSIC-trained one at a small one), and an
+        unstandardised head barely learns from them in a policy's few thousand steps. ``train_policy`` calls it
+        on training frames before the first step; a policy trained by another loop calibrates on its first batch."""
+        if not hasattr(self, "selection_head"):
+            return
+        was_training, feats = self.training, []
+        self.eval()
+        for batch in batches:
+            e, _, visible, _ = self._pair_features(batch)
+            feats.append(e[visible[:, :1] & visible[:, 1:]].float())
+        self.train(was_training)
+        x = torch.cat(feats)
+        if len(x) < 2:
+            raise ValueError("calibrate_selection needs at least two visible reference-object pairs")
+        head, d = self.selection_head, x.shape[1]
+        head.mean[:d], head.std[:d] = x.mean(0), x.std(0).clamp_min(1e-6)  # the instruction's one-hot stays as is
+        self.selection_calibrated = True
+
     def _relations(self, batch) -> tuple[dict, torch.Tensor | None]:
         """The batch with ACT's environment state filled in, and the selection energies (None without a head)."""
         cfg = self.config
@@ -102,22 +204,24 @@ class ADVAEACTPolicy(ACTPolicy):
                 b = batch[OBS_STATE].shape[0]
                 batch[OBS_ENV_STATE] = self._instruction(batch, b, batch[OBS_STATE].device)
             return batch, None
-        images = batch[cfg.image_key]
-        b = images.shape[0]
-        boxes = batch[cfg.boxes_feature].reshape(b, cfg.n_objects, 4).float()
-        # On the batch's device. An object the arm hides has the box (-1, -1, -1, -1): its pair crop is zero.
-        _, pairs, visible = scene_crops(images.float(), boxes, self.crop, allow_hidden=True)
-        self.pair_encoder.train(self.training and not cfg.freeze_encoder)
-        with torch.set_grad_enabled(self.training and not cfg.freeze_encoder):
-            mu, _ = self.pair_encoder(pairs.flatten(0, 1))
-        e = mu.view(b, cfg.n_objects - 1, -1)
-        rel = self._instruction(batch, b, e.device)
-        energies = self.selection_head(torch.cat([e, rel[:, None].expand(-1, e.shape[1], -1)], dim=-1))
-        energies = mask_hidden(energies, visible)
-        w = energies.softmax(-1)
-        feats = torch.cat([e, box_features(boxes[:, 1:], float(images.shape[-1]), cfg.box_frequencies)], dim=-1)
+        e, boxes, visible, size = self._pair_features(batch)
+        b = e.shape[0]
+        feats = torch.cat([e, box_features(boxes[:, 1:], size, cfg.box_frequencies)], dim=-1)
+        if cfg.selection == "oracle":
+            target = batch.get(cfg.target_feature)
+            if target is None:
+                raise ValueError(f"an oracle advae_act policy reads the instructed object from batch[{cfg.target_feature!r}] "
+                                 "(layout index, 1..): the environment must supply it at inference too")
+            t = target.reshape(-1).long().to(e.device) - 1
+            w, energies = F.one_hot(t.clamp_min(0), cfg.n_objects - 1).to(feats.dtype), None
+            self.last_selection = t.clamp_min(0) + 1
+        else:
+            rel = self._instruction(batch, b, e.device)
+            energies = self.selection_head(torch.cat([e, rel[:, None].expand(-1, e.shape[1], -1)], dim=-1))
+            energies = mask_hidden(energies, visible)
+            w = energies.softmax(-1)
+            self.last_selection = energies.detach().argmax(-1) + 1
         batch[OBS_ENV_STATE] = (w[..., None] * feats).sum(1)
-        self.last_selection = energies.detach().argmax(-1) + 1
         return batch, energies
 
     def predict_action_chunk(self, batch):
@@ -126,13 +230,15 @@ class ADVAEACTPolicy(ACTPolicy):
 
     @torch.no_grad()
     def select_object(self, batch) -> torch.Tensor:
-        """The index (into the layout, 1..) of the object the head selects for the instruction."""
+        """The index (into the layout, 1..) of the object the head (or the oracle) selects for the instruction."""
         if not self.config.use_relation_embeddings:
             raise ValueError("this is a pixels-only advae_act policy (use_relation_embeddings=False): it has no selection head")
         self._relations(batch)
         return self.last_selection
 
     def forward(self, batch):
+        if self.training and not self.selection_calibrated and hasattr(self, "selection_head"):
+            self.calibrate_selection([batch])
         batch, energies = self._relations(batch)
         loss, info = super().forward(batch)
         if energies is None:
