@@ -4,10 +4,13 @@ For every condition (1 and 2: the demos pick only the condition's training objec
 seed, trains each policy variant on that condition's demos and rolls it out on held-out layouts whose
 instructed object is a seen or an unseen one:
 
-- ``relation``: ``advae_act`` with the frozen zoo encoder (the relation head picks the object);
-- ``oracle``: the same ACT given the instructed object itself (perfect selection: what is left is imitation);
+- ``relation``: ``advae_act`` with the frozen zoo encoder (the relation head picks the object; ACT learns on the
+  demonstrated target's features, ``act_input="target"``);
+- ``oracle``: that same policy evaluated with ``selection="oracle"``: its own ACT given the instructed object
+  (perfect selection: what is left is imitation; it trains nothing of its own);
 - ``displacement``: the same head and ACT on reference-to-object box displacements instead of pair embeddings
   (Table 2's upper bound: what the embeddings add beyond the boxes);
+- ``relation-soft``: the relation policy with ACT on the head's softmax mix (the first round's ``act_input``);
 - ``pixels``: ACT on the image, told the relation (``--pixels-backbone``);
 - ``relation-adapted``: the relation policy on the zoo encoder adapted to the arm's camera without labels
   (``advae-hub finetune --episodes advae-hub/tabletop-undirected``: its own losses on the relation crops of the
@@ -50,10 +53,11 @@ BASELINE = "pixels"
 
 VARIANTS = {
     "relation": "advae_act, frozen zoo encoder",
-    "oracle": "oracle: ACT given the instructed object",
+    "oracle": "oracle: the relation policy's ACT given the instructed object",
     "displacement": "head and ACT on box displacements",
     "relation-adapted": "advae_act, encoder adapted to the arm's frames (no labels)",
     "relation-ft": "advae_act, encoder fine-tuned with the policy",
+    "relation-soft": "advae_act, ACT on the head's soft mix",
     "pixels": "pixels only (ACT on the image, told the relation)",
 }
 # Settings that decide what a finished policy or evaluation is: a rerun with others would mix studies.
@@ -73,8 +77,10 @@ def variant_config(variant: str, encoder: str, act_images: bool, pixels_backbone
                               encoder=encoder if pixels_backbone == "encoder" else None)
     if variant == "displacement":
         return ADVAEACTConfig(encoder=None, pair_features="displacement", act_sees_images=act_images)
+    if variant == "oracle":
+        raise ValueError("the oracle row is the relation policy evaluated with selection='oracle': it trains nothing")
     return ADVAEACTConfig(encoder=encoder, act_sees_images=act_images, freeze_encoder=variant != "relation-ft",
-                          selection="oracle" if variant == "oracle" else "head")
+                          act_input="soft" if variant == "relation-soft" else "target")
 
 
 def adapted_encoder(out: Path, encoder: str, epochs: int, lr: float, env=None) -> str:
@@ -267,25 +273,28 @@ def main() -> None:
     for seed in a.seeds:  # seed by seed: an interrupted study has whole seeds to report
         for c in a.conditions:
             for variant in a.variants:
-                name = f"pixels-{a.pixels_backbone}" if variant == "pixels" else variant
+                trained_as = "relation" if variant == "oracle" else variant  # the oracle row reuses the relation policy
+                name = f"pixels-{a.pixels_backbone}" if trained_as == "pixels" else trained_as
                 pol = out / f"c{c}" / f"{name}-s{seed}"
                 if not (pol / "train_history.json").exists():
                     if a.report_only:
                         continue
                     t = time.perf_counter()
                     encoder = adapted_encoder(out, a.encoder, a.adapt_epochs, a.adapt_lr, env) if variant == "relation-adapted" else a.encoder
-                    train_policy(demos[c], variant_config(variant, encoder, a.act_images, a.pixels_backbone), pol,
+                    train_policy(demos[c], variant_config(trained_as, encoder, a.act_images, a.pixels_backbone), pol,
                                  steps=a.steps, batch_size=a.batch_size, seed=seed)
                     print(f"trained {pol} in {time.perf_counter() - t:.0f} s", flush=True)
+                evaluated = f"{variant}-s{seed}" if variant == "oracle" else pol.name
                 for split in SPLITS:
-                    rec = out / f"c{c}" / "eval" / f"{pol.name}_c{c}_{split}.json"
+                    rec = out / f"c{c}" / "eval" / f"{evaluated}_c{c}_{split}.json"
                     if not rec.exists():
                         if a.report_only:
                             continue
                         cfg = PolicyEvalConfig(condition=c, split=split, n_layouts=a.layouts, seed=layout_seed(seed),
-                                               max_steps=a.max_steps, n_videos=a.videos if seed == a.seeds[0] else 0)
+                                               max_steps=a.max_steps, n_videos=a.videos if seed == a.seeds[0] else 0,
+                                               selection="oracle" if variant == "oracle" else None)
                         t = time.perf_counter()
-                        evaluate_policy(pol, cfg, env=env, output_dir=rec.parent)
+                        evaluate_policy(pol, cfg, env=env, output_dir=rec.parent, name=evaluated)
                         print(f"evaluated {rec.name} in {time.perf_counter() - t:.0f} s", flush=True)
                     r = json.loads(rec.read_text())
                     rows.append(run_row(c, seed, variant, split, r, training[c]))

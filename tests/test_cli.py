@@ -100,6 +100,8 @@ def test_legacy_spellings_give_the_same_configs():
         model="vae", recipe="paper", dataset_version="v1.0", output_dir="o", batch_size=4, max_steps=9, epochs=2)
     assert parse_config("finetune", ["--from", "advae-tabletop"]) == FinetuneConfig(
         init_from="advae-tabletop", dataset="advae-hub/tabletop-relations-novel", output_dir="outputs/finetune")
+    assert parse_config("finetune", ["--from", "advae-tabletop", "--episodes", "advae-hub/tabletop-undirected"]).episodes == \
+        "advae-hub/tabletop-undirected"
     assert parse_config("eval", ["--models", "advae=run0/model,run1/model", "vae-tabletop", "--no-finetune",
                                  "--conditions", "0", "2", "--head-seeds", "1", "2", "3", "--max-test-scenes", "50"]
                         ) == EvalRunConfig(models=("advae=run0/model,run1/model", "vae-tabletop"), finetune=False,

@@ -94,6 +94,9 @@ class PolicyEvalConfig:
     seed: layout seed (the demo datasets use 31-47; keep evaluation seeds apart from those).
     max_steps: control steps per rollout (the expert needs 36).
     n_videos: rollouts saved as MP4 (and one PNG frame strip of them).
+    selection: evaluate an ``advae_act`` policy with this selection instead of its own: ``oracle`` gives its ACT
+        the instructed object (a teacher-forced policy's ACT was trained on exactly that, so this is its own
+        upper bound: the gap to it is the head's). None: the policy's.
     """
 
     condition: int = 0
@@ -103,6 +106,7 @@ class PolicyEvalConfig:
     seed: int = 1000
     max_steps: int = 50
     n_videos: int = 2
+    selection: str | None = None
 
     def __post_init__(self):
         self.validate()
@@ -111,6 +115,8 @@ class PolicyEvalConfig:
         check_held_out(self.condition, self.split, self.relations)
         if self.n_layouts < 1 or self.max_steps < 1:
             raise ConfigError("n_layouts and max_steps must be >= 1")
+        if self.selection not in (None, "head", "oracle"):
+            raise ConfigError(f"selection must be head, oracle or null (the policy's own), got {self.selection!r}")
 
 
 @dataclass
@@ -193,24 +199,30 @@ def summarize_rollouts(results: list[RolloutResult], by_relation: bool = True) -
 
 
 def evaluate_policy(path: str | Path, cfg: PolicyEvalConfig | None = None, env=None, progress: bool = True,
-                    output_dir: str | Path | None = None) -> dict:
+                    output_dir: str | Path | None = None, name: str | None = None) -> dict:
     """Roll a saved policy out on held-out tasks of ``cfg``'s condition and split; with ``output_dir``, writes
-    ``<policy>_c<condition>_<split>.json`` (per-rollout records too), MP4s and a frame strip there."""
+    ``<name>_c<condition>_<split>.json`` (``name``: the policy directory's; per-rollout records too), MP4s and a
+    frame strip there."""
     from ..robot.env import TabletopArmEnv
     from .training import load_policy
 
     cfg = cfg or PolicyEvalConfig()
     policy, pre, post = load_policy(path)
+    if cfg.selection is not None:
+        if getattr(policy.config, "selection", None) is None or (cfg.selection == "head" and not hasattr(policy, "selection_head")):
+            raise ConfigError(f"{path} is not an advae_act policy that can select with {cfg.selection!r}")
+        policy.config.selection = cfg.selection
     env = env or TabletopArmEnv()
     tasks = held_out_tasks(env, cfg)
     results = []
-    for layout, relation in tqdm(tasks, desc=f"eval {Path(path).name} c{cfg.condition}/{cfg.split}", unit="rollout", disable=not progress):
+    name = name or Path(path).name
+    for layout, relation in tqdm(tasks, desc=f"eval {name} c{cfg.condition}/{cfg.split}", unit="rollout", disable=not progress):
         results.append(rollout(policy, pre, post, env, layout, relation, cfg.max_steps))
     report = {"policy": str(path), **asdict(cfg), **summarize_rollouts(results),
               "rollouts": [{k: v for k, v in asdict(r).items() if k != "frames"} for r in results]}
     if output_dir:
         out = Path(output_dir)
-        stem = f"{Path(path).name}_c{cfg.condition}_{cfg.split}"
+        stem = f"{name}_c{cfg.condition}_{cfg.split}"
         strips = []
         for k, r in enumerate(results[: cfg.n_videos]):
             save_video(r.frames, out / f"{stem}_{k}.mp4", fps=env.cfg.control_hz)

@@ -317,3 +317,44 @@ def test_selection_head_is_standardised_on_training_frames(trained, pick_mini):
     policy.forward(batch | {"action": batch["action"][:, None].expand(-1, chunk, -1),
                             "action_is_pad": torch.zeros(len(frames[::4]), chunk, dtype=torch.bool)})
     assert policy.selection_calibrated and not torch.equal(head.std[:d], torch.ones(d))
+
+
+def test_teacher_forced_act_reads_the_demonstrated_target_in_training_and_the_heads_pick_at_inference(
+        pick_mini, encoder_dir, tmp_path):
+    from lerobot.utils.constants import OBS_ENV_STATE
+    from torch.utils.data import default_collate
+
+    from advae_hub.policies.advae_act.modeling_advae_act import box_features
+
+    cfg = ADVAEACTConfig(encoder=str(encoder_dir), act_input="target", **SMALL_ACT)
+    policy, pre, _ = load_policy(train_policy(pick_mini, cfg, tmp_path / "target", steps=2, batch_size=4, progress=False))
+    batch = pre(default_collate([pick_mini.lerobot[i] for i in (3, 40, 80)]))
+    e, boxes, _, size = policy._pair_features(batch)
+    feats = torch.cat([e, box_features(boxes[:, 1:], size, policy.config.box_frequencies)], dim=-1)
+    rows = torch.arange(3)
+    policy.train()
+    state, energies = policy._relations(batch)
+    target = batch["observation.target_index"].reshape(-1) - 1
+    assert torch.allclose(state[OBS_ENV_STATE], feats[rows, target])  # one object's features, not a mix
+    policy.eval()
+    state, energies = policy._relations(batch)
+    assert torch.allclose(state[OBS_ENV_STATE], feats[rows, energies.argmax(-1)])
+
+
+def test_a_relation_policy_evaluated_as_oracle_is_given_the_instructed_object(trained, arm_env, tmp_path):
+    cfg = PolicyEvalConfig(condition=1, split="seen", n_layouts=2, max_steps=2, n_videos=0, selection="oracle")
+    rep = evaluate_policy(trained, cfg, env=arm_env, progress=False, output_dir=tmp_path, name="oracle")
+    assert rep["head_selection_accuracy"] == 1.0 and all(x["selected"] == x["target"] for x in rep["rollouts"])
+    assert (tmp_path / "oracle_c1_seen.json").exists()
+    with pytest.raises(ValueError, match="selection must be"):
+        PolicyEvalConfig(selection="random")
+
+
+def test_a_policy_saved_before_act_input_existed_keeps_its_soft_mix(trained, tmp_path):
+    import shutil
+
+    old = shutil.copytree(trained, tmp_path / "old")
+    cfg = json.loads((old / "config.json").read_text())
+    assert cfg.pop("act_input") == "target"
+    (old / "config.json").write_text(json.dumps(cfg))
+    assert load_policy(old)[0].config.act_input == "soft" and load_policy(trained)[0].config.act_input == "target"

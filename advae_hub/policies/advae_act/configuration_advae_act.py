@@ -11,6 +11,7 @@ from lerobot.policies.act.configuration_act import ACTConfig
 from ...errors import ConfigError
 
 SELECTIONS = ("head", "oracle")
+ACT_INPUTS = ("soft", "target")
 PAIR_FEATURES = ("embedding", "displacement")
 PIXELS_BACKBONES = ("resnet18", "resnet18-bn", "encoder")
 
@@ -31,6 +32,11 @@ class ADVAEACTConfig(ACTConfig):
             instructed object (a training label only).
         n_objects: objects per scene, reference included.
         selection_weight: weight of the selection cross-entropy in the loss.
+        act_input: which object's features ACT reads: ``target`` (teacher forcing, the default: in training the
+            demonstrated target's, at inference the head's pick; imitation and selection learn apart, ACT never
+            sees a box blurred between two objects, and the same policy evaluated with ``selection="oracle"`` is
+            its own oracle row) or ``soft`` (the head's softmax-weighted mix of every object's embedding and box,
+            as the first round; ACT's loss also trains the head). Chosen on validation layouts (README).
         head_hidden: width of the selection head.
         box_frequencies: the selected object's box (centre and size, as fractions of the image) reaches ACT
             with sin/cos features at this many octaves (0: the 4 raw numbers). Without them the 4 box numbers
@@ -64,6 +70,7 @@ class ADVAEACTConfig(ACTConfig):
     target_feature: str = "observation.target_index"
     n_objects: int = 5
     selection_weight: float = 1.0
+    act_input: str = "target"
     head_hidden: int = 128
     box_frequencies: int = 6
     act_sees_images: bool = False
@@ -103,7 +110,8 @@ class ADVAEACTConfig(ACTConfig):
 
     def __post_init__(self):
         super().__post_init__()
-        for name, allowed in (("selection", SELECTIONS), ("pair_features", PAIR_FEATURES), ("pixels_backbone", PIXELS_BACKBONES)):
+        for name, allowed in (("selection", SELECTIONS), ("pair_features", PAIR_FEATURES), ("pixels_backbone", PIXELS_BACKBONES),
+                              ("act_input", ACT_INPUTS)):
             if getattr(self, name) not in allowed:
                 raise ConfigError(f"{name} must be one of {allowed}, got {getattr(self, name)!r}")
         if self.use_relation_embeddings and self.pair_features == "embedding" and not (self.encoder or self.encoder_arch):

@@ -8,6 +8,9 @@ the instructed relation as a one-hot environment state.
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
+
 import torch
 import torch.nn.functional as F
 from torch import nn
@@ -143,6 +146,9 @@ class ADVAEACTPolicy(ACTPolicy):
         # The checkpoint holds the encoder's weights: build it from encoder_arch, do not fetch `encoder`.
         config = config or PreTrainedConfig.from_pretrained(pretrained_name_or_path, **{k: v for k, v in kwargs.items() if k in ("revision",)})
         config.encoder = None
+        saved = Path(pretrained_name_or_path) / "config.json"
+        if saved.is_file() and "act_input" not in json.loads(saved.read_text()):
+            config.act_input = "soft"  # saved before act_input existed: keep the behaviour it was trained with
         policy = super().from_pretrained(pretrained_name_or_path, *args, config=config, **kwargs)
         policy.selection_calibrated = True
         return policy
@@ -207,20 +213,21 @@ class ADVAEACTPolicy(ACTPolicy):
         e, boxes, visible, size = self._pair_features(batch)
         b = e.shape[0]
         feats = torch.cat([e, box_features(boxes[:, 1:], size, cfg.box_frequencies)], dim=-1)
-        if cfg.selection == "oracle":
-            target = batch.get(cfg.target_feature)
-            if target is None:
-                raise ValueError(f"an oracle advae_act policy reads the instructed object from batch[{cfg.target_feature!r}] "
-                                 "(layout index, 1..): the environment must supply it at inference too")
-            t = target.reshape(-1).long().to(e.device) - 1
-            w, energies = F.one_hot(t.clamp_min(0), cfg.n_objects - 1).to(feats.dtype), None
-            self.last_selection = t.clamp_min(0) + 1
-        else:
+        target = batch.get(cfg.target_feature)
+        if cfg.selection == "oracle" and target is None:
+            raise ValueError(f"an oracle advae_act policy reads the instructed object from batch[{cfg.target_feature!r}] "
+                             "(layout index, 1..): the environment must supply it at inference too")
+        energies = None
+        if cfg.selection == "head":
             rel = self._instruction(batch, b, e.device)
-            energies = self.selection_head(torch.cat([e, rel[:, None].expand(-1, e.shape[1], -1)], dim=-1))
-            energies = mask_hidden(energies, visible)
-            w = energies.softmax(-1)
-            self.last_selection = energies.detach().argmax(-1) + 1
+            energies = mask_hidden(self.selection_head(torch.cat([e, rel[:, None].expand(-1, e.shape[1], -1)], dim=-1)), visible)
+        n = cfg.n_objects - 1
+        if cfg.selection == "oracle" or (cfg.act_input == "target" and self.training and target is not None):
+            pick = target.reshape(-1).long().to(e.device).sub(1).clamp_min(0)  # the instructed / demonstrated object
+        else:
+            pick = energies.detach().argmax(-1)
+        w = energies.softmax(-1) if cfg.selection == "head" and cfg.act_input == "soft" else F.one_hot(pick, n).to(feats.dtype)
+        self.last_selection = (pick if cfg.selection == "oracle" else energies.detach().argmax(-1)) + 1
         batch[OBS_ENV_STATE] = (w[..., None] * feats).sum(1)
         return batch, energies
 
