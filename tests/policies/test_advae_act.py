@@ -358,3 +358,15 @@ def test_a_policy_saved_before_act_input_existed_keeps_its_soft_mix(trained, tmp
     assert cfg.pop("act_input") == "target"
     (old / "config.json").write_text(json.dumps(cfg))
     assert load_policy(old)[0].config.act_input == "soft" and load_policy(trained)[0].config.act_input == "target"
+
+
+def test_teacher_forced_policy_holds_the_oracles_act_bit_for_bit(pick_mini, encoder_dir, tmp_path):
+    # what makes "the relation policy evaluated with selection=oracle" the oracle row: its ACT is the one an
+    # oracle policy trains (the head learns beside it and never reaches ACT's weights)
+    kw = dict(encoder=str(encoder_dir), **SMALL_ACT)
+    rel = load_policy(train_policy(pick_mini, ADVAEACTConfig(act_input="target", **kw), tmp_path / "rel", steps=3, batch_size=4,
+                                   progress=False))[0].state_dict()
+    oracle = load_policy(train_policy(pick_mini, ADVAEACTConfig(selection="oracle", **kw), tmp_path / "oracle", steps=3,
+                                      batch_size=4, progress=False))[0].state_dict()
+    assert set(rel) - set(oracle) == {k for k in rel if k.startswith("selection_head.")}
+    assert all(torch.equal(v, rel[k]) for k, v in oracle.items())
