@@ -1,9 +1,12 @@
 """`advae_act`: the scene's reference-object pairs are embedded by a (frozen) ADVAE pair encoder, the
-relation-selection head of advae_hub.eval scores them for the instructed relation, and the soft-selected
-object's embedding and box (with Fourier features) become ACT's environment state; by default ACT has no
-image stream of its own. Trained with ACT's loss plus the selection cross-entropy on the demonstrated target.
-With ``use_relation_embeddings=False`` it is the pixels-only baseline: ACT on the image and joint state, with
-the instructed relation as a one-hot environment state.
+relation-selection head of advae_hub.eval scores them (standardised) for the instructed relation, and the
+selected object's embedding and box (with Fourier features) become ACT's environment state: in training the
+demonstrated target's (teacher forcing, ``act_input="target"``) or the head's softmax mix (``"soft"``), at
+inference the head's pick or that mix. By default ACT has no image stream of its own. Trained with ACT's loss
+plus the selection cross-entropy on the demonstrated target. ``selection="oracle"`` gives ACT the instructed
+object, ``pair_features="displacement"`` puts head and ACT on box displacements. With
+``use_relation_embeddings=False`` it is the pixels-only baseline: ACT on the image (``pixels_backbone``) and
+joint state, with the instructed relation as a one-hot environment state.
 """
 
 from __future__ import annotations
