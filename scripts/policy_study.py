@@ -18,8 +18,8 @@ instructed object is a seen or an unseen one:
 - ``relation-ft``: the relation policy with the encoder fine-tuned by the policy's losses.
 
 Every seed gets its own held-out layouts (layout seed 1000 + 100 * seed) and every variant of a seed the same
-ones, so comparisons are paired by layout: one-sided paired permutation tests of each variant against
-pixels-only, Holm-corrected over all the tests the report makes, with cluster-bootstrap intervals (seeds, then
+ones, so comparisons are paired by layout: one-sided exact paired permutation (sign-flip, i.e. exact McNemar)
+tests of each variant against pixels-only, Holm-corrected over all the tests the report makes, with cluster-bootstrap intervals (seeds, then
 layouts) of the differences and Wilson intervals of the rates. Per-seed spreads use ddof = 1.
 
 Resumable: finished policies and evaluations are kept and skipped on a rerun; a changed setting that would
@@ -185,7 +185,7 @@ def report(rows: list[dict], header: str) -> str:
     lines = [header, "",
              "Rates pool the seeds' rollouts (one per layout; every seed has its own layouts) with 95 % Wilson intervals; "
              "per-seed spread is the standard deviation over seeds (ddof = 1). Against pixels-only: the mean per-layout "
-             "difference with a 95 % cluster-bootstrap interval (seeds, then layouts), the one-sided paired permutation "
+             "difference with a 95 % cluster-bootstrap interval (seeds, then layouts), the one-sided exact paired permutation "
              f"p, and that p Holm-adjusted over all {sum(r['p_vs_pixels'] is not None for r in summary)} comparisons "
              "in this table.", "",
              "| condition | instructed objects | policy | seeds | success | 95 % Wilson | per-seed std | head picked it (%) | "

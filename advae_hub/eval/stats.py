@@ -84,21 +84,21 @@ def binomial_half_width(p: float, n: int) -> float:
 
 
 # ---- closed-loop studies, whose unit is the layout ------------------------------------------------------------
-def layout_paired_test(a, b, seed: int = 0, n_resamples: int = 100_000) -> float:
-    """One-sided p that policy ``a`` succeeds more often than ``b`` on the same layouts: a paired permutation
-    (sign-flip) test of the mean per-layout difference (``scipy.stats.permutation_test``, exact up to 2^16
-    flips). ``a`` and ``b`` are 0/1 outcomes aligned by layout, one rollout each; layouts of different seeds
-    are different layouts, so every (seed, layout) is one unit."""
-    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+def layout_paired_test(a, b) -> float:
+    """One-sided p that policy ``a`` succeeds more often than ``b`` on the same layouts: the exact paired
+    permutation (sign-flip) test of the mean per-layout difference. ``a`` and ``b`` are 0/1 outcomes aligned by
+    layout, one rollout each (layouts of different seeds are different layouts: every (seed, layout) is a unit).
+    Only discordant layouts change sign, so the permutation distribution is Binomial(discordant, 1/2) and the
+    test is exact McNemar (``scipy.stats.binomtest``), with no Monte-Carlo floor under small p."""
+    a, b = np.asarray(a), np.asarray(b)
     if a.shape != b.shape or a.ndim != 1:
         raise ValueError(f"paired outcomes need the same layouts: {a.shape} vs {b.shape}")
-    d = a - b
-    if not d.any():
+    if not (np.isin(a, (0, 1)).all() and np.isin(b, (0, 1)).all()):
+        raise ValueError("layout outcomes must be 0 (failure) or 1 (success)")
+    wins, losses = int(((a == 1) & (b == 0)).sum()), int(((a == 0) & (b == 1)).sum())
+    if wins + losses == 0:
         return 1.0
-    res = stats.permutation_test((a, b), lambda x, y, axis: np.mean(x - y, axis=axis), permutation_type="samples",
-                                 alternative="greater", vectorized=True, n_resamples=n_resamples,
-                                 random_state=np.random.default_rng(seed))
-    return float(res.pvalue)
+    return float(stats.binomtest(wins, wins + losses, 0.5, alternative="greater").pvalue)
 
 
 def cluster_bootstrap_difference(a, b, clusters, seed: int = 0, n_resamples: int = N_RESAMPLES,

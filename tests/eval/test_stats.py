@@ -80,6 +80,14 @@ def test_layout_paired_test_counts_layouts_not_rollouts():
     assert many < 0.001 < few
     with pytest.raises(ValueError, match="same layouts"):
         layout_paired_test([1, 0], [1])
+    # the exact test is the sign-flip permutation test: scipy's Monte-Carlo version agrees
+    from scipy.stats import permutation_test
+
+    rng = np.random.default_rng(1)
+    x, y = (rng.random(40) < 0.6).astype(int), (rng.random(40) < 0.4).astype(int)
+    mc = permutation_test((x, y), lambda u, v, axis: np.mean(u - v, axis=axis), permutation_type="samples", vectorized=True,
+                          alternative="greater", n_resamples=20000, random_state=np.random.default_rng(0)).pvalue
+    assert layout_paired_test(x, y) == pytest.approx(mc, abs=0.01)
 
 
 def test_cluster_bootstrap_widens_when_seeds_disagree():
