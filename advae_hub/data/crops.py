@@ -154,6 +154,17 @@ def _check_pixel_boxes(boxes, images: torch.Tensor, allow_hidden: bool, scene_id
     return ~hidden
 
 
+def pair_visibility(visible: torch.Tensor) -> torch.Tensor:
+    """(B, N) visible objects, reference first -> (B, N - 1): pair k (reference with object k + 1) is visible
+    when both of its objects are."""
+    return visible[:, :1] & visible[:, 1:]
+
+
+def to_uint8(crops: torch.Tensor) -> torch.Tensor:
+    """Float crops in [0, 1] as the uint8 the crop caches and views keep (rounded, not truncated)."""
+    return (crops.clamp(0, 1) * 255).round().to(torch.uint8)
+
+
 def scene_crops(
     images: torch.Tensor, boxes: torch.Tensor, cfg: CropConfig = CropConfig(), allow_hidden: bool = False,
     scene_ids=None,
@@ -189,7 +200,7 @@ def scene_crops(
     p = crop_boxes(images, pairs.reshape(-1, 4), idx_p, cfg).reshape(b, n - 1, 3, cfg.size, cfg.size)
     if not allow_hidden:
         return o, p
-    pair_ok = visible[:, :1] & visible[:, 1:]
+    pair_ok = pair_visibility(visible)
     o = o * visible[..., None, None, None].to(o.dtype)
     p = p * pair_ok[..., None, None, None].to(p.dtype)
     return o, p, visible

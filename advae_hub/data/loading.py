@@ -25,7 +25,7 @@ from ..sim.layout import RELATIONS
 from . import schema
 from ..utils.io import atomic_dir_write
 from ..utils.progress import quiet_libraries
-from .crops import CropConfig, scene_crops
+from .crops import CropConfig, scene_crops, to_uint8
 from .integrity import check_lerobot_files
 from .registry import SCHEMA_VERSION, DatasetEntry, get_dataset_entry
 from .writer import (MANIFEST, DatasetIntegrityError, _names_a_file, default_root, is_complete, read_geometry,
@@ -280,8 +280,8 @@ class TabletopRelations:
         objs, pairs, order = [], [], []
         for idx, images in self.images(scenes, progress=progress):
             o, p = scene_crops(images, boxes[idx], crop, scene_ids=idx)
-            objs.append((o.clamp(0, 1) * 255).round().to(torch.uint8))
-            pairs.append((p.clamp(0, 1) * 255).round().to(torch.uint8))
+            objs.append(to_uint8(o))
+            pairs.append(to_uint8(p))
             order.append(idx)
         return torch.cat(objs), torch.cat(pairs), np.concatenate(order)
 

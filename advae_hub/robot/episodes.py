@@ -345,7 +345,7 @@ class InteractionEpisodes:
         """A ``PairCrops`` view of the relation crops of every frame in which the arm hides no object (``scenes``:
         a subset of those global frame indices), the interface the encoder trainer reads: training an encoder
         on it (``advae-hub finetune --episodes NAME``) adapts it to the arm's camera without any label."""
-        from ..data.crops import CropConfig
+        from ..data.crops import CropConfig, to_uint8
         from ..data.loading import PairCrops
 
         crop = crop or CropConfig()
@@ -353,8 +353,8 @@ class InteractionEpisodes:
         objs, pairs = [], []
         for start in tqdm(range(0, len(frames), batch), desc=f"crop {self.recipe.name} frames", disable=not progress):
             o, p = self.relation_crops(frames[start : start + batch], crop)
-            objs.append((o.clamp(0, 1) * 255).round().to(torch.uint8))
-            pairs.append((p.clamp(0, 1) * 255).round().to(torch.uint8))
+            objs.append(to_uint8(o))
+            pairs.append(to_uint8(p))
         if not objs:
             raise ValueError(f"{self.recipe.name} has no frame in which every object is visible")
         return PairCrops(torch.cat(objs), torch.cat(pairs), frames, crop)

@@ -22,7 +22,7 @@ from lerobot.configs.types import FeatureType, PolicyFeature
 from lerobot.policies.act.modeling_act import ACTPolicy
 from lerobot.utils.constants import OBS_ENV_STATE, OBS_STATE
 
-from ...data.crops import scene_crops
+from ...data.crops import pair_visibility, scene_crops
 from ...models.configuration_advae import ADVAEConfig
 from ...models.heads import RelationSelectionHead
 from ...errors import ConfigError
@@ -179,8 +179,7 @@ class ADVAEACTPolicy(ACTPolicy):
                 mu, _ = self.pair_encoder(pairs.flatten(0, 1))
             return mu.view(b, cfg.n_objects - 1, -1), boxes, visible, size
         visible = (boxes >= 0).all(-1)
-        pair_ok = visible[:, :1] & visible[:, 1:]
-        return displacement_features(boxes, size, cfg.box_frequencies) * pair_ok[..., None], boxes, visible, size  # hidden: zeros, as crops
+        return displacement_features(boxes, size, cfg.box_frequencies) * pair_visibility(visible)[..., None], boxes, visible, size  # hidden: zeros, as crops
 
     @torch.no_grad()
     def calibrate_selection(self, batches) -> None:
@@ -195,7 +194,7 @@ class ADVAEACTPolicy(ACTPolicy):
         self.eval()
         for batch in batches:
             e, _, visible, _ = self._pair_features(batch)
-            feats.append(e[visible[:, :1] & visible[:, 1:]].float())
+            feats.append(e[pair_visibility(visible)].float())
         self.train(was_training)
         x = torch.cat(feats)
         if len(x) < 2:
@@ -224,13 +223,13 @@ class ADVAEACTPolicy(ACTPolicy):
         if cfg.selection == "head":
             rel = self._instruction(batch, b, e.device)
             energies = mask_hidden(self.selection_head(torch.cat([e, rel[:, None].expand(-1, e.shape[1], -1)], dim=-1)), visible)
-        n = cfg.n_objects - 1
+        head_pick = energies.detach().argmax(-1) if energies is not None else None
         if cfg.selection == "oracle" or (cfg.act_input == "target" and self.training and target is not None):
             pick = target.reshape(-1).long().to(e.device).sub(1).clamp_min(0)  # the instructed / demonstrated object
         else:
-            pick = energies.detach().argmax(-1)
-        w = energies.softmax(-1) if cfg.selection == "head" and cfg.act_input == "soft" else F.one_hot(pick, n).to(feats.dtype)
-        self.last_selection = (pick if cfg.selection == "oracle" else energies.detach().argmax(-1)) + 1
+            pick = head_pick
+        w = energies.softmax(-1) if energies is not None and cfg.act_input == "soft" else F.one_hot(pick, cfg.n_objects - 1).to(feats.dtype)
+        self.last_selection = (pick if head_pick is None else head_pick) + 1
         batch[OBS_ENV_STATE] = (w[..., None] * feats).sum(1)
         return batch, energies
 
@@ -270,7 +269,7 @@ def mask_hidden(energies: torch.Tensor, visible: torch.Tensor) -> torch.Tensor:
     """Selection energies (B, N - 1) with the objects the frame does not show masked out of the softmax: an
     object whose box is empty (the arm in front of it), or every object when the reference is hidden. A scene
     with no visible pair keeps its energies (nothing to choose among: the head's prior decides)."""
-    pair_ok = visible[:, :1] & visible[:, 1:]
+    pair_ok = pair_visibility(visible)
     pair_ok = pair_ok | ~pair_ok.any(1, keepdim=True)
     return energies.masked_fill(~pair_ok, float("-inf"))
 
