@@ -88,12 +88,14 @@ class CardsConfig:
 class ReproduceConfig:
     """recipe: ``quick`` or ``paper``. workers: training processes (default: 2 single-thread processes on a
     CPU-only machine, 1 with a GPU). transfer_adapt_epochs: unsupervised adaptation epochs of every encoder
-    before the transfer rows (None: the recipe's; quick 0, paper 10)."""
+    before the transfer rows (None: the recipe's; quick 0, paper 10). seed_groups: train each variant's seeds as
+    one batched computation (None: on a GPU only; see ``advae_hub.reproduce.reproduce``)."""
 
     recipe: str = "quick"
     output_dir: str = "outputs/reproduce"
     workers: int | None = None
     transfer_adapt_epochs: int | None = None
+    seed_groups: bool | None = None
 
     def __post_init__(self):
         from .reproduce import REPRODUCE_RECIPES
@@ -269,7 +271,7 @@ def cmd_reproduce(cfg: ReproduceConfig) -> int:
     from .reproduce import reproduce
 
     extra = {} if cfg.transfer_adapt_epochs is None else {"transfer_adapt_epochs": cfg.transfer_adapt_epochs}
-    reproduce(cfg.recipe, cfg.output_dir, workers=cfg.workers, **extra)
+    reproduce(cfg.recipe, cfg.output_dir, workers=cfg.workers, seed_groups=cfg.seed_groups, **extra)
     print(f"report: {Path(cfg.output_dir) / 'eval' / 'report.md'}")
     return 0
 

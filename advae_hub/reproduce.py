@@ -92,25 +92,65 @@ REPRODUCE_RECIPES = {
 
 
 def reproduce(recipe: str = "quick", output_dir: str | Path = "outputs/reproduce", progress: bool = True,
-              workers: int | None = None, **eval_overrides) -> dict:
+              workers: int | None = None, seed_groups: bool | None = None, **eval_overrides) -> dict:
     """Run the whole pipeline and return the evaluation results (also in ``output_dir/eval``). ``workers``:
     training processes (default: 2 of one thread each on a CPU-only machine with at least 2 cores, which
-    measured 1.12x the throughput of one process of two threads; 1 on a GPU machine)."""
+    measured 1.12x the throughput of one process of two threads; 1 on a GPU machine). ``seed_groups``: train
+    the seeds of each variant as one seed group (``advae_hub.train.trainer.train_group``; default: on a GPU,
+    where one small encoder leaves the device idle; on a CPU each seed trains alone, as the README's figures
+    were measured). Each seed's model lands in the same folder either way; the two modes agree up to float
+    rounding, not bit for bit."""
     from .data.loading import load_dataset
     from .eval.evaluate import evaluate
     from .models.configuration_advae import ADVAEConfig
     from .models.modeling_advae import RelationAutoencoder
-    from .train.trainer import TrainConfig, train
 
-    try:
-        r = REPRODUCE_RECIPES[recipe]
-    except KeyError:
-        raise UnknownNameError(f"unknown reproduce recipe {recipe!r}; choose one of {sorted(REPRODUCE_RECIPES)}") from None
+    r = _recipe(recipe)
     out = Path(output_dir)
     t0 = time.perf_counter()
     _stage(f"[1/3] datasets: {r.train_dataset} (training) and {r.eval.dataset} (evaluation)")
     train_ds = load_dataset(r.train_dataset, progress=progress)
     eval_ds = load_dataset(r.eval.dataset, r.eval.dataset_version, progress=progress)
+    crop = ADVAEConfig(**r.model_overrides).crop  # every variant shares the recipe's architecture and crops
+    t_train = time.perf_counter()
+    model_dirs = train_encoders(recipe, out, progress=progress, workers=workers, seed_groups=seed_groups, dataset=train_ds)
+    train_seconds = time.perf_counter() - t_train
+    groups: dict[str, list] = {label: [] for label in r.variants}
+    for (label, seed), model_dir in model_dirs.items():
+        groups[label].append(RelationAutoencoder.from_pretrained(model_dir))
+    _stage(f"[3/3] evaluation on {eval_ds.name}@{eval_ds.version}")
+    labels = set(r.variants)
+    eval_overrides.setdefault("comparisons", tuple((a, b) for a, b in COMPARISONS if {a, b} <= labels))
+    eval_overrides.setdefault("noise_pair", NOISE_PAIR if set(NOISE_PAIR) <= labels else None)
+    eval_overrides.setdefault("target_variants", tuple((v, BEST_CONTROL) for v in (BEST_VARIANT, "advae") if {v, BEST_CONTROL} <= labels))
+    cfg = dataclasses.replace(r.eval, output_dir=str(out / "eval"), progress=progress, **eval_overrides)
+    provenance = {"reproduce_recipe": r.name, "train_recipe": r.train_recipe, "train_epochs": r.train_epochs,
+                  "seeds": r.seeds, "train_dataset": f"{train_ds.name}@{train_ds.version}",
+                  "seconds_before_evaluation": round(time.perf_counter() - t0, 1), "training_seconds": round(train_seconds, 1)}
+    results = evaluate(groups, cfg, dataset=eval_ds, calibration_pairs=train_ds.pairs(crop, progress=False), provenance=provenance)
+    _stage(f"done in {(time.perf_counter() - t0) / 60:.1f} min: {out / 'eval' / 'report.md'}")
+    return results
+
+
+def _recipe(name: str) -> ReproduceRecipe:
+    try:
+        return REPRODUCE_RECIPES[name]
+    except KeyError:
+        raise UnknownNameError(f"unknown reproduce recipe {name!r}; choose one of {sorted(REPRODUCE_RECIPES)}") from None
+
+
+def train_encoders(recipe: str = "quick", output_dir: str | Path = "outputs/reproduce", progress: bool = True,
+                   workers: int | None = None, seed_groups: bool | None = None, dataset=None) -> dict[tuple[str, int], Path]:
+    """Stage 2 of ``reproduce``: train every (variant, seed) of the recipe that is not trained yet into
+    ``output_dir/train/VARIANT-seedS/model`` (see ``reproduce`` for ``workers`` and ``seed_groups``); returns
+    those folders by (variant, seed), in the recipe's order."""
+    from .data.loading import load_dataset
+    from .models.configuration_advae import ADVAEConfig
+    from .train.trainer import TrainConfig, train_group
+
+    r = _recipe(recipe)
+    out = Path(output_dir)
+    train_ds = dataset if dataset is not None else load_dataset(r.train_dataset, progress=progress)
     crop = ADVAEConfig(**r.model_overrides).crop  # every variant shares the recipe's architecture and crops
     train_ds.pairs(crop, progress=progress)  # decode once: every run (and worker) reads the crop cache
     runs = [(label, seed) for seed in range(r.seeds) for label in r.variants]
@@ -125,31 +165,26 @@ def reproduce(recipe: str = "quick", output_dir: str | Path = "outputs/reproduce
     todo = [k for k in runs if not (Path(configs[k].output_dir) / "model" / "config.json").exists()]  # atomic: present = done
     for k in set(runs) - set(todo):
         _check_architecture(Path(configs[k].output_dir) / "model", r.model_overrides | VARIANTS[k[0]].overrides)
-    t_train = time.perf_counter()
     n_workers = _train_workers() if workers is None else workers
-    if todo and n_workers > 1:
-        _stage(f"[2/3] training {len(todo)} of {len(runs)} encoders ({r.train_recipe} recipe) in {n_workers} processes of one thread")
-        _train_parallel([configs[k] for k in todo], n_workers, progress, train_ds.entry)
+    grouped = _use_seed_groups() if seed_groups is None else seed_groups
+    # A job: the configs trained together and the group's folder (None: one seed alone, in its own folder).
+    if grouped:
+        jobs = [([configs[k] for k in todo if k[0] == label], str(out / "train" / f"{label}-group")) for label in r.variants]
+        jobs = [(cfgs, group_dir) for cfgs, group_dir in jobs if cfgs]
     else:
-        for k, key in enumerate(todo, 1):
-            _stage(f"[2/3] training {k}/{len(todo)}: {key[0]}, seed {key[1]} ({r.train_recipe} recipe)")
-            train(configs[key], dataset=train_ds)
-    train_seconds = time.perf_counter() - t_train
-    groups: dict[str, list] = {label: [] for label in r.variants}
-    for label, seed in runs:
-        groups[label].append(RelationAutoencoder.from_pretrained(Path(configs[(label, seed)].output_dir) / "model"))
-    _stage(f"[3/3] evaluation on {eval_ds.name}@{eval_ds.version}")
-    labels = set(r.variants)
-    eval_overrides.setdefault("comparisons", tuple((a, b) for a, b in COMPARISONS if {a, b} <= labels))
-    eval_overrides.setdefault("noise_pair", NOISE_PAIR if set(NOISE_PAIR) <= labels else None)
-    eval_overrides.setdefault("target_variants", tuple((v, BEST_CONTROL) for v in (BEST_VARIANT, "advae") if {v, BEST_CONTROL} <= labels))
-    cfg = dataclasses.replace(r.eval, output_dir=str(out / "eval"), progress=progress, **eval_overrides)
-    provenance = {"reproduce_recipe": r.name, "train_recipe": r.train_recipe, "train_epochs": r.train_epochs,
-                  "seeds": r.seeds, "train_dataset": f"{train_ds.name}@{train_ds.version}",
-                  "seconds_before_evaluation": round(time.perf_counter() - t0, 1), "training_seconds": round(train_seconds, 1)}
-    results = evaluate(groups, cfg, dataset=eval_ds, calibration_pairs=train_ds.pairs(crop, progress=False), provenance=provenance)
-    _stage(f"done in {(time.perf_counter() - t0) / 60:.1f} min: {out / 'eval' / 'report.md'}")
-    return results
+        jobs = [([configs[k]], None) for k in todo]
+    what = "seed groups" if grouped else "encoders"
+    if jobs and n_workers > 1:
+        _stage(f"[2/3] training {len(todo)} of {len(runs)} encoders as {len(jobs)} {what} ({r.train_recipe} recipe) in "
+               f"{n_workers} processes of one thread")
+        _train_parallel(jobs, n_workers, progress, train_ds.entry)
+    else:
+        for k, (cfgs, group_dir) in enumerate(jobs, 1):
+            seeds = ", ".join(str(c.seed) for c in cfgs)
+            _stage(f"[2/3] training {k}/{len(jobs)}: {Path(cfgs[0].output_dir).name.rsplit('-seed', 1)[0]}, seed{'s' if len(cfgs) > 1 else ''} "
+                   f"{seeds} ({r.train_recipe} recipe)")
+            train_group(cfgs, dataset=train_ds, group_dir=group_dir)
+    return {k: Path(configs[k].output_dir) / "model" for k in runs}
 
 
 def _check_architecture(model_dir: Path, overrides: dict) -> None:
@@ -175,21 +210,28 @@ def _train_workers() -> int:
     return 1 if torch.cuda.is_available() else min(2, os.cpu_count() or 1)
 
 
-def _train_one(cfg, entry) -> str:
+def _use_seed_groups() -> bool:
+    import torch
+
+    return torch.cuda.is_available()
+
+
+def _train_one(job: tuple[list, str | None], entry) -> list[str]:
     import torch
 
     from .data.registry import get_dataset_entry, register_dataset
-    from .train.trainer import train
+    from .train.trainer import train_group
 
     torch.set_num_threads(1)  # two processes of two threads each collapse on 2 cores
     try:
         get_dataset_entry(entry.name, entry.version)
     except KeyError:  # a dataset registered at run time in the parent (a user catalog)
         register_dataset(entry)
-    return str(train(dataclasses.replace(cfg, progress=False)))
+    cfgs, group_dir = job
+    return [str(p) for p in train_group([dataclasses.replace(c, progress=False) for c in cfgs], group_dir=group_dir)]
 
 
-def _train_parallel(configs: list, workers: int, progress: bool, entry) -> None:
+def _train_parallel(jobs: list, workers: int, progress: bool, entry) -> None:
     import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
@@ -197,13 +239,14 @@ def _train_parallel(configs: list, workers: int, progress: bool, entry) -> None:
 
     ctx = mp.get_context("spawn")  # a fresh interpreter per worker: no forked OpenMP or SAPIEN state
     with ProcessPoolExecutor(workers, mp_context=ctx) as pool:
-        futures = {pool.submit(_train_one, c, entry): c for c in configs}
-        with tqdm(total=len(configs), desc="train encoders", unit="encoder", disable=not progress) as bar:
+        futures = {pool.submit(_train_one, job, entry): job for job in jobs}
+        with tqdm(total=sum(len(cfgs) for cfgs, _ in jobs), desc="train encoders", unit="encoder", disable=not progress) as bar:
             try:
                 for f in as_completed(futures):
                     f.result()  # re-raises a worker's error here, with its traceback
-                    bar.set_postfix(last=Path(futures[f].output_dir).name)
-                    bar.update(1)
+                    cfgs, group_dir = futures[f]
+                    bar.set_postfix(last=Path(group_dir or cfgs[0].output_dir).name)
+                    bar.update(len(cfgs))
             except BaseException:
                 pool.shutdown(wait=True, cancel_futures=True)  # finished runs are saved; a rerun resumes the rest
                 raise

@@ -140,6 +140,26 @@ def seeds_at_once(k: int, batch: int = 16, architecture: dict | None = None) -> 
             "shared_weights_bound": _timed(one_batch)}
 
 
+def trainer_seeds_at_once(k: int, dataset, steps: int, architecture: dict | None, model: str) -> dict[str, float]:
+    """Training samples/s of K seeds through the trainer: one seed group (``train_group``) vs K runs one after
+    another, the same steps each (loop time only, as the trainer measures it)."""
+    from advae_hub.train.trainer import train_group
+
+    def cfg(tmp, seed):
+        return TrainConfig(model=model, recipe="quick", dataset=dataset.name, output_dir=f"{tmp}/seed{seed}", seed=seed,
+                           max_steps=steps, checkpoint_every=10**9, checkpoint_every_s=None, progress=False,
+                           model_overrides=dict(architecture or {}))
+
+    with tempfile.TemporaryDirectory() as tmp:
+        alone = 0.0
+        for s in range(k):
+            m = MODEL_CLASSES[model].from_pretrained(train(cfg(tmp + "/alone", s), dataset=dataset))
+            alone += steps * get_recipe("quick").batch_size / m.config.metrics["train_samples_per_s"]
+        finals = train_group([cfg(tmp + "/group", s) for s in range(k)], dataset=dataset, group_dir=f"{tmp}/group")
+        group = steps * get_recipe("quick").batch_size / MODEL_CLASSES[model].from_pretrained(finals[0]).config.metrics["train_samples_per_s"]
+    return {"one_after_another_s": alone, "group_s": group}
+
+
 def machine_peak_flops() -> tuple[float, str]:
     best, which = 0.0, ""
     for dtype in (torch.bfloat16, torch.float32):
@@ -175,6 +195,7 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, default=5, help="K of the seeds-at-once measurement")
     ap.add_argument("--seeds-architecture", choices=("paper", "quick"), default="paper",
                     help="encoder of the seeds-at-once measurement: the paper's, or the quick reproduction's (32 px, half width)")
+    ap.add_argument("--group-steps", type=int, default=60, help="training steps per seed of the seed-group measurement")
     args = ap.parse_args()
 
     ds = load_dataset(args.dataset)
@@ -207,6 +228,11 @@ def main() -> None:
     for k, v in seeds.items():
         print(f"  {k:>22}: {1000 * v:7.1f} ms   ({seeds['sequential'] / v:.2f}x sequential)")
     best = max((k for k in seeds if k not in ("sequential", "shared_weights_bound")), key=lambda k: -seeds[k])
+    arch = QUICK_ARCHITECTURE if args.seeds_architecture == "quick" else None
+    group = trainer_seeds_at_once(args.seeds, ds, args.group_steps, arch, args.model)
+    print(f"{args.seeds} {args.model} seeds through the trainer ({args.seeds_architecture} architecture, {args.group_steps} steps "
+          f"each): one after another {group['one_after_another_s']:.1f} s, as one seed group {group['group_s']:.1f} s "
+          f"({group['one_after_another_s'] / group['group_s']:.2f}x)")
     peak, peak_dtype = machine_peak_flops()
     fps = flops_per_sample(args.model)
     achieved = fps * ours_sps
@@ -215,9 +241,10 @@ def main() -> None:
     print(json.dumps({"model": args.model, "samples": args.samples, "reference_samples_per_s": ref_sps,
                       "ours_samples_per_s": ours_sps, "speedup": ratio, "reference_eval_loss": ref_loss,
                       "ours_eval_loss": ours_loss, "seeds_seconds": seeds, "peak_flops": peak,
-                      "flops_per_sample": fps}))
+                      "flops_per_sample": fps, "seed_group_seconds": group}))
     print(f"RATIO train_speedup {ratio:.3f} target 3")
     print(f"RATIO train_loss_vs_reference {ours_loss / ref_loss:.3f} target 1")
+    print(f"RATIO seeds_at_once_trainer {group['one_after_another_s'] / group['group_s']:.3f} target 2")
     print(f"RATIO seeds_at_once_{best} {seeds['sequential'] / seeds[best]:.3f} target 2")
     print(f"RATIO seeds_shared_weights_bound {seeds['sequential'] / seeds['shared_weights_bound']:.3f} target 2")
     print(f"RATIO share_of_peak {achieved / peak:.4f} target 1")

@@ -244,7 +244,7 @@ def main() -> None:
     p.add_argument("--encoder", default="advae-tabletop")
     p.add_argument("--pixels-backbone", default="encoder", choices=("resnet18", "resnet18-bn", "encoder"),
                    help="pixels-only ACT's image stream (see ADVAEACTConfig.pixels_backbone)")
-    p.add_argument("--demos-version", default=None, help="version of the condition's demo set (default: newest)")
+    p.add_argument("--demos-version", default=None, help="version of the condition's demo set (default: the newest, recorded in settings.json; the README's 3-seed study used v1.1)")
     p.add_argument("--adapt-epochs", type=int, default=3, help="epochs of the relation-adapted variant's encoder adaptation")
     p.add_argument("--adapt-lr", type=float, default=5e-4)
     p.add_argument("--act-images", action="store_true", help="relation policy's ACT also gets the image (slower)")
@@ -257,6 +257,11 @@ def main() -> None:
     p.add_argument("--report-only", action="store_true", help="tabulate the finished runs; train and evaluate nothing")
     a = p.parse_args()
     out = Path(a.out)
+    if a.demos_version is None and not a.report_only:  # record the version "newest" means today, not null
+        from advae_hub.robot.episodes import get_episode_recipe
+
+        newest = {get_episode_recipe(DEMOS[c]).version for c in a.conditions}
+        a.demos_version = newest.pop() if len(newest) == 1 else None
     settings = {k: getattr(a, k) for k in STUDY_SETTINGS}
     if not a.report_only:
         _check_settings(out, settings)

@@ -122,6 +122,11 @@ for _name, _n, _seed, _targets in (("advae-hub/tabletop-pick", 80, 31, None), ("
                                    ("advae-hub/tabletop-pick-c2", 80, 47, PAPER_CONDITIONS[2].train_objects)):
     register_episodes(EpisodeRecipe(_name, "v1.1", "pick", _n, _seed, chunk_size=8 if _n == 8 else 10,
                                     target_objects=_targets, expert=CANONICAL_EXPERT))
+# v1.2: four times the demos of v1.1 (its 80 episodes are the first 80 of these: same seed), for the policy study.
+for _name, _seed, _targets in (("advae-hub/tabletop-pick-c1", 43, PAPER_CONDITIONS[1].train_objects),
+                               ("advae-hub/tabletop-pick-c2", 47, PAPER_CONDITIONS[2].train_objects)):
+    register_episodes(EpisodeRecipe(_name, "v1.2", "pick", 320, _seed, chunk_size=10, target_objects=_targets,
+                                    expert=CANONICAL_EXPERT))
 
 
 def features(recipe: EpisodeRecipe) -> dict:

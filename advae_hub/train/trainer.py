@@ -7,6 +7,9 @@
   to ``out/history.jsonl`` as training goes, and ``history.json`` is written from it at the end.
 - Data parallel over torch.distributed (launch with ``torchrun --nproc-per-node N``; gloo on CPU, NCCL on
   GPUs): each rank takes a slice of every global batch and gradients are averaged across ranks.
+- Seed groups: ``train_group`` (or ``TrainConfig.seeds``) trains K seeds of one configuration as one batched
+  computation (``advae_hub.models._seeds``: grouped convolutions, per-seed batch-norm channels, one noise stream
+  per seed), the same loop as one seed; each seed follows the trajectory it follows alone, up to float rounding.
 - ADVAE alternates: the generator (theta, phi) minimises L_VAE - lambda * min(L_ADV, blind) (plus the
   optional identity-adversary and independence terms, ``RelationAutoencoder.identity_terms``), then the
   adversaries take ``adv_steps`` steps on the detached posterior mean mu_p. ``blind`` is the error of a
@@ -15,6 +18,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 import os
@@ -32,7 +36,7 @@ from tqdm.auto import tqdm
 from ..utils.amp import autocast, autocast_dtype
 from ..errors import ConfigError
 from ..models.configuration_advae import ADVAEConfig
-from ..models.modeling_advae import MODEL_CLASSES, RelationAutoencoder
+from ..models.modeling_advae import MODEL_CLASSES, NoiseStreams, RelationAutoencoder, group_batches, seed_cat
 from .checkpoint import load_legacy_checkpoint
 from .state import TrainingRun, TrainObjects
 from .recipes import TrainRecipe, get_recipe
@@ -56,6 +60,10 @@ class TrainConfig:
             Python, pass the loaded episodes too: ``train(cfg, dataset=load_episodes(cfg.episodes))``.
         output_dir: where checkpoints, curves, grids and the final model go.
         seed: controls initialisation, sample order and (unless ``noise_seed``) sampling noise.
+        seeds: train these seeds at once, as one batched computation (``train_group``); seed S's model, history
+            and plots go to ``output_dir/seed-S``, the group's checkpoints to ``output_dir``. Each seed draws its
+            noise from its own seed (``seed`` and ``noise_seed`` must be left unset). Pays where one model leaves
+            the device idle (a GPU, small models); on a 2-core CPU, one seed per process is as fast.
         noise_seed: seed of the sampling-noise stream alone (default: ``seed``); two runs that differ only here
             measure the noise floor of an evaluation.
         epochs / batch_size / lr: override the recipe.
@@ -84,6 +92,7 @@ class TrainConfig:
     episodes: str | None = None
     output_dir: str = "outputs/train"
     seed: int = 0
+    seeds: list[int] | None = None
     noise_seed: int | None = None
     epochs: int | None = None
     batch_size: int | None = None
@@ -116,10 +125,23 @@ class TrainConfig:
             raise ConfigError(f"checkpoint_every must be >= 1 (or null), got {self.checkpoint_every}")
         if self.checkpoint_every_s is not None and not self.checkpoint_every_s > 0:
             raise ConfigError(f"checkpoint_every_s must be > 0 (or null), got {self.checkpoint_every_s}")
+        if self.seeds is not None:
+            self.seeds = [int(x) for x in self.seeds]
+            if not self.seeds or len(set(self.seeds)) != len(self.seeds):
+                raise ConfigError(f"seeds must be distinct and at least one, got {self.seeds}")
+            if self.noise_seed is not None or self.seed != 0:
+                raise ConfigError("seeds trains each seed with its own noise: leave seed and noise_seed unset (or train "
+                                  "one seed at a time with --seed / --noise_seed; from Python, train_group takes a config per seed)")
+
+    def group_members(self) -> list["TrainConfig"]:
+        """One config per seed of ``seeds`` (output ``output_dir/seed-S``), or [self]."""
+        if self.seeds is None:
+            return [self]
+        return [dataclasses.replace(self, seeds=None, seed=x, output_dir=str(Path(self.output_dir) / f"seed-{x}")) for x in self.seeds]
 
 
 # TrainConfig fields a resumed run may change: they do not alter the trajectory of the steps already taken.
-_RESUMABLE_CHANGES = ("output_dir", "dataset_root", "epochs", "max_steps", "checkpoint_every", "checkpoint_every_s", "device",
+_RESUMABLE_CHANGES = ("output_dir", "seeds", "dataset_root", "epochs", "max_steps", "checkpoint_every", "checkpoint_every_s", "device",
                       "progress", "resume")
 
 
@@ -188,7 +210,13 @@ def resolve_device(spec: str) -> torch.device:
     return torch.device("cpu")
 
 
-def _gen_step(model, batch, opts, world, amp_dtype=None, step: int = 0):
+def _value(v: torch.Tensor):
+    """A logged loss: a float, or one per seed of a group."""
+    v = v.detach()
+    return float(v) if v.dim() == 0 else v.tolist()
+
+
+def _gen_step(model, batch, opts, world, amp_dtype=None, step: int = 0, noise: NoiseStreams | None = None):
     o_i, o_j, p_ij = batch
     advae = model.config.model_type == "advae"
     # Adversary weights are frozen for the generator step; their outputs still carry gradients to e_ij, and
@@ -196,7 +224,7 @@ def _gen_step(model, batch, opts, world, amp_dtype=None, step: int = 0):
     for p in model.adversary_parameters():
         p.requires_grad_(False)
     with autocast(o_i.device.type, amp_dtype):
-        out = model(o_i, o_j, p_ij)
+        out = model(o_i, o_j, p_ij, noise=noise)
         losses = model.vae_loss(out, o_i, o_j, p_ij)
         total = losses["vae"]
         labels = None
@@ -208,7 +236,7 @@ def _gen_step(model, batch, opts, world, amp_dtype=None, step: int = 0):
     for p in model.adversary_parameters():
         p.requires_grad_(True)
     opts["gen"].zero_grad(set_to_none=True)
-    total.backward()
+    total.sum().backward()  # a group's seeds own disjoint parameters: the sum gives each its own gradient
     _average_grads(model.generator_parameters(), world)
     opts["gen"].step()
     losses["gen"] = total.detach()
@@ -218,16 +246,16 @@ def _gen_step(model, batch, opts, world, amp_dtype=None, step: int = 0):
             with autocast(o_i.device.type, amp_dtype):
                 adv_losses = model.adversary_step_loss(e_ij, o_i, o_j, labels, mu_p=out["mu_p"].detach())
             opts["adv"].zero_grad(set_to_none=True)
-            sum(adv_losses.values()).backward()
+            sum(adv_losses.values()).sum().backward()
             _average_grads(model.adversary_parameters(), world)
             opts["adv"].step()
         losses.update({k: v.detach() for k, v in adv_losses.items()})
         losses["adv_over_blind"] = adv_losses["adv"].detach() / losses["blind"].clamp_min(1e-12)
         # The bound and the pseudo-labels learn from this batch only after it was scored: out of sample.
-        model.blind.update(torch.cat([o_i, o_j], dim=1))
+        model.blind.update(seed_cat([o_i, o_j], model.seeds))
         if labels is not None:
             model.pseudo_labels.update(out["mu_o"][o_i.shape[0]:].detach(), labels)
-    return {k: float(v.detach()) for k, v in losses.items()}
+    return {k: _value(v) for k, v in losses.items()}
 
 
 def _migrate_legacy_checkpoint(legacy: Path, run: TrainingRun, objects: TrainObjects, settings: dict, rank: int,
@@ -254,10 +282,48 @@ def _migrate_legacy_checkpoint(legacy: Path, run: TrainingRun, objects: TrainObj
 
 
 def train(cfg: TrainConfig, dataset=None, scenes=None) -> Path:
-    """Train (or resume) and return the directory of the saved model (``output_dir/model``). ``scenes``
-    restricts training to those scene indices of the dataset (e.g. the adaptation half of a held-out set)."""
+    """Train (or resume) and return the directory of the saved model (``output_dir/model``; with ``seeds``, the
+    ``output_dir`` whose ``seed-S/model`` hold them). ``scenes`` restricts training to those scene indices of the
+    dataset (e.g. the adaptation half of a held-out set)."""
+    if cfg.seeds is None:
+        return train_group([cfg], dataset=dataset, scenes=scenes)[0]
+    train_group(cfg.group_members(), dataset=dataset, scenes=scenes, group_dir=cfg.output_dir)
+    return Path(cfg.output_dir)
+
+
+_PER_SEED = ("seed", "noise_seed", "output_dir")  # what the configs of one group may differ in
+
+
+def _group_settings(cfgs: list[TrainConfig]) -> dict:
+    """What must not change between an interrupted run and its resumption; a group adds its seeds."""
+    settings = {k: v for k, v in asdict(cfgs[0]).items() if k not in _RESUMABLE_CHANGES}
+    if len(cfgs) > 1:
+        for k in ("seed", "noise_seed"):
+            settings.pop(k)
+        settings["group_seeds"] = [c.seed for c in cfgs]
+        settings["group_noise_seeds"] = [c.seed if c.noise_seed is None else c.noise_seed for c in cfgs]
+    return settings
+
+
+def train_group(cfgs: list[TrainConfig], dataset=None, scenes=None, group_dir: str | Path | None = None) -> list[Path]:
+    """Train K configurations that differ only in ``seed``, ``noise_seed`` and ``output_dir`` as one seed group
+    (one batched computation; see the module docstring) and return their model directories. The group's
+    checkpoints and history go to ``group_dir``; each seed's model, history and plots to its ``output_dir``. One
+    config trains exactly as before (``group_dir`` is its ``output_dir``)."""
     from ..data.loading import load_dataset
 
+    if not cfgs:
+        raise ConfigError("train_group needs at least one config")
+    cfg, k_seeds = cfgs[0], len(cfgs)
+    ref = {f: v for f, v in asdict(cfg).items() if f not in _PER_SEED}
+    for other in cfgs[1:]:
+        diff = sorted(f for f, v in asdict(other).items() if f not in _PER_SEED and ref[f] != v)
+        if diff:
+            raise ConfigError(f"the configs of a seed group may differ only in {_PER_SEED}; these differ in {diff}")
+    if len({c.seed for c in cfgs}) != k_seeds or len({c.output_dir for c in cfgs}) != k_seeds:
+        raise ConfigError(f"a seed group needs distinct seeds and output directories, got {[c.seed for c in cfgs]}")
+    if k_seeds > 1 and group_dir is None:
+        raise ConfigError("a seed group needs group_dir for its checkpoints")
     rank, world = _dist()
     recipe = get_recipe(cfg.recipe)
     epochs = cfg.epochs or recipe.epochs
@@ -265,23 +331,30 @@ def train(cfg: TrainConfig, dataset=None, scenes=None) -> Path:
     lr = cfg.lr or recipe.lr
     if batch_size % world:
         raise ConfigError(f"batch_size {batch_size} must be divisible by the number of processes {world}")
-    out = Path(cfg.output_dir)
+    out = Path(cfg.output_dir if group_dir is None else group_dir)
     ds_name = cfg.dataset or recipe.dataset
     if cfg.episodes and getattr(dataset, "name", None) != cfg.episodes:
         raise ConfigError(f"episodes={cfg.episodes!r} trains on an episode dataset the caller loads (the robot layer sits "
                           f"above this one): train(cfg, dataset=advae_hub.robot.episodes.load_episodes({cfg.episodes!r})); "
                           "`advae-hub train` and `advae-hub finetune` do it for --episodes")
     dataset = dataset or load_dataset(ds_name, cfg.dataset_version, root=cfg.dataset_root, progress=cfg.progress and rank == 0)
-    torch.manual_seed(cfg.seed)
-    model = build_model(cfg, recipe, dataset)
+    members = []
+    for c in cfgs:
+        torch.manual_seed(c.seed)
+        members.append(build_model(c, recipe, dataset))
+    model = members[0] if k_seeds == 1 else RelationAutoencoder.stack(members)
+    del members
     pairs = dataset.pairs(model.transforms(), scenes=scenes, progress=cfg.progress and rank == 0)  # the crops the weights expect
     n = len(pairs)
     # The noise stream starts after initialisation, so variants that share modules (DVAE, ADVAE, its lambda=0
-    # control) share their initialisation, data order and noise at the same seed.
-    torch.manual_seed(cfg.seed if cfg.noise_seed is None else cfg.noise_seed)
+    # control) share their initialisation, data order and noise at the same seed. A group gives each seed the
+    # stream it would draw alone.
+    noise_seeds = [c.seed if c.noise_seed is None else c.noise_seed for c in cfgs]
+    torch.manual_seed(noise_seeds[0])
     model.config.dataset, model.config.dataset_version, model.config.recipe = dataset.name, dataset.version, recipe.name
     fmt = torch.channels_last if recipe.channels_last else torch.contiguous_format
     device = resolve_device(cfg.device)
+    noise = NoiseStreams(noise_seeds, device) if k_seeds > 1 else None
     amp_dtype = autocast_dtype(cfg.precision or recipe.precision, device)
     model = model.to(device=device, memory_format=fmt).train()
     opts = {"gen": torch.optim.Adam(model.generator_parameters(), lr=lr)}
@@ -292,11 +365,12 @@ def train(cfg: TrainConfig, dataset=None, scenes=None) -> Path:
     if steps_per_epoch == 0:
         raise ConfigError(f"batch_size {batch_size} is larger than the dataset's {n} pairs")
     run = TrainingRun(out, every_steps=cfg.checkpoint_every, every_s=cfg.checkpoint_every_s, writer=rank == 0)
-    objects = TrainObjects(modules={"model": model}, optimizers=opts, schedulers=scheds, device=device)
-    settings = {k: v for k, v in asdict(cfg).items() if k not in _RESUMABLE_CHANGES}
+    objects = TrainObjects(modules={"model": model}, optimizers=opts, schedulers=scheds, device=device,
+                           stateful={"noise": noise} if noise is not None else {})
+    settings = _group_settings(cfgs)
     settings["dataset_resolved"] = f"{dataset.name}@{dataset.version}"
     legacy = out / "checkpoint"
-    migrate = cfg.resume and (legacy / "state.json").exists() and run.latest() is None
+    migrate = k_seeds == 1 and cfg.resume and (legacy / "state.json").exists() and run.latest() is None
     if world > 1:
         dist.barrier()  # every rank has decided before rank 0 writes anything
     if migrate:
@@ -313,22 +387,23 @@ def train(cfg: TrainConfig, dataset=None, scenes=None) -> Path:
             dist.broadcast(p.data, 0)
     per_rank = batch_size // world
     total_steps = epochs * steps_per_epoch
-    bar = tqdm(total=total_steps, initial=state["global_step"], desc=f"train {cfg.model}", unit="step", disable=not (cfg.progress and rank == 0))
+    label = cfg.model if k_seeds == 1 else f"{cfg.model} x{k_seeds} seeds"
+    bar = tqdm(total=total_steps, initial=state["global_step"], desc=f"train {label}", unit="step", disable=not (cfg.progress and rank == 0))
     t0 = time.perf_counter()
     stopped = False
     while state["epoch"] < epochs and not stopped:
-        g = torch.Generator().manual_seed(cfg.seed * 100003 + state["epoch"])
-        perm = torch.randperm(n, generator=g)
+        perms = [torch.randperm(n, generator=torch.Generator().manual_seed(c.seed * 100003 + state["epoch"])) for c in cfgs]
         for step in range(state["step_in_epoch"], steps_per_epoch):
-            idx = perm[step * batch_size : (step + 1) * batch_size][rank * per_rank : (rank + 1) * per_rank]
-            batch = [t.to(device).contiguous(memory_format=fmt) for t in pairs.batch(idx)]
-            losses = _gen_step(model, batch, opts, world, amp_dtype, step=state["global_step"])
+            idx = [perm[step * batch_size : (step + 1) * batch_size][rank * per_rank : (rank + 1) * per_rank] for perm in perms]
+            tensors = pairs.batch(idx[0]) if k_seeds == 1 else group_batches([pairs.batch(i) for i in idx])
+            batch = [t.to(device).contiguous(memory_format=fmt) for t in tensors]
+            losses = _gen_step(model, batch, opts, world, amp_dtype, step=state["global_step"], noise=noise)
             if rank == 0:
                 run.log({"step": state["global_step"], "epoch": state["epoch"], **losses})
             state["global_step"] += 1
             state["step_in_epoch"] = step + 1
             bar.update(1)
-            bar.set_postfix(vae=f"{losses['vae']:.4f}", **({"adv": f"{losses['adv']:.4f}"} if "adv" in losses else {}))
+            bar.set_postfix(vae=f"{np.mean(losses['vae']):.4f}", **({"adv": f"{np.mean(losses['adv']):.4f}"} if "adv" in losses else {}))
             last = state["step_in_epoch"] == steps_per_epoch
             if last:
                 for s in scheds.values():
@@ -352,19 +427,30 @@ def train(cfg: TrainConfig, dataset=None, scenes=None) -> Path:
     state["train_seconds"] += time.perf_counter() - t0
     if world > 1:
         dist.barrier()
-    final = out / "model"
+    finals = [Path(c.output_dir) / "model" for c in cfgs]
     if rank == 0:
         run.close()
-        hist = run.history()
-        tail = hist[-max(1, steps_per_epoch) :]
-        metrics = {k: float(np.mean([h[k] for h in tail])) for k in tail[0] if k not in ("step", "epoch")}
-        metrics["train_samples_per_s"] = state["global_step"] * batch_size / max(state["train_seconds"], 1e-9)
-        metrics["epochs"] = state["epoch"]
-        model.config.metrics = {f"final_{k}" if not k.startswith(("train", "epochs")) else k: v for k, v in metrics.items()}
-        model.to(device="cpu", memory_format=torch.contiguous_format).eval().save_pretrained(final)
-        (out / "history.json").write_text(json.dumps(hist))
-        from .plots import plot_history, plot_reconstructions
+        group_history = run.history()
+        singles = [model] if k_seeds == 1 else model.split()
+        for k, (c, single, final) in enumerate(zip(cfgs, singles, finals)):
+            hist = group_history if k_seeds == 1 else [{f: v[k] if isinstance(v, list) else v for f, v in r.items()}
+                                                        for r in group_history]
+            _save_member(c, single, final, hist, steps_per_epoch, state, batch_size, recipe, pairs)
+    return finals
 
-        plot_history(hist, out / "loss_curves.png", title=f"{cfg.model.upper()} ({recipe.name})")
-        plot_reconstructions(model, pairs, out / "reconstructions.png")
-    return final
+
+def _save_member(cfg: TrainConfig, model: RelationAutoencoder, final: Path, hist: list[dict], steps_per_epoch: int,
+                 state: dict, batch_size: int, recipe: TrainRecipe, pairs) -> None:
+    """Write one seed's model (with its final metrics), history and plots under ``cfg.output_dir``."""
+    out = Path(cfg.output_dir)
+    tail = hist[-max(1, steps_per_epoch) :]
+    metrics = {k: float(np.mean([h[k] for h in tail])) for k in tail[0] if k not in ("step", "epoch")}
+    metrics["train_samples_per_s"] = state["global_step"] * batch_size / max(state["train_seconds"], 1e-9)
+    metrics["epochs"] = state["epoch"]
+    model.config.metrics = {f"final_{k}" if not k.startswith(("train", "epochs")) else k: v for k, v in metrics.items()}
+    model.to(device="cpu", memory_format=torch.contiguous_format).eval().save_pretrained(final)
+    (out / "history.json").write_text(json.dumps(hist))
+    from .plots import plot_history, plot_reconstructions
+
+    plot_history(hist, out / "loss_curves.png", title=f"{cfg.model.upper()} ({recipe.name})")
+    plot_reconstructions(model, pairs, out / "reconstructions.png")

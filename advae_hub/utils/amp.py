@@ -26,3 +26,8 @@ def autocast_dtype(precision: str, device: torch.device) -> torch.dtype | None:
 def autocast(device_type: str, dtype: torch.dtype | None):
     """``torch.autocast`` to ``dtype``, or a no-op context when ``dtype`` is None."""
     return torch.autocast(device_type, dtype=dtype or torch.bfloat16, enabled=dtype is not None)
+
+
+def full_precision(t: torch.Tensor) -> torch.Tensor:
+    """``t`` in float32 if autocast left it in a 16-bit type; float32 and float64 stay as they are."""
+    return t.float() if t.dtype in (torch.bfloat16, torch.float16) else t

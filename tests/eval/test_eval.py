@@ -226,6 +226,15 @@ def test_reproduce_chains_train_and_eval(tmp_path, mini, renderer, monkeypatch):
     rp.reproduce("tiny", tmp_path, progress=False)  # finished models are reused, not retrained
     assert (tmp_path / "train" / "vae-seed0" / "model" / "model.safetensors").stat().st_mtime == mtime
     assert load_dataset(train_recipe.name).name == train_recipe.name
+    # Seed groups (the default on a GPU): each variant's seeds train together, and land where single runs land.
+    grouped = rp.train_encoders("tiny", tmp_path / "grouped", progress=False, seed_groups=True)
+    assert list(grouped) == [(label, seed) for seed in (0, 1) for label in rp.VARIANTS]  # reproduce's order
+    for label in rp.VARIANTS:
+        assert (tmp_path / "grouped" / "train" / f"{label}-group" / "checkpoints").is_dir()
+        for seed in (0, 1):
+            alone = json.loads((tmp_path / "train" / f"{label}-seed{seed}" / "history.json").read_text())
+            together = json.loads((tmp_path / "grouped" / "train" / f"{label}-seed{seed}" / "history.json").read_text())
+            assert together[0]["vae"] == pytest.approx(alone[0]["vae"], rel=1e-2)  # same init, batch and noise (bf16)
 
 
 def test_conditions_come_from_the_dataset():
