@@ -222,7 +222,8 @@ def _episode_dataset(cfg):
 def cmd_train(cfg) -> int:
     from .train.trainer import train
 
-    print(f"model saved to {train(cfg, dataset=_episode_dataset(cfg))}")
+    out = train(cfg, dataset=_episode_dataset(cfg))
+    print(f"model saved to {out}" if cfg.seeds is None else f"models of seeds {cfg.seeds} saved to {out}/seed-S/model")
     return 0
 
 
@@ -231,7 +232,8 @@ def cmd_finetune(cfg) -> int:
     from .train.trainer import train
 
     cfg.model = RelationAutoencoder.from_pretrained(cfg.init_from).config.model_type
-    print(f"fine-tuned model saved to {train(cfg, dataset=_episode_dataset(cfg))}")
+    out = train(cfg, dataset=_episode_dataset(cfg))
+    print(f"fine-tuned model saved to {out}" + ("" if cfg.seeds is None else f"/seed-S/model (seeds {cfg.seeds})"))
     return 0
 
 
@@ -376,9 +378,11 @@ COMMANDS: dict[str, Command] = {
     "summary": Command("load (rendering if needed) a dataset, print and plot a summary", cmd_summary, SummaryConfig,
                        positional=("name",)),
     "cards": Command("write the registered datasets' cards", cmd_cards, CardsConfig),
-    "train": Command("train VAE / DVAE / ADVAE", cmd_train, "advae_hub.train.trainer:TrainConfig", renames=_DATASET_VERSION),
+    "train": Command("train VAE / DVAE / ADVAE", cmd_train, "advae_hub.train.trainer:TrainConfig", renames=_DATASET_VERSION,
+                     lists=("seeds",)),
     "finetune": Command("continue training a pretrained model on a new dataset", cmd_finetune,
-                        "advae_hub.train.trainer:FinetuneConfig", renames={**_DATASET_VERSION, "from": "init_from"}),
+                        "advae_hub.train.trainer:FinetuneConfig", renames={**_DATASET_VERSION, "from": "init_from"},
+                        lists=("seeds",)),
     "eval": Command("relation selection, k-NN probes, leakage and t-SNE for trained encoders", cmd_eval,
                     "advae_hub.eval.evaluate:EvalRunConfig", renames=_DATASET_VERSION,
                     lists=("models", "conditions", "head_seeds"), flags={"no_finetune": ("--finetune=false",)}),

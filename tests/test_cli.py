@@ -127,6 +127,8 @@ def test_every_documented_command_line_parses():
         render advae-hub/tabletop-relations-mini --version v1.0
         summary advae-hub/tabletop-relations-mini --out outputs/summary
         train --model advae --recipe paper
+        train --model advae --seeds 0 1 2 3 4 --output-dir outputs/advae-seeds
+        reproduce --recipe paper --seed_groups=true
         finetune --from advae-tabletop --dataset advae-hub/tabletop-relations-novel
         zoo build advae-tabletop
         zoo push advae-tabletop
