@@ -99,7 +99,9 @@ def reproduce(recipe: str = "quick", output_dir: str | Path = "outputs/reproduce
     the seeds of each variant as one seed group (``advae_hub.train.trainer.train_group``; default: on a GPU,
     where one small encoder leaves the device idle; on a CPU each seed trains alone, as the README's figures
     were measured). Each seed's model lands in the same folder either way; the two modes agree up to float
-    rounding, not bit for bit."""
+    rounding, not bit for bit (``results["meta"]["provenance"]["seed_groups"]`` says which ran). An interrupted run resumes in the mode it
+    was started in only: the other mode's checkpoints sit in other folders (``VARIANT-seedS`` alone,
+    ``VARIANT-group`` grouped)."""
     from .data.loading import load_dataset
     from .eval.evaluate import evaluate
     from .models.configuration_advae import ADVAEConfig
@@ -126,6 +128,7 @@ def reproduce(recipe: str = "quick", output_dir: str | Path = "outputs/reproduce
     cfg = dataclasses.replace(r.eval, output_dir=str(out / "eval"), progress=progress, **eval_overrides)
     provenance = {"reproduce_recipe": r.name, "train_recipe": r.train_recipe, "train_epochs": r.train_epochs,
                   "seeds": r.seeds, "train_dataset": f"{train_ds.name}@{train_ds.version}",
+                  "seed_groups": _use_seed_groups() if seed_groups is None else seed_groups,
                   "seconds_before_evaluation": round(time.perf_counter() - t0, 1), "training_seconds": round(train_seconds, 1)}
     results = evaluate(groups, cfg, dataset=eval_ds, calibration_pairs=train_ds.pairs(crop, progress=False), provenance=provenance)
     _stage(f"done in {(time.perf_counter() - t0) / 60:.1f} min: {out / 'eval' / 'report.md'}")
@@ -168,12 +171,15 @@ def train_encoders(recipe: str = "quick", output_dir: str | Path = "outputs/repr
     n_workers = _train_workers() if workers is None else workers
     grouped = _use_seed_groups() if seed_groups is None else seed_groups
     # A job: the configs trained together and the group's folder (None: one seed alone, in its own folder).
-    if grouped:
-        jobs = [([configs[k] for k in todo if k[0] == label], str(out / "train" / f"{label}-group")) for label in r.variants]
-        jobs = [(cfgs, group_dir) for cfgs, group_dir in jobs if cfgs]
+    if grouped and r.seeds > 1:
+        # A variant with any seed left trains as its whole group, so the group (and its folder's checkpoint) is
+        # always the same one: a group that finished but was stopped while saving its members resumes at its
+        # last step and only saves them again.
+        jobs = [([configs[(label, s)] for s in range(r.seeds)], str(out / "train" / f"{label}-group"))
+                for label in r.variants if any(k[0] == label for k in todo)]
     else:
         jobs = [([configs[k]], None) for k in todo]
-    what = "seed groups" if grouped else "encoders"
+    what = "seed groups" if grouped and r.seeds > 1 else "encoders"
     if jobs and n_workers > 1:
         _stage(f"[2/3] training {len(todo)} of {len(runs)} encoders as {len(jobs)} {what} ({r.train_recipe} recipe) in "
                f"{n_workers} processes of one thread")

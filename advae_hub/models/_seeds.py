@@ -121,4 +121,8 @@ class NoiseStreams:
         if len(state["states"]) != len(self.generators):
             raise ValueError(f"{len(state['states'])} noise streams saved, {len(self.generators)} seeds being restored")
         for g, s in zip(self.generators, state["states"]):
-            g.set_state(s)
+            try:
+                g.set_state(s)
+            except RuntimeError as e:
+                raise ValueError(f"a noise stream saved on another device type cannot be restored on {g.device}: resume "
+                                 f"on the device the run started on ({e})") from None

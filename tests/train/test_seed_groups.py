@@ -1,5 +1,6 @@
 """Seed groups: K seeds trained as one batched computation follow the runs each seed makes alone."""
 
+import dataclasses
 import json
 
 import pytest
@@ -59,7 +60,11 @@ def test_each_seed_of_a_group_follows_its_run_alone(grouped_and_alone, mini):
     assert ((_mu_p(grouped[0], crops) - other).norm() / other.norm()).item() > 0.5  # the check can tell seeds apart
 
 
-def test_group_steps_equal_single_steps_in_float64():
+@pytest.mark.parametrize("options", [
+    {},  # confusion identity loss, HSIC, the adversary on mu_p
+    {"identity_loss": "reversal", "independence": "xcov", "adv_input": "sample", "adv_steps": 2},
+])
+def test_group_steps_equal_single_steps_in_float64(options):
     """The group's arithmetic, without float32 rounding: every weight and buffer of every seed after 5 generator
     and adversary steps equals its single run's to 1e-7 (measured about 1e-9)."""
     from advae_hub.models._seeds import group_batches
@@ -68,11 +73,11 @@ def test_group_steps_equal_single_steps_in_float64():
     default = torch.get_default_dtype()
     torch.set_default_dtype(torch.float64)
     try:
-        cfg = ADVAEConfig(image_size=32, **SMALL)
+        cfg = ADVAEConfig(image_size=32, **SMALL, **options)
         alone = []
         for s in range(3):
             torch.manual_seed(s)
-            alone.append(ADVAE(ADVAEConfig(image_size=32, **SMALL)).train())
+            alone.append(ADVAE(ADVAEConfig(image_size=32, **SMALL, **options)).train())
         group = RelationAutoencoder.stack([ADVAE(cfg).train() for _ in alone])
         group.load_state_dict(stack_state([m.state_dict() for m in alone]))
 
@@ -127,6 +132,13 @@ def test_train_with_seeds_writes_one_folder_per_seed(mini, tmp_path):
     assert train(cfg, dataset=mini) == tmp_path
     for s in (4, 5):
         assert DVAE.from_pretrained(tmp_path / f"seed-{s}" / "model").config.model_type == "dvae"
+    # wiring: seed 5's first step in the group saw its own init, batch and noise
+    alone = train(dataclasses.replace(cfg, seeds=None, seed=5, max_steps=1, output_dir=str(tmp_path / "alone")), dataset=mini)
+    first_alone = json.loads((alone.parent / "history.json").read_text())[0]
+    first_grouped = json.loads((tmp_path / "seed-5" / "history.json").read_text())[0]
+    for key in ("vae", "rec_objects", "rec_pair", "kld"):
+        assert first_grouped[key] == pytest.approx(first_alone[key], rel=1e-2), key  # bf16 (the quick recipe)
+    assert first_grouped["vae"] != pytest.approx(json.loads((tmp_path / "seed-4" / "history.json").read_text())[0]["vae"], rel=1e-2)
 
 
 def test_bad_groups_are_refused(tmp_path):
