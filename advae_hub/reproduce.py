@@ -128,7 +128,7 @@ def reproduce(recipe: str = "quick", output_dir: str | Path = "outputs/reproduce
     cfg = dataclasses.replace(r.eval, output_dir=str(out / "eval"), progress=progress, **eval_overrides)
     provenance = {"reproduce_recipe": r.name, "train_recipe": r.train_recipe, "train_epochs": r.train_epochs,
                   "seeds": r.seeds, "train_dataset": f"{train_ds.name}@{train_ds.version}",
-                  "seed_groups": _use_seed_groups() if seed_groups is None else seed_groups,
+                  "seed_groups": _use_seed_groups(seed_groups),
                   "seconds_before_evaluation": round(time.perf_counter() - t0, 1), "training_seconds": round(train_seconds, 1)}
     results = evaluate(groups, cfg, dataset=eval_ds, calibration_pairs=train_ds.pairs(crop, progress=False), provenance=provenance)
     _stage(f"done in {(time.perf_counter() - t0) / 60:.1f} min: {out / 'eval' / 'report.md'}")
@@ -169,9 +169,9 @@ def train_encoders(recipe: str = "quick", output_dir: str | Path = "outputs/repr
     for k in set(runs) - set(todo):
         _check_architecture(Path(configs[k].output_dir) / "model", r.model_overrides | VARIANTS[k[0]].overrides)
     n_workers = _train_workers() if workers is None else workers
-    grouped = _use_seed_groups() if seed_groups is None else seed_groups
+    grouped = _use_seed_groups(seed_groups) and r.seeds > 1
     # A job: the configs trained together and the group's folder (None: one seed alone, in its own folder).
-    if grouped and r.seeds > 1:
+    if grouped:
         # A variant with any seed left trains as its whole group, so the group (and its folder's checkpoint) is
         # always the same one: a group that finished but was stopped while saving its members resumes at its
         # last step and only saves them again.
@@ -179,7 +179,7 @@ def train_encoders(recipe: str = "quick", output_dir: str | Path = "outputs/repr
                 for label in r.variants if any(k[0] == label for k in todo)]
     else:
         jobs = [([configs[k]], None) for k in todo]
-    what = "seed groups" if grouped and r.seeds > 1 else "encoders"
+    what = "seed groups" if grouped else "encoders"
     if jobs and n_workers > 1:
         _stage(f"[2/3] training {len(todo)} of {len(runs)} encoders as {len(jobs)} {what} ({r.train_recipe} recipe) in "
                f"{n_workers} processes of one thread")
@@ -216,10 +216,11 @@ def _train_workers() -> int:
     return 1 if torch.cuda.is_available() else min(2, os.cpu_count() or 1)
 
 
-def _use_seed_groups() -> bool:
+def _use_seed_groups(seed_groups: bool | None) -> bool:
+    """``seed_groups``, or by default: on a GPU."""
     import torch
 
-    return torch.cuda.is_available()
+    return torch.cuda.is_available() if seed_groups is None else seed_groups
 
 
 def _train_one(job: tuple[list, str | None], entry) -> list[str]:

@@ -149,6 +149,7 @@ def hsic(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
 
 def cross_correlation(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
     """Mean squared cross-correlation between the standardised columns of ``x`` and ``y``."""
-    xs = (full_precision(x) - full_precision(x).mean(0)) / full_precision(x).std(0).clamp_min(1e-6)
-    ys = (full_precision(y) - full_precision(y).mean(0)) / full_precision(y).std(0).clamp_min(1e-6)
+    x, y = full_precision(x), full_precision(y)
+    xs = (x - x.mean(0)) / x.std(0).clamp_min(1e-6)
+    ys = (y - y.mean(0)) / y.std(0).clamp_min(1e-6)
     return ((xs.T @ ys) / (x.shape[0] - 1)).pow(2).mean()

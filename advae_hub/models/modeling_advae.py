@@ -18,7 +18,8 @@ from ..utils.amp import full_precision
 from ._hub import HubMixin
 from ._identity import BlindBound, IdentityAdversary, PseudoLabels, cross_correlation, hsic, identity_generator_loss
 from ._inputs import check_images
-from ._seeds import NoiseStreams, SeedLinear, group_batches, per_seed, seed_cat, seed_mse, seed_view, split_state, stack_state
+from ._seeds import (NoiseStreams, SeedLinear, group_batches, per_seed, seed_cat, seed_mse, seed_slice, seed_view, split_state,
+                     stack_state)
 
 __all__ = ["ADVAE", "DVAE", "VAE", "MODEL_CLASSES", "NoiseStreams", "RelationAutoencoder", "calibrate_batchnorm", "group_batches",
            "seed_cat"]
@@ -224,8 +225,8 @@ class RelationAutoencoder(nn.Module, HubMixin):
         e_j = out["mu_o"][b:].detach()  # e_j: the other object's embedding, a target only
         if cfg.identity_weight > 0:
             labels = self.pseudo_labels.assign(e_j)
-            ident = per_seed(lambda lg, lb, pr: identity_generator_loss(lg, lb[:, 0] if k > 1 else lb, cfg.identity_loss, pr[0]),
-                             k, out["identity_logits"], labels, self.pseudo_labels.frequencies[None])
+            ident = self._per_seed_labelled(lambda lg, lb, prior: identity_generator_loss(lg, lb, cfg.identity_loss, prior),
+                                            out["identity_logits"], labels)
             penalty = penalty + cfg.identity_weight * scale * ident
             terms.update(identity_gen=ident, pseudo_labels=labels)
         if cfg.independence_weight > 0:
@@ -243,10 +244,17 @@ class RelationAutoencoder(nn.Module, HubMixin):
         if labels is not None and hasattr(self, "identity_adversary"):
             # the identity classifier always reads mu_p, as in the generator step (``e_ij`` may be z_p)
             mu_p = mu_p if mu_p is not None else e_ij
-            k = self.seeds
-            losses["identity_ce"] = per_seed(lambda lg, lb: F.cross_entropy(lg, lb[:, 0] if k > 1 else lb), k,
-                                             self.identity_adversary(mu_p), labels)
+            losses["identity_ce"] = self._per_seed_labelled(lambda lg, lb, _: F.cross_entropy(lg, lb),
+                                                            self.identity_adversary(mu_p), labels)
         return losses
+
+    def _per_seed_labelled(self, fn, logits: torch.Tensor, labels: torch.Tensor) -> torch.Tensor:
+        """``fn(logits, pseudo-labels, their frequencies)`` for each seed: a scalar for one model, (K,) for a group
+        (whose logits are (B, K * clusters) and labels (B, K))."""
+        k, freqs = self.seeds, self.pseudo_labels.frequencies
+        if k == 1:
+            return fn(logits, labels, freqs)
+        return torch.stack([fn(seed_slice(logits, k, s), labels[:, s], freqs.view(k, -1)[s]) for s in range(k)])
 
     _ADVERSARY_PREFIXES = ("adversary.", "identity_adversary.")
 

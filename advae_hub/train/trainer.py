@@ -133,6 +133,11 @@ class TrainConfig:
                 raise ConfigError("seeds trains each seed with its own noise: leave seed and noise_seed unset (or train "
                                   "one seed at a time with --seed / --noise_seed; from Python, train_group takes a config per seed)")
 
+    @property
+    def noise_stream_seed(self) -> int:
+        """The seed of the sampling noise: ``noise_seed``, else ``seed``."""
+        return self.seed if self.noise_seed is None else self.noise_seed
+
     def group_members(self) -> list["TrainConfig"]:
         """One config per seed of ``seeds`` (output ``output_dir/seed-S``), or [self]."""
         if self.seeds is None:
@@ -301,7 +306,7 @@ def _group_settings(cfgs: list[TrainConfig]) -> dict:
         for k in ("seed", "noise_seed"):
             settings.pop(k)
         settings["group_seeds"] = [c.seed for c in cfgs]
-        settings["group_noise_seeds"] = [c.seed if c.noise_seed is None else c.noise_seed for c in cfgs]
+        settings["group_noise_seeds"] = [c.noise_stream_seed for c in cfgs]
     return settings
 
 
@@ -349,7 +354,7 @@ def train_group(cfgs: list[TrainConfig], dataset=None, scenes=None, group_dir: s
     # The noise stream starts after initialisation, so variants that share modules (DVAE, ADVAE, its lambda=0
     # control) share their initialisation, data order and noise at the same seed. A group gives each seed the
     # stream it would draw alone.
-    noise_seeds = [c.seed if c.noise_seed is None else c.noise_seed for c in cfgs]
+    noise_seeds = [c.noise_stream_seed for c in cfgs]
     torch.manual_seed(noise_seeds[0])
     model.config.dataset, model.config.dataset_version, model.config.recipe = dataset.name, dataset.version, recipe.name
     fmt = torch.channels_last if recipe.channels_last else torch.contiguous_format
