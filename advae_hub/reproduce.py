@@ -102,6 +102,7 @@ def reproduce(recipe: str = "quick", output_dir: str | Path = "outputs/reproduce
     rounding, not bit for bit (``results["meta"]["provenance"]["seed_groups"]`` says which ran). An interrupted run resumes in the mode it
     was started in only: the other mode's checkpoints sit in other folders (``VARIANT-seedS`` alone,
     ``VARIANT-group`` grouped)."""
+    from .data.crops import CropConfig
     from .data.loading import load_dataset
     from .eval.evaluate import evaluate
     from .models.configuration_advae import ADVAEConfig
@@ -110,10 +111,18 @@ def reproduce(recipe: str = "quick", output_dir: str | Path = "outputs/reproduce
     r = _recipe(recipe)
     out = Path(output_dir)
     t0 = time.perf_counter()
-    _stage(f"[1/3] datasets: {r.train_dataset} (training) and {r.eval.dataset} (evaluation)")
+    novel = f" and {r.eval.transfer_dataset} (unseen shapes)" if r.eval.transfer_dataset else ""
+    _stage(f"[1/3] datasets: {r.train_dataset} (training), {r.eval.dataset} (evaluation){novel}")
     train_ds = load_dataset(r.train_dataset, progress=progress)
     eval_ds = load_dataset(r.eval.dataset, r.eval.dataset_version, progress=progress)
     crop = ADVAEConfig(**r.model_overrides).crop  # every variant shares the recipe's architecture and crops
+    # Render and cut every crop the evaluation reads here (cached per process and on disk), so that the
+    # evaluation's time is the evaluation's: its labels and baselines read the default crops, the encoders theirs.
+    held_out = [eval_ds] + ([load_dataset(r.eval.transfer_dataset, progress=progress)] if r.eval.transfer_dataset else [])
+    for ds in held_out:
+        for c in [CropConfig()] + ([crop] if crop != CropConfig() else []):
+            ds.pairs(c, progress=progress)
+    t_datasets = time.perf_counter() - t0
     t_train = time.perf_counter()
     model_dirs = train_encoders(recipe, out, progress=progress, workers=workers, seed_groups=seed_groups, dataset=train_ds)
     train_seconds = time.perf_counter() - t_train
@@ -129,7 +138,8 @@ def reproduce(recipe: str = "quick", output_dir: str | Path = "outputs/reproduce
     provenance = {"reproduce_recipe": r.name, "train_recipe": r.train_recipe, "train_epochs": r.train_epochs,
                   "seeds": r.seeds, "train_dataset": f"{train_ds.name}@{train_ds.version}",
                   "seed_groups": _use_seed_groups(seed_groups),
-                  "seconds_before_evaluation": round(time.perf_counter() - t0, 1), "training_seconds": round(train_seconds, 1)}
+                  "seconds_before_evaluation": round(time.perf_counter() - t0, 1), "dataset_seconds": round(t_datasets, 1),
+                  "training_seconds": round(train_seconds, 1)}
     results = evaluate(groups, cfg, dataset=eval_ds, calibration_pairs=train_ds.pairs(crop, progress=False), provenance=provenance)
     _stage(f"done in {(time.perf_counter() - t0) / 60:.1f} min: {out / 'eval' / 'report.md'}")
     return results

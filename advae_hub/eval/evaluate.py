@@ -21,7 +21,7 @@ from tqdm.auto import tqdm
 from ..errors import ConfigError
 from ..sim.layout import RELATIONS
 from . import features as F
-from .probes import identity_leakage, identity_leakages, knn_relation_probe, relation_probe, relation_probes
+from .probes import AttackerConfig, identity_leakage, identity_leakages, knn_relation_probe, relation_probe, relation_probes
 from .selection import FinetuneFitConfig, FitConfig, finetuned_selector, fit_frozen_heads, fit_selector, selection_accuracy
 from ..data.splits import PAPER_CONDITIONS, dataset_conditions, make_split
 from .paper import PAPER_TABLE2, PAPER_TABLE3, paper_key
@@ -54,6 +54,7 @@ class EvalConfig:
     finetune_labels: groups that get fine-tuned rows (None: all).
     max_train_scenes / max_test_scenes: caps on split sizes (None: no cap).
     head / finetune_fit: optimisation of frozen heads and of encoder + head.
+    attackers: sizes, steps and precision of the trained identity attackers (MLP, fresh adversary).
     knn_train_per_type: training pairs of each k-NN relation type (400 as in the paper; halved on small sets).
     probe_pairs: held-out pairs scored by the leakage and linear probes (the same number fit them).
     tsne_arrangements: arrangements in the t-SNE figure (100 as in the paper: 400 pairs).
@@ -79,6 +80,7 @@ class EvalConfig:
     max_train_scenes: int | None = 400
     max_test_scenes: int | None = 600
     head: FitConfig = field(default_factory=FitConfig)
+    attackers: AttackerConfig = field(default_factory=AttackerConfig)
     finetune_fit: FinetuneFitConfig = field(default_factory=FinetuneFitConfig)
     knn_train_per_type: int = 400
     probe_pairs: int = 2000
@@ -272,7 +274,8 @@ def evaluate(groups: dict[str, list], cfg: EvalConfig, dataset=None, calibration
         return {c: [float(a) for (cc, _), a in zip(head_jobs, r["test"]) if cc == c] for c in conds}
 
     def leakage_of(feats: np.ndarray, seed: int, objects=probe_o_j) -> dict:
-        return identity_leakage(feats[probe_rows], ids[probe_rows], objects, probe_tr, probe_te, seed)
+        return identity_leakage(feats[probe_rows], ids[probe_rows], objects, probe_tr, probe_te, seed + cfg.attackers.seed,
+                                attackers=cfg.attackers)
 
     n_jobs = sum(len(g) for g in groups.values())
     stages = {"setup": time.perf_counter() - t_start}
@@ -358,7 +361,7 @@ def evaluate(groups: dict[str, list], cfg: EvalConfig, dataset=None, calibration
         probe_bar.set_postfix(probe="identity attackers")
         seeds = [r.seed for r in batch]
         leaks = identity_leakages(np.stack([r.embeddings[probe_rows] for r in batch]), ids[probe_rows], probe_o_j,
-                                  probe_tr, probe_te, seeds)
+                                  probe_tr, probe_te, [s + cfg.attackers.seed for s in seeds], attackers=cfg.attackers)
         probe_bar.update(1)
         probe_bar.set_postfix(probe="relation probes")
         relps = relation_probes(np.stack([r.embeddings for r in batch]), lab["relation"], ids, probe_fit, probe_test, seeds)

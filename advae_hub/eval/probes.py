@@ -11,6 +11,8 @@ the relation itself explains.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 import torch
 import torch.nn.functional as F
@@ -73,6 +75,37 @@ def knn_relation_probe(feats: np.ndarray, relation: np.ndarray, axis: np.ndarray
             r["selectivity"] = r["accuracy"] - r["control_accuracy"]
         out[name] = r
     return out
+
+
+@dataclass(frozen=True)
+class AttackerConfig:
+    """The trained identity attackers of ``identity_leakages``.
+
+    MLP classifier of the object's identity (two hidden layers, full-batch Adam):
+        mlp_hidden: units per hidden layer.
+        mlp_steps: full-batch Adam steps.
+    Fresh adversary regenerating the object crop (two hidden layers, minibatch Adam):
+        fresh_hidden: units per hidden layer.
+        fresh_steps: Adam steps of ``fresh_batch`` pairs.
+        fresh_batch: pairs per step.
+    precision: matrix products of both, ``bf16`` (autocast, fp32 weights and loss) or ``fp32``.
+    seed: added to each encoder's seed to seed its attackers (initialisation, minibatches); another value
+        gives the attackers' own noise floor.
+    """
+
+    mlp_hidden: int = 128
+    mlp_steps: int = 800
+    fresh_hidden: int = 256
+    fresh_steps: int = 600
+    fresh_batch: int = 256
+    precision: str = "bf16"
+    seed: int = 0
+
+    def __post_init__(self):
+        if min(self.mlp_hidden, self.mlp_steps, self.fresh_hidden, self.fresh_steps, self.fresh_batch) < 1:
+            raise ConfigError(f"attacker sizes and steps must be >= 1, got {self}")
+        if self.precision not in ("fp32", "bf16"):
+            raise ConfigError(f"precision must be 'fp32' or 'bf16', got {self.precision!r}")
 
 
 def _stacked(feats) -> torch.Tensor:
@@ -195,12 +228,14 @@ def variance_explained(feats: np.ndarray, y: np.ndarray) -> float:
 
 
 def fresh_adversary_errors(feats, objects: torch.Tensor, train: np.ndarray, test: np.ndarray, seeds: list[int],
-                           size: int = 16, steps: int = 600, lr: float = 1e-3, hidden: int = 512, batch: int = 256,
+                           size: int = 16, steps: int = 600, lr: float = 1e-3, hidden: int = 256, batch: int = 256,
                            precision: str = "bf16") -> list[dict]:
     """Train a new adversary after the fact on frozen embeddings to regenerate the object crop o_j (an MLP with
     a sigmoid output, on standardized features), and compare its held-out error with a blind baseline that
     always predicts the mean training object image. ``relative_error`` near 1 means the embeddings say nothing
-    about the object's appearance. E feature sets at once (``feats`` (E, N, D), one seed each: initialisation
+    about the object's appearance. 256 units per layer: on validation scenes 512 scored relative errors 0.011
+    lower on average (about its own seed-to-seed spread; rank correlation 0.998 across 25 encoders) at 1.6x the
+    cost (README, "Evaluation speed"). E feature sets at once (``feats`` (E, N, D), one seed each: initialisation
     and minibatches), each as if trained alone; ``precision`` as in ``mlp_probes``."""
     x = _standardized(_stacked(feats), train)
     n_problems, _, d = x.shape
@@ -231,7 +266,7 @@ def fresh_adversary_error(feats: np.ndarray, objects: torch.Tensor, train: np.nd
 
 
 def identity_leakages(feats, catalog_id: np.ndarray, objects: torch.Tensor | None, train: np.ndarray,
-                      test: np.ndarray, seeds: list[int], k: int = 5) -> list[dict]:
+                      test: np.ndarray, seeds: list[int], k: int = 5, attackers: AttackerConfig = AttackerConfig()) -> list[dict]:
     """Object identity left in pair embeddings, on held-out pairs of other scenes and standardized features:
     variance explained, k-NN, logistic and MLP attackers, and a fresh adversary regenerating the object crop
     (skipped when ``objects`` is None). Chance is 1 / number of objects. E feature sets at once (``feats``
@@ -239,8 +274,10 @@ def identity_leakages(feats, catalog_id: np.ndarray, objects: torch.Tensor | Non
     x = _standardized(_stacked(feats), train)
     xs = x.numpy()
     linear = linear_probes(x, catalog_id, train, test)
-    mlp = mlp_probes(x, catalog_id, train, test, list(seeds))
-    fresh = fresh_adversary_errors(x, objects, train, test, list(seeds)) if objects is not None else None
+    a = attackers
+    mlp = mlp_probes(x, catalog_id, train, test, list(seeds), hidden=a.mlp_hidden, steps=a.mlp_steps, precision=a.precision)
+    fresh = None if objects is None else fresh_adversary_errors(
+        x, objects, train, test, list(seeds), hidden=a.fresh_hidden, steps=a.fresh_steps, batch=a.fresh_batch, precision=a.precision)
     out = []
     for e in range(len(xs)):
         knn = KNeighborsClassifier(k).fit(xs[e][train], catalog_id[train])
@@ -258,6 +295,6 @@ def identity_leakages(feats, catalog_id: np.ndarray, objects: torch.Tensor | Non
 
 
 def identity_leakage(feats: np.ndarray, catalog_id: np.ndarray, objects: torch.Tensor | None, train: np.ndarray,
-                     test: np.ndarray, seed: int, k: int = 5) -> dict:
+                     test: np.ndarray, seed: int, k: int = 5, attackers: AttackerConfig = AttackerConfig()) -> dict:
     """``identity_leakages`` for one feature set."""
-    return identity_leakages(feats, catalog_id, objects, train, test, [seed], k)[0]
+    return identity_leakages(feats, catalog_id, objects, train, test, [seed], k, attackers)[0]

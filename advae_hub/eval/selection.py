@@ -20,6 +20,7 @@ from torch import nn
 
 from ..errors import ConfigError
 from ..models.heads import RelationSelectionHead
+from ..utils.amp import autocast, autocast_dtype
 from ._stacked import StackedMLP
 
 
@@ -53,6 +54,9 @@ class FitConfig:
     lr: head learning rate.
     encoder_lr: learning rate of a fine-tuned encoder.
     weight_decay: Adam weight decay of the head.
+    precision: matrix products of the frozen heads (``fit_frozen_heads``): ``bf16`` (autocast; fp32 weights,
+        loss and optimiser; fp32 on CPUs without bf16 kernels) or ``fp32``. On validation scenes bf16 heads
+        scored within the head seeds' own noise of fp32 ones (README, "Evaluation speed").
     """
 
     epochs: int = 60
@@ -60,12 +64,15 @@ class FitConfig:
     lr: float = 1e-3
     encoder_lr: float = 1e-4
     weight_decay: float = 1e-4
+    precision: str = "bf16"
 
     def __post_init__(self):
         if self.epochs < 1 or self.batch_scenes < 1:
             raise ConfigError(f"epochs and batch_scenes must be >= 1, got {self.epochs} and {self.batch_scenes}")
         if not (self.lr > 0 and self.encoder_lr > 0 and self.weight_decay >= 0):
             raise ConfigError("lr and encoder_lr must be > 0 and weight_decay >= 0")
+        if self.precision not in ("fp32", "bf16"):
+            raise ConfigError(f"precision must be 'fp32' or 'bf16', got {self.precision!r}")
 
 
 @dataclass(frozen=True)
@@ -98,8 +105,6 @@ def fit_selector(
     seed: int,
 ) -> tuple[nn.Module, dict]:
     """Train ``model`` to pick ``targets[scene]`` among each scene's objects; return the best-validation copy."""
-    from ..utils.amp import autocast, autocast_dtype
-
     g = torch.Generator().manual_seed(seed)
     # Fine-tuning runs the encoder: bf16 autocast where the CPU has bf16 kernels (about 1.7x faster).
     amp = autocast_dtype("bf16", torch.device("cpu")) if isinstance(model, FineTunedSelector) else None
@@ -175,6 +180,7 @@ def fit_frozen_heads(
     computation, each as it would alone (Adam is element-wise and every head has its own permutation)."""
     if len(splits) != len(seeds):
         raise ValueError("fit_frozen_heads needs one seed per split")
+    amp = autocast_dtype(cfg.precision, torch.device("cpu"))
     x = torch.as_tensor(feats, dtype=torch.float32)
     if feature_index is None:
         x, feature_index = x[None], [0] * len(splits)
@@ -194,7 +200,8 @@ def fit_frozen_heads(
             out = np.zeros(n_heads)
             width = max(len(r) for r in rows)
             idx = torch.stack([torch.as_tensor(np.resize(r, width)) for r in rows])  # pad by repetition
-            pred = model(x[fi, idx]).argmax(-1)
+            with autocast("cpu", amp):
+                pred = model(x[fi, idx]).argmax(-1)
             for h, r in enumerate(rows):
                 out[h] = float((pred[h, : len(r)] == tgt[torch.as_tensor(r)]).float().mean())
             return out
@@ -206,8 +213,9 @@ def fit_frozen_heads(
         perms = [sp.train[np.resize(torch.randperm(len(sp.train), generator=g).numpy(), steps * bs)] for sp, g in zip(splits, gens)]
         for s in range(steps):
             idx = torch.stack([torch.as_tensor(p[s * bs : (s + 1) * bs]) for p in perms])  # (H, bs)
-            energies = model(x[fi, idx])
-            loss = F.cross_entropy(energies.flatten(0, 1), tgt[idx].flatten(), reduction="sum") / bs
+            with autocast("cpu", amp):
+                energies = model(x[fi, idx])
+            loss = F.cross_entropy(energies.float().flatten(0, 1), tgt[idx].flatten(), reduction="sum") / bs
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()

@@ -14,6 +14,7 @@ from advae_hub.eval.selection import (FitConfig, RelationSelectionHead, finetune
                                       frozen_selector, selection_accuracy)
 from advae_hub.data.splits import PAPER_CONDITIONS, make_split
 from advae_hub.models import ADVAE, VAE
+from advae_hub.errors import ConfigError
 from advae_hub.sim.catalog import novel_catalog
 
 NARROW = {"hidden_dims": (8, 8, 16, 16, 16), "latent_dim": 16}
@@ -355,7 +356,8 @@ def test_batched_attackers_follow_the_trajectory_each_would_follow_alone():
         adv[0]["adversary_mse"], rel=1e-4)
 
 
-def test_frozen_heads_of_several_feature_sets_train_as_they_would_alone():
+@pytest.mark.parametrize("precision", ["fp32", "bf16"])
+def test_frozen_heads_of_several_feature_sets_train_as_they_would_alone(precision):
     from advae_hub.data.splits import SceneSplit
 
     rng = np.random.default_rng(2)
@@ -363,10 +365,23 @@ def test_frozen_heads_of_several_feature_sets_train_as_they_would_alone():
     feats = rng.normal(size=(2, 200, 4, 8)).astype(np.float32)
     feats[0, np.arange(200), targets, 0] += 3.0  # feature set 0 marks the target, set 1 is noise
     sp = SceneSplit(np.arange(100), np.arange(100, 140), np.arange(140, 200))
-    cfg = FitConfig(epochs=4)
+    cfg = FitConfig(epochs=4, precision=precision)
     together = fit_frozen_heads(feats, targets, [sp] * 4, [1, 2, 1, 2], cfg, feature_index=[0, 0, 1, 1])
+    # fp32: the same arithmetic; bf16: products rounded to 8 bits, so one scene may flip
+    tol = 1e-9 if precision == "fp32" else 1 / 40
     for f in range(2):
         alone = fit_frozen_heads(feats[f], targets, [sp] * 2, [1, 2], cfg)
-        np.testing.assert_allclose(together["test"][2 * f:2 * f + 2], alone["test"], atol=1e-9)
-        np.testing.assert_allclose(together["val"][2 * f:2 * f + 2], alone["val"], atol=1e-9)
+        np.testing.assert_allclose(together["test"][2 * f:2 * f + 2], alone["test"], atol=tol)
+        np.testing.assert_allclose(together["val"][2 * f:2 * f + 2], alone["val"], atol=tol)
     assert together["test"][:2].min() > 0.9 > 0.5 > together["test"][2:].max()
+
+
+def test_probe_settings_reject_bad_values():
+    from advae_hub.eval.probes import AttackerConfig
+
+    with pytest.raises(ConfigError, match="precision"):
+        FitConfig(precision="fp16")
+    with pytest.raises(ConfigError, match="precision"):
+        AttackerConfig(precision="int8")
+    with pytest.raises(ConfigError, match=">= 1"):
+        AttackerConfig(fresh_steps=0)

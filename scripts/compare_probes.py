@@ -1,0 +1,118 @@
+"""Compare two settings of the evaluation's probes on validation scenes, encoder by encoder.
+
+A cheaper probe (bf16 selection heads, a smaller or shorter fresh adversary) may replace the evaluation's only
+if it measures the same thing. This evaluates the trained encoders of a ``reproduce`` output folder
+(``ROOT/train/<variant>-seed<k>/model``) on ``advae-hub/tabletop-relations-val`` (scenes of their own seed, never
+used for training or testing) three times with the evaluation's own code: the current settings (A), the current
+settings with other probe seeds (A', the probes' own noise floor: other head seeds, attacker seed + 1000), and
+the candidate (B). For every metric it prints the mean paired difference B - A over all encoders with its 95 %
+bootstrap interval beside A' - A, the rank correlation of B and A across encoders, and the time of the batched
+probes of each run.
+
+    .venv/bin/python scripts/compare_probes.py --encoders outputs/reproduce --head-precision bf16 \\
+        --fresh-hidden 256 --output-dir outputs/compare-probes
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+from pathlib import Path
+
+import numpy as np
+from scipy import stats
+
+from advae_hub import load_dataset
+from advae_hub.eval.evaluate import EvalConfig, evaluate
+from advae_hub.eval.stats import bootstrap_ci
+from advae_hub.models.modeling_advae import RelationAutoencoder
+from advae_hub.reproduce import VARIANTS
+
+METRICS = {  # name -> (section, key) of results.json; selection rows are per condition
+    "MLP identity": ("leakage", "mlp_accuracy"),
+    "linear identity": ("leakage", "linear_probe_accuracy"),
+    "k-NN identity": ("leakage", "knn_accuracy"),
+    "fresh adversary / blind": ("leakage", "fresh_adversary_relative_error"),
+    "relation probe": ("relation_probe", "accuracy"),
+}
+
+
+def load_group(root: Path, variant: str) -> list:
+    dirs = sorted((root / "train").glob(f"{variant}-seed*/model"), key=lambda p: int(p.parent.name.rsplit("seed", 1)[1]))
+    return [RelationAutoencoder.from_pretrained(d) for d in dirs]
+
+
+def per_encoder(results: dict, labels: list[str]) -> dict[str, np.ndarray]:
+    """metric -> one value per encoder (labels in order, seeds in order)."""
+    out: dict[str, list] = {}
+    for label in labels:
+        for c, row in results["selection"][f"{label}/frozen"].items():
+            out.setdefault(f"selection c{c}", []).extend(row["values"])
+        for name, (section, key) in METRICS.items():
+            if key in results[section][label]:
+                out.setdefault(name, []).extend(results[section][label][key]["values"])
+    return {k: np.asarray(v) for k, v in out.items()}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--encoders", required=True, help="reproduce output folder with train/<variant>-seed<k>/model")
+    ap.add_argument("--dataset", default="advae-hub/tabletop-relations-val")
+    ap.add_argument("--variants", nargs="+", default=list(VARIANTS))
+    ap.add_argument("--head-precision", choices=("fp32", "bf16"), help="candidate: frozen heads' precision")
+    ap.add_argument("--head-epochs", type=int, help="candidate: frozen heads' epochs")
+    ap.add_argument("--mlp-hidden", type=int, help="candidate: MLP attacker width")
+    ap.add_argument("--mlp-steps", type=int, help="candidate: MLP attacker steps")
+    ap.add_argument("--fresh-hidden", type=int, help="candidate: fresh adversary width")
+    ap.add_argument("--fresh-steps", type=int, help="candidate: fresh adversary steps")
+    ap.add_argument("--output-dir", default="outputs/compare-probes")
+    args = ap.parse_args()
+    groups = {}
+    for v in args.variants:
+        group = load_group(Path(args.encoders), v)
+        if not group:
+            raise SystemExit(f"no trained encoders of {v!r} under {args.encoders}/train: run advae-hub reproduce there first")
+        groups[v] = group
+    ds = load_dataset(args.dataset)
+    base = EvalConfig(dataset=args.dataset, baselines=False, finetune=False, max_train_scenes=None, max_test_scenes=None,
+                      progress=False)
+    head = {k: v for k, v in (("precision", args.head_precision), ("epochs", args.head_epochs)) if v is not None}
+    attack = {k: v for k, v in (("mlp_hidden", args.mlp_hidden), ("mlp_steps", args.mlp_steps),
+                                ("fresh_hidden", args.fresh_hidden), ("fresh_steps", args.fresh_steps)) if v is not None}
+    if not head and not attack:
+        raise SystemExit("give at least one candidate setting (--head-precision, --fresh-hidden, ...)")
+    runs = {
+        "A": base,
+        "A'": dataclasses.replace(base, head_seeds=tuple(s + 1000 for s in base.head_seeds),
+                                  attackers=dataclasses.replace(base.attackers, seed=1000)),
+        "B": dataclasses.replace(base, head=dataclasses.replace(base.head, **head),
+                                 attackers=dataclasses.replace(base.attackers, **attack)),
+    }
+    values, seconds = {}, {}
+    out = Path(args.output_dir)
+    for tag, cfg in runs.items():
+        res = evaluate(groups, dataclasses.replace(cfg, output_dir=str(out / tag.replace("'", "-prime"))), dataset=ds)
+        values[tag] = per_encoder(res, list(groups))
+        seconds[tag] = res["meta"]["stage_seconds"]["batched_probes"]
+        print(f"{tag}: batched probes {seconds[tag]:.1f} s for {sum(map(len, groups.values()))} encoders", flush=True)
+    report = {"candidate": {"head": head, "attackers": attack}, "batched_probe_seconds": seconds, "metrics": {}}
+    print(f"{'metric':<26} {'A mean':>8} {'B - A [95 % CI]':>24} {'floor: A\' - A [95 % CI]':>26} {'Spearman B~A':>13}")
+    for name in values["A"]:
+        a, a2, b = (values[t][name] for t in ("A", "A'", "B"))
+        d, dn = b - a, a2 - a
+        ci, cin = bootstrap_ci(d), bootstrap_ci(dn)
+        rho = float(stats.spearmanr(a, b).statistic)
+        report["metrics"][name] = {"a_mean": float(a.mean()), "b_minus_a": float(d.mean()), "b_minus_a_ci95": ci,
+                                   "floor_mean": float(dn.mean()), "floor_ci95": cin, "floor_mean_abs": float(np.abs(dn).mean()),
+                                   "b_minus_a_mean_abs": float(np.abs(d).mean()), "spearman": rho}
+        print(f"{name:<26} {a.mean():8.3f} {d.mean():+8.3f} [{ci[0]:+.3f}, {ci[1]:+.3f}] "
+              f"{dn.mean():+9.3f} [{cin[0]:+.3f}, {cin[1]:+.3f}] {rho:13.3f}")
+    print(f"batched probes: A {seconds['A']:.1f} s, B {seconds['B']:.1f} s ({seconds['A'] / seconds['B']:.2f}x)")
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "comparison.json").write_text(json.dumps(report, indent=1))
+    print(f"written: {out / 'comparison.json'}")
+
+
+if __name__ == "__main__":
+    main()
