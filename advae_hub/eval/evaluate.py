@@ -20,6 +20,7 @@ from tqdm.auto import tqdm
 
 from ..errors import ConfigError
 from ..sim.layout import RELATIONS
+from ..utils.memory import retained_heap
 from . import features as F
 from .probes import AttackerConfig, identity_leakage, identity_leakages, knn_relation_probe, relation_probe, relation_probes
 from .selection import FinetuneFitConfig, FitConfig, finetuned_selector, fit_frozen_heads, fit_selector, selection_accuracy
@@ -195,6 +196,11 @@ def evaluate(groups: dict[str, list], cfg: EvalConfig, dataset=None, calibration
     evaluation set's training scenes) is added unless given; the Displacement baseline is always added.
     ``provenance`` (how the encoders were made, e.g. by ``reproduce``) is stored as ``meta.provenance`` and
     shown in the report. Returns the results dict, also written to results.json."""
+    with retained_heap():  # the batched probes allocate the same large tensors at every step
+        return _evaluate(groups, cfg, dataset, calibration_pairs, provenance)
+
+
+def _evaluate(groups: dict[str, list], cfg: EvalConfig, dataset, calibration_pairs, provenance: dict | None) -> dict:
     from ..data.loading import load_dataset
 
     t_start = time.perf_counter()
@@ -336,6 +342,15 @@ def evaluate(groups: dict[str, list], cfg: EvalConfig, dataset=None, calibration
     # attackers, relation probes), each probe as it would run alone; k-NN probes are cheap and stay per encoder.
     dims = sorted({r.embeddings.shape[1] for r in runs})
     probe_bar = tqdm(total=4 * len(dims), desc=f"probes of {len(runs)} encoders", unit="probe", disable=not cfg.progress)
+    probe_seconds: dict[str, float] = {}
+    last = [time.perf_counter()]
+
+    def probe_done(name: str) -> None:  # seconds of each kind of probe, summed over feature sizes
+        now = time.perf_counter()
+        probe_seconds[name] = probe_seconds.get(name, 0.0) + now - last[0]
+        last[0] = now
+        probe_bar.update(1)
+
     for dim in dims:
         batch = [r for r in runs if r.embeddings.shape[1] == dim]
         probe_bar.set_postfix(probe="selection heads")
@@ -345,7 +360,7 @@ def evaluate(groups: dict[str, list], cfg: EvalConfig, dataset=None, calibration
                                 feature_index=[k for k, _, _ in jobs])["test"]
         for k, r in enumerate(batch):
             r.heads = {c: [float(a) for (kk, cc, _), a in zip(jobs, test) if kk == k and cc == c] for c in conds}
-        probe_bar.update(1)
+        probe_done("selection_heads")
         probe_bar.set_postfix(probe="transfer heads")
         if transfer is not None:
             novel = [F.per_scene(r.novel, transfer.pairs) for r in batch]
@@ -357,15 +372,15 @@ def evaluate(groups: dict[str, list], cfg: EvalConfig, dataset=None, calibration
                                            [F.per_scene(r.adapted[1], transfer.pairs) for r in moved], cfg.head_seeds, cfg.head)
                 for r, acc in zip(moved, accs):
                     r.transfer["adapted"] = acc
-        probe_bar.update(1)
+        probe_done("transfer_heads")
         probe_bar.set_postfix(probe="identity attackers")
         seeds = [r.seed for r in batch]
         leaks = identity_leakages(np.stack([r.embeddings[probe_rows] for r in batch]), ids[probe_rows], probe_o_j,
                                   probe_tr, probe_te, [s + cfg.attackers.seed for s in seeds], attackers=cfg.attackers)
-        probe_bar.update(1)
+        probe_done("identity_attackers")
         probe_bar.set_postfix(probe="relation probes")
         relps = relation_probes(np.stack([r.embeddings for r in batch]), lab["relation"], ids, probe_fit, probe_test, seeds)
-        probe_bar.update(1)
+        probe_done("relation_probes")
         for r, leak, relp in zip(batch, leaks, relps):
             r.leakage, r.relation_probe = leak, relp
 
@@ -422,6 +437,7 @@ def evaluate(groups: dict[str, list], cfg: EvalConfig, dataset=None, calibration
         "seconds_per_encoder": (time.perf_counter() - t_start) / max(n_jobs, 1),
         # where the time went: fixed costs (setup: crops and splits; baselines; plots) and per-encoder work
         "stage_seconds": {k: round(v, 2) for k, v in stages.items()},
+        "probe_seconds": {k: round(v, 2) for k, v in probe_seconds.items()},  # the parts of batched_probes
         "machine": f"{platform.node()} ({torch.get_num_threads()} torch threads)",
         "paper_comparable": comparable,
         "paper_table2": {f"{k[0]}/{k[1]}": v for k, v in PAPER_TABLE2.items()},

@@ -181,8 +181,9 @@ def mlp_probes(feats, y, train: np.ndarray, test: np.ndarray, seeds: list[int], 
     net = StackedMLP.seeded([d, hidden, hidden, k], list(seeds))
     opt = torch.optim.Adam(net.parameters(), lr=lr, weight_decay=weight_decay, fused=True)
     tr, te = torch.as_tensor(train), torch.as_tensor(test)
-    xt, tt = x[:, tr], t[:, tr].flatten()
     amp = autocast_dtype(precision, torch.device("cpu"))
+    # cast once what autocast would cast at every step (the same rounding, so the same attacker)
+    xt, tt = x[:, tr].to(amp or torch.float32), t[:, tr].flatten()
     for _ in range(steps):
         # summed over problems: each problem's gradient is its own mean cross-entropy's
         with autocast("cpu", amp):
@@ -246,10 +247,11 @@ def fresh_adversary_errors(feats, objects: torch.Tensor, train: np.ndarray, test
     tr, te = torch.as_tensor(train), torch.as_tensor(test)
     rows = torch.arange(n_problems)[:, None]
     amp = autocast_dtype(precision, torch.device("cpu"))
+    xa = x.to(amp or torch.float32)  # cast once what autocast would cast at every step (the same rounding)
     for _ in range(steps):
         b = torch.stack([tr[torch.randint(len(tr), (batch,), generator=g)] for g in gens])  # (E, batch)
         with autocast("cpu", amp):
-            out = adv(x[rows, b])
+            out = adv(xa[rows, b])
         loss = F.mse_loss(torch.sigmoid(out.float()), target[b], reduction="sum") / (batch * target.shape[1])
         opt.zero_grad(set_to_none=True)
         loss.backward()
