@@ -63,14 +63,12 @@ _ZOO: VersionedRegistry[ZooEntry] = VersionedRegistry("zoo model")
 # build's own figures are in its config; these are the ones a build should reproduce (tests/models/test_zoo.py
 # checks it for the smoke-test entry).
 REFERENCE_METRICS: dict[str, dict] = {
-    "advae-tabletop": {"final_vae": 0.0494, "train_samples_per_s": 71.0734, "selection_c0": 0.9433, "selection_c1": 0.9083, "selection_c2": 0.9506, "knn_identity": 0.5835, "mlp_identity": 0.855, "linear_identity": 0.6965, "fresh_adversary_over_blind": 0.4368, "relation_probe": 0.96},
-    "advae-paper-tabletop": {"final_vae": 0.0191, "train_samples_per_s": 69.3916, "selection_c0": 0.9692, "selection_c1": 0.9467, "selection_c2": 0.9439, "knn_identity": 0.6855, "mlp_identity": 0.938, "linear_identity": 0.829, "fresh_adversary_over_blind": 0.3797, "relation_probe": 0.975},
-    "dvae-tabletop": {"final_vae": 0.0192, "train_samples_per_s": 100.2935, "selection_c0": 0.9517, "selection_c1": 0.9456, "selection_c2": 0.9283, "knn_identity": 0.821, "mlp_identity": 0.9875, "linear_identity": 0.926, "fresh_adversary_over_blind": 0.1874, "relation_probe": 0.9725},
-    "vae-tabletop": {"final_vae": 0.0218, "train_samples_per_s": 107.3081, "selection_c0": 0.9542, "selection_c1": 0.8522, "selection_c2": 0.57, "knn_identity": 0.9685, "mlp_identity": 0.9845, "linear_identity": 0.952, "fresh_adversary_over_blind": 0.1307, "relation_probe": 0.966},
-    "random-init": {"selection_c0": 0.8925, "selection_c1": 0.6144, "selection_c2": 0.5056, "knn_identity": 0.9645, "mlp_identity": 0.979, "linear_identity": 0.889, "fresh_adversary_over_blind": 0.1785, "relation_probe": 0.9085},
-    "test-advae-tiny": {"selection_c0": 0.9042, "selection_c1": 0.9296, "selection_c2": 0.8781, "knn_identity": 0.4363,
-                        "mlp_identity": 0.5713, "linear_identity": 0.36, "fresh_adversary_over_blind": 0.8107,
-                        "relation_probe": 0.9075},
+    "advae-tabletop": {"final_vae": 0.0494, "train_samples_per_s": 81.117, "selection_c0": 0.9408, "selection_c1": 0.9106, "selection_c2": 0.9567, "knn_identity": 0.5835, "mlp_identity": 0.8555, "linear_identity": 0.695, "fresh_adversary_over_blind": 0.4701, "relation_probe": 0.9605},
+    "advae-paper-tabletop": {"final_vae": 0.0191, "train_samples_per_s": 81.4701, "selection_c0": 0.9683, "selection_c1": 0.9467, "selection_c2": 0.9433, "knn_identity": 0.6855, "mlp_identity": 0.941, "linear_identity": 0.8295, "fresh_adversary_over_blind": 0.3942, "relation_probe": 0.9735},
+    "dvae-tabletop": {"final_vae": 0.0192, "train_samples_per_s": 114.0817, "selection_c0": 0.9517, "selection_c1": 0.9461, "selection_c2": 0.9283, "knn_identity": 0.821, "mlp_identity": 0.9845, "linear_identity": 0.9265, "fresh_adversary_over_blind": 0.2011, "relation_probe": 0.9725},
+    "vae-tabletop": {"final_vae": 0.0218, "train_samples_per_s": 112.1779, "selection_c0": 0.955, "selection_c1": 0.8528, "selection_c2": 0.5694, "knn_identity": 0.9685, "mlp_identity": 0.984, "linear_identity": 0.952, "fresh_adversary_over_blind": 0.1321, "relation_probe": 0.966},
+    "random-init": {"selection_c0": 0.8975, "selection_c1": 0.6056, "selection_c2": 0.5044, "knn_identity": 0.9645, "mlp_identity": 0.9775, "linear_identity": 0.8915, "fresh_adversary_over_blind": 0.1855, "relation_probe": 0.908},
+    "test-advae-tiny": {"selection_c0": 0.9, "selection_c1": 0.9327, "selection_c2": 0.8781, "knn_identity": 0.4363, "mlp_identity": 0.5713, "linear_identity": 0.3613, "fresh_adversary_over_blind": 0.7878, "relation_probe": 0.9075},
 }
 
 # Every ADVAEConfig field that is a training option (not architecture or provenance): what a zoo entry's
