@@ -111,14 +111,15 @@ def reproduce(recipe: str = "quick", output_dir: str | Path = "outputs/reproduce
     r = _recipe(recipe)
     out = Path(output_dir)
     t0 = time.perf_counter()
-    novel = f" and {r.eval.transfer_dataset} (unseen shapes)" if r.eval.transfer_dataset else ""
+    transfer_dataset = eval_overrides.get("transfer_dataset", r.eval.transfer_dataset)
+    novel = f" and {transfer_dataset} (unseen shapes)" if transfer_dataset else ""
     _stage(f"[1/3] datasets: {r.train_dataset} (training), {r.eval.dataset} (evaluation){novel}")
     train_ds = load_dataset(r.train_dataset, progress=progress)
     eval_ds = load_dataset(r.eval.dataset, r.eval.dataset_version, progress=progress)
     crop = ADVAEConfig(**r.model_overrides).crop  # every variant shares the recipe's architecture and crops
     # Render and cut every crop the evaluation reads here (cached per process and on disk), so that the
     # evaluation's time is the evaluation's: its labels and baselines read the default crops, the encoders theirs.
-    held_out = [eval_ds] + ([load_dataset(r.eval.transfer_dataset, progress=progress)] if r.eval.transfer_dataset else [])
+    held_out = [eval_ds] + ([load_dataset(transfer_dataset, progress=progress)] if transfer_dataset else [])
     for ds in held_out:
         for c in [CropConfig()] + ([crop] if crop != CropConfig() else []):
             ds.pairs(c, progress=progress)

@@ -141,6 +141,7 @@ def test_every_documented_command_line_parses():
         reproduce --recipe quick --output-dir outputs/reproduce
         eval --models advae-tabletop vae-tabletop dvae-tabletop --dataset advae-hub/tabletop-relations
         eval --models advae=run0/model,run1/model,run2/model vae=a,b --no-finetune --head-seeds 1 2 3
+        eval --models advae-tabletop --attackers.fresh_hidden=512 --head.precision=fp32
         doctor
         datasets
     """
@@ -258,3 +259,9 @@ def test_legacy_args_rewrites_only_the_old_spellings():
     assert cli.legacy_args(["--models=[a, b]", "--finetune", "false"], ev) == ["--models=[a, b]", "--finetune=false"]
     assert cli.legacy_args(["--conditions", "[0, 2]", "--models=x"], ev) == ["--conditions=[0, 2]", '--models=["x"]']
     assert cli.legacy_args(["zoo-name", "--help"], COMMANDS["zoo"]) == ["--action=zoo-name", "--help"]
+
+
+def test_probe_settings_reach_the_evaluation_config():
+    cfg = parse_config("eval", ["--models", "advae-tabletop", "--attackers.fresh_hidden=512", "--head.precision=fp32"])
+    assert cfg.attackers.fresh_hidden == 512 and cfg.attackers.mlp_hidden == 128 and cfg.head.precision == "fp32"
+    assert parse_config("eval", ["--models", "advae-tabletop"]).head.precision == "bf16"

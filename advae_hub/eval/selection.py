@@ -54,8 +54,9 @@ class FitConfig:
     lr: head learning rate.
     encoder_lr: learning rate of a fine-tuned encoder.
     weight_decay: Adam weight decay of the head.
-    precision: matrix products of the frozen heads (``fit_frozen_heads``): ``bf16`` (autocast; fp32 weights,
-        loss and optimiser; fp32 on CPUs without bf16 kernels) or ``fp32``. On validation scenes bf16 heads
+    precision: matrix products of the frozen heads (``fit_frozen_heads``) and of a fine-tuned encoder with its
+        head (``fit_selector``): ``bf16`` (autocast; fp32 weights, loss and optimiser; fp32 on CPUs without bf16
+        kernels) or ``fp32``. On validation scenes bf16 heads
         scored within the head seeds' own noise of fp32 ones (README, "Evaluation speed").
     """
 
@@ -106,8 +107,9 @@ def fit_selector(
 ) -> tuple[nn.Module, dict]:
     """Train ``model`` to pick ``targets[scene]`` among each scene's objects; return the best-validation copy."""
     g = torch.Generator().manual_seed(seed)
-    # Fine-tuning runs the encoder: bf16 autocast where the CPU has bf16 kernels (about 1.7x faster).
-    amp = autocast_dtype("bf16", torch.device("cpu")) if isinstance(model, FineTunedSelector) else None
+    # Fine-tuning runs the encoder: bf16 autocast (``cfg.precision``) where the CPU has bf16 kernels (about 1.7x
+    # faster); a frozen head alone stays in fp32 here (``fit_frozen_heads`` is the batched path).
+    amp = autocast_dtype(cfg.precision, torch.device("cpu")) if isinstance(model, FineTunedSelector) else None
     groups = [{"params": model.head.parameters(), "lr": cfg.lr, "weight_decay": cfg.weight_decay}]
     if isinstance(model, FineTunedSelector):
         groups.append({"params": model.encoder.parameters(), "lr": cfg.encoder_lr})

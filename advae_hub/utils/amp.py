@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import logging
 
 import torch
@@ -17,10 +18,18 @@ def autocast_dtype(precision: str, device: torch.device) -> torch.dtype | None:
         return None
     if precision != "bf16":
         raise ConfigError(f"precision must be 'fp32' or 'bf16', got {precision!r}")
-    if device.type == "cpu" and not torch.ops.mkldnn._is_mkldnn_bf16_supported():
-        log.warning("this CPU has no bf16 kernels (AVX512-BF16/AMX); running in fp32 instead")
+    if device.type == "cpu" and not _cpu_has_bf16():
         return None
     return torch.bfloat16
+
+
+@functools.cache
+def _cpu_has_bf16() -> bool:
+    """Whether oneDNN has bf16 kernels on this CPU; says so once per process when not."""
+    ok = bool(torch.ops.mkldnn._is_mkldnn_bf16_supported())
+    if not ok:
+        log.warning("this CPU has no bf16 kernels (AVX512-BF16/AMX); running in fp32 instead")
+    return ok
 
 
 def autocast(device_type: str, dtype: torch.dtype | None):

@@ -34,3 +34,13 @@ def test_retained_heap_keeps_large_tensors_off_mmap_and_restores_the_defaults():
     assert outside >= 64 << 20  # glibc's default again: a 64 MiB block is its own mapping
     with memory.retained_heap(enabled=False) as active:
         assert not active and _mmapped_bytes_of_a_new_tensor(libc) >= 64 << 20
+    with memory.retained_heap():
+        with memory.retained_heap():
+            pass
+        assert _mmapped_bytes_of_a_new_tensor(libc) == 0  # an inner block's exit leaves the outer one's setting
+
+
+def test_retained_heap_leaves_a_tuned_allocator_alone(monkeypatch):
+    monkeypatch.setenv("MALLOC_TRIM_THRESHOLD_", "1000000")
+    with memory.retained_heap() as active:
+        assert not active
