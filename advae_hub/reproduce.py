@@ -171,7 +171,7 @@ def train_encoders(recipe: str = "quick", output_dir: str | Path = "outputs/repr
     configs = {}
     for label, seed in runs:
         v = VARIANTS[label]
-        run_dir = out / "train" / f"{label}-seed{seed}"
+        run_dir = _run_dir(out, label, seed)
         configs[(label, seed)] = TrainConfig(
             model=v.model, recipe=r.train_recipe, dataset=train_ds.name, dataset_version=train_ds.version,
             output_dir=str(run_dir), seed=seed, noise_seed=seed + v.noise_seed_offset, epochs=r.train_epochs,
@@ -202,6 +202,19 @@ def train_encoders(recipe: str = "quick", output_dir: str | Path = "outputs/repr
                    f"{seeds} ({r.train_recipe} recipe)")
             train_group(cfgs, dataset=train_ds, group_dir=group_dir)
     return {k: Path(configs[k].output_dir) / "model" for k in runs}
+
+
+def _run_dir(out: Path, label: str, seed: int) -> Path:
+    return out / "train" / f"{label}-seed{seed}"
+
+
+def trained_encoders(output_dir: str | Path, variant: str) -> list:
+    """The finished encoders of ``variant`` in a reproduce output folder (``train/VARIANT-seedS/model``), in seed
+    order: what ``train_encoders`` wrote, e.g. for a comparison on validation scenes."""
+    from .models.modeling_advae import RelationAutoencoder
+
+    dirs = (Path(output_dir) / "train").glob(f"{variant}-seed*/model")
+    return [RelationAutoencoder.from_pretrained(d) for d in sorted(dirs, key=lambda p: int(p.parent.name.rsplit("seed", 1)[1]))]
 
 
 def _check_architecture(model_dir: Path, overrides: dict) -> None:

@@ -29,8 +29,7 @@ from scipy import stats
 from advae_hub import load_dataset
 from advae_hub.eval.evaluate import EvalConfig, evaluate
 from advae_hub.eval.stats import bootstrap_ci
-from advae_hub.models.modeling_advae import RelationAutoencoder
-from advae_hub.reproduce import VARIANTS
+from advae_hub.reproduce import VARIANTS, trained_encoders
 
 METRICS = {  # name -> (section, key) of results.json; selection rows are per condition
     "MLP identity": ("leakage", "mlp_accuracy"),
@@ -39,11 +38,6 @@ METRICS = {  # name -> (section, key) of results.json; selection rows are per co
     "fresh adversary / blind": ("leakage", "fresh_adversary_relative_error"),
     "relation probe": ("relation_probe", "accuracy"),
 }
-
-
-def load_group(root: Path, variant: str) -> list:
-    dirs = sorted((root / "train").glob(f"{variant}-seed*/model"), key=lambda p: int(p.parent.name.rsplit("seed", 1)[1]))
-    return [RelationAutoencoder.from_pretrained(d) for d in dirs]
 
 
 def per_encoder(results: dict, labels: list[str]) -> dict[str, np.ndarray]:
@@ -74,7 +68,7 @@ def main() -> None:
     args = ap.parse_args()
     groups = {}
     for v in args.variants:
-        group = load_group(Path(args.encoders), v)
+        group = trained_encoders(args.encoders, v)
         if not group:
             raise SystemExit(f"no trained encoders of {v!r} under {args.encoders}/train: run advae-hub reproduce there first")
         groups[v] = group

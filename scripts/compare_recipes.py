@@ -20,13 +20,7 @@ from pathlib import Path
 
 from advae_hub import load_dataset
 from advae_hub.eval.evaluate import EvalConfig, evaluate
-from advae_hub.models.modeling_advae import RelationAutoencoder
-from advae_hub.reproduce import VARIANTS
-
-
-def load_group(root: Path, variant: str) -> list:
-    dirs = sorted((root / "train").glob(f"{variant}-seed*/model"), key=lambda p: int(p.parent.name.rsplit("seed", 1)[1]))
-    return [RelationAutoencoder.from_pretrained(d) for d in dirs]
+from advae_hub.reproduce import VARIANTS, trained_encoders
 
 
 def main() -> None:
@@ -40,7 +34,7 @@ def main() -> None:
     groups = {}
     for v in args.variants:
         for tag, root in (("A", args.a), ("B", args.b)):
-            group = load_group(Path(root), v)
+            group = trained_encoders(root, v)
             if not group:
                 raise SystemExit(f"no trained encoders of {v!r} under {root}/train: run advae-hub reproduce there first")
             groups[f"{v}@{tag}"] = group

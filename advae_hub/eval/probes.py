@@ -20,7 +20,7 @@ from sklearn.neighbors import KNeighborsClassifier
 from sklearn.preprocessing import StandardScaler
 
 from ..errors import ConfigError
-from ..utils.amp import autocast, autocast_dtype
+from ..utils.amp import autocast, autocast_dtype, check_precision
 from ..sim.layout import RELATIONS
 from ._stacked import StackedMLP
 
@@ -104,8 +104,7 @@ class AttackerConfig:
     def __post_init__(self):
         if min(self.mlp_hidden, self.mlp_steps, self.fresh_hidden, self.fresh_steps, self.fresh_batch) < 1:
             raise ConfigError(f"attacker sizes and steps must be >= 1, got {self}")
-        if self.precision not in ("fp32", "bf16"):
-            raise ConfigError(f"precision must be 'fp32' or 'bf16', got {self.precision!r}")
+        check_precision(self.precision)
 
 
 def _stacked(feats) -> torch.Tensor:

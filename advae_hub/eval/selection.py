@@ -20,7 +20,7 @@ from torch import nn
 
 from ..errors import ConfigError
 from ..models.heads import RelationSelectionHead
-from ..utils.amp import autocast, autocast_dtype
+from ..utils.amp import autocast, autocast_dtype, check_precision
 from ._stacked import StackedMLP
 
 
@@ -56,8 +56,8 @@ class FitConfig:
     weight_decay: Adam weight decay of the head.
     precision: matrix products of the frozen heads (``fit_frozen_heads``) and of a fine-tuned encoder with its
         head (``fit_selector``): ``bf16`` (autocast; fp32 weights, loss and optimiser; fp32 on CPUs without bf16
-        kernels) or ``fp32``. On validation scenes bf16 heads
-        scored within the head seeds' own noise of fp32 ones (README, "Evaluation speed").
+        kernels) or ``fp32``. On validation scenes bf16 heads scored within the head seeds' own noise of fp32
+        ones (README, "Evaluation speed").
     """
 
     epochs: int = 60
@@ -72,8 +72,7 @@ class FitConfig:
             raise ConfigError(f"epochs and batch_scenes must be >= 1, got {self.epochs} and {self.batch_scenes}")
         if not (self.lr > 0 and self.encoder_lr > 0 and self.weight_decay >= 0):
             raise ConfigError("lr and encoder_lr must be > 0 and weight_decay >= 0")
-        if self.precision not in ("fp32", "bf16"):
-            raise ConfigError(f"precision must be 'fp32' or 'bf16', got {self.precision!r}")
+        check_precision(self.precision)
 
 
 @dataclass(frozen=True)

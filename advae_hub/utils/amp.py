@@ -12,12 +12,20 @@ from ..errors import ConfigError
 log = logging.getLogger(__name__)
 
 
+PRECISIONS = ("fp32", "bf16")
+
+
+def check_precision(precision: str) -> None:
+    """Refuse a precision other than ``fp32`` and ``bf16`` (configs call it when built, not when first used)."""
+    if precision not in PRECISIONS:
+        raise ConfigError(f"precision must be 'fp32' or 'bf16', got {precision!r}")
+
+
 def autocast_dtype(precision: str, device: torch.device) -> torch.dtype | None:
     """The autocast dtype for ``precision`` on ``device``, or None for plain fp32."""
+    check_precision(precision)
     if precision == "fp32":
         return None
-    if precision != "bf16":
-        raise ConfigError(f"precision must be 'fp32' or 'bf16', got {precision!r}")
     if device.type == "cpu" and not _cpu_has_bf16():
         return None
     return torch.bfloat16
