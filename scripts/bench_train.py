@@ -21,6 +21,10 @@ Then two more measurements, side by side in the same run:
 It ends with one ``RATIO <name> <value> target <value>`` line per ratio.
 
     .venv/bin/python scripts/bench_train.py [--model advae] [--samples 3840] [--dataset NAME] [--seeds 5]
+
+``--candidates 16:2e-3 16:5e-4 8:1e-3`` trains our trainer at each batch size and learning rate after the one
+reference loop and prints a line for each (speed and L_VAE against the same reference); the RATIO lines stay
+those of the quick recipe's own settings. ``--speedup-only`` skips the seed and peak parts.
 """
 
 from __future__ import annotations
@@ -186,6 +190,26 @@ def flops_per_sample(model_type: str, batch: int = 16) -> float:
     return counter.get_total_flops() / batch
 
 
+def parse_candidate(text: str) -> tuple[int, float]:
+    try:
+        batch, lr = text.split(":")
+        return int(batch), float(lr)
+    except ValueError:
+        raise SystemExit(f"--candidates takes BATCH:LR pairs such as 16:5e-4, got {text!r}") from None
+
+
+def train_ours(model_type: str, ds, pairs, samples: int, seed: int, batch: int, lr: float) -> tuple[float, float]:
+    """Our trainer (quick recipe, ``batch`` and ``lr``) for ``samples`` training samples: (samples/s, eval L_VAE)."""
+    with tempfile.TemporaryDirectory() as tmp:
+        steps = samples // batch
+        epochs = -(-samples // (len(pairs) // batch * batch))
+        cfg = TrainConfig(model=model_type, recipe="quick", dataset=ds.name, output_dir=tmp, seed=seed, epochs=epochs,
+                          max_steps=steps, batch_size=batch, lr=lr, checkpoint_every=10**9, checkpoint_every_s=None,
+                          progress=False)
+        ours = MODEL_CLASSES[model_type].from_pretrained(train(cfg, dataset=ds))
+    return ours.config.metrics["train_samples_per_s"], eval_loss(ours, pairs)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--model", default="advae", choices=sorted(MODEL_CLASSES))
@@ -196,7 +220,11 @@ def main() -> None:
     ap.add_argument("--seeds-architecture", choices=("paper", "quick"), default="paper",
                     help="encoder of the seeds-at-once measurement: the paper's, or the quick reproduction's (32 px, half width)")
     ap.add_argument("--group-steps", type=int, default=60, help="training steps per seed of the seed-group measurement")
+    ap.add_argument("--candidates", nargs="+", default=[], metavar="BATCH:LR",
+                    help="other batch sizes and learning rates of our trainer to compare with the same reference")
+    ap.add_argument("--speedup-only", action="store_true", help="only the reference loop and our trainer (no seeds, no peak)")
     args = ap.parse_args()
+    candidates = [parse_candidate(c) for c in args.candidates]
 
     ds = load_dataset(args.dataset)
     pairs = ds.pairs(progress=False)
@@ -208,19 +236,20 @@ def main() -> None:
     ref_loss = eval_loss(ref_model, pairs)
     print(f"reference (batch 4, fp32, eager): {ref_sps:7.1f} samples/s   eval L_VAE {ref_loss:.5f}")
 
-    with tempfile.TemporaryDirectory() as tmp:
-        steps = args.samples // quick.batch_size
-        epochs = -(-args.samples // (len(pairs) // quick.batch_size * quick.batch_size))
-        cfg = TrainConfig(model=args.model, recipe="quick", dataset=ds.name, output_dir=tmp, seed=args.seed,
-                          epochs=epochs, max_steps=steps, checkpoint_every=10**9, checkpoint_every_s=None, progress=False)
-        final = train(cfg, dataset=ds)
-        ours = MODEL_CLASSES[args.model].from_pretrained(final)
-        ours_sps = ours.config.metrics["train_samples_per_s"]
-    ours_loss = eval_loss(ours, pairs)
-    print(f"ours (quick recipe, batch {quick.batch_size}, {quick.precision}): {ours_sps:7.1f} samples/s   eval L_VAE {ours_loss:.5f}")
+    ours_sps, ours_loss = train_ours(args.model, ds, pairs, args.samples, args.seed, quick.batch_size, quick.lr)
+    print(f"ours (quick recipe, batch {quick.batch_size}, lr {quick.lr:g}, {quick.precision}): {ours_sps:7.1f} samples/s   "
+          f"eval L_VAE {ours_loss:.5f}")
     ratio = ours_sps / ref_sps
     verdict = "met" if ratio >= 3 and ours_loss <= ref_loss else "NOT met"
     print(f"speed-up {ratio:.2f}x; loss ours/reference {ours_loss / ref_loss:.3f} (target >= 3x at <= loss: {verdict})")
+    for batch, lr in candidates:
+        sps, loss = train_ours(args.model, ds, pairs, args.samples, args.seed, batch, lr)
+        print(f"candidate batch {batch}, lr {lr:g}: {sps:7.1f} samples/s ({sps / ref_sps:.2f}x)   eval L_VAE {loss:.5f} "
+              f"({loss / ref_loss:.3f} of the reference)")
+    if args.speedup_only:
+        print(f"RATIO train_speedup {ratio:.3f} target 3")
+        print(f"RATIO train_loss_vs_reference {ours_loss / ref_loss:.3f} target 1")
+        return
     from advae_hub.reproduce import QUICK_ARCHITECTURE
 
     seeds = seeds_at_once(args.seeds, architecture=QUICK_ARCHITECTURE if args.seeds_architecture == "quick" else None)

@@ -11,7 +11,9 @@ instructed object is a seen or an unseen one:
 - ``displacement``: the same head and ACT on reference-to-object box displacements instead of pair embeddings
   (Table 2's upper bound: what the embeddings add beyond the boxes);
 - ``relation-soft``: the relation policy with ACT on the head's softmax mix (the first round's ``act_input``);
-- ``pixels``: ACT on the image, told the relation (``--pixels-backbone``);
+- ``pixels``: ACT on the image, told the relation (``--pixels-backbone``: the baseline every row is tested
+  against); ``pixels-resnet18-bn``, ``pixels-resnet18`` and ``pixels-encoder`` are the same policy on a named
+  image stream, rows of their own beside the baseline (which baseline is the stronger one, on the same layouts);
 - ``relation-adapted``: the relation policy on the zoo encoder adapted to the arm's camera without labels
   (``advae-hub finetune --episodes advae-hub/tabletop-undirected``: its own losses on the relation crops of the
   undirected episodes, no selection loss), trained once for the study;
@@ -59,6 +61,9 @@ VARIANTS = {
     "relation-ft": "advae_act, encoder fine-tuned with the policy",
     "relation-soft": "advae_act, ACT on the head's soft mix",
     "pixels": "pixels only (ACT on the image, told the relation)",
+    "pixels-resnet18-bn": "pixels only, LeRobot's ResNet18 with trainable batch-norm",
+    "pixels-resnet18": "pixels only, LeRobot's ResNet18 with frozen batch-norm",
+    "pixels-encoder": "pixels only, the zoo encoder's frozen conv stack",
 }
 # Settings that decide what a finished policy or evaluation is: a rerun with others would mix studies.
 STUDY_SETTINGS = ("encoder", "act_images", "steps", "batch_size", "pixels_backbone", "demos_version", "max_steps",
@@ -81,6 +86,19 @@ def variant_config(variant: str, encoder: str, act_images: bool, pixels_backbone
         raise ValueError("the oracle row is the relation policy evaluated with selection='oracle': it trains nothing")
     return ADVAEACTConfig(encoder=encoder, act_sees_images=act_images, freeze_encoder=variant != "relation-ft",
                           act_input="soft" if variant == "relation-soft" else "target")
+
+
+def trained_policy(variant: str, pixels_backbone: str) -> tuple[str, str, str]:
+    """The policy a variant's row rolls out: (the variant it is trained as, its pixels backbone, its folder name).
+
+    The oracle row reuses the relation policy; ``pixels`` is the study's baseline on ``pixels_backbone``;
+    ``pixels-BACKBONE`` the same policy on a named image stream (the baseline's own folder when it names it)."""
+    if variant == "oracle":
+        return "relation", pixels_backbone, "relation"
+    if variant == "pixels" or variant.startswith("pixels-"):
+        backbone = pixels_backbone if variant == "pixels" else variant.removeprefix("pixels-")
+        return "pixels", backbone, f"pixels-{backbone}"
+    return variant, pixels_backbone, variant
 
 
 def adapted_encoder(out: Path, encoder: str, epochs: int, lr: float, env=None) -> str:
@@ -278,15 +296,14 @@ def main() -> None:
     for seed in a.seeds:  # seed by seed: an interrupted study has whole seeds to report
         for c in a.conditions:
             for variant in a.variants:
-                trained_as = "relation" if variant == "oracle" else variant  # the oracle row reuses the relation policy
-                name = f"pixels-{a.pixels_backbone}" if trained_as == "pixels" else trained_as
+                trained_as, backbone, name = trained_policy(variant, a.pixels_backbone)
                 pol = out / f"c{c}" / f"{name}-s{seed}"
                 if not (pol / "train_history.json").exists():
                     if a.report_only:
                         continue
                     t = time.perf_counter()
                     encoder = adapted_encoder(out, a.encoder, a.adapt_epochs, a.adapt_lr, env) if variant == "relation-adapted" else a.encoder
-                    train_policy(demos[c], variant_config(trained_as, encoder, a.act_images, a.pixels_backbone), pol,
+                    train_policy(demos[c], variant_config(trained_as, encoder, a.act_images, backbone), pol,
                                  steps=a.steps, batch_size=a.batch_size, seed=seed)
                     print(f"trained {pol} in {time.perf_counter() - t:.0f} s", flush=True)
                 evaluated = f"{variant}-s{seed}" if variant == "oracle" else pol.name

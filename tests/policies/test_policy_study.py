@@ -96,3 +96,15 @@ def test_summary_pairs_by_seed_and_layout_and_corrects_for_every_comparison(stud
 def test_layouts_differ_by_seed_and_stay_clear_of_the_demos(study):
     seeds = [study.layout_seed(s) + 10 * c + k for s in range(5) for c in (0, 1, 2) for k in (0, 1)]
     assert len(set(seeds)) == len(seeds) and min(seeds) > 47
+
+
+def test_named_pixels_backbones_are_policies_of_their_own(study):
+    assert study.trained_policy("pixels", "encoder") == ("pixels", "encoder", "pixels-encoder")
+    assert study.trained_policy("pixels-resnet18-bn", "encoder") == ("pixels", "resnet18-bn", "pixels-resnet18-bn")
+    # naming the baseline's own backbone shares its policy (and its rollouts) instead of training it twice
+    assert study.trained_policy("pixels-encoder", "encoder")[2] == study.trained_policy("pixels", "encoder")[2]
+    assert study.trained_policy("oracle", "encoder") == ("relation", "encoder", "relation")
+    assert study.trained_policy("displacement", "encoder") == ("displacement", "encoder", "displacement")
+    assert set(study.VARIANTS) >= {"pixels-resnet18-bn", "pixels-resnet18", "pixels-encoder"}
+    cfg = study.variant_config("pixels", "advae-tabletop", False, "resnet18-bn")
+    assert (cfg.use_relation_embeddings, cfg.pixels_backbone, cfg.encoder) == (False, "resnet18-bn", None)
