@@ -195,7 +195,13 @@ def parse_candidate(text: str) -> tuple[int, float]:
         batch, lr = text.split(":")
         return int(batch), float(lr)
     except ValueError:
-        raise SystemExit(f"--candidates takes BATCH:LR pairs such as 16:5e-4, got {text!r}") from None
+        raise argparse.ArgumentTypeError(f"takes BATCH:LR pairs such as 16:5e-4, got {text!r}") from None
+
+
+def print_ratios(ratios: list[tuple[str, float, float]]) -> None:
+    for name, value, target in ratios:
+        digits = 4 if name == "share_of_peak" else 3  # a share of peak is small: one digit more
+        print(f"RATIO {name} {value:.{digits}f} target {target:g}")
 
 
 def train_ours(model_type: str, ds, pairs, samples: int, seed: int, batch: int, lr: float) -> tuple[float, float]:
@@ -220,11 +226,10 @@ def main() -> None:
     ap.add_argument("--seeds-architecture", choices=("paper", "quick"), default="paper",
                     help="encoder of the seeds-at-once measurement: the paper's, or the quick reproduction's (32 px, half width)")
     ap.add_argument("--group-steps", type=int, default=60, help="training steps per seed of the seed-group measurement")
-    ap.add_argument("--candidates", nargs="+", default=[], metavar="BATCH:LR",
+    ap.add_argument("--candidates", nargs="+", default=[], metavar="BATCH:LR", type=parse_candidate,
                     help="other batch sizes and learning rates of our trainer to compare with the same reference")
     ap.add_argument("--speedup-only", action="store_true", help="only the reference loop and our trainer (no seeds, no peak)")
     args = ap.parse_args()
-    candidates = [parse_candidate(c) for c in args.candidates]
 
     ds = load_dataset(args.dataset)
     pairs = ds.pairs(progress=False)
@@ -242,13 +247,13 @@ def main() -> None:
     ratio = ours_sps / ref_sps
     verdict = "met" if ratio >= 3 and ours_loss <= ref_loss else "NOT met"
     print(f"speed-up {ratio:.2f}x; loss ours/reference {ours_loss / ref_loss:.3f} (target >= 3x at <= loss: {verdict})")
-    for batch, lr in candidates:
+    for batch, lr in args.candidates:
         sps, loss = train_ours(args.model, ds, pairs, args.samples, args.seed, batch, lr)
         print(f"candidate batch {batch}, lr {lr:g}: {sps:7.1f} samples/s ({sps / ref_sps:.2f}x)   eval L_VAE {loss:.5f} "
               f"({loss / ref_loss:.3f} of the reference)")
+    ratios = [("train_speedup", ratio, 3), ("train_loss_vs_reference", ours_loss / ref_loss, 1)]
     if args.speedup_only:
-        print(f"RATIO train_speedup {ratio:.3f} target 3")
-        print(f"RATIO train_loss_vs_reference {ours_loss / ref_loss:.3f} target 1")
+        print_ratios(ratios)
         return
     from advae_hub.reproduce import QUICK_ARCHITECTURE
 
@@ -271,12 +276,10 @@ def main() -> None:
                       "ours_samples_per_s": ours_sps, "speedup": ratio, "reference_eval_loss": ref_loss,
                       "ours_eval_loss": ours_loss, "seeds_seconds": seeds, "peak_flops": peak,
                       "flops_per_sample": fps, "seed_group_seconds": group}))
-    print(f"RATIO train_speedup {ratio:.3f} target 3")
-    print(f"RATIO train_loss_vs_reference {ours_loss / ref_loss:.3f} target 1")
-    print(f"RATIO seeds_at_once_trainer {group['one_after_another_s'] / group['group_s']:.3f} target 2")
-    print(f"RATIO seeds_at_once_{best} {seeds['sequential'] / seeds[best]:.3f} target 2")
-    print(f"RATIO seeds_shared_weights_bound {seeds['sequential'] / seeds['shared_weights_bound']:.3f} target 2")
-    print(f"RATIO share_of_peak {achieved / peak:.4f} target 1")
+    print_ratios(ratios + [("seeds_at_once_trainer", group["one_after_another_s"] / group["group_s"], 2),
+                           (f"seeds_at_once_{best}", seeds["sequential"] / seeds[best], 2),
+                           ("seeds_shared_weights_bound", seeds["sequential"] / seeds["shared_weights_bound"], 2),
+                           ("share_of_peak", achieved / peak, 1)])
 
 
 if __name__ == "__main__":
