@@ -11,6 +11,9 @@ instructed object is a seen or an unseen one:
 - ``displacement``: the same head and ACT on reference-to-object box displacements instead of pair embeddings
   (Table 2's upper bound: what the embeddings add beyond the boxes);
 - ``relation-soft``: the relation policy with ACT on the head's softmax mix (the first round's ``act_input``);
+- ``relation-embedding`` / ``oracle-embedding``: the relation policy whose ACT also reads the selected object's
+  embedding beside its box (``act_reads_pair_features=True``, the default up to v1.2's study), and that policy
+  given the instructed object;
 - ``pixels``: ACT on the image, told the relation (``--pixels-backbone``: the baseline every row is tested
   against); ``pixels-resnet18-bn``, ``pixels-resnet18`` and ``pixels-encoder`` are the same policy on a named
   image stream, rows of their own beside the baseline (which baseline is the stronger one, on the same layouts);
@@ -19,8 +22,8 @@ instructed object is a seen or an unseen one:
   undirected episodes, no selection loss), trained once for the study;
 - ``relation-ft``: the relation policy with the encoder fine-tuned by the policy's losses.
 
-Every seed gets its own held-out layouts (layout seed 1000 + 100 * seed) and every variant of a seed the same
-ones, so comparisons are paired by layout: one-sided exact paired permutation (sign-flip, i.e. exact McNemar)
+Every seed gets its own held-out layouts (layout seed 1000 + 100 * seed; ``--layouts-from validation``: 5000 +
+100 * seed, the layouts settings are chosen on, which no study uses) and every variant of a seed the same ones, so comparisons are paired by layout: one-sided exact paired permutation (sign-flip, i.e. exact McNemar)
 tests of each variant against pixels-only, Holm-corrected over all the tests the report makes, with cluster-bootstrap intervals (seeds, then
 layouts) of the differences and Wilson intervals of the rates. Per-seed spreads use ddof = 1.
 
@@ -60,6 +63,8 @@ VARIANTS = {
     "relation-adapted": "advae_act, encoder adapted to the arm's frames (no labels)",
     "relation-ft": "advae_act, encoder fine-tuned with the policy",
     "relation-soft": "advae_act, ACT on the head's soft mix",
+    "relation-embedding": "advae_act, ACT reads the selected object's embedding too",
+    "oracle-embedding": "oracle of the embedding-reading ACT: given the instructed object",
     "pixels": "pixels only (ACT on the image, told the relation)",
     "pixels-resnet18-bn": "pixels only, LeRobot's ResNet18 with trainable batch-norm",
     "pixels-resnet18": "pixels only, LeRobot's ResNet18 with frozen batch-norm",
@@ -67,13 +72,17 @@ VARIANTS = {
 }
 # Settings that decide what a finished policy or evaluation is: a rerun with others would mix studies.
 STUDY_SETTINGS = ("encoder", "act_images", "steps", "batch_size", "pixels_backbone", "demos_version", "max_steps",
-                  "adapt_epochs", "adapt_lr")
+                  "adapt_epochs", "adapt_lr", "layouts_from")
 ADAPT_EPISODES = "advae-hub/tabletop-undirected"
 
 
-def layout_seed(seed: int) -> int:
-    """Held-out layouts of policy seed ``seed`` (``held_out_task`` adds 10 * condition + split; demos use 31-47)."""
-    return 1000 + 100 * seed
+LAYOUT_BASES = {"study": 1000, "validation": 5000}
+
+
+def layout_seed(seed: int, layouts_from: str = "study") -> int:
+    """Held-out layouts of policy seed ``seed`` (``held_out_task`` adds 10 * condition + split; demos use 31-47):
+    the study's, or the validation layouts that settings are chosen on."""
+    return LAYOUT_BASES[layouts_from] + 100 * seed
 
 
 def variant_config(variant: str, encoder: str, act_images: bool, pixels_backbone: str = "encoder") -> ADVAEACTConfig:
@@ -82,19 +91,21 @@ def variant_config(variant: str, encoder: str, act_images: bool, pixels_backbone
                               encoder=encoder if pixels_backbone == "encoder" else None)
     if variant == "displacement":
         return ADVAEACTConfig(encoder=None, pair_features="displacement", act_sees_images=act_images)
-    if variant == "oracle":
-        raise ValueError("the oracle row is the relation policy evaluated with selection='oracle': it trains nothing")
+    if variant.startswith("oracle"):
+        raise ValueError("an oracle row is a relation policy evaluated with selection='oracle': it trains nothing")
     return ADVAEACTConfig(encoder=encoder, act_sees_images=act_images, freeze_encoder=variant != "relation-ft",
-                          act_input="soft" if variant == "relation-soft" else "target")
+                          act_input="soft" if variant == "relation-soft" else "target",
+                          act_reads_pair_features=variant == "relation-embedding")
 
 
 def trained_policy(variant: str, pixels_backbone: str) -> tuple[str, str, str]:
     """The policy a variant's row rolls out: (the variant it is trained as, its pixels backbone, its folder name).
 
-    The oracle row reuses the relation policy; ``pixels`` is the study's baseline on ``pixels_backbone``;
+    An oracle row reuses its relation policy (``oracle``: ``relation``'s, ``oracle-embedding``: ``relation-embedding``'s); ``pixels`` is the study's baseline on ``pixels_backbone``;
     ``pixels-BACKBONE`` the same policy on a named image stream (the baseline's own folder when it names it)."""
-    if variant == "oracle":
-        return "relation", pixels_backbone, "relation"
+    if variant.startswith("oracle"):
+        relation = "relation" + variant.removeprefix("oracle")
+        return relation, pixels_backbone, relation
     if variant == "pixels" or variant.startswith("pixels-"):
         backbone = pixels_backbone if variant == "pixels" else variant.removeprefix("pixels-")
         return "pixels", backbone, f"pixels-{backbone}"
@@ -237,7 +248,7 @@ def report(rows: list[dict], header: str) -> str:
 
         wrong = sum(x["wrong_picks"] for x in sel)
         biased = (f"{sum(x['wrong_picks_of_training_objects'] for x in sel)} / {sum(x['wrong_pick_chance'] for x in sel):.1f} / {wrong}"
-                  if sel[0]["head_selection_accuracy"] is not None and r["variant"] != "oracle" else "-")
+                  if sel[0]["head_selection_accuracy"] is not None and not r["variant"].startswith("oracle") else "-")
         lines.append(f"| {r['condition']} | {r['split']} | {VARIANTS[r['variant']]} | " + " | ".join(rel_cell(rel) for rel in RELATIONS) + f" | {biased} |")
     return "\n".join(lines)
 
@@ -246,6 +257,7 @@ def _check_settings(out: Path, settings: dict) -> None:
     path = out / "settings.json"
     if path.exists():
         saved = json.loads(path.read_text())
+        saved.setdefault("layouts_from", "study")  # studies from before --layouts-from
         diff = {k: (saved.get(k), settings.get(k)) for k in STUDY_SETTINGS if saved.get(k) != settings.get(k)}
         if diff:
             raise SystemExit(f"{out} holds a study run with other settings ({diff}): rerun with those, or use another --out")
@@ -271,6 +283,8 @@ def main() -> None:
     p.add_argument("--layouts", type=int, default=64, help="held-out layouts per split and seed")
     p.add_argument("--max-steps", type=int, default=50, help="control steps per rollout")
     p.add_argument("--videos", type=int, default=2, help="rollout videos per evaluation of the first seed")
+    p.add_argument("--layouts-from", default="study", choices=sorted(LAYOUT_BASES),
+                   help="the study's held-out layouts, or the validation layouts settings are chosen on")
     p.add_argument("--out", default="outputs/policy-study")
     p.add_argument("--report-only", action="store_true", help="tabulate the finished runs; train and evaluate nothing")
     a = p.parse_args()
@@ -306,15 +320,15 @@ def main() -> None:
                     train_policy(demos[c], variant_config(trained_as, encoder, a.act_images, backbone), pol,
                                  steps=a.steps, batch_size=a.batch_size, seed=seed)
                     print(f"trained {pol} in {time.perf_counter() - t:.0f} s", flush=True)
-                evaluated = f"{variant}-s{seed}" if variant == "oracle" else pol.name
+                evaluated = f"{variant}-s{seed}" if variant.startswith("oracle") else pol.name
                 for split in SPLITS:
                     rec = out / f"c{c}" / "eval" / f"{evaluated}_c{c}_{split}.json"
                     if not rec.exists():
                         if a.report_only:
                             continue
-                        cfg = PolicyEvalConfig(condition=c, split=split, n_layouts=a.layouts, seed=layout_seed(seed),
+                        cfg = PolicyEvalConfig(condition=c, split=split, n_layouts=a.layouts, seed=layout_seed(seed, a.layouts_from),
                                                max_steps=a.max_steps, n_videos=a.videos if seed == a.seeds[0] else 0,
-                                               selection="oracle" if variant == "oracle" else None)
+                                               selection="oracle" if variant.startswith("oracle") else None)
                         t = time.perf_counter()
                         evaluate_policy(pol, cfg, env=env, output_dir=rec.parent, name=evaluated)
                         print(f"evaluated {rec.name} in {time.perf_counter() - t:.0f} s", flush=True)

@@ -97,6 +97,8 @@ class PolicyEvalConfig:
     selection: evaluate an ``advae_act`` policy with this selection instead of its own: ``oracle`` gives its ACT
         the instructed object (a teacher-forced policy's ACT was trained on exactly that, so this is its own
         upper bound: the gap to it is the head's). None: the policy's.
+    hold_selection: evaluate an ``advae_act`` policy with its head's first pick held for the episode (True) or
+        picked again every action chunk (False); None: the policy's own setting.
     """
 
     condition: int = 0
@@ -107,6 +109,7 @@ class PolicyEvalConfig:
     max_steps: int = 50
     n_videos: int = 2
     selection: str | None = None
+    hold_selection: bool | None = None
 
     def __post_init__(self):
         self.validate()
@@ -212,6 +215,10 @@ def evaluate_policy(path: str | Path, cfg: PolicyEvalConfig | None = None, env=N
         if getattr(policy.config, "selection", None) is None or (cfg.selection == "head" and not hasattr(policy, "selection_head")):
             raise ConfigError(f"{path} is not an advae_act policy that can select with {cfg.selection!r}")
         policy.config.selection = cfg.selection
+    if cfg.hold_selection is not None:
+        if not hasattr(policy, "selection_head"):
+            raise ConfigError(f"{path} has no selection head: hold_selection applies to advae_act policies that select")
+        policy.config.hold_selection = cfg.hold_selection
     env = env or TabletopArmEnv()
     tasks = held_out_tasks(env, cfg)
     results = []

@@ -91,6 +91,8 @@ class EpisodeRecipe:
         for key, default in (("target_objects", None), ("expert", asdict(PickConfig()))):
             if d[key] == default:
                 del d[key]
+        if d.get("expert", {}).get("grasp_height", 0) is None:  # added with v1.3: older fingerprints lack it
+            del d["expert"]["grasp_height"]
         return json.dumps(d, sort_keys=True, default=str)
 
 
@@ -127,6 +129,13 @@ for _name, _seed, _targets in (("advae-hub/tabletop-pick-c1", 43, PAPER_CONDITIO
                                ("advae-hub/tabletop-pick-c2", 47, PAPER_CONDITIONS[2].train_objects)):
     register_episodes(EpisodeRecipe(_name, "v1.2", "pick", 320, _seed, chunk_size=10, target_objects=_targets,
                                     expert=CANONICAL_EXPERT))
+# v1.3: the same layouts and instructions as v1.2, the expert grasping 6 mm above the table (PickConfig.grasp_height):
+# it lifts the half-sphere whose dome escaped v1.2's grasp at the object centre.
+LOW_GRASP_EXPERT = PickConfig(canonical_yaw=True, grasp_height=0.006)
+for _name, _seed, _targets in (("advae-hub/tabletop-pick-c1", 43, PAPER_CONDITIONS[1].train_objects),
+                               ("advae-hub/tabletop-pick-c2", 47, PAPER_CONDITIONS[2].train_objects)):
+    register_episodes(EpisodeRecipe(_name, "v1.3", "pick", 320, _seed, chunk_size=10, target_objects=_targets,
+                                    expert=LOW_GRASP_EXPERT))
 
 
 def features(recipe: EpisodeRecipe) -> dict:

@@ -48,7 +48,15 @@ def grasp_yaw(spec, object_yaw: float, canonical: bool = False) -> float:
 @dataclass(frozen=True)
 class PickConfig:
     """Attributes: heights (m) above the object centre, control steps per motion segment, and whether the
-    grasp yaw is canonical (see ``grasp_yaw``; the v1.0 episode datasets were recorded without)."""
+    grasp yaw is canonical (see ``grasp_yaw``; the v1.0 episode datasets were recorded without).
+
+    grasp_height: close the fingers this high above the table (m) instead of at the object centre plus
+        ``grasp_depth``. Low grasps hold every catalog object at its widest, steepest-walled part: at the centre
+        the pink half-sphere's dome slips out of the fingers (expert 11-12 / 16 on held-aside layouts, 8 / 16
+        with the grasp 1.2 cm off), at 6 mm above the table 16 / 16 for every object, also 1.2 cm off (README).
+        One height for every object also makes the grasp the same motion whatever the object: a policy only
+        has to read where it is. The v1.3 episode datasets use 0.006.
+    """
 
     approach_height: float = 0.10
     grasp_depth: float = 0.0
@@ -58,6 +66,7 @@ class PickConfig:
     close_steps: int = 6
     lift_steps: int = 10
     canonical_yaw: bool = False
+    grasp_height: float | None = None
 
 
 class PickExpert:
@@ -77,7 +86,8 @@ class PickExpert:
         q_tool = top_down(grasp_yaw(spec, float(layout.yaws[target]), c.canonical_yaw))
         q = env.robot.get_qpos().astype(np.float64)
         above = env.solve_ik(pos + [0, 0, c.approach_height], q_tool, q)
-        grasp = env.solve_ik(pos + [0, 0, c.grasp_depth], q_tool, np.concatenate([above, q[ARM_DOF:]]))
+        grasp_at = pos + [0, 0, c.grasp_depth] if c.grasp_height is None else np.array([pos[0], pos[1], c.grasp_height])
+        grasp = env.solve_ik(grasp_at, q_tool, np.concatenate([above, q[ARM_DOF:]]))
         lift = env.solve_ik(pos + [0, 0, c.lift_height], q_tool, np.concatenate([grasp, q[ARM_DOF:]]))
         yield from _segment(q[:ARM_DOF], above, GRIPPER_OPEN, c.move_steps)
         yield from _segment(above, grasp, GRIPPER_OPEN, c.descend_steps)

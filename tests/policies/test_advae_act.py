@@ -260,7 +260,7 @@ def test_oracle_selects_the_instructed_object_and_is_told_it_in_rollouts(pick_mi
 def test_displacement_row_scores_box_displacements_without_an_encoder(pick_mini, tmp_path):
     from advae_hub.policies.advae_act.modeling_advae_act import displacement_features
 
-    cfg = ADVAEACTConfig(encoder=None, pair_features="displacement", **SMALL_ACT)
+    cfg = ADVAEACTConfig(encoder=None, pair_features="displacement", act_reads_pair_features=True, **SMALL_ACT)
     out = train_policy(pick_mini, cfg, tmp_path / "disp", steps=2, batch_size=4, progress=False)
     policy, pre, _ = load_policy(out)
     assert not hasattr(policy, "pair_encoder") and hasattr(policy, "selection_head")
@@ -326,7 +326,7 @@ def test_teacher_forced_act_reads_the_demonstrated_target_in_training_and_the_he
 
     from advae_hub.policies.advae_act.modeling_advae_act import box_features
 
-    cfg = ADVAEACTConfig(encoder=str(encoder_dir), act_input="target", **SMALL_ACT)
+    cfg = ADVAEACTConfig(encoder=str(encoder_dir), act_input="target", act_reads_pair_features=True, **SMALL_ACT)
     policy, pre, _ = load_policy(train_policy(pick_mini, cfg, tmp_path / "target", steps=2, batch_size=4, progress=False))
     batch = pre(default_collate([pick_mini.lerobot[i] for i in (3, 40, 80)]))
     e, boxes, _, size = policy._pair_features(batch)
@@ -370,3 +370,67 @@ def test_teacher_forced_policy_holds_the_oracles_act_bit_for_bit(pick_mini, enco
                                       batch_size=4, progress=False))[0].state_dict()
     assert set(rel) - set(oracle) == {k for k in rel if k.startswith("selection_head.")}
     assert all(torch.equal(v, rel[k]) for k, v in oracle.items())
+
+
+def test_box_only_act_reads_the_selected_box_and_not_its_embedding(pick_mini, encoder_dir, tmp_path):
+    from lerobot.utils.constants import OBS_ENV_STATE
+    from torch.utils.data import default_collate
+
+    from advae_hub.policies.advae_act.modeling_advae_act import box_features
+
+    cfg = ADVAEACTConfig(encoder=str(encoder_dir), act_reads_pair_features=False, **SMALL_ACT)
+    policy, pre, _ = load_policy(train_policy(pick_mini, cfg, tmp_path / "box", steps=2, batch_size=4, progress=False))
+    assert policy.config.env_state_feature.shape == (4 * 13,) and hasattr(policy, "selection_head")
+    batch = pre(default_collate([pick_mini.lerobot[i] for i in (3, 40)]))
+    policy.eval()
+    state, energies = policy._relations(batch)
+    _, boxes, _, size = policy._pair_features(batch)
+    pick = energies.argmax(-1)
+    assert torch.allclose(state[OBS_ENV_STATE], box_features(boxes[:, 1:], size, 6)[torch.arange(2), pick])
+    # Another encoder changes what the head scores, not what ACT is given for the object it picks.
+    base = policy.predict_action_chunk(dict(batch))
+    with torch.no_grad():
+        for p in policy.pair_encoder.parameters():
+            p.mul_(1.5)
+    policy.selection_head.forward = lambda x: torch.nn.functional.one_hot(pick, 4).float()[:, :x.shape[1]]
+    assert torch.equal(policy.predict_action_chunk(dict(batch)), base)
+    # an ACT that reads the embedding too: the same change moves its actions
+    full = ADVAEACTConfig(encoder=str(encoder_dir), act_reads_pair_features=True, **SMALL_ACT)
+    policy, pre, _ = load_policy(train_policy(pick_mini, full, tmp_path / "full", steps=2, batch_size=4, progress=False))
+    policy.eval()
+    batch = pre(default_collate([pick_mini.lerobot[i] for i in (3, 40)]))
+    base = policy.predict_action_chunk(dict(batch))
+    pick = policy._relations(batch)[1].argmax(-1)
+    with torch.no_grad():
+        for p in policy.pair_encoder.parameters():
+            p.mul_(1.5)
+    policy.selection_head.forward = lambda x: torch.nn.functional.one_hot(pick, 4).float()[:, :x.shape[1]]
+    assert not torch.equal(policy.predict_action_chunk(dict(batch)), base)
+
+
+def test_held_selection_follows_the_first_pick_when_the_arm_hides_it(trained, pick_mini, tmp_path):
+    import shutil
+
+    from torch.utils.data import default_collate
+
+    policy, pre, _ = load_policy(trained)
+    assert policy.config.hold_selection  # the default for new policies
+    policy.eval()
+    batch = pre(default_collate([pick_mini.lerobot[3]]))
+    first = int(policy.select_object(batch))
+    hidden = dict(batch)
+    hidden["observation.boxes"] = batch["observation.boxes"].clone().view(1, -1, 4)
+    hidden["observation.boxes"][0, first] = -1.0  # the arm now hides the object the head picked
+    hidden["observation.boxes"] = hidden["observation.boxes"].view(1, -1)
+    assert int(policy.select_object(hidden)) == first  # held for the episode
+    policy.reset()  # a new episode picks again, and cannot pick what it does not see
+    assert int(policy.select_object(hidden)) != first
+    policy.config.hold_selection = False
+    policy.reset()
+    assert int(policy.select_object(batch)) == first and int(policy.select_object(hidden)) != first
+    # a policy saved before hold_selection existed keeps picking again every chunk
+    old = shutil.copytree(trained, tmp_path / "old")
+    cfg = json.loads((old / "config.json").read_text())
+    assert cfg.pop("hold_selection") is True
+    (old / "config.json").write_text(json.dumps(cfg))
+    assert load_policy(old)[0].config.hold_selection is False

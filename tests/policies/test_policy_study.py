@@ -108,3 +108,12 @@ def test_named_pixels_backbones_are_policies_of_their_own(study):
     assert set(study.VARIANTS) >= {"pixels-resnet18-bn", "pixels-resnet18", "pixels-encoder"}
     cfg = study.variant_config("pixels", "advae-tabletop", False, "resnet18-bn")
     assert (cfg.use_relation_embeddings, cfg.pixels_backbone, cfg.encoder) == (False, "resnet18-bn", None)
+
+
+def test_embedding_reading_rows_and_validation_layouts(study):
+    assert study.trained_policy("oracle-embedding", "encoder") == ("relation-embedding", "encoder", "relation-embedding")
+    assert study.variant_config("relation-embedding", "advae-tabletop", False).act_reads_pair_features is True
+    assert study.variant_config("relation", "advae-tabletop", False).act_reads_pair_features is False
+    study_seeds = {study.layout_seed(s) + 10 * c + k for s in range(5) for c in (0, 1, 2) for k in (0, 1)}
+    val_seeds = {study.layout_seed(s, "validation") + 10 * c + k for s in range(5) for c in (0, 1, 2) for k in (0, 1)}
+    assert len(val_seeds) == 30 and not study_seeds & val_seeds  # settings are never chosen on study layouts

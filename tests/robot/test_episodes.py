@@ -116,6 +116,10 @@ def test_canonical_grasp_yaw_is_an_equivalent_grasp_near_home():
 def test_recipe_versions_and_condition_demos():
     v10, v11 = E.get_episode_recipe("advae-hub/tabletop-pick", "v1.0"), E.get_episode_recipe("advae-hub/tabletop-pick")
     assert v11.version == "v1.1" and v11.expert.canonical_yaw and not v10.expert.canonical_yaw
+    # v1.1 and v1.2 fingerprints predate grasp_height: it stays out of them (their recorded datasets still load)
+    for v in ("v1.1", "v1.2"):
+        assert "grasp_height" not in json.loads(E.get_episode_recipe("advae-hub/tabletop-pick-c1", v).fingerprint())["expert"]
+    assert json.loads(E.get_episode_recipe("advae-hub/tabletop-pick-c1", "v1.3").fingerprint())["expert"]["grasp_height"] == 0.006
     # Fields added after v1.0 stay out of its fingerprint, so datasets recorded by earlier releases still load.
     assert {"target_objects", "expert"}.isdisjoint(json.loads(v10.fingerprint()))
     assert "expert" in json.loads(v11.fingerprint())
@@ -179,3 +183,26 @@ def test_an_encoder_adapts_to_the_arms_frames_without_labels(pick_mini, tmp_path
     assert (adapted.config.dataset, adapted.config.dataset_version) == (pick_mini.recipe.name, pick_mini.recipe.version)
     before = ADVAE.from_pretrained(base)
     assert not torch.equal(adapted.pair_encoder.fc_mu.weight, before.pair_encoder.fc_mu.weight)
+
+
+def test_low_grasp_holds_the_dome_that_slips_out_of_a_grasp_at_its_centre(arm_env):
+    # v1.3's expert closes 6 mm above the table (PickConfig.grasp_height); v1.2's at the object centre, where the
+    # half-sphere's dome slips out of the fingers on these two layouts (layout seed 9000, apart from every demo set).
+    from advae_hub.robot.expert import lifted_objects, picked_only
+
+    dome = np.array([arm_env.cfg.scene.catalog.index("pink_half_sphere")])
+    lifted, close_z = {}, {}
+    for version in ("v1.2", "v1.3"):
+        expert = E.get_episode_recipe("advae-hub/tabletop-pick-c1", version).expert
+        for i in (7, 13):
+            layout, target, actions = E.sample_pick_task(arm_env, 9000, i, "left", dome, expert=expert)
+            z0 = arm_env.observe().object_poses[:, 2].copy()
+            for a in actions:
+                if a[7] == 0 and (version, i) not in close_z:  # the tool's height as the fingers start to close
+                    close_z[version, i] = float(arm_env.observe().tcp[2])
+                arm_env.step(a)
+            lifted[version, i] = picked_only(lifted_objects(arm_env, z0), target)
+    assert E.get_episode_recipe("advae-hub/tabletop-pick-c1", "v1.3").expert.grasp_height == 0.006
+    assert lifted["v1.3", 7] and lifted["v1.3", 13]
+    assert not (lifted["v1.2", 7] and lifted["v1.2", 13])
+    assert all(close_z["v1.2", i] - close_z["v1.3", i] > 0.005 for i in (7, 13))

@@ -37,6 +37,15 @@ class ADVAEACTConfig(ACTConfig):
             sees a box blurred between two objects, and the same policy evaluated with ``selection="oracle"`` is
             its own oracle row) or ``soft`` (the head's softmax-weighted mix of every object's embedding and box,
             as the first round; ACT's loss also trains the head). Chosen on validation layouts (README).
+        hold_selection: at inference, keep the object the head picks on an episode's first frame for the rest
+            of the episode (boxes come in layout order, so the same object is followed from frame to frame) instead
+            of picking again every action chunk: once the arm reaches in it hides objects, the instructed one
+            among them, and a new pick then sends the arm to another object. ``reset()`` starts a new episode.
+            Chosen on validation layouts (README); a policy saved before it existed keeps picking every chunk.
+        act_reads_pair_features: ACT also reads the selected object's pair features (its embedding e_ij, or its
+            displacement) beside its box (True), or the box alone (False, the default: where to grasp is in the
+            box; an object the demos never picked has pair features ACT never saw, its box does not). Chosen on
+            validation layouts (README); a policy saved before it existed reads its pair features.
         head_hidden: width of the selection head.
         box_frequencies: the selected object's box (centre and size, as fractions of the image) reaches ACT
             with sin/cos features at this many octaves (0: the 4 raw numbers). Without them the 4 box numbers
@@ -71,6 +80,8 @@ class ADVAEACTConfig(ACTConfig):
     n_objects: int = 5
     selection_weight: float = 1.0
     act_input: str = "target"
+    act_reads_pair_features: bool = False
+    hold_selection: bool = True
     head_hidden: int = 128
     box_frequencies: int = 6
     act_sees_images: bool = False

@@ -1,8 +1,8 @@
 """`advae_act`: the scene's reference-object pairs are embedded by a (frozen) ADVAE pair encoder, the
 relation-selection head of advae_hub.eval scores them (standardised) for the instructed relation, and the
-selected object's embedding and box (with Fourier features) become ACT's environment state: in training the
-demonstrated target's (teacher forcing, ``act_input="target"``) or the head's softmax mix (``"soft"``), at
-inference the head's pick or that mix. By default ACT has no image stream of its own. Trained with ACT's loss
+selected object's box (with Fourier features; with ``act_reads_pair_features`` its embedding too) becomes ACT's
+environment state: in training the demonstrated target's (teacher forcing, ``act_input="target"``) or the head's
+softmax mix (``"soft"``), at inference the head's pick (held for the episode, ``hold_selection``) or that mix. By default ACT has no image stream of its own. Trained with ACT's loss
 plus the selection cross-entropy on the demonstrated target. ``selection="oracle"`` gives ACT the instructed
 object, ``pair_features="displacement"`` puts head and ACT on box displacements. With
 ``use_relation_embeddings=False`` it is the pixels-only baseline: ACT on the image (``pixels_backbone``) and
@@ -107,7 +107,7 @@ class ADVAEACTPolicy(ACTPolicy):
                 d = encoder.fc_mu.out_features
             else:
                 d = 2 * (1 + 2 * config.box_frequencies)
-            env_dim = d + 4 * (1 + 2 * config.box_frequencies)
+            env_dim = d * config.act_reads_pair_features + 4 * (1 + 2 * config.box_frequencies)
             config.image_key = config.image_key or next(iter(config.image_features), None)
             if config.image_key is None:
                 raise ConfigError("advae_act with relation embeddings needs a camera image feature (pair crops are cut "
@@ -136,11 +136,13 @@ class ADVAEACTPolicy(ACTPolicy):
                 self.model.backbone = EncoderFeatureMap(encoder.features, trainable=not config.freeze_encoder)
                 self.model.encoder_img_feat_input_proj = nn.Conv2d(config.encoder_arch["hidden_dims"][-1], config.dim_model, 1)
         self.last_selection: torch.Tensor | None = None  # (B,) head's pick of the latest inference pass
+        self.held_selection: torch.Tensor | None = None  # (B,) the episode's pick, with hold_selection
         self.selection_calibrated = False  # a loaded policy carries its head's statistics (from_pretrained sets it)
 
     def reset(self):
         super().reset()
         self.last_selection = None
+        self.held_selection = None
 
     @classmethod
     def from_pretrained(cls, pretrained_name_or_path, *args, config=None, **kwargs):
@@ -150,8 +152,13 @@ class ADVAEACTPolicy(ACTPolicy):
         config = config or PreTrainedConfig.from_pretrained(pretrained_name_or_path, **{k: v for k, v in kwargs.items() if k in ("revision",)})
         config.encoder = None
         saved = Path(pretrained_name_or_path) / "config.json"
-        if saved.is_file() and "act_input" not in json.loads(saved.read_text()):
+        fields = json.loads(saved.read_text()) if saved.is_file() else {}
+        if saved.is_file() and "act_input" not in fields:
             config.act_input = "soft"  # saved before act_input existed: keep the behaviour it was trained with
+        if saved.is_file() and "act_reads_pair_features" not in fields:
+            config.act_reads_pair_features = True  # saved before it existed: ACT was trained on the pair features
+        if saved.is_file() and "hold_selection" not in fields:
+            config.hold_selection = False  # saved before hold_selection existed: it picked again every chunk
         policy = super().from_pretrained(pretrained_name_or_path, *args, config=config, **kwargs)
         policy.selection_calibrated = True
         return policy
@@ -214,7 +221,9 @@ class ADVAEACTPolicy(ACTPolicy):
             return batch, None
         e, boxes, visible, size = self._pair_features(batch)
         b = e.shape[0]
-        feats = torch.cat([e, box_features(boxes[:, 1:], size, cfg.box_frequencies)], dim=-1)
+        feats = box_features(boxes[:, 1:], size, cfg.box_frequencies)
+        if cfg.act_reads_pair_features:
+            feats = torch.cat([e, feats], dim=-1)
         target = batch.get(cfg.target_feature)
         if cfg.selection == "oracle" and target is None:
             raise ValueError(f"an oracle advae_act policy reads the instructed object from batch[{cfg.target_feature!r}] "
@@ -228,6 +237,10 @@ class ADVAEACTPolicy(ACTPolicy):
             pick = target.reshape(-1).long().to(e.device).sub(1).clamp_min(0)  # the instructed / demonstrated object
         else:
             pick = head_pick
+            if cfg.hold_selection and not self.training and pick is not None:
+                if self.held_selection is None or self.held_selection.shape != pick.shape:
+                    self.held_selection = pick
+                pick = head_pick = self.held_selection
         w = energies.softmax(-1) if energies is not None and cfg.act_input == "soft" else F.one_hot(pick, cfg.n_objects - 1).to(feats.dtype)
         self.last_selection = (pick if head_pick is None else head_pick) + 1
         batch[OBS_ENV_STATE] = (w[..., None] * feats).sum(1)
