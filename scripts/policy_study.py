@@ -31,7 +31,7 @@ Resumable: finished policies and evaluations are kept and skipped on a rerun; a 
 make them disagree is refused. Writes ``results.md``, ``results.json`` (every run) and ``summary.json`` (one
 row per condition, split and variant) to ``--out``, and rollout videos of the first seed.
 
-    .venv/bin/python scripts/policy_study.py --conditions 1 2 --seeds 0 1 2 --layouts 64 --steps 3000
+    .venv/bin/python scripts/policy_study.py --conditions 1 2 --seeds 0 1 2 --demos-version v1.3   # the defaults
 """
 
 from __future__ import annotations
@@ -72,7 +72,9 @@ VARIANTS = {
 }
 # Settings that decide what a finished policy or evaluation is: a rerun with others would mix studies.
 STUDY_SETTINGS = ("encoder", "act_images", "steps", "batch_size", "pixels_backbone", "demos_version", "max_steps",
-                  "adapt_epochs", "adapt_lr", "layouts_from")
+                  "adapt_epochs", "adapt_lr", "layouts_from", "act_reads_pair_features", "hold_selection")
+# What studies from before a setting existed ran with (their settings.json lacks it).
+EARLIER_SETTINGS = {"layouts_from": "study", "act_reads_pair_features": True, "hold_selection": False}
 ADAPT_EPISODES = "advae-hub/tabletop-undirected"
 
 
@@ -85,17 +87,20 @@ def layout_seed(seed: int, layouts_from: str = "study") -> int:
     return LAYOUT_BASES[layouts_from] + 100 * seed
 
 
-def variant_config(variant: str, encoder: str, act_images: bool, pixels_backbone: str = "encoder") -> ADVAEACTConfig:
+def variant_config(variant: str, encoder: str, act_images: bool, pixels_backbone: str = "encoder",
+                   act_reads_pair_features: bool = False, hold_selection: bool = True) -> ADVAEACTConfig:
     if variant == "pixels":
         return ADVAEACTConfig(use_relation_embeddings=False, pixels_backbone=pixels_backbone,
                               encoder=encoder if pixels_backbone == "encoder" else None)
     if variant == "displacement":
-        return ADVAEACTConfig(encoder=None, pair_features="displacement", act_sees_images=act_images)
+        return ADVAEACTConfig(encoder=None, pair_features="displacement", act_sees_images=act_images,
+                              act_reads_pair_features=act_reads_pair_features, hold_selection=hold_selection)
     if variant.startswith("oracle"):
         raise ValueError("an oracle row is a relation policy evaluated with selection='oracle': it trains nothing")
     return ADVAEACTConfig(encoder=encoder, act_sees_images=act_images, freeze_encoder=variant != "relation-ft",
                           act_input="soft" if variant == "relation-soft" else "target",
-                          act_reads_pair_features=variant == "relation-embedding")
+                          act_reads_pair_features=act_reads_pair_features or variant == "relation-embedding",
+                          hold_selection=hold_selection)
 
 
 def trained_policy(variant: str, pixels_backbone: str) -> tuple[str, str, str]:
@@ -257,7 +262,7 @@ def _check_settings(out: Path, settings: dict) -> None:
     path = out / "settings.json"
     if path.exists():
         saved = json.loads(path.read_text())
-        saved.setdefault("layouts_from", "study")  # studies from before --layouts-from
+        saved = EARLIER_SETTINGS | saved
         diff = {k: (saved.get(k), settings.get(k)) for k in STUDY_SETTINGS if saved.get(k) != settings.get(k)}
         if diff:
             raise SystemExit(f"{out} holds a study run with other settings ({diff}): rerun with those, or use another --out")
@@ -270,7 +275,7 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--conditions", type=int, nargs="+", default=[1, 2])
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
-    p.add_argument("--variants", nargs="+", default=["relation", "oracle", "displacement", "pixels"], choices=sorted(VARIANTS))
+    p.add_argument("--variants", nargs="+", default=["relation", "oracle", "pixels"], choices=sorted(VARIANTS))
     p.add_argument("--encoder", default="advae-tabletop")
     p.add_argument("--pixels-backbone", default="encoder", choices=("resnet18", "resnet18-bn", "encoder"),
                    help="pixels-only ACT's image stream (see ADVAEACTConfig.pixels_backbone)")
@@ -278,7 +283,11 @@ def main() -> None:
     p.add_argument("--adapt-epochs", type=int, default=3, help="epochs of the relation-adapted variant's encoder adaptation")
     p.add_argument("--adapt-lr", type=float, default=5e-4)
     p.add_argument("--act-images", action="store_true", help="relation policy's ACT also gets the image (slower)")
-    p.add_argument("--steps", type=int, default=3000)
+    p.add_argument("--act-reads-pair-features", action="store_true",
+                   help="relation policies' ACT also reads the selected object's embedding (the studies up to v1.2)")
+    p.add_argument("--hold-selection", action=argparse.BooleanOptionalAction, default=True,
+                   help="keep the head's first pick for the episode (--no-hold-selection: the studies up to v1.2)")
+    p.add_argument("--steps", type=int, default=6000)
     p.add_argument("--batch-size", type=int, default=16)
     p.add_argument("--layouts", type=int, default=64, help="held-out layouts per split and seed")
     p.add_argument("--max-steps", type=int, default=50, help="control steps per rollout")
@@ -317,7 +326,8 @@ def main() -> None:
                         continue
                     t = time.perf_counter()
                     encoder = adapted_encoder(out, a.encoder, a.adapt_epochs, a.adapt_lr, env) if variant == "relation-adapted" else a.encoder
-                    train_policy(demos[c], variant_config(trained_as, encoder, a.act_images, backbone), pol,
+                    train_policy(demos[c], variant_config(trained_as, encoder, a.act_images, backbone,
+                                                          a.act_reads_pair_features, a.hold_selection), pol,
                                  steps=a.steps, batch_size=a.batch_size, seed=seed)
                     print(f"trained {pol} in {time.perf_counter() - t:.0f} s", flush=True)
                 evaluated = f"{variant}-s{seed}" if variant.startswith("oracle") else pol.name
@@ -335,7 +345,9 @@ def main() -> None:
                     r = json.loads(rec.read_text())
                     rows.append(run_row(c, seed, variant, split, r, training[c]))
     header = (f"# Policy study ({a.steps} steps of batch {a.batch_size}, {a.layouts} held-out layouts per split and seed, "
-              f"encoder {a.encoder}, pixels-only backbone {a.pixels_backbone})")
+              f"encoder {a.encoder}, pixels-only backbone {a.pixels_backbone}, ACT reads the selected "
+              f"{'embedding and box' if a.act_reads_pair_features else 'box'}, the head's pick "
+              f"{'held for the episode' if a.hold_selection else 'made again every chunk'})")
     text = report(rows, header) + f"\n\ntotal {time.perf_counter() - t0:.0f} s this run (finished steps of earlier runs are skipped)"
     out.mkdir(parents=True, exist_ok=True)
     (out / "results.md").write_text(text + "\n")
