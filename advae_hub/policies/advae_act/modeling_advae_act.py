@@ -2,9 +2,10 @@
 relation-selection head of advae_hub.eval scores them (standardised) for the instructed relation, and the
 selected object's box (with Fourier features; with ``act_reads_pair_features`` its embedding too) becomes ACT's
 environment state: in training the demonstrated target's (teacher forcing, ``act_input="target"``) or the head's
-softmax mix (``"soft"``), at inference the head's pick (held for the episode, ``hold_selection``) or that mix. By default ACT has no image stream of its own. Trained with ACT's loss
-plus the selection cross-entropy on the demonstrated target. ``selection="oracle"`` gives ACT the instructed
-object, ``pair_features="displacement"`` puts head and ACT on box displacements. With
+softmax mix (``"soft"``), at inference the head's pick (held for the episode, ``hold_selection``) or that mix.
+By default ACT has no image stream of its own. Trained with ACT's loss plus the selection cross-entropy on the
+demonstrated target. ``selection="oracle"`` gives ACT the instructed object, ``pair_features="displacement"``
+puts the head (and, with ``act_reads_pair_features``, ACT) on box displacements. With
 ``use_relation_embeddings=False`` it is the pixels-only baseline: ACT on the image (``pixels_backbone``) and
 joint state, with the instructed relation as a one-hot environment state.
 """
@@ -252,7 +253,8 @@ class ADVAEACTPolicy(ACTPolicy):
 
     @torch.no_grad()
     def select_object(self, batch) -> torch.Tensor:
-        """The index (into the layout, 1..) of the object the head (or the oracle) selects for the instruction."""
+        """The index (into the layout, 1..) of the object the head (or the oracle) selects for the instruction.
+        With ``hold_selection`` it is the episode's first pick until ``reset()``."""
         if not self.config.use_relation_embeddings:
             raise ValueError("this is a pixels-only advae_act policy (use_relation_embeddings=False): it has no selection head")
         self._relations(batch)
