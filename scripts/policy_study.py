@@ -23,7 +23,8 @@ instructed object is a seen or an unseen one:
 - ``relation-ft``: the relation policy with the encoder fine-tuned by the policy's losses.
 
 Every seed gets its own held-out layouts (layout seed 1000 + 100 * seed; ``--layouts-from validation``: 5000 +
-100 * seed, the layouts settings are chosen on, which no study uses) and every variant of a seed the same ones, so comparisons are paired by layout: one-sided exact paired permutation (sign-flip, i.e. exact McNemar)
+100 * seed, the layouts settings are chosen on, which no study uses) and every variant of a seed the same ones,
+so comparisons are paired by layout: one-sided exact paired permutation (sign-flip, i.e. exact McNemar)
 tests of each variant against pixels-only, Holm-corrected over all the tests the report makes, with cluster-bootstrap intervals (seeds, then
 layouts) of the differences and Wilson intervals of the rates. Per-seed spreads use ddof = 1.
 
@@ -106,7 +107,8 @@ def variant_config(variant: str, encoder: str, act_images: bool, pixels_backbone
 def trained_policy(variant: str, pixels_backbone: str) -> tuple[str, str, str]:
     """The policy a variant's row rolls out: (the variant it is trained as, its pixels backbone, its folder name).
 
-    An oracle row reuses its relation policy (``oracle``: ``relation``'s, ``oracle-embedding``: ``relation-embedding``'s); ``pixels`` is the study's baseline on ``pixels_backbone``;
+    An oracle row reuses its relation policy (``oracle``: ``relation``'s, ``oracle-embedding``:
+    ``relation-embedding``'s); ``pixels`` is the study's baseline on ``pixels_backbone``;
     ``pixels-BACKBONE`` the same policy on a named image stream (the baseline's own folder when it names it)."""
     if variant.startswith("oracle"):
         relation = "relation" + variant.removeprefix("oracle")

@@ -388,24 +388,24 @@ def test_box_only_act_reads_the_selected_box_and_not_its_embedding(pick_mini, en
     pick = energies.argmax(-1)
     assert torch.allclose(state[OBS_ENV_STATE], box_features(boxes[:, 1:], size, 6)[torch.arange(2), pick])
     # Another encoder changes what the head scores, not what ACT is given for the object it picks.
-    base = policy.predict_action_chunk(dict(batch))
-    with torch.no_grad():
-        for p in policy.pair_encoder.parameters():
-            p.mul_(1.5)
-    policy.selection_head.forward = lambda x: torch.nn.functional.one_hot(pick, 4).float()[:, :x.shape[1]]
-    assert torch.equal(policy.predict_action_chunk(dict(batch)), base)
+    assert torch.equal(*_actions_before_and_after_another_encoder(policy, batch, pick))
     # an ACT that reads the embedding too: the same change moves its actions
     full = ADVAEACTConfig(encoder=str(encoder_dir), act_reads_pair_features=True, **SMALL_ACT)
     policy, pre, _ = load_policy(train_policy(pick_mini, full, tmp_path / "full", steps=2, batch_size=4, progress=False))
     policy.eval()
     batch = pre(default_collate([pick_mini.lerobot[i] for i in (3, 40)]))
-    base = policy.predict_action_chunk(dict(batch))
     pick = policy._relations(batch)[1].argmax(-1)
+    assert not torch.equal(*_actions_before_and_after_another_encoder(policy, batch, pick))
+
+
+def _actions_before_and_after_another_encoder(policy, batch, pick):
+    """Action chunks of ``batch`` before and after the pair encoder's weights change, the head kept on ``pick``."""
+    base = policy.predict_action_chunk(dict(batch))
     with torch.no_grad():
         for p in policy.pair_encoder.parameters():
             p.mul_(1.5)
     policy.selection_head.forward = lambda x: torch.nn.functional.one_hot(pick, 4).float()[:, :x.shape[1]]
-    assert not torch.equal(policy.predict_action_chunk(dict(batch)), base)
+    return base, policy.predict_action_chunk(dict(batch))
 
 
 def test_held_selection_follows_the_first_pick_when_the_arm_hides_it(trained, pick_mini, tmp_path):

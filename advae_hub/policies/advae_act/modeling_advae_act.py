@@ -96,6 +96,11 @@ class EncoderFeatureMap(nn.Module):
         return {"feature_map": self.features(img)}
 
 
+# What a policy saved before each of these fields existed did: the soft mix, ACT reading the pair features, a
+# new pick every chunk.
+SAVED_BEFORE = {"act_input": "soft", "act_reads_pair_features": True, "hold_selection": False}
+
+
 class ADVAEACTPolicy(ACTPolicy):
     config_class = ADVAEACTConfig
     name = "advae_act"
@@ -153,13 +158,11 @@ class ADVAEACTPolicy(ACTPolicy):
         config = config or PreTrainedConfig.from_pretrained(pretrained_name_or_path, **{k: v for k, v in kwargs.items() if k in ("revision",)})
         config.encoder = None
         saved = Path(pretrained_name_or_path) / "config.json"
-        fields = json.loads(saved.read_text()) if saved.is_file() else {}
-        if saved.is_file() and "act_input" not in fields:
-            config.act_input = "soft"  # saved before act_input existed: keep the behaviour it was trained with
-        if saved.is_file() and "act_reads_pair_features" not in fields:
-            config.act_reads_pair_features = True  # saved before it existed: ACT was trained on the pair features
-        if saved.is_file() and "hold_selection" not in fields:
-            config.hold_selection = False  # saved before hold_selection existed: it picked again every chunk
+        if saved.is_file():  # saved before a field existed: keep the behaviour the policy was trained with
+            fields = json.loads(saved.read_text())
+            for name, value in SAVED_BEFORE.items():
+                if name not in fields:
+                    setattr(config, name, value)
         policy = super().from_pretrained(pretrained_name_or_path, *args, config=config, **kwargs)
         policy.selection_calibrated = True
         return policy
