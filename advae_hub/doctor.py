@@ -17,6 +17,14 @@ def report() -> tuple[str, bool]:
     import torch
 
     lines.append(f"torch device: {'cuda (' + torch.cuda.get_device_name(0) + ')' if torch.cuda.is_available() else 'cpu'}")
+    from .utils.amp import choose_precision
+    from .utils.hardware import cpu_kind
+
+    kind = cpu_kind()
+    lines.append(f"cpu: {kind.model} [{kind.label}], {torch.get_num_threads()} torch threads")
+    for device in ["cpu"] + (["cuda"] if torch.cuda.is_available() else []):
+        choice = choose_precision("auto", device)
+        lines.append(f"precision=auto on {device}: {choice.used} ({choice.reason})")
     from .sim.device import RenderDeviceError, gpu_icds
 
     try:

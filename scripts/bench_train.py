@@ -3,7 +3,8 @@
 The reference is what the paper's PyTorch-VAE based code does: a ``DataLoader`` of single pair items,
 batch 4, fp32, eager, contiguous tensors, Adam at 3e-4 with ExponentialLR, and for ADVAE a separate adversary
 forward for the generator's adversarial term. Ours is ``advae_hub.train.train`` with the ``quick`` recipe
-(batch 16, bf16 autocast where the CPU has bf16 kernels, channels-last, batched gathers, lr 2e-3).
+(batch 16, ``precision="auto"``: bf16 autocast where the CPU computes bf16 natively, channels-last, batched gathers,
+lr 2e-3).
 
 Both see the same pairs of the same dataset for the same number of samples. Reported: training samples/s
 (loop time only) and the loss each reaches, as L_VAE (reconstruction + KL, posterior means, eval mode) on a
@@ -21,6 +22,9 @@ Then two more measurements, side by side in the same run:
 It ends with one ``RATIO <name> <value> target <value>`` line per ratio.
 
     .venv/bin/python scripts/bench_train.py [--model advae] [--samples 3840] [--dataset NAME] [--seeds 5]
+
+``--time-to-quality [--runs 5] [--eval-every 480]`` times both to a fixed validation quality instead, as MLPerf
+Training does, and prints ``RATIO train_time_to_quality``.
 
 ``--candidates 16:2e-3 16:5e-4 8:1e-3`` trains our trainer at each batch size and learning rate after the one
 reference loop and prints a line for each (speed and L_VAE against the same reference); the RATIO lines stay
@@ -46,7 +50,10 @@ from advae_hub.train.recipes import get_recipe
 from advae_hub.train.trainer import TrainConfig, train
 
 
-def reference_loop(model_type: str, pairs, samples: int, seed: int) -> tuple[torch.nn.Module, float]:
+def reference_loop(model_type: str, pairs, samples: int, seed: int, every: int | None = None,
+                   on_eval=None) -> tuple[torch.nn.Module, float]:
+    """The paper-style loop for ``samples`` samples: (model, samples/s). ``on_eval(model, seen)`` runs after every
+    ``every`` samples (its time is not part of the samples/s; a time-to-quality clock counts it)."""
     paper = get_recipe("paper")
     torch.manual_seed(seed)
     model = MODEL_CLASSES[model_type](ADVAEConfig(model_type=model_type, kld_weight=paper.kld_weight)).train()
@@ -70,6 +77,11 @@ def reference_loop(model_type: str, pairs, samples: int, seed: int) -> tuple[tor
                 adv_loss.backward()
                 adv_opt.step()
             seen += o_i.shape[0]
+            if every and seen % every == 0:
+                t_eval = time.perf_counter()
+                on_eval(model, seen)
+                model.train()
+                t0 += time.perf_counter() - t_eval
             if seen >= samples:
                 break
         sched.step()
@@ -83,6 +95,52 @@ def eval_loss(model, pairs, n: int = 256) -> float:
     model = model.eval().float()
     out = model(o_i, o_j, p_ij, sample=False)
     return float(model.vae_loss(out, o_i, o_j, p_ij)["vae"])
+
+
+def time_to_quality(times: list[float | None]) -> float | None:
+    """MLPerf's score of several runs: drop the fastest and the slowest, average the rest (None: a run that never
+    reached the target, which makes the whole measurement miss it)."""
+    if any(t is None for t in times):
+        return None
+    kept = sorted(times)[1:-1] if len(times) >= 3 else sorted(times)
+    return sum(kept) / len(kept)
+
+
+def reference_to_quality(model_type: str, pairs, val_pairs, samples: int, every: int, seed: int) -> list[tuple[float, int, float]]:
+    """One reference run with a validation L_VAE every ``every`` samples: (seconds since start, samples, loss)
+    per evaluation, the clock running through the evaluations as MLPerf's does."""
+    curve, t0 = [], time.perf_counter()
+
+    def evaluate(model, seen):
+        loss = eval_loss(model, val_pairs)
+        curve.append((time.perf_counter() - t0, seen, loss))
+
+    reference_loop(model_type, pairs, samples, seed, every=every, on_eval=evaluate)
+    return curve
+
+
+def ours_to_quality(model_type: str, ds, val_pairs, target: float, every: int, max_samples: int, seed: int,
+                    batch: int, lr: float) -> tuple[float | None, list[tuple[float, int, float]]]:
+    """Our trainer (quick recipe) in segments of ``every`` samples, each resumed exactly from the last checkpoint,
+    with a validation L_VAE after each; stops at the first evaluation at or below ``target``. Returns (seconds to
+    the target or None, the curve); the clock counts set-up, checkpoints and evaluations."""
+    steps_per_eval = max(1, every // batch)
+    curve, t0 = [], time.perf_counter()
+    with tempfile.TemporaryDirectory() as tmp:
+        n_pairs = len(ds.pairs(progress=False))
+        epochs = -(-max_samples // (n_pairs // batch * batch))
+        steps = 0
+        while steps * batch < max_samples:
+            steps += steps_per_eval
+            cfg = TrainConfig(model=model_type, recipe="quick", dataset=ds.name, output_dir=tmp, seed=seed, epochs=epochs,
+                              max_steps=steps, batch_size=batch, lr=lr, checkpoint_every=10**9, checkpoint_every_s=None,
+                              progress=False)
+            model = MODEL_CLASSES[model_type].from_pretrained(train(cfg, dataset=ds))
+            loss = eval_loss(model, val_pairs)
+            curve.append((time.perf_counter() - t0, steps * batch, loss))
+            if loss <= target:
+                return curve[-1][0], curve
+    return None, curve
 
 
 def _timed(fn, repeats: int = 6) -> float:
@@ -229,13 +287,24 @@ def main() -> None:
     ap.add_argument("--candidates", nargs="+", default=[], metavar="BATCH:LR", type=parse_candidate,
                     help="other batch sizes and learning rates of our trainer to compare with the same reference")
     ap.add_argument("--speedup-only", action="store_true", help="only the reference loop and our trainer (no seeds, no peak)")
+    ap.add_argument("--time-to-quality", action="store_true",
+                    help="time to a fixed validation L_VAE instead (MLPerf's rule; see main_time_to_quality)")
+    ap.add_argument("--runs", type=int, default=5, help="runs per side of --time-to-quality (fastest and slowest dropped)")
+    ap.add_argument("--eval-every", type=int, default=480, help="samples between the validation evaluations of --time-to-quality")
+    ap.add_argument("--val-dataset", default="advae-hub/tabletop-relations-val", help="validation scenes of --time-to-quality")
     args = ap.parse_args()
+    if args.time_to_quality:
+        main_time_to_quality(args)
+        return
+
+    from advae_hub.utils.amp import choose_precision
+    from advae_hub.utils.hardware import cpu_kind
 
     ds = load_dataset(args.dataset)
     pairs = ds.pairs(progress=False)
     quick = get_recipe("quick")
     print(f"dataset {ds.name}@{ds.version}: {len(pairs)} pairs; {args.samples} training samples each; "
-          f"torch threads {torch.get_num_threads()}; bf16 kernels {torch.ops.mkldnn._is_mkldnn_bf16_supported()}")
+          f"torch threads {torch.get_num_threads()}; CPU {cpu_kind().label}, precision auto -> {choose_precision('auto').used}")
 
     ref_model, ref_sps = reference_loop(args.model, pairs, args.samples, args.seed)
     ref_loss = eval_loss(ref_model, pairs)
@@ -280,6 +349,43 @@ def main() -> None:
                            (f"seeds_at_once_{best}", seeds["sequential"] / seeds[best], 2),
                            ("seeds_shared_weights_bound", seeds["sequential"] / seeds["shared_weights_bound"], 2),
                            ("share_of_peak", achieved / peak, 1)])
+
+
+def main_time_to_quality(args) -> None:
+    """Time to quality, as MLPerf Training scores it: the target is the reference loop's validation L_VAE at the end
+    of its budget (``--samples``; the worst of its ``--runs`` runs, so that every reference run reaches it), checked
+    every ``--eval-every`` samples with the clock running through evaluations; each side's time is the mean of its
+    runs without the fastest and the slowest; the score is reference time / ours. Our trainer gets up to 4x the
+    reference's samples to reach the target."""
+    from advae_hub.utils.amp import choose_precision
+    from advae_hub.utils.hardware import cpu_kind
+
+    ds = load_dataset(args.dataset)
+    pairs = ds.pairs(progress=False)
+    val_pairs = load_dataset(args.val_dataset).pairs(progress=False)
+    quick = get_recipe("quick")
+    choice = choose_precision(quick.precision)
+    print(f"time to quality: {args.model} on {ds.name}@{ds.version}, validation L_VAE on {args.val_dataset} "
+          f"(256 pairs) every {args.eval_every} samples; {args.runs} runs per side (seeds {args.seed}..); "
+          f"CPU {cpu_kind().label}, {torch.get_num_threads()} torch threads; ours in {choice.used} ({choice.reason})")
+    ref_curves = [reference_to_quality(args.model, pairs, val_pairs, args.samples, args.eval_every, args.seed + r)
+                  for r in range(args.runs)]
+    target = max(c[-1][2] for c in ref_curves)
+    ref_times = [next(t for t, _, loss in c if loss <= target) for c in ref_curves]
+    for r, (c, t) in enumerate(zip(ref_curves, ref_times)):
+        print(f"reference run {r}: final L_VAE {c[-1][2]:.5f}, target reached at {t:.1f} s")
+    ours = [ours_to_quality(args.model, ds, val_pairs, target, args.eval_every, 4 * args.samples, args.seed + r,
+                            quick.batch_size, quick.lr) for r in range(args.runs)]
+    for r, (t, c) in enumerate(ours):
+        reached = f"target reached at {t:.1f} s after {c[-1][1]} samples" if t is not None else "target NOT reached"
+        print(f"ours run {r}: {reached} (last L_VAE {c[-1][2]:.5f})")
+    ref_t, ours_t = time_to_quality(ref_times), time_to_quality([t for t, _ in ours])
+    print(f"target validation L_VAE {target:.5f}; reference {ref_t:.1f} s" +
+          (f", ours {ours_t:.1f} s" if ours_t is not None else ", ours did not reach it"))
+    print(json.dumps({"model": args.model, "target": target, "reference_seconds": ref_times,
+                      "ours_seconds": [t for t, _ in ours], "reference_curves": ref_curves, "ours_curves": [c for _, c in ours],
+                      "cpu_kind": cpu_kind().label, "precision": choice.to_dict()}))
+    print_ratios([("train_time_to_quality", ref_t / ours_t if ours_t else 0.0, 3)])
 
 
 if __name__ == "__main__":

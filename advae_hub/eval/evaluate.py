@@ -21,6 +21,8 @@ from tqdm.auto import tqdm
 from ..errors import ConfigError
 from ..sim.layout import RELATIONS
 from ..utils.memory import retained_heap
+from ..utils.amp import choose_precision
+from ..utils.hardware import cpu_kind
 from . import features as F
 from .probes import AttackerConfig, identity_leakage, identity_leakages, knn_relation_probe, relation_probe, relation_probes
 from .selection import FinetuneFitConfig, FitConfig, finetuned_selector, fit_frozen_heads, fit_selector, selection_accuracy
@@ -438,7 +440,12 @@ def _evaluate(groups: dict[str, list], cfg: EvalConfig, dataset, calibration_pai
         # where the time went: fixed costs (setup: crops and splits; baselines; plots) and per-encoder work
         "stage_seconds": {k: round(v, 2) for k, v in stages.items()},
         "probe_seconds": {k: round(v, 2) for k, v in probe_seconds.items()},  # the parts of batched_probes
-        "machine": f"{platform.node()} ({torch.get_num_threads()} torch threads)",
+        "machine": f"{platform.node()}, CPU {cpu_kind().label} ({torch.get_num_threads()} torch threads)",
+        "cpu": cpu_kind().to_dict(),
+        # the heads' and attackers' arithmetic: bf16 and fp32 give different (equally valid) figures
+        "precision": {"head": choose_precision(cfg.head.precision).to_dict(),
+                      "attackers": choose_precision(cfg.attackers.precision).to_dict(),
+                      **({"finetune": choose_precision(cfg.finetune_fit.precision).to_dict()} if cfg.finetune else {})},
         "paper_comparable": comparable,
         "paper_table2": {f"{k[0]}/{k[1]}": v for k, v in PAPER_TABLE2.items()},
         "paper_table3": PAPER_TABLE3,

@@ -88,7 +88,8 @@ class AttackerConfig:
         fresh_hidden: units per hidden layer.
         fresh_steps: Adam steps of ``fresh_batch`` pairs.
         fresh_batch: pairs per step.
-    precision: matrix products of both, ``bf16`` (autocast, fp32 weights and loss) or ``fp32``.
+    precision: matrix products of both: ``auto`` (bf16 where the CPU computes it natively, else fp32), ``bf16``
+        (autocast, fp32 weights and loss) or ``fp32``.
     seed: added to each encoder's seed to seed its attackers (initialisation, minibatches); another value
         gives the attackers' own noise floor.
     """
@@ -98,7 +99,7 @@ class AttackerConfig:
     fresh_hidden: int = 256
     fresh_steps: int = 600
     fresh_batch: int = 256
-    precision: str = "bf16"
+    precision: str = "auto"
     seed: int = 0
 
     def __post_init__(self):
@@ -165,13 +166,14 @@ def linear_probe(feats: np.ndarray, y: np.ndarray, train: np.ndarray, test: np.n
 
 
 def mlp_probes(feats, y, train: np.ndarray, test: np.ndarray, seeds: list[int], hidden: int = 128, steps: int = 800,
-               lr: float = 1e-3, weight_decay: float = 1e-4, precision: str = "bf16") -> np.ndarray:
+               lr: float = 1e-3, weight_decay: float = 1e-4, precision: str = "auto") -> np.ndarray:
     """Held-out accuracy of two-hidden-layer MLP classifiers (non-linear post-hoc attackers; 128 units per layer:
-    256 scored the same within 0.1 point on average over this round's 25 encoders, on validation scenes as on
+    256 scored the same within 0.1 point on average over 25 quick-recipe encoders, on validation scenes as on
     the evaluation set, at 2.5x the cost) trained with Adam
     on standardized features, full batch, for E problems at once (``feats`` (E, N, D), one seed each); each
     equals the same MLP trained alone up to float rounding. ``precision``: matrix products in ``bf16``
-    (autocast, fp32 weights and loss; about 6x faster on CPUs with AMX) or ``fp32``."""
+    (autocast, fp32 weights and loss; about 6x faster on CPUs with AMX), ``fp32``, or ``auto`` (bf16 where the CPU
+    computes it natively)."""
     x = _standardized(_stacked(feats), train)
     n_problems, _, d = x.shape
     if len(seeds) != n_problems:
@@ -229,7 +231,7 @@ def variance_explained(feats: np.ndarray, y: np.ndarray) -> float:
 
 def fresh_adversary_errors(feats, objects: torch.Tensor, train: np.ndarray, test: np.ndarray, seeds: list[int],
                            size: int = 16, steps: int = 600, lr: float = 1e-3, hidden: int = 256, batch: int = 256,
-                           precision: str = "bf16") -> list[dict]:
+                           precision: str = "auto") -> list[dict]:
     """Train a new adversary after the fact on frozen embeddings to regenerate the object crop o_j (an MLP with
     a sigmoid output, on standardized features), and compare its held-out error with a blind baseline that
     always predicts the mean training object image. ``relative_error`` near 1 means the embeddings say nothing

@@ -83,6 +83,9 @@ def write_report(results: dict, path: Path) -> Path:
         f"({meta.get('seconds_per_encoder', 0):.1f} s per encoder) on {meta['machine']}.",
         *(["", "Encoders: " + ", ".join(f"{k.replace('_', ' ')} {v}" for k, v in meta["provenance"].items()) + "."]
           if meta.get("provenance") else []),
+        *(["", "Precision: " + "; ".join(f"{part} {c['used']} ({c['requested']}: {c['reason']})"
+                                         for part, c in meta["precision"].items()) + "."]
+          if meta.get("precision") else []),
         "",
         f"## Relation selection (Table 2): test accuracy, target relation \"{meta['relation']}\", in %",
         "",

@@ -55,8 +55,8 @@ class FitConfig:
     encoder_lr: learning rate of a fine-tuned encoder.
     weight_decay: Adam weight decay of the head.
     precision: matrix products of the frozen heads (``fit_frozen_heads``) and of a fine-tuned encoder with its
-        head (``fit_selector``): ``bf16`` (autocast; fp32 weights, loss and optimiser; fp32 on CPUs without bf16
-        kernels) or ``fp32``. On validation scenes bf16 heads scored within the head seeds' own noise of fp32
+        head (``fit_selector``): ``auto`` (bf16 where the CPU computes it natively, else fp32), ``bf16``
+        (autocast; fp32 weights, loss and optimiser) or ``fp32``. On validation scenes bf16 heads scored within the head seeds' own noise of fp32
         ones (README, "Evaluation speed").
     """
 
@@ -65,7 +65,7 @@ class FitConfig:
     lr: float = 1e-3
     encoder_lr: float = 1e-4
     weight_decay: float = 1e-4
-    precision: str = "bf16"
+    precision: str = "auto"
 
     def __post_init__(self):
         if self.epochs < 1 or self.batch_scenes < 1:
@@ -106,8 +106,8 @@ def fit_selector(
 ) -> tuple[nn.Module, dict]:
     """Train ``model`` to pick ``targets[scene]`` among each scene's objects; return the best-validation copy."""
     g = torch.Generator().manual_seed(seed)
-    # Fine-tuning runs the encoder: bf16 autocast (``cfg.precision``) where the CPU has bf16 kernels (about 1.7x
-    # faster); a frozen head alone stays in fp32 here (``fit_frozen_heads`` is the batched path).
+    # Fine-tuning runs the encoder: bf16 autocast (``cfg.precision``) where the CPU computes bf16 natively (about
+    # 1.7x faster); a frozen head alone stays in fp32 here (``fit_frozen_heads`` is the batched path).
     amp = autocast_dtype(cfg.precision, torch.device("cpu")) if isinstance(model, FineTunedSelector) else None
     groups = [{"params": model.head.parameters(), "lr": cfg.lr, "weight_decay": cfg.weight_decay}]
     if isinstance(model, FineTunedSelector):

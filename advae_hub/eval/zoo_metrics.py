@@ -7,16 +7,19 @@ import tempfile
 
 from ..models import zoo
 from .evaluate import EvalConfig, evaluate
+from .probes import AttackerConfig
+from .selection import FitConfig
 
 
 def measure_zoo_metrics(name: str, model, progress: bool = True) -> dict:
     """Frozen selection per Table 2 condition (mean of three head seeds), identity attackers on the pair
-    embeddings and the linear relation probe, on the entry's ``eval_dataset``."""
+    embeddings and the linear relation probe, on the entry's ``eval_dataset``, in the entry's ``precision``."""
     entry = zoo.get_zoo_entry(name)
     label = "random-init" if entry.recipe is None else name
     with tempfile.TemporaryDirectory() as tmp:
         cfg = EvalConfig(dataset=entry.eval_dataset, output_dir=tmp, finetune=False, max_train_scenes=300, max_test_scenes=600,
-                         baselines=False, progress=progress)
+                         baselines=False, progress=progress, head=FitConfig(precision=entry.precision),
+                         attackers=AttackerConfig(precision=entry.precision))
         res = evaluate({label: [model]}, cfg)
     sel = res["selection"][f"{label}/frozen"]
     leak = res["leakage"][label]

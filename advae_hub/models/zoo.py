@@ -33,6 +33,8 @@ class ZooEntry:
         metrics: the reference build's figures (measured by ``advae-hub zoo build``).
         epochs, max_steps: overrides of the recipe's length (None: the recipe's).
         eval_dataset: where ``zoo build`` measures the entry's metrics.
+        precision: arithmetic of its training and of the heads and attackers that measure it (``auto``: bf16
+            where the CPU computes it natively; ``fp32`` gives figures that hold across CPU kinds).
     """
 
     name: str
@@ -48,6 +50,7 @@ class ZooEntry:
     max_steps: int | None = None
     eval_dataset: str = "advae-hub/tabletop-relations"
     version: str = "v1.0"
+    precision: str = "auto"
 
     @property
     def transforms(self) -> CropConfig:
@@ -133,9 +136,12 @@ register_zoo_model(
         dataset_version="v1.0",
         hub_repo_id="advae-hub/test-advae-tiny",
         metrics=REFERENCE_METRICS.get("test-advae-tiny", {}),
-        description="Smoke test: narrow ADVAE, 40 steps of the quick recipe",
+        description="Smoke test: narrow ADVAE, 40 steps of the quick recipe in fp32",
         max_steps=40,
         eval_dataset="advae-hub/tabletop-relations-val",
+        # fp32: its reference figures are checked on every CPU kind CI lands on, and bf16 (native, emulated or
+        # absent) trains a different encoder on each
+        precision="fp32",
     )
 )
 

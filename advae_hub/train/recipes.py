@@ -21,8 +21,9 @@ class TrainRecipe:
         kld_weight: KL weight of L_VAE.
         adv_weight: lambda of L_GEN = L_VAE - lambda * L_ADV (ADVAE).
         channels_last: NHWC memory format (about 10 % faster convs on CPU).
-        precision: ``fp32`` or ``bf16`` (autocast; about 1.7x faster on CPUs with AMX/AVX512-BF16, and on GPUs).
-            Falls back to fp32 with a warning where the hardware has no bf16 kernels.
+        precision: ``auto`` (bf16 autocast where the device computes bf16 natively: CPUs with AMX or AVX512-BF16,
+            GPUs with bf16; fp32 elsewhere, where emulated bf16 is slower), ``bf16`` or ``fp32``
+            (``advae_hub.utils.amp.choose_precision``).
         dataset: default training dataset.
     """
 
@@ -34,7 +35,7 @@ class TrainRecipe:
     kld_weight: float = 0.00025
     adv_weight: float = 1.0
     channels_last: bool = True
-    precision: str = "bf16"
+    precision: str = "auto"
     dataset: str = "advae-hub/tabletop-relations-mini"
 
 

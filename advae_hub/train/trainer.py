@@ -33,7 +33,8 @@ import torch
 import torch.distributed as dist
 from tqdm.auto import tqdm
 
-from ..utils.amp import autocast, autocast_dtype
+from ..utils.amp import PrecisionChoice, autocast, choose_precision
+from ..utils.hardware import cpu_kind
 from ..errors import ConfigError
 from ..models.configuration_advae import ADVAEConfig
 from ..models.modeling_advae import MODEL_CLASSES, NoiseStreams, RelationAutoencoder, group_batches, seed_cat
@@ -79,7 +80,7 @@ class TrainConfig:
             current one and resumed exactly.
         init_from: start from pretrained weights (a directory, Hub id or zoo name) to fine-tune.
         model_overrides: architecture fields (e.g. ``{"hidden_dims": [8, 16, 32, 32, 32]}`` for tests).
-        precision: override the recipe's ``fp32`` / ``bf16``.
+        precision: override the recipe's ``auto`` / ``fp32`` / ``bf16`` (``advae_hub.utils.amp.choose_precision``).
         device: ``auto`` (the local rank's GPU when there is one, else CPU), ``cpu`` or ``cuda[:N]``.
         progress: show progress bars.
     """
@@ -112,8 +113,8 @@ class TrainConfig:
         if self.model not in MODEL_CLASSES:
             raise ConfigError(f"model must be one of {sorted(MODEL_CLASSES)}, got {self.model!r}")
         get_recipe(self.recipe)  # an unknown recipe -> UnknownNameError listing the recipes
-        if self.precision not in (None, "fp32", "bf16"):
-            raise ConfigError(f"precision must be fp32, bf16 or null (the recipe's), got {self.precision!r}")
+        if self.precision not in (None, "auto", "fp32", "bf16"):
+            raise ConfigError(f"precision must be auto, fp32, bf16 or null (the recipe's), got {self.precision!r}")
         if not re.fullmatch(r"auto|cpu|mps|cuda(:\d+)?", self.device):
             raise ConfigError(f"device must be auto, cpu, mps, cuda or cuda:N, got {self.device!r}")
         for name in ("epochs", "batch_size", "max_steps"):
@@ -360,7 +361,10 @@ def train_group(cfgs: list[TrainConfig], dataset=None, scenes=None, group_dir: s
     fmt = torch.channels_last if recipe.channels_last else torch.contiguous_format
     device = resolve_device(cfg.device)
     noise = NoiseStreams(noise_seeds, device) if k_seeds > 1 else None
-    amp_dtype = autocast_dtype(cfg.precision or recipe.precision, device)
+    precision = choose_precision(cfg.precision or recipe.precision, device)
+    amp_dtype = precision.dtype
+    if rank == 0:
+        log.info("precision %s (%s: %s)", precision.used, precision.requested, precision.reason)
     model = model.to(device=device, memory_format=fmt).train()
     opts = {"gen": torch.optim.Adam(model.generator_parameters(), lr=lr)}
     if model.config.model_type == "advae":
@@ -440,19 +444,23 @@ def train_group(cfgs: list[TrainConfig], dataset=None, scenes=None, group_dir: s
         for k, (c, single, final) in enumerate(zip(cfgs, singles, finals)):
             hist = group_history if k_seeds == 1 else [{f: v[k] if isinstance(v, list) else v for f, v in r.items()}
                                                         for r in group_history]
-            _save_member(c, single, final, hist, steps_per_epoch, state, batch_size, recipe, pairs)
+            _save_member(c, single, final, hist, steps_per_epoch, state, batch_size, recipe, pairs, precision)
     return finals
 
 
 def _save_member(cfg: TrainConfig, model: RelationAutoencoder, final: Path, hist: list[dict], steps_per_epoch: int,
-                 state: dict, batch_size: int, recipe: TrainRecipe, pairs) -> None:
-    """Write one seed's model (with its final metrics), history and plots under ``cfg.output_dir``."""
+                 state: dict, batch_size: int, recipe: TrainRecipe, pairs, precision: PrecisionChoice) -> None:
+    """Write one seed's model (with its final metrics and the precision it trained in, on which CPU kind),
+    history and plots under ``cfg.output_dir``."""
     out = Path(cfg.output_dir)
     tail = hist[-max(1, steps_per_epoch) :]
     metrics = {k: float(np.mean([h[k] for h in tail])) for k in tail[0] if k not in ("step", "epoch")}
     metrics["train_samples_per_s"] = state["global_step"] * batch_size / max(state["train_seconds"], 1e-9)
     metrics["epochs"] = state["epoch"]
     model.config.metrics = {f"final_{k}" if not k.startswith(("train", "epochs")) else k: v for k, v in metrics.items()}
+    # bf16 and fp32 train different encoders, and so do CPU kinds in bf16: a model says which made it
+    model.config.metrics.update(train_precision=precision.used, train_precision_reason=precision.reason,
+                                train_cpu_kind=cpu_kind().label if precision.device == "cpu" else precision.device)
     model.to(device="cpu", memory_format=torch.contiguous_format).eval().save_pretrained(final)
     (out / "history.json").write_text(json.dumps(hist))
     from .plots import plot_history, plot_reconstructions

@@ -66,7 +66,7 @@ def build_zoo_model(name: str, output_dir: str | Path | None = None, seed: int =
         out = Path(output_dir) if output_dir else models_dir() / ".runs" / name
         overrides = {f: getattr(entry.config, f) for f in zoo.TRAINING_FIELDS}
         overrides["crop"] = entry.config.crop.to_dict()
-        fields = {"epochs": entry.epochs, "max_steps": entry.max_steps, **train_overrides}
+        fields = {"epochs": entry.epochs, "max_steps": entry.max_steps, "precision": entry.precision, **train_overrides}
         cfg = TrainConfig(model=entry.config.model_type, recipe=entry.recipe, dataset=ds.name, dataset_version=ds.version,
                           output_dir=str(out), seed=seed, progress=progress, model_overrides=overrides, **fields)
         model = MODEL_CLASSES[entry.config.model_type].from_pretrained(train(cfg, dataset=ds))

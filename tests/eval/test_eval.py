@@ -14,6 +14,8 @@ from advae_hub.eval.selection import (FitConfig, RelationSelectionHead, finetune
                                       frozen_selector, selection_accuracy)
 from advae_hub.data.splits import PAPER_CONDITIONS, make_split
 from advae_hub.models import ADVAE, VAE
+from advae_hub.utils.amp import choose_precision
+from advae_hub.utils.hardware import cpu_kind
 from advae_hub.errors import ConfigError
 from advae_hub.sim.catalog import novel_catalog
 
@@ -223,6 +225,9 @@ def test_reproduce_chains_train_and_eval(tmp_path, mini, renderer, monkeypatch):
     assert results["noise_floor"]["pair"] == list(rp.NOISE_PAIR)
     report = (tmp_path / "eval" / "report.md").read_text()
     assert "Noise floor" in report and "Paired differences" in report
+    # which arithmetic made the figures, and on which CPU kind (bf16 and fp32 give different tables)
+    assert results["meta"]["precision"]["head"] == choose_precision("auto").to_dict()
+    assert results["meta"]["cpu"]["label"] == cpu_kind().label and "Precision: head " in report
     mtime = (tmp_path / "train" / "vae-seed0" / "model" / "model.safetensors").stat().st_mtime
     rp.reproduce("tiny", tmp_path, progress=False)  # finished models are reused, not retrained
     assert (tmp_path / "train" / "vae-seed0" / "model" / "model.safetensors").stat().st_mtime == mtime

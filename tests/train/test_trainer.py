@@ -15,6 +15,8 @@ from advae_hub import ADVAE, VAE
 from advae_hub.train.state import TrainingRun, TrainStateError
 from advae_hub.train import trainer
 from advae_hub.train.trainer import TrainConfig, train
+from advae_hub.utils.amp import choose_precision
+from advae_hub.utils.hardware import cpu_kind
 
 REPO = Path(__file__).resolve().parents[2]
 SMALL = {"hidden_dims": [8, 16, 16, 32, 32], "latent_dim": 16}
@@ -52,6 +54,10 @@ def test_training_logs_losses_and_saves_a_hub_checkpoint(tmp_path, mini):
     m = ADVAE.from_pretrained(final)
     assert m.config.dataset == mini.name and m.config.recipe == "quick"
     assert m.config.metrics["final_vae"] > 0 and "train_samples_per_s" in m.config.metrics
+    # the precision it trained in and the CPU kind that chose it (the quick recipe: auto)
+    auto = choose_precision("auto")
+    assert (m.config.metrics["train_precision"], m.config.metrics["train_precision_reason"]) == (auto.used, auto.reason)
+    assert m.config.metrics["train_cpu_kind"] == cpu_kind().label
 
 
 def _spy_on_start(monkeypatch) -> list:
