@@ -9,7 +9,16 @@ from .sim.layout import SceneConfig
 from .models import ADVAE, DVAE, VAE, ADVAEConfig, PretrainedLoadError, list_models
 from .train.zoo import build_zoo_model  # also lets from_pretrained(NAME) build a zoo model on a miss
 
-__version__ = "0.1.0"
+def _version() -> str:
+    import importlib.metadata
+
+    try:  # the one place the version is written is pyproject.toml
+        return importlib.metadata.version("advae-hub")
+    except importlib.metadata.PackageNotFoundError:  # a source tree that was never installed
+        return "0+unknown"
+
+
+__version__ = _version()
 
 __all__ = [
     "ADVAE",

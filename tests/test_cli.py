@@ -147,7 +147,8 @@ def test_every_documented_command_line_parses():
     """
     for line in filter(None, map(str.split, lines.splitlines())):
         parse_config(line[0], line[1:])
-    docs = [REPO / "README.md", *(REPO / "scripts").glob("*.sh"), *(REPO / "dataset_cards").glob("*.md")]
+    docs = [REPO / "README.md", *(REPO / "docs").glob("*.md"), *(REPO / "scripts").glob("*.sh"),
+            *(REPO / "dataset_cards").glob("*.md")]
     readme = "".join(p.read_text() for p in docs)
     for line in filter(None, map(str.strip, lines.splitlines())):
         assert f"advae-hub {line}" in readme.replace(" vae=...", " vae=a,b"), line  # the list above is what the docs say
@@ -183,7 +184,7 @@ def test_config_path_loads_a_yaml_and_the_command_line_overrides_it(tmp_path):
 
 def test_user_errors_print_one_line_and_exit_2(tmp_path, capsys):
     cases = {
-        ("train", "--precision=fp16"): "precision must be fp32, bf16",
+        ("train", "--precision=fp16"): "precision must be auto, fp32, bf16",
         ("train", "--lr=abc"): "Couldn't parse 'abc' into a float",
         ("train", "--recipe", "slow"): "unknown recipe 'slow'",
         ("eval", "--models", "x", "--transfer_adapt_epochs=-1"): "transfer_adapt_epochs must be >= 0",
@@ -264,4 +265,4 @@ def test_legacy_args_rewrites_only_the_old_spellings():
 def test_probe_settings_reach_the_evaluation_config():
     cfg = parse_config("eval", ["--models", "advae-tabletop", "--attackers.fresh_hidden=512", "--head.precision=fp32"])
     assert cfg.attackers.fresh_hidden == 512 and cfg.attackers.mlp_hidden == 128 and cfg.head.precision == "fp32"
-    assert parse_config("eval", ["--models", "advae-tabletop"]).head.precision == "bf16"
+    assert parse_config("eval", ["--models", "advae-tabletop"]).head.precision == "auto"

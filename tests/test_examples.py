@@ -1,16 +1,159 @@
-"""The README's "New object sets" walk-through, with the CLI only, at tiny size: render a dataset file (and its
-held-out evaluation file), fine-tune a zoo model on it (the zoo model is built from its recipe on a miss), and
-evaluate under the file's own conditions."""
+"""The README's code blocks, and its "Your own objects" walk-through end to end.
 
+Every fenced block of README.md is checked, as the HTML comment on the line before it says (docs/development.md):
+``<!-- test: run -->`` runs it (Python with ``exec``, ``advae-hub`` lines in-process through ``main``); no marker
+checks it without doing any work (Python compiles, bash passes ``bash -n``, every ``advae-hub`` line parses into
+its config, every script and flag it names exists, YAML loads); ``<!-- test: skip -->`` leaves it alone. These
+tests are offline and take seconds.
+
+The walk-through (the CLI only, at tiny size): render a dataset file (and its held-out evaluation file),
+fine-tune a zoo model on it (the zoo model is built from its recipe on a miss), and evaluate under the file's own
+conditions.
+"""
+
+import contextlib
+import io
 import json
+import re
+import shlex
 import shutil
+import subprocess
+import sys
+from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
+import yaml
 
-from advae_hub.cli import main
+from advae_hub.cli import COMMANDS, main, parse_config
 
-EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "novel-shapes"
+REPO = Path(__file__).resolve().parents[1]
+README = REPO / "README.md"
+EXAMPLE = REPO / "examples" / "novel-shapes"
+MAX_README_LINES = 250
+VENV_BIN = Path(sys.executable).parent
+
+
+@dataclass(frozen=True)
+class Block:
+    lang: str
+    code: str
+    line: int  # of the opening fence, 1-based
+    marker: str  # "run", "skip" or "check"
+
+
+def readme_blocks(text: str) -> list[Block]:
+    """The fenced code blocks of a Markdown text, each with the ``<!-- test: ... -->`` marker before it."""
+    lines, blocks, i = text.splitlines(), [], 0
+    while i < len(lines):
+        m = re.match(r"^```(\S*)\s*$", lines[i])
+        if not m:
+            i += 1
+            continue
+        start, prev = i, next((ln.strip() for ln in reversed(lines[:i]) if ln.strip()), "")
+        marker = re.match(r"<!--\s*test:\s*(\w+)", prev)
+        i += 1
+        while i < len(lines) and not lines[i].startswith("```"):
+            i += 1
+        blocks.append(Block(m[1], "\n".join(lines[start + 1 : i]) + "\n", start + 1, marker[1] if marker else "check"))
+        i += 1
+    return blocks
+
+
+def shell_commands(code: str) -> list[list[str]]:
+    """The commands of a bash block: continuation lines joined, comments dropped, split at ``&&`` / ``;``."""
+    out = []
+    for line in code.replace("\\\n", " ").splitlines():
+        words = shlex.split(line, comments=True)
+        cmd = []
+        for w in words + ["&&"]:
+            if w in ("&&", ";", "||"):
+                if cmd:
+                    out.append(cmd)
+                cmd = []
+            else:
+                cmd.append(w)
+    return out
+
+
+def check_command(words: list[str], where: str) -> None:
+    """A README command is what it claims to be, without doing its work."""
+    exe, args = words[0], words[1:]
+    if exe.endswith("advae-hub"):
+        assert args and args[0] in COMMANDS, f"{where}: unknown advae-hub command {args[:1]}"
+        parse_config(args[0], args[1:])  # unknown fields and bad values raise
+    elif exe == "bash":
+        assert (REPO / args[0]).is_file(), f"{where}: no script {args[0]}"
+    elif exe.endswith("python") and args and args[0].endswith(".py"):
+        script = REPO / args[0]
+        assert script.is_file(), f"{where}: no script {args[0]}"
+        source = script.read_text()
+        for flag in (a.partition("=")[0] for a in args[1:] if a.startswith("--")):
+            assert f'"{flag}"' in source, f"{where}: {args[0]} defines no {flag}"
+    elif exe.startswith(("lerobot-", ".venv/bin/")):
+        name = Path(exe).name
+        assert (VENV_BIN / name).exists(), f"{where}: {name} is not installed in the venv"
+        if name.startswith("lerobot-"):
+            assert any(a.startswith(("--policy.", "--env.")) for a in args), f"{where}: {name} names no policy or env"
+    else:
+        raise AssertionError(f"{where}: the README test does not know how to check {exe!r}; mark the block")
+
+
+def test_readme_is_a_landing_page():
+    text = README.read_text()
+    assert len(text.splitlines()) <= MAX_README_LINES
+    for cmd in ("bash scripts/reproduce.sh", "bash scripts/test.sh"):  # the two commands; .ci/run calls the second
+        assert cmd in text
+    for target in re.findall(r"\]\(([^)#]+)(?:#[^)]*)?\)", text):
+        if "://" not in target:
+            assert (REPO / target).exists(), f"README links to a missing {target}"
+
+
+def test_readme_blocks_parse():
+    """Every README block not marked ``run`` or ``skip`` is checked without running it."""
+    blocks = [b for b in readme_blocks(README.read_text()) if b.marker == "check"]
+    assert blocks
+    for b in blocks:
+        where = f"README.md:{b.line}"
+        if b.lang == "python":
+            compile(b.code, where, "exec")
+        elif b.lang == "bash":
+            r = subprocess.run(["bash", "-n"], input=b.code, text=True, capture_output=True)
+            assert r.returncode == 0, f"{where}: {r.stderr}"
+            for words in shell_commands(b.code):
+                check_command(words, where)
+        elif b.lang in ("yaml", "yml"):
+            yaml.safe_load(b.code)
+        else:
+            assert b.lang in ("", "text"), f"{where}: no check for a {b.lang!r} block; mark it"
+
+
+def test_readme_run_blocks_run(capsys):
+    """The blocks marked ``<!-- test: run -->`` run as they are (they must be cheap)."""
+    blocks = [b for b in readme_blocks(README.read_text()) if b.marker == "run"]
+    assert blocks
+    for b in blocks:
+        where = f"README.md:{b.line}"
+        if b.lang == "python":
+            exec(compile(b.code, where, "exec"), {"__name__": "__readme__"})
+        elif b.lang == "bash":
+            for words in shell_commands(b.code):
+                assert words[0].endswith("advae-hub"), f"{where}: only advae-hub lines run in-process"
+                assert main(words[1:]) == 0, f"{where}: {shlex.join(words)}"
+        else:
+            raise AssertionError(f"{where}: cannot run a {b.lang!r} block")
+    assert "advae-hub/tabletop-relations-mini@v1.0" in capsys.readouterr().out
+
+
+def test_readme_block_markers_are_read():
+    text = "x\n<!-- test: run -->\n```python\nprint(1)\n```\n\n```bash\nadvae-hub doctor  # hi\n```\n<!-- test: skip -->\n```text\nout\n```\n"
+    assert [(b.lang, b.marker, b.line) for b in readme_blocks(text)] == [
+        ("python", "run", 3), ("bash", "check", 7), ("text", "skip", 11)]
+    assert shell_commands("a --x 1 \\\n  --y 2  # c\nb && c d\n") == [["a", "--x", "1", "--y", "2"], ["b"], ["c", "d"]]
+    with pytest.raises(AssertionError, match="does not know how to check"):
+        check_command(["rm", "-rf", "x"], "t")
+    with pytest.raises(AssertionError, match="defines no --no-such-flag"):
+        check_command(["python", "scripts/policy_study.py", "--no-such-flag"], "t")
 
 
 def _tiny_copy(src: Path, dest: Path, n_scenes: int) -> Path:

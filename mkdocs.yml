@@ -1,0 +1,93 @@
+# The docs site: `mkdocs serve` to preview, `mkdocs build --strict` to check (tests/test_docs.py runs it).
+# Install with `pip install -e ".[docs]"` (the `dev` extra, which scripts/setup.sh installs, includes it).
+site_name: advae_hub
+site_description: Relation-aware unsupervised scene representations (VAE, DVAE, ADVAE) for robot learning
+docs_dir: docs
+strict: true
+exclude_docs: |
+  _hooks.py
+hooks:
+  - docs/_hooks.py   # reports/, dataset cards and the changelog join the site; the CLI reference is generated
+
+theme:
+  name: material
+  features:
+    - navigation.sections
+    - navigation.top
+    - content.code.copy
+  palette:
+    - scheme: default
+      primary: teal
+
+markdown_extensions:
+  - admonition
+  - attr_list
+  - tables
+  - toc:
+      permalink: true
+  - pymdownx.superfences
+  - pymdownx.highlight
+  - pymdownx.details
+
+plugins:
+  - search
+  - mkdocstrings:
+      default_handler: python
+      handlers:
+        python:
+          paths: [.]
+          options:
+            docstring_style: google
+            show_source: false
+            show_root_heading: true
+            heading_level: 3
+            members_order: source
+
+validation:
+  omitted_files: info
+  absolute_links: info
+  unrecognized_links: warn
+  anchors: warn
+
+nav:
+  - Home: index.md
+  - Installation: installation.md
+  - Datasets: datasets.md
+  - Dataset files: dataset-files.md
+  - Models and the zoo: models.md
+  - Training: training.md
+  - Evaluation: evaluation.md
+  - Policies: policies.md
+  - CLI reference: cli.md
+  - Scaling out: scaling.md
+  - Troubleshooting: troubleshooting.md
+  - Development: development.md
+  - Python API: api.md
+  - Reports:
+      - Overview: reports/README.md
+      - Reproduction: reports/reproduction/README.md
+      - Zoo reference build: reports/zoo-reference-build/README.md
+      - Evaluation speed: reports/evaluation-speed/README.md
+      - Quick encoder on validation scenes: reports/quick-encoder-validation/README.md
+      - Identity selection: reports/identity-selection/README.md
+      - New object set end to end: reports/novel-shapes/README.md
+      - Expert grasps and episode datasets: reports/expert-grasps/README.md
+      - Policy study:
+          - Overview: reports/policy-study/README.md
+          - 2026-12-13 What made it grasp: reports/policy-study/2026-12-13-what-made-it-grasp.md
+          - 2026-12-14 First study: reports/policy-study/2026-12-14-first-study-16-layouts.md
+          - 2026-12-15 v1.1, 3000 steps: reports/policy-study/2026-12-15-v1.1-3000-steps.md
+          - 2026-12-15 v1.2, 6000 steps: reports/policy-study/2026-12-15-v1.2-6000-steps.md
+          - 2026-12-15 v1.3: reports/policy-study/2026-12-15-v1.3.md
+      - Benchmarks:
+          - Overview: reports/benchmarks/README.md
+          - Rendering: reports/benchmarks/rendering.md
+          - Training: reports/benchmarks/training.md
+      - Test suite: reports/test-suite/README.md
+  - Dataset cards:
+      - tabletop-relations: dataset_cards/tabletop-relations.md
+      - tabletop-relations-mini: dataset_cards/tabletop-relations-mini.md
+      - tabletop-relations-novel: dataset_cards/tabletop-relations-novel.md
+      - tabletop-relations-val: dataset_cards/tabletop-relations-val.md
+      - tabletop-relations-train: dataset_cards/tabletop-relations-train.md
+  - Changelog: changelog.md
