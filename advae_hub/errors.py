@@ -22,3 +22,7 @@ class UnknownNameError(AdvaeHubError, KeyError):
 
     def __str__(self) -> str:  # KeyError would repr() the message, quotes and all
         return str(self.args[0]) if self.args else ""
+
+
+class DiskFullError(AdvaeHubError, OSError):
+    """A filesystem ran out of space or quota while writing; the message names where, and how much more is needed."""

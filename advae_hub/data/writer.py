@@ -164,8 +164,16 @@ def _build_for(name, version, root):
         recipe, expected, pinned_in = entry.recipe, entry.checksum, entry.pinned_in
     recipe.validate()
     final = Path(root) if root is not None else default_root(recipe.name, recipe.version)
-    build = ChunkedBuild(final, json.dumps(recipe.to_dict(), sort_keys=True), f"{recipe.name}@{recipe.version}", DatasetIntegrityError)
+    build = ChunkedBuild(final, json.dumps(recipe.to_dict(), sort_keys=True), f"{recipe.name}@{recipe.version}",
+                         DatasetIntegrityError, n_chunks=recipe.n_chunks, chunk_bytes=chunk_bytes_estimate(recipe))
     return recipe, (expected, pinned_in), final, build
+
+
+def chunk_bytes_estimate(recipe: DatasetRecipe) -> int:
+    """About how many bytes one finished chunk takes on disk, for the space a full disk's error asks for before
+    any chunk is finished (then finished chunks are measured). Rendered tabletops compress to ~1/27 of their
+    raw pixels as PNG (a 40-scene chunk at 256x256: 291 kB, ~40 kB of it LeRobot's metadata)."""
+    return 40_000 + recipe.chunk_size * recipe.scene.image_size ** 2 * 3 // 25
 
 
 def _names_a_file(name) -> bool:
@@ -202,7 +210,8 @@ def render_dataset(
         raise ConfigError(f"shard must be I/N with 0 <= I < N, got {i}/{n}")
     if is_complete(final):
         return final
-    if final.exists() and any(final.iterdir()):
+    # is_complete again: another process may have renamed its finished copy into place just now
+    if final.exists() and any(final.iterdir()) and not is_complete(final):
         raise DatasetIntegrityError(
             f"{final} exists but is not a finished advae_hub dataset (no {MANIFEST}); move it away or pick another root"
         )
@@ -212,16 +221,20 @@ def render_dataset(
     # the build directory is claimed or the renderer started, so it leaves nothing behind.
     layouts = check_layouts(recipe.scene, recipe.seed, [s for c in todo for s in recipe.chunk_range(c)],
                             label=f"{recipe.name}@{recipe.version}", progress=progress)
-    if final.exists():
-        final.rmdir()  # an empty directory left by a failed Hub download
+    if final.exists() and not any(final.iterdir()):
+        try:
+            final.rmdir()  # an empty directory left by a failed Hub download
+        except OSError:  # another process renamed its finished copy into place meanwhile
+            pass
     build.claim()
     if todo:
         renderer = renderer or SceneRenderer(recipe.scene)
         total = sum(len(recipe.chunk_range(c)) for c in todo)
         desc = f"render {recipe.name.split('/')[-1]}@{recipe.version}" + (f" shard {i}/{n}" if n > 1 else "")
         with tqdm(total=total, desc=desc, unit="scene", disable=not progress) as bar, quiet_libraries(verbose):
-            for c in todo:
-                build.write_chunk(c, lambda tmp: _write_chunk(recipe, c, tmp, renderer, bar, layouts), shard=shard)
+            # other processes rendering the same dataset into this root share the chunks (utils.chunked)
+            build.write_chunks(todo, lambda c, tmp: _write_chunk(recipe, c, tmp, renderer, bar, layouts), shard=shard,
+                               skipped=lambda c: bar.update(len(recipe.chunk_range(c))))
     if n > 1:
         log.info("shard %d/%d done; merge with `advae-hub merge %s` once every shard has finished", i, n, recipe.name)
         return None
@@ -243,6 +256,8 @@ def merge_dataset(name: str | os.PathLike | DatasetRecipe, version: str | None =
         return final
     done = build.finished()
     missing = [c for c in range(recipe.n_chunks) if c not in done]
+    if missing and is_complete(final):  # another process merged (and removed the chunks) meanwhile
+        return final
     if missing:
         raise DatasetIntegrityError(
             f"cannot merge {recipe.name}@{recipe.version}: chunks {missing[:8]}{' ...' if len(missing) > 8 else ''} "

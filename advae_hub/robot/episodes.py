@@ -261,8 +261,9 @@ def record_episodes(name: str | EpisodeRecipe, version: str | None = None, root:
     final = Path(root) if root else datasets_dir() / recipe.name / recipe.version
     if (final / MANIFEST).exists():
         return final
-    build = ChunkedBuild(final, recipe.fingerprint(), f"{recipe.name}@{recipe.version}", DatasetIntegrityError)
     n_chunks = -(-recipe.n_episodes // recipe.chunk_size)
+    build = ChunkedBuild(final, recipe.fingerprint(), f"{recipe.name}@{recipe.version}", DatasetIntegrityError,
+                         n_chunks=n_chunks)
     todo = [c for c in range(n_chunks) if c not in build.finished()]
     # Every episode's first layout before anything is written or the arm scene built (numpy, ~3 ms each).
     check_layouts(recipe.env.scene, recipe.seed, [i for c in todo for i in range(c * recipe.chunk_size,
@@ -285,8 +286,8 @@ def record_episodes(name: str | EpisodeRecipe, version: str | None = None, root:
     with tqdm(total=recipe.n_episodes, initial=recipe.n_episodes - sum(_chunk_len(recipe, c) for c in todo),
               desc=f"record {recipe.name.split('/')[-1]}@{recipe.version}", unit="episode", disable=not progress) as bar, \
             quiet_libraries(verbose):
-        for c in todo:
-            build.write_chunk(c, lambda tmp: write(c, tmp, bar))
+        # other processes recording the same set into this root share the chunks (utils.chunked)
+        build.write_chunks(todo, lambda c, tmp: write(c, tmp, bar), skipped=lambda c: bar.update(_chunk_len(recipe, c)))
 
     def finish(merged: Path) -> None:
         successes = {}
