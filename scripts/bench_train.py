@@ -121,25 +121,45 @@ def reference_to_quality(model_type: str, pairs, val_pairs, samples: int, every:
 
 def ours_to_quality(model_type: str, ds, val_pairs, target: float, every: int, max_samples: int, seed: int,
                     batch: int, lr: float) -> tuple[float | None, list[tuple[float, int, float]]]:
-    """Our trainer (quick recipe) in segments of ``every`` samples, each resumed exactly from the last checkpoint,
-    with a validation L_VAE after each; stops at the first evaluation at or below ``target``. Returns (seconds to
-    the target or None, the curve); the clock counts set-up, checkpoints and evaluations."""
-    steps_per_eval = max(1, every // batch)
-    curve, t0 = [], time.perf_counter()
-    with tempfile.TemporaryDirectory() as tmp:
-        n_pairs = len(ds.pairs(progress=False))
-        epochs = -(-max_samples // (n_pairs // batch * batch))
-        steps = 0
-        while steps * batch < max_samples:
-            steps += steps_per_eval
-            cfg = TrainConfig(model=model_type, recipe="quick", dataset=ds.name, output_dir=tmp, seed=seed, epochs=epochs,
-                              max_steps=steps, batch_size=batch, lr=lr, checkpoint_every=10**9, checkpoint_every_s=None,
-                              progress=False)
-            model = MODEL_CLASSES[model_type].from_pretrained(train(cfg, dataset=ds))
-            loss = eval_loss(model, val_pairs)
-            curve.append((time.perf_counter() - t0, steps * batch, loss))
-            if loss <= target:
-                return curve[-1][0], curve
+    """Our training step (``advae_hub.train.trainer._gen_step``: the quick recipe's batch, learning rate,
+    precision and memory format, the trainer's batched gathers and sample order) with a validation L_VAE every
+    ``every`` samples; stops at the first evaluation at or below ``target``. Returns (seconds to the target or
+    None, the curve); the clock counts set-up and evaluations, not the checkpoints a ``train`` run would write."""
+    from advae_hub.train.trainer import _gen_step, build_model
+    from advae_hub.utils.amp import choose_precision
+
+    t0 = time.perf_counter()
+    quick = get_recipe("quick")
+    cfg = TrainConfig(model=model_type, recipe="quick", dataset=ds.name, seed=seed, batch_size=batch, lr=lr, progress=False)
+    torch.manual_seed(seed)
+    model = build_model(cfg, quick, ds)
+    pairs = ds.pairs(model.transforms(), progress=False)
+    torch.manual_seed(cfg.noise_stream_seed)
+    fmt = torch.channels_last if quick.channels_last else torch.contiguous_format
+    amp = choose_precision(quick.precision).dtype
+    model = model.to(memory_format=fmt).train()
+    opts = {"gen": torch.optim.Adam(model.generator_parameters(), lr=lr)}
+    if model_type == "advae":
+        opts["adv"] = torch.optim.Adam(model.adversary_parameters(), lr=lr)
+    scheds = [torch.optim.lr_scheduler.ExponentialLR(o, gamma=quick.gamma) for o in opts.values()]
+    steps_per_epoch, steps_per_eval = len(pairs) // batch, max(1, every // batch)
+    curve, step = [], 0
+    for epoch in range(-(-max_samples // (steps_per_epoch * batch))):
+        perm = torch.randperm(len(pairs), generator=torch.Generator().manual_seed(seed * 100003 + epoch))
+        for k in range(steps_per_epoch):
+            tensors = pairs.batch(perm[k * batch : (k + 1) * batch])
+            _gen_step(model, [t.contiguous(memory_format=fmt) for t in tensors], opts, 1, amp, step=step)
+            step += 1
+            if step % steps_per_eval == 0:
+                loss = eval_loss(model, val_pairs)
+                model.train()
+                curve.append((time.perf_counter() - t0, step * batch, loss))
+                if loss <= target:
+                    return curve[-1][0], curve
+            if step * batch >= max_samples:
+                return None, curve
+        for sched in scheds:
+            sched.step()
     return None, curve
 
 
