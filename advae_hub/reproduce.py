@@ -15,6 +15,7 @@ from pathlib import Path
 from .errors import ConfigError, UnknownNameError
 from .eval.evaluate import EvalConfig
 from .eval.selection import FitConfig
+from .utils.executor import Executor
 
 @dataclass(frozen=True)
 class Variant:
@@ -92,10 +93,14 @@ REPRODUCE_RECIPES = {
 
 
 def reproduce(recipe: str = "quick", output_dir: str | Path = "outputs/reproduce", progress: bool = True,
-              workers: int | None = None, seed_groups: bool | None = None, **eval_overrides) -> dict:
+              workers: int | None = None, seed_groups: bool | None = None, executor: str | Executor = "local",
+              address: str | None = None, **eval_overrides) -> dict:
     """Run the whole pipeline and return the evaluation results (also in ``output_dir/eval``). ``workers``:
     training processes (default: 2 of one thread each on a CPU-only machine with at least 2 cores, which
-    measured 1.12x the throughput of one process of two threads; 1 on a GPU machine). ``seed_groups``: train
+    measured 1.12x the throughput of one process of two threads; 1 on a GPU machine). ``executor``: what runs
+    the trainings (``local`` processes, ``ray`` tasks on the cluster at ``address``, or an
+    ``advae_hub.utils.executor.Executor``); the saved encoders are the same bit for bit whichever runs them at
+    one thread per job. ``seed_groups``: train
     the seeds of each variant as one seed group (``advae_hub.train.trainer.train_group``; default: on a GPU,
     where one small encoder leaves the device idle; on a CPU each seed trains alone, as the README's figures
     were measured). Each seed's model lands in the same folder either way; the two modes agree up to float
@@ -125,7 +130,8 @@ def reproduce(recipe: str = "quick", output_dir: str | Path = "outputs/reproduce
             ds.pairs(c, progress=progress)
     t_datasets = time.perf_counter() - t0
     t_train = time.perf_counter()
-    model_dirs = train_encoders(recipe, out, progress=progress, workers=workers, seed_groups=seed_groups, dataset=train_ds)
+    model_dirs = train_encoders(recipe, out, progress=progress, workers=workers, seed_groups=seed_groups, dataset=train_ds,
+                                executor=executor, address=address)
     train_seconds = time.perf_counter() - t_train
     groups: dict[str, list] = {label: [] for label in r.variants}
     for (label, seed), model_dir in model_dirs.items():
@@ -139,11 +145,24 @@ def reproduce(recipe: str = "quick", output_dir: str | Path = "outputs/reproduce
     provenance = {"reproduce_recipe": r.name, "train_recipe": r.train_recipe, "train_epochs": r.train_epochs,
                   "seeds": r.seeds, "train_dataset": f"{train_ds.name}@{train_ds.version}",
                   "seed_groups": _use_seed_groups(seed_groups),
+                  "train_precision": _train_precision(r),
                   "seconds_before_evaluation": round(time.perf_counter() - t0, 1), "dataset_seconds": round(t_datasets, 1),
                   "training_seconds": round(train_seconds, 1)}
     results = evaluate(groups, cfg, dataset=eval_ds, calibration_pairs=train_ds.pairs(crop, progress=False), provenance=provenance)
     _stage(f"done in {(time.perf_counter() - t0) / 60:.1f} min: {out / 'eval' / 'report.md'}")
     return results
+
+
+def _train_precision(r: ReproduceRecipe) -> str:
+    """What the encoders' training precision resolves to here, and why (it changes the trained encoders)."""
+    import torch
+
+    from .train.recipes import get_recipe
+    from .utils.amp import choose_precision
+
+    requested = r.train_overrides.get("precision") or get_recipe(r.train_recipe).precision
+    choice = choose_precision(requested, "cuda" if torch.cuda.is_available() else "cpu")
+    return f"{choice.used} ({choice.requested}: {choice.reason})"
 
 
 def _recipe(name: str) -> ReproduceRecipe:
@@ -154,10 +173,11 @@ def _recipe(name: str) -> ReproduceRecipe:
 
 
 def train_encoders(recipe: str = "quick", output_dir: str | Path = "outputs/reproduce", progress: bool = True,
-                   workers: int | None = None, seed_groups: bool | None = None, dataset=None) -> dict[tuple[str, int], Path]:
+                   workers: int | None = None, seed_groups: bool | None = None, dataset=None,
+                   executor: str | Executor = "local", address: str | None = None) -> dict[tuple[str, int], Path]:
     """Stage 2 of ``reproduce``: train every (variant, seed) of the recipe that is not trained yet into
-    ``output_dir/train/VARIANT-seedS/model`` (see ``reproduce`` for ``workers`` and ``seed_groups``); returns
-    those folders by (variant, seed), in the recipe's order."""
+    ``output_dir/train/VARIANT-seedS/model`` (see ``reproduce`` for ``workers``, ``executor``, ``address`` and
+    ``seed_groups``); returns those folders by (variant, seed), in the recipe's order."""
     from .data.loading import load_dataset
     from .models.configuration_advae import ADVAEConfig
     from .train.trainer import TrainConfig, train_group
@@ -179,7 +199,6 @@ def train_encoders(recipe: str = "quick", output_dir: str | Path = "outputs/repr
     todo = [k for k in runs if not (Path(configs[k].output_dir) / "model" / "config.json").exists()]  # atomic: present = done
     for k in set(runs) - set(todo):
         _check_architecture(Path(configs[k].output_dir) / "model", r.model_overrides | VARIANTS[k[0]].overrides)
-    n_workers = _train_workers() if workers is None else workers
     grouped = _use_seed_groups(seed_groups) and r.seeds > 1
     # A job: the configs trained together and the group's folder (None: one seed alone, in its own folder).
     if grouped:
@@ -191,10 +210,15 @@ def train_encoders(recipe: str = "quick", output_dir: str | Path = "outputs/repr
     else:
         jobs = [([configs[k]], None) for k in todo]
     what = "seed groups" if grouped else "encoders"
-    if jobs and n_workers > 1:
+    pool = _train_executor(executor, workers, address) if jobs else None
+    if pool is not None and pool.kind != "inline":
         _stage(f"[2/3] training {len(todo)} of {len(runs)} encoders as {len(jobs)} {what} ({r.train_recipe} recipe) in "
-               f"{n_workers} processes of one thread")
-        _train_parallel(jobs, n_workers, progress, train_ds.entry)
+               f"{pool.describe()}")
+        try:
+            _train_parallel(jobs, pool, progress, train_ds.entry)
+        finally:
+            if pool is not executor:  # made here: release its workers (a caller's executor stays the caller's)
+                pool.close()
     else:
         for k, (cfgs, group_dir) in enumerate(jobs, 1):
             seeds = ", ".join(str(c.seed) for c in cfgs)
@@ -240,6 +264,18 @@ def _train_workers() -> int:
     return 1 if torch.cuda.is_available() else min(2, os.cpu_count() or 1)
 
 
+def _train_executor(executor: str | Executor, workers: int | None, address: str | None) -> Executor:
+    """The executor of the trainings: one given, or one made by name (local: ``_train_workers()`` processes
+    unless ``workers`` says; ray: ``workers`` caps the tasks in flight, else the cluster's CPUs decide)."""
+    from .utils.executor import make_executor
+
+    if isinstance(executor, Executor):
+        return executor
+    if executor == "local" and workers is None:
+        workers = _train_workers()
+    return make_executor(executor, workers=workers, address=address)
+
+
 def _use_seed_groups(seed_groups: bool | None) -> bool:
     """``seed_groups``, or by default: on a GPU."""
     import torch
@@ -248,12 +284,11 @@ def _use_seed_groups(seed_groups: bool | None) -> bool:
 
 
 def _train_one(job: tuple[list, str | None], entry) -> list[str]:
-    import torch
-
+    """One job of ``_train_parallel`` in a worker (its torch threads set by the executor): a seed, or a seed
+    group, trained (or resumed) into its folders."""
     from .data.registry import get_dataset_entry, register_dataset
     from .train.trainer import train_group
 
-    torch.set_num_threads(1)  # two processes of two threads each collapse on 2 cores
     try:
         get_dataset_entry(entry.name, entry.version)
     except KeyError:  # a dataset registered at run time in the parent (a user catalog)
@@ -262,25 +297,11 @@ def _train_one(job: tuple[list, str | None], entry) -> list[str]:
     return [str(p) for p in train_group([dataclasses.replace(c, progress=False) for c in cfgs], group_dir=group_dir)]
 
 
-def _train_parallel(jobs: list, workers: int, progress: bool, entry) -> None:
-    import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor, as_completed
+def _train_parallel(jobs: list, executor: Executor, progress: bool, entry) -> None:
+    import functools
 
-    from tqdm.auto import tqdm
-
-    ctx = mp.get_context("spawn")  # a fresh interpreter per worker: no forked OpenMP or SAPIEN state
-    with ProcessPoolExecutor(workers, mp_context=ctx) as pool:
-        futures = {pool.submit(_train_one, job, entry): job for job in jobs}
-        with tqdm(total=sum(len(cfgs) for cfgs, _ in jobs), desc="train encoders", unit="encoder", disable=not progress) as bar:
-            try:
-                for f in as_completed(futures):
-                    f.result()  # re-raises a worker's error here, with its traceback
-                    cfgs, group_dir = futures[f]
-                    bar.set_postfix(last=Path(group_dir or cfgs[0].output_dir).name)
-                    bar.update(len(cfgs))
-            except BaseException:
-                pool.shutdown(wait=True, cancel_futures=True)  # finished runs are saved; a rerun resumes the rest
-                raise
+    executor.run(functools.partial(_train_one, entry=entry), jobs, desc="train encoders", unit="encoder", progress=progress,
+                 weights=[len(cfgs) for cfgs, _ in jobs], label=lambda job: Path(job[1] or job[0][0].output_dir).name)
 
 
 def _stage(msg: str) -> None:

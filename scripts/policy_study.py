@@ -29,8 +29,10 @@ tests of each variant against pixels-only, Holm-corrected over all the tests the
 layouts) of the differences and Wilson intervals of the rates. Per-seed spreads use ddof = 1.
 
 Resumable: finished policies and evaluations are kept and skipped on a rerun; a changed setting that would
-make them disagree is refused. Writes ``results.md``, ``results.json`` (every run) and ``summary.json`` (one
-row per condition, split and variant) to ``--out``, and rollout videos of the first seed.
+make them disagree is refused. Each (seed, condition, policy) is one job: ``--workers N`` runs N at a time in
+local processes, ``--executor ray [--address ...]`` as Ray tasks (docs/scaling.md); the results are the same.
+Writes ``results.md``, ``results.json`` (every run) and ``summary.json`` (one row per condition, split and
+variant) to ``--out``, and rollout videos of the first seed.
 
     .venv/bin/python scripts/policy_study.py --conditions 1 2 --seeds 0 1 2 --demos-version v1.3   # the defaults
 """
@@ -51,6 +53,7 @@ from advae_hub.policies.evaluation import PolicyEvalConfig, RolloutResult, evalu
 from advae_hub.policies.training import train_policy
 from advae_hub.sim.catalog import paper_catalog
 from advae_hub.sim.layout import RELATIONS
+from advae_hub.utils.executor import EXECUTORS
 
 DEMOS = {0: "advae-hub/tabletop-pick", 1: "advae-hub/tabletop-pick-c1", 2: "advae-hub/tabletop-pick-c2"}
 METRICS = ("success_rate", "closed_on_target_rate", "median_reach_error_m", "head_selection_accuracy")
@@ -260,6 +263,90 @@ def report(rows: list[dict], header: str) -> str:
     return "\n".join(lines)
 
 
+ARM_ENV = "tabletop-arm-env"  # advae_hub.utils.executor.per_process key: one arm scene per worker process
+
+
+def evaluated_name(variant: str, seed: int, pixels_backbone: str) -> str:
+    """The name a variant's evaluation records carry: an oracle row its own, every other row its policy's folder."""
+    return f"{variant}-s{seed}" if variant.startswith("oracle") else f"{trained_policy(variant, pixels_backbone)[2]}-s{seed}"
+
+
+def study_jobs(a, out: Path, encoder_of) -> list[dict]:
+    """One job per (seed, condition, trained policy): train it unless finished, then roll out every variant's
+    evaluation of it that is not finished. Rows that share a policy (an oracle and its relation policy, pixels
+    and the baseline's named backbone) are one job, so no two jobs write one folder. ``encoder_of(variant)``:
+    the encoder a variant's policy trains on."""
+    jobs: dict[Path, dict] = {}
+    for seed in a.seeds:
+        for c in a.conditions:
+            for variant in a.variants:
+                trained_as, backbone, name = trained_policy(variant, a.pixels_backbone)
+                pol = out / f"c{c}" / f"{name}-s{seed}"
+                job = jobs.setdefault(pol, {
+                    "policy": str(pol), "condition": c, "seed": seed, "demos": DEMOS[c], "demos_version": a.demos_version,
+                    "train": None if (pol / "train_history.json").exists() else {
+                        "config": variant_config(trained_as, encoder_of(trained_as), a.act_images, backbone,
+                                                 a.act_reads_pair_features, a.hold_selection),
+                        "steps": a.steps, "batch_size": a.batch_size},
+                    "evals": []})
+                evaluated = evaluated_name(variant, seed, a.pixels_backbone)
+                for split in SPLITS:
+                    rec = out / f"c{c}" / "eval" / f"{evaluated}_c{c}_{split}.json"
+                    if not rec.exists() and all(e["record"] != str(rec) for e in job["evals"]):
+                        job["evals"].append({"record": str(rec), "name": evaluated, "config": PolicyEvalConfig(
+                            condition=c, split=split, n_layouts=a.layouts, seed=layout_seed(seed, a.layouts_from),
+                            max_steps=a.max_steps, n_videos=a.videos if seed == a.seeds[0] else 0,
+                            selection="oracle" if variant.startswith("oracle") else None)})
+    return [j for j in jobs.values() if j["train"] is not None or j["evals"]]
+
+
+def policy_job(job: dict) -> None:
+    """Run one ``study_jobs`` job (in this process or a worker; one arm scene per process)."""
+    from advae_hub.robot.env import TabletopArmEnv
+    from advae_hub.robot.episodes import load_episodes
+    from advae_hub.utils.executor import per_process
+
+    env = per_process(ARM_ENV, TabletopArmEnv)
+    pol = Path(job["policy"])
+    if job["train"] is not None and not (pol / "train_history.json").exists():
+        demos = per_process(("episodes", job["demos"], job["demos_version"]),
+                            lambda: load_episodes(job["demos"], job["demos_version"], env=env))
+        t = time.perf_counter()
+        train_policy(demos, job["train"]["config"], pol, steps=job["train"]["steps"], batch_size=job["train"]["batch_size"],
+                     seed=job["seed"], progress=job["progress"])
+        print(f"trained {pol} in {time.perf_counter() - t:.0f} s", flush=True)
+    for e in job["evals"]:
+        rec = Path(e["record"])
+        if not rec.exists():
+            t = time.perf_counter()
+            evaluate_policy(pol, e["config"], env=env, output_dir=rec.parent, name=e["name"], progress=job["progress"])
+            print(f"evaluated {rec.name} in {time.perf_counter() - t:.0f} s", flush=True)
+
+
+def run_jobs(a, out: Path) -> None:
+    """Train and evaluate every unfinished policy of the study on ``a.executor`` (its demos and the adapted
+    encoder first, here: every job reads them)."""
+    from advae_hub.robot.env import TabletopArmEnv
+    from advae_hub.robot.episodes import load_episodes
+    from advae_hub.utils.executor import make_executor, per_process
+
+    with make_executor(a.executor, workers=1 if a.executor == "local" and a.workers is None else a.workers,
+                       address=a.address) as ex:
+        # in this process only when the jobs run here too: a worker makes its own arm scene
+        env = per_process(ARM_ENV, TabletopArmEnv) if ex.kind == "inline" else None
+        for c in a.conditions:  # recorded once, before the jobs that read them
+            per_process(("episodes", DEMOS[c], a.demos_version), lambda c=c: load_episodes(DEMOS[c], a.demos_version, env=env))
+        adapted = adapted_encoder(out, a.encoder, a.adapt_epochs, a.adapt_lr, env) if "relation-adapted" in a.variants else None
+        jobs = study_jobs(a, out, lambda v: adapted if v == "relation-adapted" else a.encoder)
+        for j in jobs:  # per-step bars only where they do not interleave: jobs one after another here
+            j["progress"] = ex.kind == "inline"
+        if jobs:
+            print(f"{len(jobs)} policy jobs in {ex.describe()}", flush=True)
+        for _ in ex.map(policy_job, jobs, desc="policy study", unit="policy", progress=ex.kind != "inline",
+                        label=lambda j: Path(j["policy"]).name):
+            pass
+
+
 def _check_settings(out: Path, settings: dict) -> None:
     path = out / "settings.json"
     if path.exists():
@@ -273,7 +360,7 @@ def _check_settings(out: Path, settings: dict) -> None:
         path.write_text(json.dumps(settings, indent=1))
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--conditions", type=int, nargs="+", default=[1, 2])
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
@@ -298,7 +385,12 @@ def main() -> None:
                    help="the study's held-out layouts, or the validation layouts settings are chosen on")
     p.add_argument("--out", default="outputs/policy-study")
     p.add_argument("--report-only", action="store_true", help="tabulate the finished runs; train and evaluate nothing")
-    a = p.parse_args()
+    p.add_argument("--executor", default="local", choices=EXECUTORS,
+                   help="what runs the (seed, condition, policy) jobs: local processes, or Ray tasks (docs/scaling.md)")
+    p.add_argument("--address", default=None, help="the Ray cluster to join (--executor ray; default: a private local one)")
+    p.add_argument("--workers", type=int, default=None,
+                   help="jobs at a time (local default 1: one after another in this process; ray: the cluster's CPUs)")
+    a = p.parse_args(argv)
     out = Path(a.out)
     if a.demos_version is None and not a.report_only:  # record the version "newest" means today, not null
         from advae_hub.robot.episodes import get_episode_recipe
@@ -308,44 +400,19 @@ def main() -> None:
     settings = {k: getattr(a, k) for k in STUDY_SETTINGS}
     if not a.report_only:
         _check_settings(out, settings)
-    env = None
-    if not a.report_only:
-        from advae_hub.robot.env import TabletopArmEnv
-        from advae_hub.robot.episodes import load_episodes
-
-        env = TabletopArmEnv()
     cat = paper_catalog()  # the arm scene's objects
     training = {c: {cat.objects[int(i)].name for i in PAPER_CONDITIONS[c].catalog_ids(cat)[0]} for c in a.conditions}
-    demos = {} if a.report_only else {c: load_episodes(DEMOS[c], a.demos_version, env=env) for c in a.conditions}
-    rows, t0 = [], time.perf_counter()
-    for seed in a.seeds:  # seed by seed: an interrupted study has whole seeds to report
+    t0 = time.perf_counter()
+    if not a.report_only:
+        run_jobs(a, out)
+    rows = []
+    for seed in a.seeds:  # the rows in the study's order, whichever order the jobs finished in
         for c in a.conditions:
             for variant in a.variants:
-                trained_as, backbone, name = trained_policy(variant, a.pixels_backbone)
-                pol = out / f"c{c}" / f"{name}-s{seed}"
-                if not (pol / "train_history.json").exists():
-                    if a.report_only:
-                        continue
-                    t = time.perf_counter()
-                    encoder = adapted_encoder(out, a.encoder, a.adapt_epochs, a.adapt_lr, env) if variant == "relation-adapted" else a.encoder
-                    train_policy(demos[c], variant_config(trained_as, encoder, a.act_images, backbone,
-                                                          a.act_reads_pair_features, a.hold_selection), pol,
-                                 steps=a.steps, batch_size=a.batch_size, seed=seed)
-                    print(f"trained {pol} in {time.perf_counter() - t:.0f} s", flush=True)
-                evaluated = f"{variant}-s{seed}" if variant.startswith("oracle") else pol.name
                 for split in SPLITS:
-                    rec = out / f"c{c}" / "eval" / f"{evaluated}_c{c}_{split}.json"
-                    if not rec.exists():
-                        if a.report_only:
-                            continue
-                        cfg = PolicyEvalConfig(condition=c, split=split, n_layouts=a.layouts, seed=layout_seed(seed, a.layouts_from),
-                                               max_steps=a.max_steps, n_videos=a.videos if seed == a.seeds[0] else 0,
-                                               selection="oracle" if variant.startswith("oracle") else None)
-                        t = time.perf_counter()
-                        evaluate_policy(pol, cfg, env=env, output_dir=rec.parent, name=evaluated)
-                        print(f"evaluated {rec.name} in {time.perf_counter() - t:.0f} s", flush=True)
-                    r = json.loads(rec.read_text())
-                    rows.append(run_row(c, seed, variant, split, r, training[c]))
+                    rec = out / f"c{c}" / "eval" / f"{evaluated_name(variant, seed, a.pixels_backbone)}_c{c}_{split}.json"
+                    if rec.exists():
+                        rows.append(run_row(c, seed, variant, split, json.loads(rec.read_text()), training[c]))
     header = (f"# Policy study ({a.steps} steps of batch {a.batch_size}, {a.layouts} held-out layouts per split and seed, "
               f"encoder {a.encoder}, pixels-only backbone {a.pixels_backbone}, ACT reads the selected "
               f"{'embedding and box' if a.act_reads_pair_features else 'box'}, the head's pick "

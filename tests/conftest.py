@@ -63,3 +63,16 @@ def val(renderer, _isolated_cache):
 
     render_dataset("advae-hub/tabletop-relations-val", renderer=renderer, progress=False)
     return load_dataset("advae-hub/tabletop-relations-val")
+
+
+@pytest.fixture(scope="session")
+def ray_cluster():
+    """One local Ray instance of 2 CPUs for the session's Ray tests (started on first use, ~10 s)."""
+    ray = pytest.importorskip("ray", reason="the Ray tests need the ray extra: pip install 'advae-hub[ray]'")
+    started = not ray.is_initialized()
+    if started:
+        # a small object store: jobs pass settings and paths, never arrays
+        ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, object_store_memory=200 * 1024**2)
+    yield ray
+    if started:
+        ray.shutdown()

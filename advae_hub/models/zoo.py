@@ -71,7 +71,8 @@ REFERENCE_METRICS: dict[str, dict] = {
     "dvae-tabletop": {"final_vae": 0.0192, "train_samples_per_s": 114.0817, "selection_c0": 0.9517, "selection_c1": 0.9461, "selection_c2": 0.9283, "knn_identity": 0.821, "mlp_identity": 0.9845, "linear_identity": 0.9265, "fresh_adversary_over_blind": 0.2011, "relation_probe": 0.9725},
     "vae-tabletop": {"final_vae": 0.0218, "train_samples_per_s": 112.1779, "selection_c0": 0.955, "selection_c1": 0.8528, "selection_c2": 0.5694, "knn_identity": 0.9685, "mlp_identity": 0.984, "linear_identity": 0.952, "fresh_adversary_over_blind": 0.1321, "relation_probe": 0.966},
     "random-init": {"selection_c0": 0.8975, "selection_c1": 0.6056, "selection_c2": 0.5044, "knn_identity": 0.9645, "mlp_identity": 0.9775, "linear_identity": 0.8915, "fresh_adversary_over_blind": 0.1855, "relation_probe": 0.908},
-    "test-advae-tiny": {"selection_c0": 0.9, "selection_c1": 0.9327, "selection_c2": 0.8781, "knn_identity": 0.4363, "mlp_identity": 0.5713, "linear_identity": 0.3613, "fresh_adversary_over_blind": 0.7878, "relation_probe": 0.9075},
+    # fp32 (its entry's precision), built on a 2-core AMD EPYC (amd-avx2) with 2 torch threads
+    "test-advae-tiny": {"selection_c0": 0.925, "selection_c1": 0.9202, "selection_c2": 0.8423, "knn_identity": 0.4525, "mlp_identity": 0.5813, "linear_identity": 0.3475, "fresh_adversary_over_blind": 0.748, "relation_probe": 0.8788},
 }
 
 # Every ADVAEConfig field that is a training option (not architecture or provenance): what a zoo entry's

@@ -117,3 +117,46 @@ def test_embedding_reading_rows_and_validation_layouts(study):
     study_seeds = {study.layout_seed(s) + 10 * c + k for s in range(5) for c in (0, 1, 2) for k in (0, 1)}
     val_seeds = {study.layout_seed(s, "validation") + 10 * c + k for s in range(5) for c in (0, 1, 2) for k in (0, 1)}
     assert len(val_seeds) == 30 and not study_seeds & val_seeds  # settings are never chosen on study layouts
+
+
+NARROW = {"hidden_dims": (8, 8, 16, 16, 16), "latent_dim": 16}
+
+
+@pytest.mark.slow
+def test_a_tiny_study_on_ray_matches_the_study_in_this_process(study, ray_cluster, pick_mini, arm_env, tmp_path, monkeypatch):
+    import json
+
+    import torch
+
+    from advae_hub.models import ADVAE
+    from advae_hub.utils.executor import per_process
+
+    cache = tmp_path / "cache"  # where the Ray workers find the session's recorded pick-mini episodes
+    link = cache / "datasets" / pick_mini.recipe.name / pick_mini.recipe.version
+    link.parent.mkdir(parents=True)
+    link.symlink_to(pick_mini.root, target_is_directory=True)
+    monkeypatch.setenv("ADVAE_HUB_CACHE", str(cache))
+    monkeypatch.setitem(study.DEMOS, 1, pick_mini.recipe.name)
+    torch.manual_seed(0)
+    encoder = ADVAE(**NARROW).eval().save_pretrained(tmp_path / "encoder")
+    # relation and oracle share one policy (one job), pixels is the other job
+    args = ["--conditions", "1", "--seeds", "0", "--variants", "relation", "oracle", "pixels", "--encoder", str(encoder),
+            "--steps", "2", "--batch-size", "4", "--layouts", "2", "--max-steps", "3", "--videos", "0"]
+    per_process(study.ARM_ENV, lambda: arm_env)  # jobs in this process roll out in the session's arm scene
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # as in a worker: results are bit for bit the same at the same threads per job
+    try:
+        study.main(args + ["--out", str(tmp_path / "here")])
+    finally:
+        torch.set_num_threads(threads)
+    study.main(args + ["--out", str(tmp_path / "ray"), "--executor", "ray"])
+    here, ray = (json.loads((tmp_path / d / "results.json").read_text()) for d in ("here", "ray"))
+    assert [(r["variant"], r["split"]) for r in ray] == [(v, s) for v in ("relation", "oracle", "pixels") for s in study.SPLITS]
+    assert here == ray
+    policies = sorted(p.relative_to(tmp_path / "here") for p in (tmp_path / "here").glob("c1/*-s0/model.safetensors"))
+    assert [p.parent.name for p in policies] == ["pixels-encoder-s0", "relation-s0"]
+    for p in policies:
+        assert (tmp_path / "here" / p).read_bytes() == (tmp_path / "ray" / p).read_bytes()
+    mtime = (tmp_path / "ray" / policies[0]).stat().st_mtime_ns
+    study.main(args + ["--out", str(tmp_path / "ray"), "--executor", "ray"])  # finished: trains and rolls out nothing
+    assert (tmp_path / "ray" / policies[0]).stat().st_mtime_ns == mtime
