@@ -38,15 +38,35 @@ class RenderConfig:
     """name: registered dataset (``advae-hub datasets`` lists them). version: its version (default: newest).
     root: dataset directory (default: the advae_hub cache).
     shard: ``I/N``: render only the chunks c with c % N == I, as an independent job; then ``advae-hub merge``.
+    shards: render all N shards as jobs on ``executor``, then merge: one command for what N ``--shard I/N`` jobs
+        and a merge do.
+    executor: what runs the shards of ``--shards``: ``local`` processes, or ``ray`` tasks (docs/scaling.md).
+    address: the Ray cluster to join (``auto``: the one ``ray start --head`` started here; default: a private one).
+    workers: shards at a time (local default: one process per shard up to the CPU count; ray: the cluster's CPUs).
     """
 
     name: str
     version: str | None = None
     root: str | None = None
     shard: str = "0/1"
+    shards: int | None = None
+    executor: str = "local"
+    address: str | None = None
+    workers: int | None = None
 
     def __post_init__(self):
+        from .utils.executor import check_executor_args
+
         self.shard_index()  # a malformed shard fails here, at parse time
+        check_executor_args(self.executor, self.workers, self.address)
+        if self.shards is not None:
+            if self.shards < 1:
+                raise ConfigError(f"--shards must be >= 1, got {self.shards}")
+            if self.shard != "0/1":
+                raise ConfigError(f"pass --shard {self.shard} (this process renders one shard) or --shards "
+                                  f"{self.shards} (it renders them all on an executor), not both")
+        elif self.executor != "local" or self.workers is not None:
+            raise ConfigError("--executor and --workers fan out the shards of a render: pass --shards N with them")
 
     def shard_index(self) -> tuple[int, int]:
         try:
@@ -60,7 +80,13 @@ class RenderConfig:
 
 @dataclass
 class MergeConfig:
-    """Join the shards of a sharded render of ``name`` (at ``root``, default the advae_hub cache)."""
+    """Join the shards of a sharded render of ``name`` (at ``root``, default the advae_hub cache).
+
+    Attributes:
+        name: the registered dataset whose shards were rendered (``advae-hub datasets`` lists them).
+        version: its version (default: newest).
+        root: the dataset directory the shards were rendered into (default: the advae_hub cache).
+    """
 
     name: str
     version: str | None = None
@@ -69,7 +95,14 @@ class MergeConfig:
 
 @dataclass
 class SummaryConfig:
-    """Load (rendering if needed) dataset ``name``, print a summary and write its PNGs to ``out``."""
+    """Load (rendering if needed) dataset ``name``, print a summary and write its PNGs to ``out``.
+
+    Attributes:
+        name: registered dataset (``advae-hub datasets`` lists them).
+        version: its version (default: newest).
+        root: dataset directory (default: the advae_hub cache).
+        out: directory the summary's PNGs are written to.
+    """
 
     name: str = "advae-hub/tabletop-relations-mini"
     version: str | None = None
@@ -79,15 +112,22 @@ class SummaryConfig:
 
 @dataclass
 class CardsConfig:
-    """Write the registered datasets' cards into ``out``."""
+    """Write the registered datasets' cards into ``out``.
+
+    Attributes:
+        out: directory the cards (one Markdown file per dataset that has one) are written to.
+    """
 
     out: str = "dataset_cards"
 
 
 @dataclass
 class ReproduceConfig:
-    """recipe: ``quick`` or ``paper``. workers: training processes (default: 2 single-thread processes on a
-    CPU-only machine, 1 with a GPU). transfer_adapt_epochs: unsupervised adaptation epochs of every encoder
+    """recipe: ``quick`` or ``paper``. output_dir: where the trained models (``train/``) and the evaluation
+    (``eval/report.md``, ``eval/results.json``) go. workers: training processes (default: 2 single-thread processes on a
+    CPU-only machine, 1 with a GPU; with ``--executor ray``: tasks at a time, default the cluster's CPUs).
+    executor: ``local`` or ``ray`` (the trainings as Ray tasks; docs/scaling.md). address: the Ray cluster to join
+    (``auto``: the one ``ray start --head`` started here; default: a private one). transfer_adapt_epochs: unsupervised adaptation epochs of every encoder
     before the transfer rows (None: the recipe's; quick 0, paper 10). seed_groups: train each variant's seeds as
     one batched computation (None: on a GPU only; see ``advae_hub.reproduce.reproduce``)."""
 
@@ -96,14 +136,16 @@ class ReproduceConfig:
     workers: int | None = None
     transfer_adapt_epochs: int | None = None
     seed_groups: bool | None = None
+    executor: str = "local"
+    address: str | None = None
 
     def __post_init__(self):
         from .reproduce import REPRODUCE_RECIPES
+        from .utils.executor import check_executor_args
 
         if self.recipe not in REPRODUCE_RECIPES:
             raise ConfigError(f"unknown reproduce recipe {self.recipe!r}; choose one of {sorted(REPRODUCE_RECIPES)}")
-        if self.workers is not None and self.workers < 1:
-            raise ConfigError(f"workers must be >= 1, got {self.workers}")
+        check_executor_args(self.executor, self.workers, self.address)
         if self.transfer_adapt_epochs is not None and self.transfer_adapt_epochs < 0:
             raise ConfigError(f"transfer_adapt_epochs must be >= 0, got {self.transfer_adapt_epochs}")
 
@@ -117,7 +159,8 @@ class FetchRobotConfig:
 
 @dataclass
 class RecordConfig:
-    """name: episode dataset to record (e.g. advae-hub/tabletop-pick); none lists them."""
+    """name: episode dataset to record (e.g. advae-hub/tabletop-pick); none lists them. version: its version
+    (default: newest). root: its directory (default: the advae_hub cache)."""
 
     name: str | None = None
     version: str | None = None
@@ -171,6 +214,13 @@ def cmd_datasets(cfg: NoArgs) -> int:
 def cmd_render(cfg: RenderConfig) -> int:
     from .data.writer import render_dataset
 
+    if cfg.shards is not None:
+        from .data.sharded import render_shards
+
+        path = render_shards(cfg.name, cfg.version, root=cfg.root, shards=cfg.shards, executor=cfg.executor,
+                             workers=cfg.workers, address=cfg.address)
+        print(f"dataset ready at {path}")
+        return 0
     shard = cfg.shard_index()
     path = render_dataset(cfg.name, cfg.version, root=cfg.root, shard=shard)
     if path is None:
@@ -273,7 +323,8 @@ def cmd_reproduce(cfg: ReproduceConfig) -> int:
     from .reproduce import reproduce
 
     extra = {} if cfg.transfer_adapt_epochs is None else {"transfer_adapt_epochs": cfg.transfer_adapt_epochs}
-    reproduce(cfg.recipe, cfg.output_dir, workers=cfg.workers, seed_groups=cfg.seed_groups, **extra)
+    reproduce(cfg.recipe, cfg.output_dir, workers=cfg.workers, seed_groups=cfg.seed_groups, executor=cfg.executor,
+              address=cfg.address, **extra)
     print(f"report: {Path(cfg.output_dir) / 'eval' / 'report.md'}")
     return 0
 
@@ -449,11 +500,24 @@ def legacy_args(args: Sequence[str], cmd: Command) -> list[str]:
     return out
 
 
+def config_parser(cls: type, prog: str):
+    """draccus's parser of config ``cls`` (what ``draccus.parse`` builds), its ``--help`` taken from the config
+    docstrings' ``Attributes:`` entries, the text the docs' CLI reference shows (``cli_docs.apply_field_help``)."""
+    from draccus.argparsing import ArgumentParser
+    from draccus.help_formatter import SimpleHelpFormatter
+
+    from .cli_docs import apply_field_help, help_formatter
+
+    parser = ArgumentParser(config_class=cls, prog=prog, exit_on_error=True,
+                            formatter_class=help_formatter(SimpleHelpFormatter))
+    apply_field_help(parser.parser, cls)
+    return parser
+
+
 def parse_config(command: str, args: Sequence[str]):
     """The config of ``command`` from its command-line arguments (draccus or legacy spellings). Bad arguments
     raise ``ConfigError`` (or the config's own ``AdvaeHubError``); ``--help`` and argparse's own errors (an
     unknown option, a missing value) print and exit, with status 0 and 2."""
-    import draccus
     import yaml
     from draccus.utils import DecodingError, ParsingError
 
@@ -463,7 +527,7 @@ def parse_config(command: str, args: Sequence[str]):
         raise ConfigError(f"--config_path {path}: no such file")
     cls = COMMANDS[command].config_class()
     try:
-        return draccus.parse(cls, args=args, prog=f"advae-hub {command}")
+        return config_parser(cls, f"advae-hub {command}").parse_args(args)
     except DecodingError as e:  # a value of the wrong type, an unknown field in the file, a missing field
         raise ConfigError(" ".join(str(e).split())) from e
     except ParsingError as e:  # a config's __post_init__ refused a value

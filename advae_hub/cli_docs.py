@@ -6,8 +6,8 @@ module renders, for each command, its one-line help, the config class, the older
 flattened to their dotted names) with its type, its default and its help. The help of a field is taken from
 its config's docstring: the Google-style ``Attributes:`` (or ``Args:``) section, one ``name: text`` entry per
 field (``a / b: text`` documents several), or, for the small configs of ``advae_hub.cli`` that have no such
-section, the ``name: text`` sentences of the docstring. ``advae-hub COMMAND --help`` prints the same
-docstring as the config's description.
+section, the ``name: text`` sentences of the docstring. ``advae-hub COMMAND --help`` prints the same help
+beside each ``--field`` (``apply_field_help``, which ``advae_hub.cli`` runs on the parser draccus builds).
 
 ``python -m advae_hub.cli_docs`` (or ``scripts/gen_cli_docs.py``) prints the reference; the docs site inserts
 it into ``docs/cli.md`` at build time (``docs/_hooks.py``).
@@ -18,10 +18,12 @@ from __future__ import annotations
 import dataclasses
 import inspect
 import re
+import textwrap
 import typing
 from collections.abc import Iterator
 
-_SECTION = re.compile(r"^\s*([A-Z][A-Za-z0-9 /()-]{0,40}):\s*$")  # ``Attributes:``, ``Args:``, ``Relation pathway:``
+# ``Attributes:``, ``Args:``, ``Relation pathway:``, ``Pixels-only baseline (use_relation_embeddings=False):``
+_SECTION = re.compile(r"^\s*([A-Z][^:]{0,120}):\s*$")
 _ENTRY = re.compile(r"^(?P<names>[A-Za-z_][\w.]*(?:\s*(?:/|,)\s*[A-Za-z_][\w.]*)*)\s*(?:\([^)]*\))?:\s*(?P<text>.*)$")
 
 
@@ -72,16 +74,17 @@ def _section_docs(doc: str) -> dict[str, str]:
 
 
 def _sentence_docs(doc: str, fields: list[str]) -> dict[str, str]:
-    """``{field: help}`` from a docstring written as ``name: text. other: text.`` (the small CLI configs)."""
+    """``{field: help}`` from a docstring written as ``name: text. a / b: text.`` (the small CLI configs)."""
     names = "|".join(re.escape(f) for f in sorted(fields, key=len, reverse=True))
     if not names:
         return {}
     flat = " ".join(doc.split())
-    marks = list(re.finditer(rf"(?:(?<=^)|(?<=[\s.]))({names}):\s", flat))
+    marks = list(re.finditer(rf"(?:(?<=^)|(?<=[\s.]))((?:{names})(?:\s*/\s*(?:{names}))*):\s", flat))
     out = {}
     for k, m in enumerate(marks):
         end = marks[k + 1].start() if k + 1 < len(marks) else len(flat)
-        out.setdefault(m[1], flat[m.end():end].strip())
+        for name in m[1].split("/"):
+            out.setdefault(name.strip(), flat[m.end():end].strip())
     return out
 
 
@@ -94,7 +97,10 @@ def field_help(cls: type, inherited: bool = True) -> dict[str, str]:
         doc = inspect.cleandoc(klass.__dict__.get("__doc__") or "") if dataclasses.is_dataclass(klass) else ""
         if not doc:
             continue
-        found = _section_docs(doc) or _sentence_docs(doc, fields)
+        found = _section_docs(doc)
+        # Fields a docstring documents in running text, beside or instead of its sections.
+        for name, text in _sentence_docs(doc, fields).items():
+            found.setdefault(name, text)
         for name, text in found.items():
             out.setdefault(name, text)
     return {f: _markdown(out[f]) for f in fields if out.get(f)}
@@ -139,12 +145,14 @@ def _hints(cls: type) -> dict:
 
 @dataclasses.dataclass(frozen=True)
 class FieldDoc:
-    """One settable field of a command: ``--name=value`` (``name`` dotted inside groups)."""
+    """One settable field of a command: ``--name=value`` (``name`` dotted inside groups); ``group``: the config
+    class of a nested group (default ``"(group)"``), None for a plain field."""
 
     name: str
     type: str
     default: str
     help: str
+    group: type | None = dataclasses.field(default=None, repr=False, compare=False)
 
 
 def iter_fields(cls: type, prefix: str = "") -> Iterator[FieldDoc]:
@@ -157,7 +165,7 @@ def iter_fields(cls: type, prefix: str = "") -> Iterator[FieldDoc]:
         default = _default(f)
         if dataclasses.is_dataclass(default) or (isinstance(tp, type) and dataclasses.is_dataclass(tp)):
             group = type(default) if dataclasses.is_dataclass(default) else tp
-            yield FieldDoc(prefix + f.name, group.__name__, "(group)", helps.get(f.name, summary(group)))
+            yield FieldDoc(prefix + f.name, group.__name__, "(group)", helps.get(f.name, summary(group)), group)
             yield from iter_fields(group, prefix + f.name + ".")
             continue
         if default is dataclasses.MISSING:
@@ -167,6 +175,68 @@ def iter_fields(cls: type, prefix: str = "") -> Iterator[FieldDoc]:
             if len(shown) > 60:
                 shown = shown[:57] + "..."
         yield FieldDoc(prefix + f.name, _type_name(tp), shown, helps.get(f.name, ""))
+
+
+GROUP_FILE_HELP = "A YAML or JSON file of the whole group."
+_GROUP_TITLE = re.compile(r"\['(?P<dest>[^']+)'\]$")  # draccus titles a nested group ``FitConfig ['head']``
+
+
+def _fill(text: str, width: int = 96) -> str | None:
+    """``text`` wrapped for argparse's raw descriptions; None (no description, no blank line) when empty."""
+    lines = textwrap.wrap(" ".join(text.split()), width, break_on_hyphens=False, break_long_words=False)
+    return "\n".join(lines) or None
+
+
+def help_formatter(base: type) -> type:
+    """``base`` (draccus's argparse formatter) wrapping help at spaces only, so that ``--policy.act_sees_images``
+    or ``pixels-only`` stays in one piece."""
+
+    class HelpFormatter(base):
+        def _split_lines(self, text, width):
+            return textwrap.wrap(" ".join(text.split()), width, break_on_hyphens=False, break_long_words=False)
+
+    return HelpFormatter
+
+
+def apply_field_help(parser, cls: type) -> None:
+    """Give the argparse ``parser`` that draccus built for config ``cls`` the help of ``iter_fields``.
+
+    draccus reads a field's help from the comments and the string literal beside the field in the source, not
+    from the ``Attributes:`` section that documents it. This sets every ``--field`` (dotted in groups) to its
+    docstring entry, or to ``see --other.`` where that text was already printed for another field (``a / b:
+    text`` entries, a group whose class extends another's); lists each group's ``--group FILE`` option in the
+    group, under the group class's summary; and drops the duplicate ``--group`` entries that draccus registers
+    twice (argparse keeps one of them).
+    """
+    docs = {f.name: f for f in iter_fields(cls)}
+    live = {id(a) for a in parser._actions}
+    for group in parser._action_groups:
+        group._group_actions[:] = [a for a in group._group_actions if id(a) in live]
+    for group in parser._action_groups:
+        title = _GROUP_TITLE.search(group.title or "")
+        doc = docs.get(title["dest"]) if title else None
+        if group.title == cls.__qualname__:
+            group.description = _fill(summary(cls))
+        elif doc is not None and doc.group is not None:
+            group.description = _fill(summary(doc.group))
+            own = [a for a in parser._actions if a.dest == doc.name]  # ``--head FILE``: the whole group
+            for other in parser._action_groups:
+                other._group_actions[:] = [a for a in other._group_actions if a not in own]
+            group._group_actions[:0] = own
+    shown: dict[str, str] = {}
+    for group in parser._action_groups:  # in the order --help prints them
+        for action in group._group_actions:
+            doc = docs.get(action.dest)
+            if doc is None:
+                continue
+            text = doc.help
+            if text in shown:
+                text = f"see --{shown[text]}."
+            elif text:
+                shown[text] = doc.name
+            if doc.group is not None:
+                text = f"{text} {GROUP_FILE_HELP}".strip()
+            action.help = text.replace("%", "%%") if text else " "  # argparse %-formats the help
 
 
 def _cell(text: str) -> str:

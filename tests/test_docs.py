@@ -65,8 +65,8 @@ def _plain(text: str) -> str:
 
 @pytest.mark.parametrize("command", ["train", "eval", "render", "zoo", "reproduce"])
 def test_field_help_is_what_help_prints(command, capsys):
-    """The reference's help of a field comes from the config docstring that ``advae-hub COMMAND --help`` prints
-    (the config class's own; fields documented only in a base class's docstring are not in ``--help``)."""
+    """The reference's help of a field is what ``advae-hub COMMAND --help`` prints for it (both come from the
+    config docstrings; tests/test_cli_help.py checks every field of every command)."""
     with pytest.raises(SystemExit) as e:
         main([command, "--help"])
     assert e.value.code == 0

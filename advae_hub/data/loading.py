@@ -17,14 +17,13 @@ from pathlib import Path
 import numpy as np
 import torch
 from torch.utils.data import Dataset
-from tqdm.auto import tqdm
 
 from ..errors import ConfigError
 from ..sim.catalog import Catalog, ObjectSpec
 from ..sim.layout import RELATIONS
 from . import schema
 from ..utils.io import atomic_dir_write
-from ..utils.progress import quiet_libraries
+from ..utils.progress import progress_bar, quiet_libraries
 from .crops import CropConfig, scene_crops, to_uint8
 from .integrity import check_lerobot_files
 from .registry import SCHEMA_VERSION, DatasetEntry, get_dataset_entry
@@ -254,7 +253,7 @@ class TabletopRelations:
         hf = self.lerobot.hf_dataset.select_columns([schema.IMAGE_KEY, "scene.index"])
         row_of = {int(s): r for r, s in enumerate(np.asarray(hf["scene.index"]).reshape(-1))}
         wanted = np.arange(len(self)) if scenes is None else np.asarray(scenes)
-        for start in tqdm(range(0, len(wanted), batch), desc="decode images", disable=not progress):
+        for start in progress_bar(range(0, len(wanted), batch), desc="decode images", disable=not progress):
             idx = wanted[start : start + batch]
             rows = hf.select([row_of[int(s)] for s in idx])
             yield idx, torch.stack(list(rows[schema.IMAGE_KEY]))

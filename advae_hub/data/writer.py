@@ -18,12 +18,10 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from tqdm.auto import tqdm
-
-from ..utils.chunked import ChunkedBuild
 
 from ..errors import AdvaeHubError, ConfigError
-from ..utils.progress import quiet_libraries
+from ..utils.chunked import ChunkedBuild
+from ..utils.progress import progress_bar, quiet_libraries
 from ..paths import datasets_dir
 from ..sim.layout import Layout, check_layouts, compute_relations, sample_layout, scene_rng
 from ..sim.renderer import RenderedScene, SceneRenderer
@@ -231,7 +229,7 @@ def render_dataset(
         renderer = renderer or SceneRenderer(recipe.scene)
         total = sum(len(recipe.chunk_range(c)) for c in todo)
         desc = f"render {recipe.name.split('/')[-1]}@{recipe.version}" + (f" shard {i}/{n}" if n > 1 else "")
-        with tqdm(total=total, desc=desc, unit="scene", disable=not progress) as bar, quiet_libraries(verbose):
+        with progress_bar(total=total, desc=desc, unit="scene", disable=not progress) as bar, quiet_libraries(verbose):
             # other processes rendering the same dataset into this root share the chunks (utils.chunked)
             build.write_chunks(todo, lambda c, tmp: _write_chunk(recipe, c, tmp, renderer, bar, layouts), shard=shard,
                                skipped=lambda c: bar.update(len(recipe.chunk_range(c))))

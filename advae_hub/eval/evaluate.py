@@ -16,13 +16,13 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from tqdm.auto import tqdm
 
 from ..errors import ConfigError
 from ..sim.layout import RELATIONS
 from ..utils.memory import retained_heap
 from ..utils.amp import choose_precision
 from ..utils.hardware import cpu_kind
+from ..utils.progress import progress_bar
 from . import features as F
 from .probes import AttackerConfig, identity_leakage, identity_leakages, knn_relation_probe, relation_probe, relation_probes
 from .selection import FinetuneFitConfig, FitConfig, finetuned_selector, fit_frozen_heads, fit_selector, selection_accuracy
@@ -288,7 +288,7 @@ def _evaluate(groups: dict[str, list], cfg: EvalConfig, dataset, calibration_pai
     n_jobs = sum(len(g) for g in groups.values())
     stages = {"setup": time.perf_counter() - t_start}
     t_stage = time.perf_counter()
-    bar = tqdm(total=n_jobs + 1, desc="evaluate", unit="encoder", disable=not cfg.progress)
+    bar = progress_bar(total=n_jobs + 1, desc="evaluate", unit="encoder", disable=not cfg.progress)
     # Displacement: no encoder, no identity by construction (the leakage floor). Raw pixels: the ceiling.
     disp_pairs = F.displacement_features(pairs)
     disp = frozen_runs(F.per_scene(disp_pairs, pairs))
@@ -343,7 +343,7 @@ def _evaluate(groups: dict[str, list], cfg: EvalConfig, dataset, calibration_pai
     # batched computation each (frozen heads of every condition and head seed, transfer heads, identity
     # attackers, relation probes), each probe as it would run alone; k-NN probes are cheap and stay per encoder.
     dims = sorted({r.embeddings.shape[1] for r in runs})
-    probe_bar = tqdm(total=4 * len(dims), desc=f"probes of {len(runs)} encoders", unit="probe", disable=not cfg.progress)
+    probe_bar = progress_bar(total=4 * len(dims), desc=f"probes of {len(runs)} encoders", unit="probe", disable=not cfg.progress)
     probe_seconds: dict[str, float] = {}
     last = [time.perf_counter()]
 

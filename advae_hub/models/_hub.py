@@ -156,13 +156,19 @@ class HubMixin(
             self.push_to_hub(repo_id or out.name, **push_to_hub_kwargs)
         return out
 
-    def generate_model_card(self, *args, **kwargs) -> ModelCard:
-        from .card import model_card
+    def generate_model_card(self, *args, model_name: str | None = None, **kwargs) -> ModelCard:
+        """The model card: the mixin's metadata, the datasets, a ``model-index`` of the measured figures
+        (named ``model_name``, default ``card.model_name(config)``) and ``card.model_card``'s text."""
+        from . import card
 
         data = ModelCardData(**self._hub_mixin_info.model_card_data.to_dict())
         if self.config.dataset:
             data.datasets = [self.config.dataset]
-        return ModelCard(f"---\n{data.to_yaml()}\n---\n\n{model_card(self.config)}")
+        results = card.eval_results(self.config)
+        if results:
+            data.model_name = model_name or card.model_name(self.config)
+            data.eval_results = results
+        return ModelCard(f"---\n{data.to_yaml()}\n---\n\n{card.model_card(self.config)}")
 
     @classmethod
     def from_pretrained(cls, pretrained_model_name_or_path: str | Path, *, force_download: bool = False, token=None,

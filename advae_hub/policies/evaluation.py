@@ -15,11 +15,11 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from tqdm.auto import tqdm
 
 from ..errors import ConfigError
 from ..robot.episodes import EVAL_SPLITS as SPLITS, check_held_out
 from ..sim.layout import RELATIONS
+from ..utils.progress import progress_bar
 
 
 @dataclass
@@ -91,6 +91,7 @@ class PolicyEvalConfig:
     split: ``seen`` (instructed objects the condition's demos pick) or ``unseen`` (the held-out ones; under
         condition 0 both are every object).
     n_layouts: rollouts; the instruction cycles through ``relations``.
+    relations: the relations the instructions name (default: all four).
     seed: layout seed (the demo datasets use 31-47; keep evaluation seeds apart from those).
     max_steps: control steps per rollout (the expert needs 36).
     n_videos: rollouts saved as MP4 (and one PNG frame strip of them).
@@ -223,7 +224,7 @@ def evaluate_policy(path: str | Path, cfg: PolicyEvalConfig | None = None, env=N
     tasks = held_out_tasks(env, cfg)
     results = []
     name = name or Path(path).name
-    for layout, relation in tqdm(tasks, desc=f"eval {name} c{cfg.condition}/{cfg.split}", unit="rollout", disable=not progress):
+    for layout, relation in progress_bar(tasks, desc=f"eval {name} c{cfg.condition}/{cfg.split}", unit="rollout", disable=not progress):
         results.append(rollout(policy, pre, post, env, layout, relation, cfg.max_steps))
     report = {"policy": str(path), **asdict(cfg), **summarize_rollouts(results),
               "rollouts": [{k: v for k, v in asdict(r).items() if k != "frames"} for r in results]}

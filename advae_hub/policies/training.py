@@ -19,11 +19,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import torch
-from tqdm.auto import tqdm
 
 from ..errors import ConfigError
 from ..models import PretrainedLoadError
-from ..utils.progress import quiet_libraries
+from ..utils.progress import progress_bar, quiet_libraries
 from ..train.state import ShuffledBatches, TrainingRun, TrainObjects
 from ..utils.io import atomic_dir_write
 from .advae_act.configuration_advae_act import ADVAEACTConfig
@@ -42,10 +41,14 @@ class TrainPolicyConfig:
     episodes: registered episode dataset (``advae-hub record`` lists them).
     episodes_root: its directory when it is not in the advae_hub cache (``--root``).
     output_dir: where the policy and its processors are saved.
-    steps / batch_size / seed: the training loop.
+    steps: optimiser steps in all (a resumed run goes on to the same total).
+    batch_size: frames per step.
+    seed: seeds the policy's initialisation and the order of the frames.
     successful_only: drop the demos in which the scripted expert failed.
     lr_schedule: ``cosine`` (decay to zero over ``steps``) or ``constant``.
-    cache_frames / num_workers: decode the videos once into memory, or in ``num_workers`` processes.
+    cache_frames: decode every frame of the videos once, into memory, before training (False: decode each
+        frame when a batch needs it).
+    num_workers: DataLoader processes that decode the frames when ``cache_frames`` is off.
     resume: continue an interrupted run from its newest checkpoint in ``OUTPUT_DIR-training`` (False: delete
         those checkpoints and start over).
     checkpoint_every: steps between checkpoints (one is also written every 300 s).
@@ -85,7 +88,7 @@ class FrameCache(torch.utils.data.Dataset):
     def __init__(self, dataset, progress: bool = True):
         self.image_keys = list(dataset.meta.camera_keys)
         self.items = []
-        for i in tqdm(range(len(dataset)), desc="decode frames", unit="frame", disable=not progress):
+        for i in progress_bar(range(len(dataset)), desc="decode frames", unit="frame", disable=not progress):
             item = dict(dataset[i])
             for k in self.image_keys:
                 item[k] = (item[k] * 255.0 + 0.5).clamp(0, 255).to(torch.uint8)
@@ -168,7 +171,7 @@ def train_policy(episodes, config, output_dir: str | Path, steps: int = 200, bat
     counters = run.start(objects, settings, resume=resume) or {"step": 0, "seconds": 0.0}
     policy.train()
     step, seconds, t0 = counters["step"], counters["seconds"], time.perf_counter()
-    bar = tqdm(total=steps, initial=step, desc=f"train {config.type}", unit="step", disable=not progress)
+    bar = progress_bar(total=steps, initial=step, desc=f"train {config.type}", unit="step", disable=not progress)
     while step < steps:
         for batch in loader:
             loss, info = policy.forward(pre(batch))
@@ -192,8 +195,11 @@ def train_policy(episodes, config, output_dir: str | Path, steps: int = 200, bat
     run.close()
     history = run.history()
 
+    card = {"episodes": f"{episodes.recipe.name}@{episodes.recipe.version}", "demos": ds.num_episodes, "frames": len(ds),
+            "steps": steps, "batch_size": batch_size, "seed": seed, "lr_schedule": lr_schedule}
+
     def write(tmp: Path) -> None:
-        policy.save_pretrained(tmp)
+        policy.save_pretrained(tmp, card_kwargs=card)  # with its model card, README.md
         pre.save_pretrained(tmp)
         post.save_pretrained(tmp)
         (tmp / "train_history.json").write_text(json.dumps({"history": history, "seconds": seconds,

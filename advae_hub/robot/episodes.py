@@ -20,10 +20,9 @@ from typing import NamedTuple
 
 import numpy as np
 import torch
-from tqdm.auto import tqdm
 
 from ..utils.chunked import ChunkedBuild
-from ..utils.progress import quiet_libraries
+from ..utils.progress import progress_bar, quiet_libraries
 from ..utils.registry import VersionedRegistry
 from ..paths import datasets_dir
 from ..data.integrity import check_lerobot_files
@@ -283,7 +282,7 @@ def record_episodes(name: str | EpisodeRecipe, version: str | None = None, root:
         ds.finalize()
         (tmp / SUCCESSES).write_text(json.dumps(successes))  # inside the chunk: renamed into place with it
 
-    with tqdm(total=recipe.n_episodes, initial=recipe.n_episodes - sum(_chunk_len(recipe, c) for c in todo),
+    with progress_bar(total=recipe.n_episodes, initial=recipe.n_episodes - sum(_chunk_len(recipe, c) for c in todo),
               desc=f"record {recipe.name.split('/')[-1]}@{recipe.version}", unit="episode", disable=not progress) as bar, \
             quiet_libraries(verbose):
         # other processes recording the same set into this root share the chunks (utils.chunked)
@@ -366,7 +365,7 @@ class InteractionEpisodes:
         crop = crop or CropConfig()
         frames = self.visible_frames() if scenes is None else np.asarray(scenes)
         objs, pairs = [], []
-        for start in tqdm(range(0, len(frames), batch), desc=f"crop {self.recipe.name} frames", disable=not progress):
+        for start in progress_bar(range(0, len(frames), batch), desc=f"crop {self.recipe.name} frames", disable=not progress):
             o, p = self.relation_crops(frames[start : start + batch], crop)
             objs.append(to_uint8(o))
             pairs.append(to_uint8(p))

@@ -207,10 +207,10 @@ def check_layouts(cfg: SceneConfig, seed: int, indices, label: str = "", progres
     whose layouts cannot be drawn fails before any rendering starts or anything is written. Returns the
     layouts by scene index (the first attempt of each, what rendering starts from). Raises ValueError naming
     the first scene without a layout, the settings and what to change."""
-    from tqdm.auto import tqdm
+    from ..utils.progress import progress_bar
 
     out = {}
-    for index in tqdm(list(indices), desc="check layouts", unit="scene", leave=False, disable=not progress):
+    for index in progress_bar(list(indices), desc="check layouts", unit="scene", leave=False, disable=not progress):
         try:
             out[int(index)] = sample_layout(cfg, scene_rng(seed, int(index), 0))
         except LayoutError:

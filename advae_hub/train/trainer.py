@@ -31,10 +31,10 @@ from pathlib import Path
 import numpy as np
 import torch
 import torch.distributed as dist
-from tqdm.auto import tqdm
 
 from ..utils.amp import PrecisionChoice, autocast, choose_precision
 from ..utils.hardware import cpu_kind
+from ..utils.progress import progress_bar
 from ..errors import ConfigError
 from ..models.configuration_advae import ADVAEConfig
 from ..models.modeling_advae import MODEL_CLASSES, NoiseStreams, RelationAutoencoder, group_batches, seed_cat
@@ -397,7 +397,7 @@ def train_group(cfgs: list[TrainConfig], dataset=None, scenes=None, group_dir: s
     per_rank = batch_size // world
     total_steps = epochs * steps_per_epoch
     label = cfg.model if k_seeds == 1 else f"{cfg.model} x{k_seeds} seeds"
-    bar = tqdm(total=total_steps, initial=state["global_step"], desc=f"train {label}", unit="step", disable=not (cfg.progress and rank == 0))
+    bar = progress_bar(total=total_steps, initial=state["global_step"], desc=f"train {label}", unit="step", disable=not (cfg.progress and rank == 0))
     t0 = time.perf_counter()
     stopped = False
     while state["epoch"] < epochs and not stopped:

@@ -72,7 +72,7 @@ def build_zoo_model(name: str, output_dir: str | Path | None = None, seed: int =
         model = MODEL_CLASSES[entry.config.model_type].from_pretrained(train(cfg, dataset=ds))
     if measure is not None:
         model.config.metrics = {**model.config.metrics, **measure(model)}
-    return model.eval().save_pretrained(zoo.installed_path(name))
+    return model.eval().save_pretrained(zoo.installed_path(name), model_card_kwargs={"model_name": name})
 
 
 def _build_on_miss(name: str, seed: int = 0, progress: bool = True) -> Path:

@@ -111,11 +111,11 @@ class Executor:
         """Run every job; yield ``(index, result)`` in the order jobs finish. ``weights``: the bar's units per
         job (e.g. encoders in a seed group); ``label(job)``: shown beside the bar when the job finishes;
         ``on_result(index, result)``: called as each finishes, before it is yielded."""
-        from tqdm.auto import tqdm
+        from .progress import progress_bar
 
         jobs = list(jobs)
         w = list(weights) if weights is not None else [1] * len(jobs)
-        with tqdm(total=sum(w), desc=desc, unit=unit, disable=not progress or not jobs) as bar:
+        with progress_bar(total=sum(w), desc=desc, unit=unit, disable=not progress or not jobs) as bar:
             for i, result in self._run(fn, jobs):
                 if label is not None:
                     bar.set_postfix(last=label(jobs[i]))

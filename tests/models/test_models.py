@@ -36,6 +36,33 @@ def test_embed_and_reconstruct_shapes():
     assert m.transforms().size == 64
 
 
+def test_model_card_carries_the_metrics_in_its_model_index(tmp_path):
+    """A zoo build's metrics (training losses, the evaluation figures on its eval dataset, and text entries)
+    saved with the model read back from its README.md through huggingface_hub as ``eval_results``."""
+    from huggingface_hub import ModelCard
+
+    from advae_hub.models.zoo import REFERENCE_METRICS
+
+    m = ADVAE(dataset="advae-hub/tabletop-relations-mini", dataset_version="v1.0", recipe="quick", **SMALL).eval()
+    figures = dict(REFERENCE_METRICS["advae-tabletop"], final_kld=0.25)
+    m.config.metrics = {**figures, "epochs": 10, "train_precision": "bf16", "train_cpu_kind": "x86-avx512bf16",
+                        "eval_dataset": "advae-hub/tabletop-relations"}
+    d = m.save_pretrained(tmp_path / "m")
+    card = ModelCard.load(d / "README.md")
+    results = {r.metric_name: r for r in card.data.eval_results}
+    numbers = {k: v for k, v in figures.items() if k != "train_samples_per_s"}  # a throughput is no result
+    assert {k: r.metric_value for k, r in results.items()} == numbers
+    assert {(r.dataset_type, r.dataset_split) for k, r in results.items() if k.startswith("final_")} == {
+        ("advae-hub/tabletop-relations-mini", "train")}
+    assert {(r.dataset_type, r.dataset_split, r.metric_type) for k, r in results.items() if k.startswith("selection_c")} == {
+        ("advae-hub/tabletop-relations", "test", "accuracy")}
+    assert card.data.model_name.startswith("ADVAE relation encoder") and card.data.datasets == ["advae-hub/tabletop-relations-mini"]
+    assert "| train_cpu_kind | x86-avx512bf16 |" in card.text and "| epochs | 10 |" in card.text  # text entries: the card's text
+    no_eval = ADVAE(**SMALL).eval()
+    no_eval.config.metrics = {"selection_c0": 0.9}  # where it was measured is unknown: text only
+    assert ModelCard.load(no_eval.save_pretrained(tmp_path / "n") / "README.md").data.eval_results is None
+
+
 @pytest.mark.parametrize(
     "x, err, match",
     [

@@ -2,6 +2,7 @@
 reference figures (checked on the smoke-test entry, cheap enough for CI)."""
 
 import pytest
+from huggingface_hub import ModelCard
 
 from advae_hub import ADVAE
 from advae_hub.eval import measure_zoo_metrics
@@ -30,3 +31,10 @@ def test_a_build_reproduces_its_reference_figures(mini, val, tmp_path):
         # bf16 kernels reduce in a thread-count-dependent order: a 1-thread build moved selection by up to 5 points
         assert got[k] == pytest.approx(ref[k], abs=0.06), k
     assert ADVAE.from_pretrained("test-advae-tiny").config.metrics == got  # installed under its zoo name
+    card = ModelCard.load(path / "README.md")  # the figures, machine-readable in the card's model-index
+    assert card.data.model_name == "test-advae-tiny"
+    indexed = {r.metric_name: r for r in card.data.eval_results}
+    assert {k: r.metric_value for k, r in indexed.items()} == {
+        k: v for k, v in got.items() if k.startswith(("selection_c", "final_")) or k in (
+            "knn_identity", "mlp_identity", "linear_identity", "fresh_adversary_over_blind", "relation_probe")}
+    assert indexed["selection_c0"].dataset_type == got["eval_dataset"] and indexed["final_vae"].dataset_split == "train"

@@ -49,6 +49,17 @@ def test_training_steps_log_act_and_selection_losses(trained):
     assert {"l1_loss", "selection_loss", "selection_accuracy"} <= set(hist[0])
 
 
+def test_train_policy_writes_a_model_card(trained, pick_mini, encoder_dir):
+    from huggingface_hub import ModelCard
+
+    card = ModelCard.load(trained / "README.md")
+    assert card.data.library_name == "lerobot" and card.data.datasets == [pick_mini.recipe.name]
+    demos = len(pick_mini.successful_episodes())
+    assert f"`{encoder_dir}`" in card.text and f"`{pick_mini.recipe.name}@{pick_mini.recipe.version}`, {demos} demonstrations" in card.text
+    assert "| training steps | 3 |" in card.text and "| batch size | 4 |" in card.text
+    assert "lerobot-eval --env.type=advae_tabletop" in card.text
+
+
 def test_save_load_round_trip_gives_the_same_actions(trained, pick_mini):
     policy, pre, post = load_policy(trained)
     again, pre2, _ = load_policy(trained)

@@ -1,12 +1,24 @@
-"""Quiet by default: LeRobot's, datasets' and huggingface_hub's own progress bars are hidden under ours."""
+"""Quiet by default: LeRobot's, datasets' and huggingface_hub's own progress bars are hidden under ours, and ours
+write a few lines, not a frame every 0.1 s, where stderr is not a terminal."""
+
+import fcntl
+import os
+import pty
+import re
+import struct
+import sys
+import termios
+import threading
+import time
 
 import pytest
 
 from advae_hub.data.registry import DatasetEntry
 from advae_hub.data.writer import render_dataset
-from advae_hub.utils.progress import VERBOSE_ENV, quiet_libraries, resolve_verbose
+from advae_hub.utils.progress import (LOG_INTERVAL_S, PROGRESS_ENV, VERBOSE_ENV, bars_redraw, quiet_libraries,
+                                      resolve_verbose)
 
-from ..helpers import tiny_recipe
+from ..helpers import MINI, tiny_recipe
 
 LIBRARY_PHRASES = ("Copy data and videos", "Generating train split", "Map:", "Validate all meta data")
 
@@ -67,3 +79,71 @@ def test_verbose_switch(env, arg, want, monkeypatch):
     else:
         monkeypatch.setenv(VERBOSE_ENV, env)
     assert resolve_verbose(arg) is want
+
+
+# --- our own bars: redrawn on a terminal, a few lines in a log --------------------------------------------
+
+N_LAYOUTS = 1000  # check_layouts draws ~3 ms a scene: a bar of a few seconds, ~40 frames at tqdm's 0.1 s
+
+
+def _check_layouts_to(stream, monkeypatch) -> float:
+    """Run a real advae_hub loop with its bar on ``stream`` as stderr; the seconds it took."""
+    from advae_hub.data.registry import get_dataset_entry
+    from advae_hub.sim.layout import check_layouts
+
+    monkeypatch.delenv(PROGRESS_ENV, raising=False)
+    for name in ("TQDM_MININTERVAL", "TQDM_MAXINTERVAL"):
+        monkeypatch.delenv(name, raising=False)
+    monkeypatch.setattr(sys, "stderr", stream)
+    t0 = time.monotonic()
+    check_layouts(get_dataset_entry(MINI).recipe.scene, 0, range(N_LAYOUTS), progress=True)
+    return time.monotonic() - t0
+
+
+def test_bars_write_a_few_lines_to_a_log(tmp_path, monkeypatch):
+    log = tmp_path / "stderr.log"
+    with open(log, "w") as f:
+        elapsed = _check_layouts_to(f, monkeypatch)
+    text = log.read_text()
+    frames = [line for line in re.split(r"[\r\n]", text) if "check layouts" in line]
+    assert "\r" not in text and text.endswith("\n")  # plain lines
+    assert 2 <= len(frames) <= 2 + elapsed / LOG_INTERVAL_S, (elapsed, frames)  # the start, the end, one per interval
+    assert f"{N_LAYOUTS}/{N_LAYOUTS}" in frames[-1]  # a log keeps how the stage ended (the bar has leave=False)
+
+
+def test_bars_redraw_on_a_terminal(monkeypatch):
+    master, replica = pty.openpty()
+    fcntl.ioctl(replica, termios.TIOCSWINSZ, struct.pack("HHHH", 24, 100, 0, 0))  # a new pty is 0 columns wide
+    received = []
+
+    def drain():
+        while True:
+            try:
+                chunk = os.read(master, 65536)
+            except OSError:  # EIO: the terminal's other end is closed
+                return
+            if not chunk:
+                return
+            received.append(chunk)
+
+    reader = threading.Thread(target=drain, daemon=True)
+    reader.start()
+    with os.fdopen(replica, "w") as tty:
+        assert bars_redraw(tty)
+        elapsed = _check_layouts_to(tty, monkeypatch)
+    reader.join(timeout=30)
+    os.close(master)
+    text = b"".join(received).decode(errors="replace")
+    frames = text.count("check layouts")
+    assert frames >= min(10, elapsed / 0.2) and "\r" in text, (elapsed, text[-500:])  # redrawn in place, often
+
+
+@pytest.mark.parametrize("env, tty, want", [(None, False, False), (None, True, True), ("tty", False, True),
+                                            ("log", True, False)])
+def test_progress_switch(env, tty, want, monkeypatch):
+    if env is None:
+        monkeypatch.delenv(PROGRESS_ENV, raising=False)
+    else:
+        monkeypatch.setenv(PROGRESS_ENV, env)
+    stream = type("Stream", (), {"isatty": lambda self: tty})()
+    assert bars_redraw(stream) is want

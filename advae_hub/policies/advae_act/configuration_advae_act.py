@@ -69,6 +69,20 @@ class ADVAEACTConfig(ACTConfig):
             initialisation: no ImageNet weights offline), ``resnet18-bn`` (the same with trainable batch-norm),
             or ``encoder`` (the conv stack of ``encoder``'s pair encoder on the whole frame: features pretrained on
             these scenes, no boxes; frozen with ``freeze_encoder``).
+    LeRobot's own policy settings (``PreTrainedConfig``, ``ACTConfig``):
+        device: where the policy is built, trained and run (``cuda``, ``cuda:0``, ``cpu`` or ``mps``; None, or a
+            device that is not there: the best one available).
+        use_amp: automatic mixed precision in ``lerobot-train`` and ``lerobot-eval``; ``train-policy`` trains in
+            fp32 whatever it says.
+        use_peft: the policy is trained with PEFT adapters (``lerobot-train``); ``train-policy`` trains every
+            weight that is not frozen.
+        push_to_hub / repo_id / private / tags / license: the Hub upload of ``lerobot-train`` (to ``repo_id``,
+            private or not, with these tags and licence); ``train-policy`` saves the policy locally only.
+        pretrained_path / pretrained_revision: a saved policy (a directory, or a Hub id at that revision) whose
+            weights the policy starts from instead of fresh ones.
+        optimizer_lr / optimizer_weight_decay: AdamW learning rate (``train_policy`` decays it with its
+            ``lr_schedule``) and weight decay.
+        optimizer_lr_backbone: learning rate of ACT's own ResNet image stream (``act_sees_images``).
     """
 
     use_relation_embeddings: bool = True

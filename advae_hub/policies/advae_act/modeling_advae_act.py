@@ -167,6 +167,31 @@ class ADVAEACTPolicy(ACTPolicy):
         policy.selection_calibrated = True
         return policy
 
+    def save_pretrained(self, save_directory, *, card_kwargs: dict | None = None, **kwargs):
+        """LeRobot's save (config.json, model.safetensors; ``push_to_hub`` as LeRobot's) plus README.md, the
+        policy's model card: ``generate_model_card(**card_kwargs)`` (``train_policy`` passes its demonstrations
+        and training settings)."""
+        save_directory = Path(save_directory)
+        save_directory.mkdir(parents=True, exist_ok=True)
+        self.generate_model_card(**(card_kwargs or {})).save(save_directory / "README.md")
+        return super().save_pretrained(save_directory, card_kwargs=card_kwargs, **kwargs)
+
+    def generate_model_card(self, dataset_repo_id: str | None = None, model_type: str | None = None,
+                            license: str | None = None, tags: list[str] | None = None, cfg=None, dataset_meta=None,
+                            **training):
+        """The policy's card (``card.policy_card``). Takes LeRobot's arguments too, so that the card
+        ``lerobot-train`` pushes (its ``TrainPipelineConfig`` ``cfg``, the dataset's metadata) is this one."""
+        from .card import policy_card
+
+        if cfg is not None:
+            training = {"steps": cfg.steps, "batch_size": cfg.batch_size, "seed": cfg.seed, **training}
+        if dataset_repo_id:
+            training.setdefault("episodes", dataset_repo_id)
+        if dataset_meta is not None:
+            training.setdefault("demos", dataset_meta.total_episodes)
+            training.setdefault("frames", dataset_meta.total_frames)
+        return policy_card(self.config, license=license, tags=tags, **training)
+
     # ---- relation pathway -------------------------------------------------------------------------------
     def _instruction(self, batch, b: int, device) -> torch.Tensor:
         """(B, 4) one-hot of the relation each instruction names."""
