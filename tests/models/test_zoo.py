@@ -28,7 +28,10 @@ def test_a_build_reproduces_its_reference_figures(mini, val, tmp_path):
     assert got["eval_dataset"] == "advae-hub/tabletop-relations-val" and got["final_vae"] > 0
     ref = REFERENCE_METRICS["test-advae-tiny"]
     for k in ("selection_c0", "selection_c1", "selection_c2", "knn_identity", "mlp_identity", "relation_probe"):
-        # bf16 kernels reduce in a thread-count-dependent order: a 1-thread build moved selection by up to 5 points
+        # The entry trains and measures in fp32, so no kind's bf16 (native, emulated or absent) enters. fp32 still
+        # reduces in a kernel- and thread-dependent order: against the reference build (amd-avx2, 2 threads) a
+        # 1-thread build moved these figures by up to 3.6 points and one with oneDNN capped at AVX by up to 4.5
+        # (reports/machine-kinds/README.md); 6 points covers both.
         assert got[k] == pytest.approx(ref[k], abs=0.06), k
     assert ADVAE.from_pretrained("test-advae-tiny").config.metrics == got  # installed under its zoo name
     card = ModelCard.load(path / "README.md")  # the figures, machine-readable in the card's model-index
