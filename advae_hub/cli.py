@@ -19,7 +19,7 @@ import logging
 import os
 import sys
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from .errors import AdvaeHubError, ConfigError
@@ -278,6 +278,13 @@ def cmd_reproduce(cfg: ReproduceConfig) -> int:
     return 0
 
 
+def cmd_study_policy(cfg) -> int:
+    from .studies.policy_study import run_policy_study
+
+    print(run_policy_study(cfg))
+    return 0
+
+
 def cmd_fetch_robot(cfg: FetchRobotConfig) -> int:
     from .robot.assets import fetch_panda
 
@@ -410,6 +417,26 @@ COMMANDS: dict[str, Command] = {
                    positional=("action", "name")),
 }
 
+# Commands of two words, ``advae-hub GROUP NAME``: a ``COMMANDS`` key with a space, its first word a group.
+COMMAND_GROUPS = {"study": "the studies the reports come from (advae_hub.studies): reproduce, policy"}
+COMMANDS["study reproduce"] = replace(COMMANDS["reproduce"], help="the reproduction, the same as `advae-hub reproduce`: "
+                                      "render -> train (every variant, 5 seeds) -> evaluate")
+COMMANDS["study policy"] = Command(
+    "the relation policy vs its bounds and pixels-only, closed loop, by condition and seed (resumable)",
+    cmd_study_policy, "advae_hub.studies.policy_study:PolicyStudyConfig", lists=("conditions", "seeds", "variants"),
+    flags={"act_images": ("--act_images=true",), "act_reads_pair_features": ("--act_reads_pair_features=true",),
+           "hold_selection": ("--hold_selection=true",), "no_hold_selection": ("--hold_selection=false",),
+           "report_only": ("--report_only=true",)})
+
+
+def split_command(argv: Sequence[str]) -> tuple[str | None, list[str]]:
+    """``(command, its arguments)`` of a command line: ``study policy --seeds 0`` -> ``("study policy",
+    ["--seeds", "0"])``; None for a line that names no command."""
+    argv = list(argv)
+    if len(argv) > 1 and f"{argv[0]} {argv[1]}" in COMMANDS:
+        return f"{argv[0]} {argv[1]}", argv[2:]
+    return (argv[0], argv[1:]) if argv and argv[0] in COMMANDS else (None, argv)
+
 
 def legacy_args(args: Sequence[str], cmd: Command) -> list[str]:
     """Rewrite the argparse CLI's spellings of ``cmd`` into draccus arguments; draccus ones pass unchanged.
@@ -483,17 +510,25 @@ def _top_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="advae-hub", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter,
                                 epilog="`advae-hub COMMAND --help` lists the fields of a command's config.")
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    groups = {}
     for name, cmd in COMMANDS.items():
-        sub.add_parser(name, help=cmd.help, add_help=False)
+        group, _, rest = name.partition(" ")
+        if not rest:
+            sub.add_parser(name, help=cmd.help, add_help=False)
+            continue
+        if group not in groups:  # ``advae-hub study --help`` lists the group's commands
+            groups[group] = sub.add_parser(group, help=COMMAND_GROUPS[group], prog=f"advae-hub {group}").add_subparsers(
+                dest="subcommand", required=True, metavar=group.upper())
+        groups[group].add_parser(rest, help=cmd.help, add_help=False)
     return p
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
-    if not argv or argv[0] not in COMMANDS:
+    command, args = split_command(argv)
+    if command is None:
         _top_parser().parse_args(argv)  # prints the help (--help) or the error, and exits
         return 2
-    command, args = argv[0], argv[1:]
     if "--verbose" in args:  # every command: show the libraries' own progress bars too (utils.progress)
         args = [a for a in args if a != "--verbose"]
         os.environ["ADVAE_HUB_VERBOSE"] = "1"

@@ -216,7 +216,7 @@ def cli_reference_markdown(heading: str = "##") -> str:
     from .cli import COMMANDS
 
     index = ["| command | what |", "|---|---|"]
-    index += [f"| [`{n}`](#advae-hub-{n}) | {c.help} |" for n, c in COMMANDS.items()]
+    index += [f"| [`{n}`](#advae-hub-{n.replace(' ', '-')}) | {c.help} |" for n, c in COMMANDS.items()]  # ``study policy``
     body = [command_markdown(n, heading) for n in COMMANDS]
     return "\n".join(index) + "\n\n" + "\n".join(body)
 

@@ -25,7 +25,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from advae_hub.cli import COMMANDS, main, parse_config
+from advae_hub.cli import main, parse_config, split_command
 
 REPO = Path(__file__).resolve().parents[1]
 README = REPO / "README.md"
@@ -80,8 +80,9 @@ def check_command(words: list[str], where: str) -> None:
     """A README command is what it claims to be, without doing its work."""
     exe, args = words[0], words[1:]
     if exe.endswith("advae-hub"):
-        assert args and args[0] in COMMANDS, f"{where}: unknown advae-hub command {args[:1]}"
-        parse_config(args[0], args[1:])  # unknown fields and bad values raise
+        command, rest = split_command(args)  # ``study policy ...``: a command of two words
+        assert command, f"{where}: unknown advae-hub command {args[:2]}"
+        parse_config(command, rest)  # unknown fields and bad values raise
     elif exe == "bash":
         assert (REPO / args[0]).is_file(), f"{where}: no script {args[0]}"
     elif exe.endswith("python") and args and args[0].endswith(".py"):

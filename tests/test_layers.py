@@ -1,6 +1,8 @@
-"""The package's layers: utils < sim < data < models < train < eval < robot < policies < the application
-(the top-level package, cli, reproduce, doctor). A module imports only from its own layer or lower ones, and
-never a private name (``_x``) of another package; lazy imports inside functions count too."""
+"""The package's layers: utils < sim < data < models < train < eval < robot < policies < studies < the
+application (the top-level package, cli, reproduce, doctor). A module imports only from its own layer or lower
+ones, and never a private name (``_x``) of another package; lazy imports inside functions count too. The
+studies (advae_hub.studies: the reproduction, the policy study) use every library layer; the command line
+parses their settings and runs them, and a study never reaches up to it."""
 
 import ast
 from pathlib import Path
@@ -8,7 +10,7 @@ from pathlib import Path
 import pytest
 
 PKG = Path(__file__).resolve().parents[1] / "advae_hub"
-LAYERS = ["utils", "sim", "data", "models", "train", "eval", "robot", "policies", "app"]
+LAYERS = ["utils", "sim", "data", "models", "train", "eval", "robot", "policies", "studies", "app"]
 BOTTOM = {"advae_hub.paths", "advae_hub.errors"}  # plain helpers every layer may use
 
 
@@ -87,6 +89,11 @@ def test_no_module_imports_from_a_higher_layer_or_a_private_name_of_another_pack
     ("advae_hub.data.writer", "import advae_hub.eval.evaluate\n", "higher layer"),
     ("advae_hub.eval.evaluate", "from ..models import zoo\n", None),
     ("advae_hub.eval.evaluate", "from .. import reproduce\n", "higher layer"),
+    ("advae_hub.policies.training", "from ..studies.policy_study import run_row\n", "higher layer"),
+    ("advae_hub.studies.policy_study", "def f():\n    from .. import cli\n", "higher layer"),
+    ("advae_hub.studies.policy_study", "from ..policies.training import train_policy\n", None),
+    ("advae_hub.reproduce", "from .studies.reproduction import *\n", None),
+    ("advae_hub.reproduce", "from .studies.reproduction import _recipe\n", "private name"),
 ])
 def test_the_layer_check_catches_what_it_should(module, source, expect):
     got = violations(module, source)

@@ -214,7 +214,7 @@ def rendered_crops(renderer, layouts, cfg: CropConfig = CropConfig(), batch: int
     ``renderer`` is anything with ``render(layout)`` returning an ``image`` (H, W, 3) uint8 and ``boxes``
     (N, 4), such as ``advae_hub.sim.renderer.SceneRenderer``. The crops of one batch are cut in a worker
     thread with one torch thread while the next batch renders: on 2 CPU cores that hides most of RoIAlign's
-    cost behind SAPIEN's lavapipe frame (8.9 vs 12.7 ms per 256 px scene measured, ``scripts/bench_render.py``).
+    cost behind SAPIEN's lavapipe frame (8.9 vs 12.7 ms per 256 px scene measured, ``benchmarks/bench_render.py``).
     """
     from concurrent.futures import ThreadPoolExecutor
 

@@ -83,7 +83,7 @@ TRAINING_FIELDS = ("kld_weight", "pair_kld_weight", "adv_weight", "adv_bound", "
 
 
 # The identity-removal settings of advae-tabletop beyond the paper's adversary, chosen on validation scenes
-# (advae-hub/tabletop-relations-val with scripts/select_identity.py; the candidates and their figures are in
+# (advae-hub/tabletop-relations-val with experiments/select_identity.py; the candidates and their figures are in
 # the README), never on a test split: the HSIC independence penalty between mu_p and e_j, weight 1.
 IDENTITY_REMOVAL = {"independence_weight": 1.0}
 

@@ -12,7 +12,7 @@ each), and the time of the batched probes of each run. The transfer heads are th
 (``fit_frozen_heads``) and are not run here.
 
     # this round's check: the previous defaults (fp32 heads, 512-wide fresh adversary) against the new ones
-    .venv/bin/python scripts/compare_probes.py --encoders outputs/reproduce \\
+    .venv/bin/python experiments/compare_probes.py --encoders outputs/reproduce \\
         --base-head-precision fp32 --base-fresh-hidden 512 --head-precision bf16 --fresh-hidden 256
 """
 
@@ -29,7 +29,7 @@ from scipy import stats
 from advae_hub import load_dataset
 from advae_hub.eval.evaluate import EvalConfig, evaluate
 from advae_hub.eval.stats import bootstrap_ci
-from advae_hub.reproduce import VARIANTS, trained_encoders
+from advae_hub.studies.reproduction import VARIANTS, trained_encoders
 
 METRICS = {  # name -> (section, key) of results.json; selection rows are per condition
     "MLP identity": ("leakage", "mlp_accuracy"),

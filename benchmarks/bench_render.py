@@ -2,7 +2,7 @@
 uses), on the same layouts in the same run; then peak memory of a full dataset render at two sizes.
 
     .venv/bin/pip install -e ".[bench]"   # pybullet
-    .venv/bin/python scripts/bench_render.py [--scenes 300] [--sizes 200 800]
+    .venv/bin/python benchmarks/bench_render.py [--scenes 300] [--sizes 200 800]
 """
 
 from __future__ import annotations

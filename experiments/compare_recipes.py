@@ -9,7 +9,7 @@ attackers and probes per variant and recipe, and for every variant the paired di
 same data order and noise; the initialisations differ with the architecture) with its 95 % interval, beside
 the noise floor (DVAE against DVAE with another noise seed, under B).
 
-    .venv/bin/python scripts/compare_recipes.py --a outputs/reproduce-64px --b outputs/reproduce \\
+    .venv/bin/python experiments/compare_recipes.py --a outputs/reproduce-64px --b outputs/reproduce \\
         --output-dir outputs/compare-recipes
 """
 
@@ -20,7 +20,7 @@ from pathlib import Path
 
 from advae_hub import load_dataset
 from advae_hub.eval.evaluate import EvalConfig, evaluate
-from advae_hub.reproduce import VARIANTS, trained_encoders
+from advae_hub.studies.reproduction import VARIANTS, trained_encoders
 
 
 def main() -> None:

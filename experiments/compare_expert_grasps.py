@@ -2,7 +2,7 @@
 policy study uses (layout seed 9000), with the target position given exactly or ``--offset`` metres off in a
 direction that turns from layout to layout (what a policy's reach error does to the same grasp).
 
-    .venv/bin/python scripts/compare_expert_grasps.py --offset 0.012 \
+    .venv/bin/python experiments/compare_expert_grasps.py --offset 0.012 \
         --grasp centre= depth5=grasp_depth:-0.005 depth7=grasp_depth:-0.007 low6=grasp_height:0.006 low9=grasp_height:0.009
 
 Each ``--grasp`` is ``LABEL=FIELD:VALUE,...`` over ``PickConfig`` fields, applied to the v1.1 expert (canonical

@@ -12,9 +12,9 @@ from the evaluation set advae-hub/tabletop-relations), with the evaluation's own
 The rule the README applies: among ADVAE-family candidates whose relation probe stays >= 95 %, the lowest MLP
 identity. Prints one line per candidate and writes ``OUT/select.json``.
 
-    python scripts/select_identity.py --seeds 0
-    python scripts/select_identity.py --only advae hsic-1 --seeds 0 1
-    python scripts/select_identity.py --candidates 'mine={"independence_weight": 2.0}'
+    python experiments/select_identity.py --seeds 0
+    python experiments/select_identity.py --only advae hsic-1 --seeds 0 1
+    python experiments/select_identity.py --candidates 'mine={"independence_weight": 2.0}'
 """
 
 from __future__ import annotations

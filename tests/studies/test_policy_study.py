@@ -1,9 +1,10 @@
-"""The policy study's bookkeeping (scripts/policy_study.py): pooled counts, per-relation cells, wrong-pick bias."""
-
-import importlib.util
-from pathlib import Path
+"""The policy study's bookkeeping (advae_hub.studies.policy_study, ``advae-hub study policy``): pooled counts,
+per-relation cells, wrong-pick bias, and a tiny study end to end."""
 
 import pytest
+
+from advae_hub.cli import main
+from advae_hub.studies import policy_study
 
 NAMES = ["green_cube", "red_cube", "blue_cylinder", "yellow_prism", "pink_half_sphere"]
 TRAINING = {"blue_cylinder", "pink_half_sphere"}  # condition 1
@@ -11,11 +12,12 @@ TRAINING = {"blue_cylinder", "pink_half_sphere"}  # condition 1
 
 @pytest.fixture(scope="module")
 def study():
-    path = Path(__file__).parents[2] / "scripts" / "policy_study.py"
-    spec = importlib.util.spec_from_file_location("policy_study", path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return policy_study
+
+
+def _run_study(args: list[str]) -> None:
+    """The study from the command line (the flags of scripts/policy_study.py)."""
+    assert main(["study", "policy", *args]) == 0
 
 
 def _report(rollouts):
@@ -146,10 +148,10 @@ def test_a_tiny_study_on_ray_matches_the_study_in_this_process(study, ray_cluste
     threads = torch.get_num_threads()
     torch.set_num_threads(1)  # as in a worker: results are bit for bit the same at the same threads per job
     try:
-        study.main(args + ["--out", str(tmp_path / "here")])
+        _run_study(args + ["--out", str(tmp_path / "here")])
     finally:
         torch.set_num_threads(threads)
-    study.main(args + ["--out", str(tmp_path / "ray"), "--executor", "ray"])
+    _run_study(args + ["--out", str(tmp_path / "ray"), "--executor", "ray"])
     here, ray = (json.loads((tmp_path / d / "results.json").read_text()) for d in ("here", "ray"))
     assert [(r["variant"], r["split"]) for r in ray] == [(v, s) for v in ("relation", "oracle", "pixels") for s in study.SPLITS]
     assert here == ray
@@ -158,5 +160,5 @@ def test_a_tiny_study_on_ray_matches_the_study_in_this_process(study, ray_cluste
     for p in policies:
         assert (tmp_path / "here" / p).read_bytes() == (tmp_path / "ray" / p).read_bytes()
     mtime = (tmp_path / "ray" / policies[0]).stat().st_mtime_ns
-    study.main(args + ["--out", str(tmp_path / "ray"), "--executor", "ray"])  # finished: trains and rolls out nothing
+    _run_study(args + ["--out", str(tmp_path / "ray"), "--executor", "ray"])  # finished: trains and rolls out nothing
     assert (tmp_path / "ray" / policies[0]).stat().st_mtime_ns == mtime

@@ -21,7 +21,7 @@ Then two more measurements, side by side in the same run:
 
 It ends with one ``RATIO <name> <value> target <value>`` line per ratio.
 
-    .venv/bin/python scripts/bench_train.py [--model advae] [--samples 3840] [--dataset NAME] [--seeds 5]
+    .venv/bin/python benchmarks/bench_train.py [--model advae] [--samples 3840] [--dataset NAME] [--seeds 5]
 
 ``--time-to-quality [--runs 5] [--eval-every 480]`` times both to a fixed validation quality instead, as MLPerf
 Training does, and prints ``RATIO train_time_to_quality``.
@@ -344,7 +344,7 @@ def main() -> None:
     if args.speedup_only:
         print_ratios(ratios)
         return
-    from advae_hub.reproduce import QUICK_ARCHITECTURE
+    from advae_hub.studies.reproduction import QUICK_ARCHITECTURE
 
     seeds = seeds_at_once(args.seeds, architecture=QUICK_ARCHITECTURE if args.seeds_architecture == "quick" else None)
     print(f"{args.seeds} seeds, forward + backward of the {args.seeds_architecture} pair encoder (batch 16 each):")
