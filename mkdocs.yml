@@ -66,6 +66,7 @@ nav:
   - Reports:
       - Overview: reports/README.md
       - Reproduction: reports/reproduction/README.md
+      - Machine kinds and precision: reports/machine-kinds/README.md
       - Zoo reference build: reports/zoo-reference-build/README.md
       - Evaluation speed: reports/evaluation-speed/README.md
       - Quick encoder on validation scenes: reports/quick-encoder-validation/README.md

@@ -55,7 +55,9 @@ def test_each_seed_of_a_group_follows_its_run_alone(grouped_and_alone, mini):
         for rg, ra in zip(hg, ha):  # then rounding compounds (Adam's first steps are about lr * sign(grad))
             assert rg["vae"] == pytest.approx(ra["vae"], rel=1e-3)
         eg, ea = _mu_p(g, crops), _mu_p(a, crops)
-        assert ((eg - ea).norm() / ea.norm()).item() < 0.05  # measured 0.3-2.5 %; another seed's model: ~140 %
+        # the rounding of grouped and single convolutions differs by kernel: measured 0.3-2.5 % on intel-amx, up to
+        # 6.8 % on amd-avx2; another seed's model differs by ~140 % (checked below)
+        assert ((eg - ea).norm() / ea.norm()).item() < 0.15
     other = _mu_p(alone[1], crops)
     assert ((_mu_p(grouped[0], crops) - other).norm() / other.norm()).item() > 0.5  # the check can tell seeds apart
 
