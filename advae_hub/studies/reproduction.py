@@ -156,13 +156,12 @@ def reproduce(recipe: str = "quick", output_dir: str | Path = "outputs/reproduce
 
 def _train_precision(r: ReproduceRecipe) -> str:
     """What the encoders' training precision resolves to here, and why (it changes the trained encoders)."""
-    import torch
-
     from ..train.recipes import get_recipe
+    from ..train.trainer import resolve_device
     from ..utils.amp import choose_precision
 
     requested = r.train_overrides.get("precision") or get_recipe(r.train_recipe).precision
-    choice = choose_precision(requested, "cuda" if torch.cuda.is_available() else "cpu")
+    choice = choose_precision(requested, resolve_device(r.train_overrides.get("device", "auto")))
     return f"{choice.used} ({choice.requested}: {choice.reason})"
 
 
