@@ -91,4 +91,5 @@ nav:
       - tabletop-relations-novel: dataset_cards/tabletop-relations-novel.md
       - tabletop-relations-val: dataset_cards/tabletop-relations-val.md
       - tabletop-relations-train: dataset_cards/tabletop-relations-train.md
+      - tabletop-relations-random: dataset_cards/tabletop-relations-random.md
   - Changelog: changelog.md

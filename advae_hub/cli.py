@@ -167,13 +167,15 @@ class RecordConfig:
     root: str | None = None
 
 
-ZOO_ACTIONS = ("list", "build", "push")
+ZOO_ACTIONS = ("list", "build", "ship", "push")
 
 
 @dataclass
 class ZooConfig:
-    """action: list, build (train and install locally) or push (to the Hub; needs a token and network).
-    name: the zoo entry (build, push). seed: training seed (build). repo_id: Hub repo (push; default the entry's).
+    """action: list, build (train and install locally), ship (copy the installed build into the package's
+    shipped weights; for maintainers) or push (to the Hub; needs a token and network).
+    name: the zoo entry (build, ship, push). seed: training seed (build). repo_id: Hub repo (push; default the
+    entry's).
     """
 
     action: str
@@ -288,12 +290,14 @@ def cmd_finetune(cfg) -> int:
 
 
 def cmd_zoo(cfg: ZooConfig) -> int:
-    from .models.zoo import get_zoo_entry, list_models
+    from .models.zoo import file_sha256, get_zoo_entry, installed_path, list_models, ship, shipped_path
 
     if cfg.action == "list":
         for name in list_models():
             e = get_zoo_entry(name)
-            print(f"{name:16s} {e.config.model_type:6s} recipe={e.recipe or '-':6s} {e.dataset}@{e.dataset_version}  {e.description}")
+            where = "shipped" if shipped_path(name) else "built on first use"
+            print(f"{name:16s} {e.config.model_type:6s} recipe={e.recipe or '-':6s} {e.dataset}@{e.dataset_version}  [{where}]  "
+                  f"{e.description}")
             if e.metrics:
                 print(" " * 17 + "measured: " + ", ".join(f"{k}={v:g}" for k, v in e.metrics.items()))
         return 0
@@ -303,6 +307,17 @@ def cmd_zoo(cfg: ZooConfig) -> int:
 
         path = build_zoo_model(cfg.name, seed=cfg.seed, measure=lambda m: measure_zoo_metrics(cfg.name, m))
         print(f"installed {cfg.name} at {path}")
+        return 0
+    if cfg.action == "ship":
+        from .eval.zoo_metrics import measure_zoo_metrics
+        from .models.modeling_advae import RelationAutoencoder
+        from .models.zoo import CHECK_DATASET
+
+        snapshot = ship(cfg.name, installed_path(cfg.name))
+        check = measure_zoo_metrics(cfg.name, RelationAutoencoder.from_pretrained(snapshot), dataset=CHECK_DATASET,
+                                    precision="fp32")
+        print(f"shipped {cfg.name} at {snapshot}\nrecord in its ZooEntry (with the build's figures as metrics):\n"
+              f"  weights_sha256={file_sha256(snapshot / 'model.safetensors')!r},\n  check_metrics={check!r},")
         return 0
     from .models.modeling_advae import RelationAutoencoder
 

@@ -182,11 +182,11 @@ def test_new_object_set_end_to_end_with_the_cli(tmp_path, mini, capsys):
     from advae_hub.models.zoo import installed_path
 
     shutil.rmtree(installed_path("test-advae-tiny"), ignore_errors=True)  # whatever an earlier test installed
-    # test-advae-tiny is in no cache and the Hub is unreachable: --from builds it from its registered recipe
+    # test-advae-tiny is in no cache and the Hub is unreachable: --from takes the weights shipped with the package
     assert main(["finetune", "--from", "test-advae-tiny", "--dataset", str(train_file), "--root", str(root / "novel-shapes"),
                  "--max-steps", "4", "--batch-size", "8", "--output-dir", str(tmp_path / "ft")]) == 0
     out = capsys.readouterr().out
-    assert "test-advae-tiny is not cached and the Hub is unreachable; building it" in out
+    assert "building it" not in out
     tuned = json.loads((tmp_path / "ft" / "model" / "config.json").read_text())
     assert tuned["dataset"] == "my-lab/novel-shapes"
     assert main(["eval", "--models", "test-advae-tiny", f"tuned={tmp_path / 'ft' / 'model'}", "--dataset", str(eval_file),

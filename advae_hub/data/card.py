@@ -19,6 +19,19 @@ def dataset_card(entry: DatasetEntry) -> str:
         for o in sc.catalog.objects
     )
     features = "\n".join(f"- `{k}`" for k in [IMAGE_KEY, *GEOMETRY_KEYS])
+    draw = ""
+    if n < len(sc.catalog.objects):
+        draw = (f"\n\nEach arrangement draws its {n - 1} objects besides the reference at random from the catalog's "
+                f"{len(sc.catalog.objects) - 1}, so `objects.catalog_id` differs from scene to scene.")
+    if sc.catalog.name == "random":
+        from ..sim.catalog import EXCLUDED_HUES_DEG, RANDOM_SHAPES
+
+        hues = ", ".join(f"{k} {lo:g}-{hi:g}" for k, (lo, hi) in EXCLUDED_HUES_DEG.items())
+        draw += (f" Besides the paper's objects, the catalog is a procedural family: shapes {', '.join(RANDOM_SHAPES)} "
+                 "with random sizes and saturated random colours. Kept out of it, so that "
+                 "`advae-hub/tabletop-relations-novel` stays unseen: spheres, boxes and cylinders within 25 % of a "
+                 f"novel object's size in every dimension, hues (degrees) {hues}, and white and greys (saturation "
+                 ">= 0.6).")
     return f"""---
 license: apache-2.0
 task_categories:
@@ -70,7 +83,7 @@ Catalog `{sc.catalog.name}` (sizes in cm: box half extents, cylinder radius and 
 
 | object | shape | size | colour | shape class | reference |
 |---|---|---|---|---|---|
-{objects}
+{objects}{draw}
 
 ## Structure
 

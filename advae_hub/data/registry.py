@@ -122,12 +122,18 @@ _BUILTIN = [
      "Validation: 400 arrangements of the paper's objects for choosing settings, disjoint from training and test sets"),
     ("advae-hub/tabletop-relations-train", "paper", 2000, 2024, 100, "tabletop-relations-train.md",
      "Paper-sized training set: 2000 arrangements, disjoint from the evaluation set advae-hub/tabletop-relations"),
+    ("advae-hub/tabletop-relations-random", "random", 960, 2027, 80, "tabletop-relations-random.md",
+     "Randomised objects: 960 arrangements of the green cube and four objects drawn per scene from 44 (the "
+     "paper's four and 40 procedural ones), none of the novel set's shapes or colours"),
 ]
+# Objects per scene, reference included, where a scene draws from a larger catalog (default: the whole catalog).
+_OBJECTS_PER_SCENE = {"advae-hub/tabletop-relations-random": 5}
 
 
 def _builtin() -> None:
     for name, catalog, n, seed, chunk, card, desc in _BUILTIN:
-        recipe = DatasetRecipe(name=name, version="v1.0", scene=SceneConfig(catalog=get_catalog(catalog)),
+        scene = SceneConfig(catalog=get_catalog(catalog), objects_per_scene=_OBJECTS_PER_SCENE.get(name))
+        recipe = DatasetRecipe(name=name, version="v1.0", scene=scene,
                                n_scenes=n, seed=seed, chunk_size=chunk, description=desc)
         register_dataset(DatasetEntry(recipe, checksum=PINNED[f"{name}@v1.0"], card=card))
 
@@ -139,6 +145,7 @@ PINNED: dict[str, str | None] = {
     "advae-hub/tabletop-relations-novel@v1.0": "13de8af12c17b5274e88fa1be21eb95ba43d9c4bbbea0a8f451d9047072ec007",
     "advae-hub/tabletop-relations-val@v1.0": "414f0be83f48a42dd2bcf7078c83fca1dd82fd4b495e83ea4da65e561e24983d",
     "advae-hub/tabletop-relations-train@v1.0": "2c5dbe5ece430a987474d701e418b8265e2738135ae10947899976c704ccdb24",
+    "advae-hub/tabletop-relations-random@v1.0": "0c602b1c3f8e21efacaac32f5560328015df2ad1da1028ea1e8a95e13337b59c",
 }
 
 _builtin()

@@ -3,7 +3,8 @@
 
 What we add to the mixin: saves are atomic (a reader never sees half a checkpoint), weights are loaded from
 safetensors only with every mismatch named (pickles are refused, never unpickled), and a zoo name resolves as
-``load_dataset`` resolves a dataset: local zoo cache, then the entry's Hub repo, then a build from its recipe.
+``load_dataset`` resolves a dataset: local zoo cache, then the weights shipped with the package, then the
+entry's Hub repo, then a build from its recipe.
 """
 
 from __future__ import annotations
@@ -43,8 +44,9 @@ def resolve_pretrained(name_or_path: str | Path, *, revision: str | None = None,
                        force_download: bool = False, local_files_only: bool = False, build: bool = True) -> Path:
     """A directory with config.json + model.safetensors for a local directory, a zoo name or a Hub repo id.
 
-    Zoo names: the local zoo cache, then the entry's Hub repo, then (``build=True`` and not
-    ``local_files_only``) a build from the entry's recipe with the reference build's seed.
+    Zoo names: the local zoo cache, then the weights shipped with the package (``zoo.SHIPPED_WEIGHTS``), then
+    the entry's Hub repo, then (``build=True`` and not ``local_files_only``) a build from the entry's recipe with
+    the reference build's seed.
     """
     from . import zoo
 
@@ -57,6 +59,9 @@ def resolve_pretrained(name_or_path: str | Path, *, revision: str | None = None,
         local = zoo.installed_path(name)
         if _complete(local) and not force_download:
             return local
+        shipped = None if force_download or revision not in (None, zoo.get_zoo_entry(name).hub_revision) else zoo.shipped_path(name)
+        if shipped is not None:
+            return shipped
         entry = zoo.get_zoo_entry(name)
         repo_id, rev = entry.hub_repo_id, revision or entry.hub_revision
     elif p.exists() or name.startswith((".", "/")) or name.count("/") != 1:

@@ -35,7 +35,7 @@ class ADVAEConfig:
             learns nothing from e_ij, and rewarding the encoder further would reward fooling it.
     Adversary (ADVAE only):
         adv_input: what d_psi regenerates (o_i, o_j) from: ``mean`` (the posterior mean mu_p, which every
-            downstream use takes; the default) or ``sample`` (the sampled z_p, as the first round did: the
+            downstream use takes; the default) or ``sample`` (the sampled z_p: the
             encoder then beats d_psi by inflating the variance and keeps identity in the mean).
         adv_steps: adversary updates per generator update (on the same batch's detached mu_p).
         adv_warmup_steps: steps during which only the adversaries learn (lambda = 0 for the generator).
@@ -53,6 +53,10 @@ class ADVAEConfig:
         independence_weight: weight of a non-adversarial penalty on the dependence of mu_p on e_j.
         independence: ``hsic`` (normalised HSIC with Gaussian kernels, median bandwidth) or ``xcov`` (squared
             cross-correlation of the standardised features).
+    Augmentation (any model type):
+        color_permutation: train on crops whose RGB channels are permuted, one random permutation per sample
+            applied alike to o_i, o_j and p_ij, so that an object's colour varies between scenes while every
+            scene stays consistent: nothing rewards keeping a fixed colour in e_ij.
     Provenance (filled by training, written into the model card):
         dataset, dataset_version, recipe, metrics.
     """
@@ -77,6 +81,7 @@ class ADVAEConfig:
     identity_clusters: int = 8
     independence_weight: float = 0.0
     independence: str = "hsic"
+    color_permutation: bool = False
     dataset: str | None = None
     dataset_version: str | None = None
     recipe: str | None = None

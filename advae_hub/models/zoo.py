@@ -3,19 +3,27 @@ its crop preprocessing, ``config.crop``), training recipe, dataset name and vers
 metrics measured when it was built.
 
 ``from_pretrained(NAME)`` resolves a zoo name as ``load_dataset`` resolves a dataset: the local zoo cache, then
-the entry's Hub repo, then a build from the registered recipe (same recipe and seed as the reference build).
+the weights shipped with the package, then the entry's Hub repo, then a build from the registered recipe (same
+recipe and seed as the reference build).
+
+Shipped weights live in ``SHIPPED_WEIGHTS``, a Hub cache folder (``models--OWNER--NAME/refs`` and ``snapshots``)
+inside the package, so they resolve through huggingface_hub's own ``snapshot_download(local_files_only=True)``
+with no network and no training.
 Building is training, a higher layer: ``advae_hub.train.zoo`` registers the builder here (``set_builder``), so
 this module never imports the trainer.
 """
 
 from __future__ import annotations
 
+import hashlib
+import shutil
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..data.crops import CropConfig
 from ..paths import models_dir
+from ..utils.io import atomic_dir_write
 from ..utils.registry import VersionedRegistry
 from .configuration_advae import ADVAEConfig
 
@@ -35,6 +43,10 @@ class ZooEntry:
         eval_dataset: where ``zoo build`` measures the entry's metrics.
         precision: arithmetic of its training and of the heads and attackers that measure it (``auto``: bf16
             where the CPU computes it natively; ``fp32`` gives figures that hold across CPU kinds).
+        weights_sha256: digest of the reference build's ``model.safetensors``; a shipped entry's weights must
+            match it (empty: nothing shipped).
+        check_metrics: the reference build's figures on ``CHECK_DATASET`` (small enough for the test suite to
+            re-measure from the shipped weights).
     """
 
     name: str
@@ -51,6 +63,8 @@ class ZooEntry:
     eval_dataset: str = "advae-hub/tabletop-relations"
     version: str = "v1.0"
     precision: str = "auto"
+    weights_sha256: str = ""
+    check_metrics: dict = field(default_factory=dict)
 
     @property
     def transforms(self) -> CropConfig:
@@ -58,6 +72,8 @@ class ZooEntry:
 
 
 _MINI = "advae-hub/tabletop-relations-mini"
+# Where a shipped entry's check_metrics are measured: the validation scenes the test suite renders anyway.
+CHECK_DATASET = "advae-hub/tabletop-relations-val"
 _ZOO: VersionedRegistry[ZooEntry] = VersionedRegistry("zoo model")
 
 # The reference build's figures: `advae-hub zoo build NAME` (seed 0) on a 2-core CPU machine, which measures
@@ -79,7 +95,7 @@ REFERENCE_METRICS: dict[str, dict] = {
 # config passes to the trainer.
 TRAINING_FIELDS = ("kld_weight", "pair_kld_weight", "adv_weight", "adv_bound", "adv_input", "adv_steps", "adv_warmup_steps", "adv_ramp_steps",
                     "blind_momentum", "identity_weight", "identity_loss", "identity_clusters", "independence_weight",
-                    "independence", "hidden_dims", "latent_dim", "crop")
+                    "independence", "color_permutation", "hidden_dims", "latent_dim", "crop")
 
 
 # The identity-removal settings of advae-tabletop beyond the paper's adversary, chosen on validation scenes
@@ -143,6 +159,11 @@ register_zoo_model(
         # fp32: its reference figures are checked on every CPU kind CI lands on, and bf16 (native, emulated or
         # absent) trains a different encoder on each
         precision="fp32",
+        # shipped: `advae-hub zoo build test-advae-tiny && advae-hub zoo ship test-advae-tiny` (amd-avx2, 2 threads)
+        weights_sha256="885771adb55e4314f7a2f590cf70d38eb81c7daa528649bfe6836b1babab57b2",
+        check_metrics={"eval_dataset": CHECK_DATASET, "selection_c0": 0.925, "selection_c1": 0.9202, "selection_c2": 0.8423,
+                       "knn_identity": 0.4525, "mlp_identity": 0.5813, "linear_identity": 0.3475,
+                       "fresh_adversary_over_blind": 0.748, "relation_probe": 0.8788},
     )
 )
 
@@ -162,6 +183,63 @@ def get_zoo_entry(name: str, version: str | None = None) -> ZooEntry:
 
 def installed_path(name: str) -> Path:
     return models_dir() / name
+
+
+SHIPPED_WEIGHTS = Path(__file__).with_name("weights")
+_SHIPPED_FILES = ("config.json", "model.safetensors", "README.md")
+
+
+def _repo_folder(repo_id: str) -> Path:
+    return SHIPPED_WEIGHTS / ("models--" + repo_id.replace("/", "--"))
+
+
+def shipped_path(name: str) -> Path | None:
+    """The snapshot folder of ``name``'s shipped weights, resolved by huggingface_hub offline; None if none ship."""
+    from huggingface_hub import snapshot_download
+
+    entry = get_zoo_entry(name)
+    if not entry.weights_sha256 or not _repo_folder(entry.hub_repo_id).is_dir():
+        return None
+    try:
+        path = Path(snapshot_download(entry.hub_repo_id, revision=entry.hub_revision, cache_dir=SHIPPED_WEIGHTS,
+                                      local_files_only=True))
+    except Exception:  # a partial or foreign folder: not shipped, resolution goes on to the Hub
+        return None
+    return path if all((path / f).is_file() for f in _SHIPPED_FILES[:2]) else None
+
+
+def shipped_models() -> list[str]:
+    return [n for n in list_models() if shipped_path(n) is not None]
+
+
+def file_sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def ship(name: str, directory: str | Path) -> Path:
+    """Copy a saved build of ``name`` (config.json, model.safetensors, README.md) into ``SHIPPED_WEIGHTS`` as
+    the Hub cache layout ``snapshot_download`` reads; returns the snapshot folder. Maintainers run it through
+    ``advae-hub zoo ship NAME`` and then record the printed digest as the entry's ``weights_sha256``."""
+    entry = get_zoo_entry(name)
+    src = Path(directory)
+    missing = [f for f in _SHIPPED_FILES if not (src / f).is_file()]
+    if missing:
+        raise FileNotFoundError(f"{src} lacks {missing}: ship a complete save_pretrained folder (advae-hub zoo build {name})")
+    digest = hashlib.sha1()  # the snapshot's name stands in for a Hub commit hash: 40 hex digits of its content
+    for f in _SHIPPED_FILES:
+        digest.update(f.encode() + b"\0" + (src / f).read_bytes())
+    commit = digest.hexdigest()
+    repo = _repo_folder(entry.hub_repo_id)
+    shutil.rmtree(repo, ignore_errors=True)
+    snapshot = atomic_dir_write(repo / "snapshots" / commit,
+                                lambda tmp: [shutil.copyfile(src / f, tmp / f) for f in _SHIPPED_FILES])
+    (repo / "refs").mkdir(parents=True, exist_ok=True)
+    (repo / "refs" / entry.hub_revision).write_text(commit)
+    return snapshot
 
 
 # name, seed, progress -> installed directory. Registered by advae_hub.train.zoo (a higher layer).

@@ -175,7 +175,56 @@ def novel_catalog() -> Catalog:
     )
 
 
-CATALOGS = {"paper": paper_catalog, "novel": novel_catalog}
+# The procedural family of the randomised training set. Kept out of it, so that the novel set stays unseen:
+# spheres (the novel set's round shape), boxes and cylinders within 25 % of a novel object's size in every
+# dimension, and the novel colours (orange, purple, cyan; white and greys through the saturation floor). Hues
+# near the reference's green are kept out too, so the reference stays the one green object.
+RANDOM_SHAPES = ("box", "cylinder", "half_sphere", "capsule", "cone")
+# Uniform ranges of each size value (SIZE_FIELDS order, metres): tabletop objects of 2-6 cm, as the paper's.
+RANDOM_SIZE_RANGES = {"box": ((0.012, 0.03), (0.012, 0.03), (0.01, 0.025)), "cylinder": ((0.012, 0.026), (0.012, 0.028)),
+                      "half_sphere": ((0.018, 0.03),), "capsule": ((0.01, 0.016), (0.006, 0.016)),
+                      "cone": ((0.015, 0.026), (0.015, 0.028))}
+EXCLUDED_HUES_DEG = {"green (reference)": (90.0, 165.0), "orange": (18.0, 45.0), "cyan": (170.0, 200.0),
+                     "purple": (262.0, 292.0)}
+_HUE_NAMES = ((10, "red"), (60, "yellow"), (90, "lime"), (240, "blue"), (262, "indigo"), (320, "magenta"),
+              (345, "pink"), (360, "red"))
+
+
+def _hue_name(hue: float) -> str:
+    return next(name for edge, name in _HUE_NAMES if hue < edge)
+
+
+def _near(size: tuple[float, ...], other: tuple[float, ...], rel: float = 0.25) -> bool:
+    return len(size) == len(other) and all(abs(a - b) <= rel * b for a, b in zip(sorted(size), sorted(other)))
+
+
+def random_catalog(n_random: int = 40, seed: int = 2027) -> Catalog:
+    """The paper's five objects plus ``n_random`` objects drawn from a procedural family (``RANDOM_SHAPES``
+    with random sizes and saturated colours outside ``EXCLUDED_HUES_DEG``), for a training set whose scenes
+    each draw their objects from the catalog: an object's identity is then no constant of the data."""
+    import colorsys
+
+    import numpy as np
+
+    rng = np.random.default_rng(seed)
+    novel = [o for o in novel_catalog().objects if not o.reference]
+    objects = list(paper_catalog().objects)
+    while len(objects) < 5 + n_random:
+        shape = RANDOM_SHAPES[int(rng.integers(len(RANDOM_SHAPES)))]
+        size = tuple(round(float(rng.uniform(lo, hi)), 4) for lo, hi in RANDOM_SIZE_RANGES[shape])
+        if any(o.shape == shape and _near(size, o.size) for o in novel):
+            continue
+        hue = float(rng.uniform(0, 360))
+        if any(lo <= hue < hi for lo, hi in EXCLUDED_HUES_DEG.values()):
+            continue
+        rgb = colorsys.hsv_to_rgb(hue / 360, float(rng.uniform(0.6, 0.95)), float(rng.uniform(0.55, 0.95)))
+        name = f"{_hue_name(hue)}_{shape}_{len(objects):02d}"
+        objects.append(ObjectSpec(name, shape, size, (*(round(c, 4) for c in rgb), 1.0),
+                                  "boxy" if shape == "box" else "round", _hue_name(hue)))
+    return Catalog(name="random", objects=tuple(objects))
+
+
+CATALOGS = {"paper": paper_catalog, "novel": novel_catalog, "random": random_catalog}
 
 
 def get_catalog(name: str) -> Catalog:

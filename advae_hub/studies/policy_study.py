@@ -10,7 +10,7 @@ instructed object is a seen or an unseen one:
   (perfect selection: what is left is imitation; it trains nothing of its own);
 - ``displacement``: the same head and ACT on reference-to-object box displacements instead of pair embeddings
   (Table 2's upper bound: what the embeddings add beyond the boxes);
-- ``relation-soft``: the relation policy with ACT on the head's softmax mix (the first round's ``act_input``);
+- ``relation-soft``: the relation policy with ACT on the head's softmax mix (``act_input="soft"``);
 - ``relation-embedding`` / ``oracle-embedding``: the relation policy whose ACT also reads the selected object's
   embedding beside its box (``act_reads_pair_features=True``, the default up to v1.2's study), and that policy
   given the instructed object;

@@ -38,6 +38,7 @@ from ..utils.progress import progress_bar
 from ..errors import ConfigError
 from ..models.configuration_advae import ADVAEConfig
 from ..models.modeling_advae import MODEL_CLASSES, NoiseStreams, RelationAutoencoder, group_batches, seed_cat
+from .augment import augmentation_generator, permute_colors
 from .checkpoint import load_legacy_checkpoint
 from .state import TrainingRun, TrainObjects
 from .recipes import TrainRecipe, get_recipe
@@ -73,7 +74,7 @@ class TrainConfig:
             of ``checkpoint_every``, and after any step that ends ``checkpoint_every_s`` seconds or more after the
             last checkpoint (or the start of this process), whichever comes first; also at each epoch's end and
             at the last step. ``None`` turns either rule off. Checkpoints do not change the weights (except
-            under data parallelism, where each one syncs the buffers from rank 0, as before).
+            under data parallelism, where each one syncs the buffers from rank 0).
         resume: continue from the newest checkpoint in ``output_dir`` (it must have been written with the same
             settings, except epochs, max_steps, checkpointing, device and progress); False deletes it and the
             history and starts over. A checkpoint of the earlier layout (``out/checkpoint``) is moved to the
@@ -315,7 +316,7 @@ def train_group(cfgs: list[TrainConfig], dataset=None, scenes=None, group_dir: s
     """Train K configurations that differ only in ``seed``, ``noise_seed`` and ``output_dir`` as one seed group
     (one batched computation; see the module docstring) and return their model directories. The group's
     checkpoints and history go to ``group_dir``; each seed's model, history and plots to its ``output_dir``. One
-    config trains exactly as before (``group_dir`` is its ``output_dir``)."""
+    config trains alone (``group_dir`` is its ``output_dir``)."""
     from ..data.loading import load_dataset
 
     if not cfgs:
@@ -404,7 +405,10 @@ def train_group(cfgs: list[TrainConfig], dataset=None, scenes=None, group_dir: s
         perms = [torch.randperm(n, generator=torch.Generator().manual_seed(c.seed * 100003 + state["epoch"])) for c in cfgs]
         for step in range(state["step_in_epoch"], steps_per_epoch):
             idx = [perm[step * batch_size : (step + 1) * batch_size][rank * per_rank : (rank + 1) * per_rank] for perm in perms]
-            tensors = pairs.batch(idx[0]) if k_seeds == 1 else group_batches([pairs.batch(i) for i in idx])
+            samples = [pairs.batch(i) for i in idx]
+            if model.config.color_permutation:
+                samples = [permute_colors(t, augmentation_generator(c.seed, state["global_step"])) for t, c in zip(samples, cfgs)]
+            tensors = samples[0] if k_seeds == 1 else group_batches(samples)
             batch = [t.to(device).contiguous(memory_format=fmt) for t in tensors]
             losses = _gen_step(model, batch, opts, world, amp_dtype, step=state["global_step"], noise=noise)
             if rank == 0:

@@ -159,10 +159,11 @@ def test_zoo_registry_and_unbuilt_entry_message():
     assert e.config.model_type == "advae" and e.recipe == "quick" and e.hub_repo_id and e.transforms.size == 64
     from advae_hub.models.zoo import installed_path
 
-    assert not installed_path("advae-tabletop").exists()  # the session's empty cache; the Hub is unreachable
-    with pytest.raises(PretrainedLoadError, match="local_files_only=True never builds.*zoo build advae-tabletop"):
-        ADVAE.from_pretrained("advae-tabletop", local_files_only=True)
-    assert not installed_path("advae-tabletop").exists()  # and nothing was built
+    # dvae-tabletop ships no weights: the session's cache is empty and the Hub is unreachable
+    assert not installed_path("dvae-tabletop").exists() and "dvae-tabletop" not in advae_hub.models.zoo.shipped_models()
+    with pytest.raises(PretrainedLoadError, match="local_files_only=True never builds.*zoo build dvae-tabletop"):
+        DVAE.from_pretrained("dvae-tabletop", local_files_only=True)
+    assert not installed_path("dvae-tabletop").exists()  # and nothing was built
 
 
 def test_mistyped_zoo_name_suggests_the_closest():

@@ -36,7 +36,7 @@ class ADVAEACTConfig(ACTConfig):
             demonstrated target's, at inference the head's pick; imitation and selection learn apart, ACT never
             sees a box blurred between two objects, and the same policy evaluated with ``selection="oracle"`` is
             its own oracle row) or ``soft`` (the head's softmax-weighted mix of every object's embedding and box,
-            as the first round; ACT's loss also trains the head). Chosen on validation layouts (README).
+            ACT's loss then also trains the head). Chosen on validation layouts (reports/policy-study).
         hold_selection: at inference, keep the object the head picks on an episode's first frame for the rest
             of the episode (boxes come in layout order, so the same object is followed from frame to frame) instead
             of picking again every action chunk: once the arm reaches in it hides objects, the instructed one
