@@ -4,10 +4,11 @@ from .data.crops import CropConfig
 from .data.loading import TabletopRelations, load_dataset
 from .data.registry import DatasetEntry, DatasetRecipe, get_dataset_entry, list_datasets, register_dataset
 from .data.writer import DatasetIntegrityError, render_dataset
+from .models import ADVAE, DVAE, VAE, ADVAEConfig, PretrainedLoadError, list_models
 from .sim.catalog import Catalog, ObjectSpec, get_catalog
 from .sim.layout import SceneConfig
-from .models import ADVAE, DVAE, VAE, ADVAEConfig, PretrainedLoadError, list_models
 from .train.zoo import build_zoo_model  # also lets from_pretrained(NAME) build a zoo model on a miss
+
 
 def _version() -> str:
     import importlib.metadata

@@ -63,8 +63,10 @@ class RenderConfig:
             if self.shards < 1:
                 raise ConfigError(f"--shards must be >= 1, got {self.shards}")
             if self.shard != "0/1":
-                raise ConfigError(f"pass --shard {self.shard} (this process renders one shard) or --shards "
-                                  f"{self.shards} (it renders them all on an executor), not both")
+                raise ConfigError(
+                    f"pass --shard {self.shard} (this process renders one shard) or --shards "
+                    f"{self.shards} (it renders them all on an executor), not both"
+                )
         elif self.executor != "local" or self.workers is not None:
             raise ConfigError("--executor and --workers fan out the shards of a render: pass --shards N with them")
 
@@ -219,15 +221,24 @@ def cmd_render(cfg: RenderConfig) -> int:
     if cfg.shards is not None:
         from .data.sharded import render_shards
 
-        path = render_shards(cfg.name, cfg.version, root=cfg.root, shards=cfg.shards, executor=cfg.executor,
-                             workers=cfg.workers, address=cfg.address)
+        path = render_shards(
+            cfg.name,
+            cfg.version,
+            root=cfg.root,
+            shards=cfg.shards,
+            executor=cfg.executor,
+            workers=cfg.workers,
+            address=cfg.address,
+        )
         print(f"dataset ready at {path}")
         return 0
     shard = cfg.shard_index()
     path = render_dataset(cfg.name, cfg.version, root=cfg.root, shard=shard)
     if path is None:
-        print(f"shard {shard[0]}/{shard[1]} finished; when every shard has, run: advae-hub merge {cfg.name}"
-              + (f" --root {cfg.root}" if cfg.root else ""))
+        print(
+            f"shard {shard[0]}/{shard[1]} finished; when every shard has, run: advae-hub merge {cfg.name}"
+            + (f" --root {cfg.root}" if cfg.root else "")
+        )
     else:
         print(f"dataset ready at {path}")
     return 0
@@ -296,8 +307,10 @@ def cmd_zoo(cfg: ZooConfig) -> int:
         for name in list_models():
             e = get_zoo_entry(name)
             where = "shipped" if shipped_path(name) else "built on first use"
-            print(f"{name:16s} {e.config.model_type:6s} recipe={e.recipe or '-':6s} {e.dataset}@{e.dataset_version}  [{where}]  "
-                  f"{e.description}")
+            print(
+                f"{name:16s} {e.config.model_type:6s} recipe={e.recipe or '-':6s} {e.dataset}@{e.dataset_version}  [{where}]  "
+                f"{e.description}"
+            )
             if e.metrics:
                 print(" " * 17 + "measured: " + ", ".join(f"{k}={v:g}" for k, v in e.metrics.items()))
         return 0
@@ -314,10 +327,13 @@ def cmd_zoo(cfg: ZooConfig) -> int:
         from .models.zoo import CHECK_DATASET
 
         snapshot = ship(cfg.name, installed_path(cfg.name))
-        check = measure_zoo_metrics(cfg.name, RelationAutoencoder.from_pretrained(snapshot), dataset=CHECK_DATASET,
-                                    precision="fp32")
-        print(f"shipped {cfg.name} at {snapshot}\nrecord in its ZooEntry (with the build's figures as metrics):\n"
-              f"  weights_sha256={file_sha256(snapshot / 'model.safetensors')!r},\n  check_metrics={check!r},")
+        check = measure_zoo_metrics(
+            cfg.name, RelationAutoencoder.from_pretrained(snapshot), dataset=CHECK_DATASET, precision="fp32"
+        )
+        print(
+            f"shipped {cfg.name} at {snapshot}\nrecord in its ZooEntry (with the build's figures as metrics):\n"
+            f"  weights_sha256={file_sha256(snapshot / 'model.safetensors')!r},\n  check_metrics={check!r},"
+        )
         return 0
     from .models.modeling_advae import RelationAutoencoder
 
@@ -338,8 +354,15 @@ def cmd_reproduce(cfg: ReproduceConfig) -> int:
     from .reproduce import reproduce
 
     extra = {} if cfg.transfer_adapt_epochs is None else {"transfer_adapt_epochs": cfg.transfer_adapt_epochs}
-    reproduce(cfg.recipe, cfg.output_dir, workers=cfg.workers, seed_groups=cfg.seed_groups, executor=cfg.executor,
-              address=cfg.address, **extra)
+    reproduce(
+        cfg.recipe,
+        cfg.output_dir,
+        workers=cfg.workers,
+        seed_groups=cfg.seed_groups,
+        executor=cfg.executor,
+        address=cfg.address,
+        **extra,
+    )
     print(f"report: {Path(cfg.output_dir) / 'eval' / 'report.md'}")
     return 0
 
@@ -366,8 +389,10 @@ def cmd_record(cfg: RecordConfig) -> int:
         return 0
     ep = load_episodes(cfg.name, cfg.version, root=cfg.root)
     rate = ep.manifest["expert_success_rate"]
-    print(f"{ep.root}: {ep.manifest['n_episodes']} {ep.manifest['kind']} episodes"
-          + (f", expert success {100 * rate:.1f} %" if rate is not None else ""))
+    print(
+        f"{ep.root}: {ep.manifest['n_episodes']} {ep.manifest['kind']} episodes"
+        + (f", expert success {100 * rate:.1f} %" if rate is not None else "")
+    )
     return 0
 
 
@@ -375,11 +400,21 @@ def cmd_train_policy(cfg) -> int:
     from .policies.training import train_policy
     from .robot.episodes import load_episodes
 
-    out = train_policy(load_episodes(cfg.episodes, root=cfg.episodes_root), cfg.policy, cfg.output_dir, steps=cfg.steps,
-                       batch_size=cfg.batch_size, seed=cfg.seed, progress=cfg.progress,
-                       successful_only=cfg.successful_only, cache_frames=cfg.cache_frames,
-                       num_workers=cfg.num_workers, lr_schedule=cfg.lr_schedule,
-                       resume=cfg.resume, checkpoint_every=cfg.checkpoint_every)
+    out = train_policy(
+        load_episodes(cfg.episodes, root=cfg.episodes_root),
+        cfg.policy,
+        cfg.output_dir,
+        steps=cfg.steps,
+        batch_size=cfg.batch_size,
+        seed=cfg.seed,
+        progress=cfg.progress,
+        successful_only=cfg.successful_only,
+        cache_frames=cfg.cache_frames,
+        num_workers=cfg.num_workers,
+        lr_schedule=cfg.lr_schedule,
+        resume=cfg.resume,
+        checkpoint_every=cfg.checkpoint_every,
+    )
     print(f"policy saved to {out}")
     return 0
 
@@ -395,14 +430,27 @@ def cmd_eval_policy(cfg) -> int:
             r = evaluate_policy(p, run, env=env, output_dir=cfg.output_dir)
             results.append({k: v for k, v in r.items() if k != "rollouts"})
             reach = r["median_reach_error_m"]
-            print(f"{p} [condition {run.condition}, {run.split} objects, {r['n_rollouts']} layouts]: success "
-                  f"{100 * r['success_rate']:.1f} % [{100 * r['wilson95'][0]:.1f}, {100 * r['wilson95'][1]:.1f}] (95 % Wilson); closed on the instructed object "
-                  f"{100 * r['closed_on_target_rate']:.1f} %; median reach error "
-                  + (f"{100 * reach:.1f} cm" if reach is not None else "- (never closed)")
-                  + ("" if r["head_selection_accuracy"] is None else f"; head picked it {100 * r['head_selection_accuracy']:.1f} %"))
-            print("  per relation (success" + ("" if r["head_selection_accuracy"] is None else ", head picked it") + "): " + "; ".join(
-                f"{rel} {100 * v['success_rate']:.0f} %" + ("" if v["head_selection_accuracy"] is None else f", {100 * v['head_selection_accuracy']:.0f} %")
-                for rel, v in r["per_relation"].items()))
+            print(
+                f"{p} [condition {run.condition}, {run.split} objects, {r['n_rollouts']} layouts]: success "
+                f"{100 * r['success_rate']:.1f} % [{100 * r['wilson95'][0]:.1f}, {100 * r['wilson95'][1]:.1f}] (95 % Wilson); closed on the instructed object "
+                f"{100 * r['closed_on_target_rate']:.1f} %; median reach error "
+                + (f"{100 * reach:.1f} cm" if reach is not None else "- (never closed)")
+                + (
+                    ""
+                    if r["head_selection_accuracy"] is None
+                    else f"; head picked it {100 * r['head_selection_accuracy']:.1f} %"
+                )
+            )
+            print(
+                "  per relation (success"
+                + ("" if r["head_selection_accuracy"] is None else ", head picked it")
+                + "): "
+                + "; ".join(
+                    f"{rel} {100 * v['success_rate']:.0f} %"
+                    + ("" if v["head_selection_accuracy"] is None else f", {100 * v['head_selection_accuracy']:.0f} %")
+                    for rel, v in r["per_relation"].items()
+                )
+            )
     out = Path(cfg.output_dir)
     out.mkdir(parents=True, exist_ok=True)
     (out / "policy_results.json").write_text(json.dumps(results, indent=1))
@@ -445,54 +493,114 @@ _DATASET_VERSION = {"version": "dataset_version", "root": "dataset_root"}
 COMMANDS: dict[str, Command] = {
     "doctor": Command("versions, render device, and what to install", cmd_doctor, NoArgs),
     "datasets": Command("list registered datasets", cmd_datasets, NoArgs),
-    "render": Command("render a registered dataset (resumable, shardable)", cmd_render, RenderConfig, positional=("name",)),
-    "merge": Command("join the shards of a sharded render (LeRobot aggregate_datasets) and verify it", cmd_merge,
-                     MergeConfig, positional=("name",)),
-    "summary": Command("load (rendering if needed) a dataset, print and plot a summary", cmd_summary, SummaryConfig,
-                       positional=("name",)),
+    "render": Command(
+        "render a registered dataset (resumable, shardable)", cmd_render, RenderConfig, positional=("name",)
+    ),
+    "merge": Command(
+        "join the shards of a sharded render (LeRobot aggregate_datasets) and verify it",
+        cmd_merge,
+        MergeConfig,
+        positional=("name",),
+    ),
+    "summary": Command(
+        "load (rendering if needed) a dataset, print and plot a summary",
+        cmd_summary,
+        SummaryConfig,
+        positional=("name",),
+    ),
     "cards": Command("write the registered datasets' cards", cmd_cards, CardsConfig),
-    "train": Command("train VAE / DVAE / ADVAE", cmd_train, "advae_hub.train.trainer:TrainConfig", renames=_DATASET_VERSION,
-                     lists=("seeds",)),
-    "finetune": Command("continue training a pretrained model on a new dataset", cmd_finetune,
-                        "advae_hub.train.trainer:FinetuneConfig", renames={**_DATASET_VERSION, "from": "init_from"},
-                        lists=("seeds",)),
-    "eval": Command("relation selection, k-NN probes, leakage and t-SNE for trained encoders", cmd_eval,
-                    "advae_hub.eval.evaluate:EvalRunConfig", renames=_DATASET_VERSION,
-                    lists=("models", "conditions", "head_seeds"), flags={"no_finetune": ("--finetune=false",)}),
-    "reproduce": Command("render -> train (every variant, 5 seeds) -> evaluate, in one command", cmd_reproduce,
-                         ReproduceConfig),
-    "fetch-robot": Command("install the Franka Panda description from its registry wheel (once)", cmd_fetch_robot,
-                           FetchRobotConfig, flags={"force": ("--force=true",)}),
-    "record": Command("record (or list) robot interaction episode datasets with the scripted expert", cmd_record,
-                      RecordConfig, positional=("name",)),
+    "train": Command(
+        "train VAE / DVAE / ADVAE",
+        cmd_train,
+        "advae_hub.train.trainer:TrainConfig",
+        renames=_DATASET_VERSION,
+        lists=("seeds",),
+    ),
+    "finetune": Command(
+        "continue training a pretrained model on a new dataset",
+        cmd_finetune,
+        "advae_hub.train.trainer:FinetuneConfig",
+        renames={**_DATASET_VERSION, "from": "init_from"},
+        lists=("seeds",),
+    ),
+    "eval": Command(
+        "relation selection, k-NN probes, leakage and t-SNE for trained encoders",
+        cmd_eval,
+        "advae_hub.eval.evaluate:EvalRunConfig",
+        renames=_DATASET_VERSION,
+        lists=("models", "conditions", "head_seeds"),
+        flags={"no_finetune": ("--finetune=false",)},
+    ),
+    "reproduce": Command(
+        "render -> train (every variant, 5 seeds) -> evaluate, in one command", cmd_reproduce, ReproduceConfig
+    ),
+    "fetch-robot": Command(
+        "install the Franka Panda description from its registry wheel (once)",
+        cmd_fetch_robot,
+        FetchRobotConfig,
+        flags={"force": ("--force=true",)},
+    ),
+    "record": Command(
+        "record (or list) robot interaction episode datasets with the scripted expert",
+        cmd_record,
+        RecordConfig,
+        positional=("name",),
+    ),
     "train-policy": Command(
-        "train the advae_act policy (or its pixels-only baseline) on episodes", cmd_train_policy,
-        "advae_hub.policies.training:TrainPolicyConfig", renames={"encoder": "policy.encoder", "root": "episodes_root"},
-        flags={"pixels_only": ("--policy.use_relation_embeddings=false", "--policy.encoder=null",
-                               "--policy.act_sees_images=true"),
-               "finetune_encoder": ("--policy.freeze_encoder=false",),
-               "act_images": ("--policy.act_sees_images=true",),
-               "all_demos": ("--successful_only=false",),
-               "no_resume": ("--resume=false",), "resume": ("--resume=true",)}),
+        "train the advae_act policy (or its pixels-only baseline) on episodes",
+        cmd_train_policy,
+        "advae_hub.policies.training:TrainPolicyConfig",
+        renames={"encoder": "policy.encoder", "root": "episodes_root"},
+        flags={
+            "pixels_only": (
+                "--policy.use_relation_embeddings=false",
+                "--policy.encoder=null",
+                "--policy.act_sees_images=true",
+            ),
+            "finetune_encoder": ("--policy.freeze_encoder=false",),
+            "act_images": ("--policy.act_sees_images=true",),
+            "all_demos": ("--successful_only=false",),
+            "no_resume": ("--resume=false",),
+            "resume": ("--resume=true",),
+        },
+    ),
     "eval-policy": Command(
-        "closed-loop success of saved policies on held-out layouts, by condition", cmd_eval_policy,
-        "advae_hub.policies.evaluation:PolicyEvalRunConfig", lists=("policy", "split"),
-        renames={"condition": "eval.condition", "layouts": "eval.n_layouts", "max_steps": "eval.max_steps",
-                 "videos": "eval.n_videos", "seed": "eval.seed"}),
-    "zoo": Command("list, build (train and install locally) or push zoo models", cmd_zoo, ZooConfig,
-                   positional=("action", "name")),
+        "closed-loop success of saved policies on held-out layouts, by condition",
+        cmd_eval_policy,
+        "advae_hub.policies.evaluation:PolicyEvalRunConfig",
+        lists=("policy", "split"),
+        renames={
+            "condition": "eval.condition",
+            "layouts": "eval.n_layouts",
+            "max_steps": "eval.max_steps",
+            "videos": "eval.n_videos",
+            "seed": "eval.seed",
+        },
+    ),
+    "zoo": Command(
+        "list, build (train and install locally) or push zoo models", cmd_zoo, ZooConfig, positional=("action", "name")
+    ),
 }
 
 # Commands of two words, ``advae-hub GROUP NAME``: a ``COMMANDS`` key with a space, its first word a group.
 COMMAND_GROUPS = {"study": "the studies the reports come from (advae_hub.studies): reproduce, policy"}
-COMMANDS["study reproduce"] = replace(COMMANDS["reproduce"], help="the reproduction, the same as `advae-hub reproduce`: "
-                                      "render -> train (every variant, 5 seeds) -> evaluate")
+COMMANDS["study reproduce"] = replace(
+    COMMANDS["reproduce"],
+    help="the reproduction, the same as `advae-hub reproduce`: render -> train (every variant, 5 seeds) -> evaluate",
+)
 COMMANDS["study policy"] = Command(
     "the relation policy vs its bounds and pixels-only, closed loop, by condition and seed (resumable)",
-    cmd_study_policy, "advae_hub.studies.policy_study:PolicyStudyConfig", lists=("conditions", "seeds", "variants"),
-    flags={"act_images": ("--act_images=true",), "act_reads_pair_features": ("--act_reads_pair_features=true",),
-           "hold_selection": ("--hold_selection=true",), "no_hold_selection": ("--hold_selection=false",),
-           "report_only": ("--report_only=true",)})
+    cmd_study_policy,
+    "advae_hub.studies.policy_study:PolicyStudyConfig",
+    lists=("conditions", "seeds", "variants"),
+    flags={
+        "act_images": ("--act_images=true",),
+        "act_reads_pair_features": ("--act_reads_pair_features=true",),
+        "hold_selection": ("--hold_selection=true",),
+        "no_hold_selection": ("--hold_selection=false",),
+        "report_only": ("--report_only=true",),
+    },
+)
 
 
 def split_command(argv: Sequence[str]) -> tuple[str | None, list[str]]:
@@ -550,8 +658,9 @@ def config_parser(cls: type, prog: str):
 
     from .cli_docs import apply_field_help, help_formatter
 
-    parser = ArgumentParser(config_class=cls, prog=prog, exit_on_error=True,
-                            formatter_class=help_formatter(SimpleHelpFormatter))
+    parser = ArgumentParser(
+        config_class=cls, prog=prog, exit_on_error=True, formatter_class=help_formatter(SimpleHelpFormatter)
+    )
     apply_field_help(parser.parser, cls)
     return parser
 
@@ -586,8 +695,12 @@ def parse_config(command: str, args: Sequence[str]):
 
 
 def _top_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="advae-hub", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter,
-                                epilog="`advae-hub COMMAND --help` lists the fields of a command's config.")
+    p = argparse.ArgumentParser(
+        prog="advae-hub",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="`advae-hub COMMAND --help` lists the fields of a command's config.",
+    )
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
     groups = {}
     for name, cmd in COMMANDS.items():
@@ -597,7 +710,8 @@ def _top_parser() -> argparse.ArgumentParser:
             continue
         if group not in groups:  # ``advae-hub study --help`` lists the group's commands
             groups[group] = sub.add_parser(group, help=COMMAND_GROUPS[group], prog=f"advae-hub {group}").add_subparsers(
-                dest="subcommand", required=True, metavar=group.upper())
+                dest="subcommand", required=True, metavar=group.upper()
+            )
         groups[group].add_parser(rest, help=cmd.help, add_help=False)
     return p
 

@@ -59,7 +59,7 @@ def _section_docs(doc: str) -> dict[str, str]:
                     carried = ""
                     tail = re.search(r"(?:^|\s)((?:[A-Za-z_]\w*\s*/\s*)+)$", text[-1]) if text else None
                     if tail:  # ``a /`` at the end of a line: ``a / b: text`` wrapped before ``b``
-                        carried, text[-1] = tail[1], text[-1][:tail.start(1)].rstrip()
+                        carried, text[-1] = tail[1], text[-1][: tail.start(1)].rstrip()
                     for n in names:
                         out.setdefault(n, " ".join(text))
                     entry_indent = indent
@@ -84,7 +84,7 @@ def _sentence_docs(doc: str, fields: list[str]) -> dict[str, str]:
     for k, m in enumerate(marks):
         end = marks[k + 1].start() if k + 1 < len(marks) else len(flat)
         for name in m[1].split("/"):
-            out.setdefault(name.strip(), flat[m.end():end].strip())
+            out.setdefault(name.strip(), flat[m.end() : end].strip())
     return out
 
 
@@ -286,7 +286,9 @@ def cli_reference_markdown(heading: str = "##") -> str:
     from .cli import COMMANDS
 
     index = ["| command | what |", "|---|---|"]
-    index += [f"| [`{n}`](#advae-hub-{n.replace(' ', '-')}) | {c.help} |" for n, c in COMMANDS.items()]  # ``study policy``
+    index += [
+        f"| [`{n}`](#advae-hub-{n.replace(' ', '-')}) | {c.help} |" for n, c in COMMANDS.items()
+    ]  # ``study policy``
     body = [command_markdown(n, heading) for n in COMMANDS]
     return "\n".join(index) + "\n\n" + "\n".join(body)
 

@@ -8,15 +8,28 @@ import platform
 
 def report() -> tuple[str, bool]:
     lines = [f"python {platform.python_version()} ({platform.machine()})"]
-    for dist in ("advae-hub", "torch", "torchvision", "lerobot", "accelerate", "datasets", "huggingface-hub", "sapien", "safetensors",
-                 "lerobot_policy_advae_act", "lerobot_env_advae_tabletop"):  # the last two: LeRobot plugins (plugins/)
+    for dist in (
+        "advae-hub",
+        "torch",
+        "torchvision",
+        "lerobot",
+        "accelerate",
+        "datasets",
+        "huggingface-hub",
+        "sapien",
+        "safetensors",
+        "lerobot_policy_advae_act",
+        "lerobot_env_advae_tabletop",
+    ):  # the last two: LeRobot plugins (plugins/)
         try:
             lines.append(f"{dist} {md.version(dist)}")
         except md.PackageNotFoundError:
             lines.append(f"{dist} NOT INSTALLED (run `bash scripts/setup.sh`)")
     import torch
 
-    lines.append(f"torch device: {'cuda (' + torch.cuda.get_device_name(0) + ')' if torch.cuda.is_available() else 'cpu'}")
+    lines.append(
+        f"torch device: {'cuda (' + torch.cuda.get_device_name(0) + ')' if torch.cuda.is_available() else 'cpu'}"
+    )
     from .utils.amp import choose_precision
     from .utils.hardware import cpu_kind
 

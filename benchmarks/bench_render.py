@@ -46,7 +46,10 @@ class PyBulletPipeline:
             else:
                 path = str(cached_mesh("half_sphere", half_sphere_obj()))
                 vis = p.createVisualShape(
-                    p.GEOM_MESH, fileName=path, meshScale=[s[0]] * 3, rgbaColor=list(spec.color),
+                    p.GEOM_MESH,
+                    fileName=path,
+                    meshScale=[s[0]] * 3,
+                    rgbaColor=list(spec.color),
                     visualFramePosition=[0, 0, -s[0] / 2],
                 )
             self.bodies.append(p.createMultiBody(0, baseVisualShapeIndex=vis, basePosition=[0, 0, -10]))
@@ -123,9 +126,15 @@ def main() -> None:
     t_ours_single = _pipeline(sapien_render, layouts)
     t_pyb = _pipeline(pyb.render, layouts)
     print(f"scene -> render -> boxes -> crops, {args.scenes} scenes at {cfg.image_size}px, same layouts:")
-    print(f"  SAPIEN (advae_hub):       {args.scenes / t_ours:7.1f} scenes/s  ({1000 * t_ours / args.scenes:.1f} ms/scene; crops of 32 scenes per RoIAlign call, cut while the next 32 render)")
-    print(f"  SAPIEN, one at a time:    {args.scenes / t_ours_single:7.1f} scenes/s  ({1000 * t_ours_single / args.scenes:.1f} ms/scene)")
-    print(f"  PyBullet TinyRenderer:    {args.scenes / t_pyb:7.1f} scenes/s  ({1000 * t_pyb / args.scenes:.1f} ms/scene)")
+    print(
+        f"  SAPIEN (advae_hub):       {args.scenes / t_ours:7.1f} scenes/s  ({1000 * t_ours / args.scenes:.1f} ms/scene; crops of 32 scenes per RoIAlign call, cut while the next 32 render)"
+    )
+    print(
+        f"  SAPIEN, one at a time:    {args.scenes / t_ours_single:7.1f} scenes/s  ({1000 * t_ours_single / args.scenes:.1f} ms/scene)"
+    )
+    print(
+        f"  PyBullet TinyRenderer:    {args.scenes / t_pyb:7.1f} scenes/s  ({1000 * t_pyb / args.scenes:.1f} ms/scene)"
+    )
     print(f"  ratio SAPIEN / PyBullet:  {t_pyb / t_ours:7.2f}x  (target >= 3x)")
     print("full dataset render (render -> LeRobot chunks -> aggregate -> verify), fresh process each:")
     rows = [_peak_memory(n) for n in args.sizes]

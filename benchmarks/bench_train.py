@@ -50,8 +50,9 @@ from advae_hub.train.recipes import get_recipe
 from advae_hub.train.trainer import TrainConfig, train
 
 
-def reference_loop(model_type: str, pairs, samples: int, seed: int, every: int | None = None,
-                   on_eval=None) -> tuple[torch.nn.Module, float]:
+def reference_loop(
+    model_type: str, pairs, samples: int, seed: int, every: int | None = None, on_eval=None
+) -> tuple[torch.nn.Module, float]:
     """The paper-style loop for ``samples`` samples: (model, samples/s). ``on_eval(model, seen)`` runs after every
     ``every`` samples (its time is not part of the samples/s; a time-to-quality clock counts it)."""
     paper = get_recipe("paper")
@@ -106,7 +107,9 @@ def time_to_quality(times: list[float | None]) -> float | None:
     return sum(kept) / len(kept)
 
 
-def reference_to_quality(model_type: str, pairs, val_pairs, samples: int, every: int, seed: int) -> list[tuple[float, int, float]]:
+def reference_to_quality(
+    model_type: str, pairs, val_pairs, samples: int, every: int, seed: int
+) -> list[tuple[float, int, float]]:
     """One reference run with a validation L_VAE every ``every`` samples: (seconds since start, samples, loss)
     per evaluation, the clock running through the evaluations as MLPerf's does."""
     curve, t0 = [], time.perf_counter()
@@ -119,8 +122,9 @@ def reference_to_quality(model_type: str, pairs, val_pairs, samples: int, every:
     return curve
 
 
-def ours_to_quality(model_type: str, ds, val_pairs, target: float, every: int, max_samples: int, seed: int,
-                    batch: int, lr: float) -> tuple[float | None, list[tuple[float, int, float]]]:
+def ours_to_quality(
+    model_type: str, ds, val_pairs, target: float, every: int, max_samples: int, seed: int, batch: int, lr: float
+) -> tuple[float | None, list[tuple[float, int, float]]]:
     """Our training step (``advae_hub.train.trainer._gen_step``: the quick recipe's batch, learning rate,
     precision and memory format, the trainer's batched gathers and sample order) with a validation L_VAE every
     ``every`` samples; stops at the first evaluation at or below ``target``. Returns (seconds to the target or
@@ -130,7 +134,9 @@ def ours_to_quality(model_type: str, ds, val_pairs, target: float, every: int, m
 
     t0 = time.perf_counter()
     quick = get_recipe("quick")
-    cfg = TrainConfig(model=model_type, recipe="quick", dataset=ds.name, seed=seed, batch_size=batch, lr=lr, progress=False)
+    cfg = TrainConfig(
+        model=model_type, recipe="quick", dataset=ds.name, seed=seed, batch_size=batch, lr=lr, progress=False
+    )
     torch.manual_seed(seed)
     model = build_model(cfg, quick, ds)
     pairs = ds.pairs(model.transforms(), progress=False)
@@ -176,8 +182,8 @@ def seeds_at_once(k: int, batch: int = 16, architecture: dict | None = None) -> 
     fields), four ways (see the module docstring)."""
     from torch.func import functional_call, stack_module_state, vmap
 
-    from advae_hub.utils.amp import autocast, autocast_dtype
     from advae_hub.models.modeling_advae import Encoder
+    from advae_hub.utils.amp import autocast, autocast_dtype
 
     cfg = ADVAEConfig(**(architecture or {}))
     amp = autocast_dtype("bf16", torch.device("cpu"))
@@ -208,7 +214,10 @@ def seeds_at_once(k: int, batch: int = 16, architecture: dict | None = None) -> 
         with autocast("cpu", amp):
             backward(*vmap(lambda p, b, xi: functional_call(base, (p, b), (xi,)))(params, buffers, x))
 
-    weights = [(torch.randn(k * h, c, 3, 3) * 0.05).requires_grad_() for c, h in zip((3, *cfg.hidden_dims[:-1]), cfg.hidden_dims)]
+    weights = [
+        (torch.randn(k * h, c, 3, 3) * 0.05).requires_grad_()
+        for c, h in zip((3, *cfg.hidden_dims[:-1]), cfg.hidden_dims)
+    ]
     bns = [torch.nn.BatchNorm2d(k * h) for h in cfg.hidden_dims]
 
     def grouped():
@@ -218,8 +227,12 @@ def seeds_at_once(k: int, batch: int = 16, architecture: dict | None = None) -> 
                 h = F.relu(bn(F.conv2d(h, w, stride=2, padding=1, groups=k)))
             h.float().sum().backward()
 
-    return {"sequential": _timed(sequential), "vmap": _timed(vmapped), "grouped_conv": _timed(grouped),
-            "shared_weights_bound": _timed(one_batch)}
+    return {
+        "sequential": _timed(sequential),
+        "vmap": _timed(vmapped),
+        "grouped_conv": _timed(grouped),
+        "shared_weights_bound": _timed(one_batch),
+    }
 
 
 def trainer_seeds_at_once(k: int, dataset, steps: int, architecture: dict | None, model: str) -> dict[str, float]:
@@ -228,9 +241,18 @@ def trainer_seeds_at_once(k: int, dataset, steps: int, architecture: dict | None
     from advae_hub.train.trainer import train_group
 
     def cfg(tmp, seed):
-        return TrainConfig(model=model, recipe="quick", dataset=dataset.name, output_dir=f"{tmp}/seed{seed}", seed=seed,
-                           max_steps=steps, checkpoint_every=10**9, checkpoint_every_s=None, progress=False,
-                           model_overrides=dict(architecture or {}))
+        return TrainConfig(
+            model=model,
+            recipe="quick",
+            dataset=dataset.name,
+            output_dir=f"{tmp}/seed{seed}",
+            seed=seed,
+            max_steps=steps,
+            checkpoint_every=10**9,
+            checkpoint_every_s=None,
+            progress=False,
+            model_overrides=dict(architecture or {}),
+        )
 
     with tempfile.TemporaryDirectory() as tmp:
         alone = 0.0
@@ -238,7 +260,11 @@ def trainer_seeds_at_once(k: int, dataset, steps: int, architecture: dict | None
             m = MODEL_CLASSES[model].from_pretrained(train(cfg(tmp + "/alone", s), dataset=dataset))
             alone += steps * get_recipe("quick").batch_size / m.config.metrics["train_samples_per_s"]
         finals = train_group([cfg(tmp + "/group", s) for s in range(k)], dataset=dataset, group_dir=f"{tmp}/group")
-        group = steps * get_recipe("quick").batch_size / MODEL_CLASSES[model].from_pretrained(finals[0]).config.metrics["train_samples_per_s"]
+        group = (
+            steps
+            * get_recipe("quick").batch_size
+            / MODEL_CLASSES[model].from_pretrained(finals[0]).config.metrics["train_samples_per_s"]
+        )
     return {"one_after_another_s": alone, "group_s": group}
 
 
@@ -246,7 +272,7 @@ def machine_peak_flops() -> tuple[float, str]:
     best, which = 0.0, ""
     for dtype in (torch.bfloat16, torch.float32):
         a, b = torch.randn(4096, 4096, dtype=dtype), torch.randn(4096, 4096, dtype=dtype)
-        s = _timed(lambda: torch.mm(a, b), repeats=3)
+        s = _timed(lambda a=a, b=b: torch.mm(a, b), repeats=3)
         rate = 2 * 4096**3 / s
         if rate > best:
             best, which = rate, str(dtype).removeprefix("torch.")
@@ -287,9 +313,20 @@ def train_ours(model_type: str, ds, pairs, samples: int, seed: int, batch: int, 
     with tempfile.TemporaryDirectory() as tmp:
         steps = samples // batch
         epochs = -(-samples // (len(pairs) // batch * batch))
-        cfg = TrainConfig(model=model_type, recipe="quick", dataset=ds.name, output_dir=tmp, seed=seed, epochs=epochs,
-                          max_steps=steps, batch_size=batch, lr=lr, checkpoint_every=10**9, checkpoint_every_s=None,
-                          progress=False)
+        cfg = TrainConfig(
+            model=model_type,
+            recipe="quick",
+            dataset=ds.name,
+            output_dir=tmp,
+            seed=seed,
+            epochs=epochs,
+            max_steps=steps,
+            batch_size=batch,
+            lr=lr,
+            checkpoint_every=10**9,
+            checkpoint_every_s=None,
+            progress=False,
+        )
         ours = MODEL_CLASSES[model_type].from_pretrained(train(cfg, dataset=ds))
     return ours.config.metrics["train_samples_per_s"], eval_loss(ours, pairs)
 
@@ -301,17 +338,38 @@ def main() -> None:
     ap.add_argument("--dataset", default="advae-hub/tabletop-relations-mini")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--seeds", type=int, default=5, help="K of the seeds-at-once measurement")
-    ap.add_argument("--seeds-architecture", choices=("paper", "quick"), default="paper",
-                    help="encoder of the seeds-at-once measurement: the paper's, or the quick reproduction's (32 px, half width)")
+    ap.add_argument(
+        "--seeds-architecture",
+        choices=("paper", "quick"),
+        default="paper",
+        help="encoder of the seeds-at-once measurement: the paper's, or the quick reproduction's (32 px, half width)",
+    )
     ap.add_argument("--group-steps", type=int, default=60, help="training steps per seed of the seed-group measurement")
-    ap.add_argument("--candidates", nargs="+", default=[], metavar="BATCH:LR", type=parse_candidate,
-                    help="other batch sizes and learning rates of our trainer to compare with the same reference")
-    ap.add_argument("--speedup-only", action="store_true", help="only the reference loop and our trainer (no seeds, no peak)")
-    ap.add_argument("--time-to-quality", action="store_true",
-                    help="time to a fixed validation L_VAE instead (MLPerf's rule; see main_time_to_quality)")
-    ap.add_argument("--runs", type=int, default=5, help="runs per side of --time-to-quality (fastest and slowest dropped)")
-    ap.add_argument("--eval-every", type=int, default=480, help="samples between the validation evaluations of --time-to-quality")
-    ap.add_argument("--val-dataset", default="advae-hub/tabletop-relations-val", help="validation scenes of --time-to-quality")
+    ap.add_argument(
+        "--candidates",
+        nargs="+",
+        default=[],
+        metavar="BATCH:LR",
+        type=parse_candidate,
+        help="other batch sizes and learning rates of our trainer to compare with the same reference",
+    )
+    ap.add_argument(
+        "--speedup-only", action="store_true", help="only the reference loop and our trainer (no seeds, no peak)"
+    )
+    ap.add_argument(
+        "--time-to-quality",
+        action="store_true",
+        help="time to a fixed validation L_VAE instead (MLPerf's rule; see main_time_to_quality)",
+    )
+    ap.add_argument(
+        "--runs", type=int, default=5, help="runs per side of --time-to-quality (fastest and slowest dropped)"
+    )
+    ap.add_argument(
+        "--eval-every", type=int, default=480, help="samples between the validation evaluations of --time-to-quality"
+    )
+    ap.add_argument(
+        "--val-dataset", default="advae-hub/tabletop-relations-val", help="validation scenes of --time-to-quality"
+    )
     args = ap.parse_args()
     if args.time_to_quality:
         main_time_to_quality(args)
@@ -323,23 +381,29 @@ def main() -> None:
     ds = load_dataset(args.dataset)
     pairs = ds.pairs(progress=False)
     quick = get_recipe("quick")
-    print(f"dataset {ds.name}@{ds.version}: {len(pairs)} pairs; {args.samples} training samples each; "
-          f"torch threads {torch.get_num_threads()}; CPU {cpu_kind().label}, precision auto -> {choose_precision('auto').used}")
+    print(
+        f"dataset {ds.name}@{ds.version}: {len(pairs)} pairs; {args.samples} training samples each; "
+        f"torch threads {torch.get_num_threads()}; CPU {cpu_kind().label}, precision auto -> {choose_precision('auto').used}"
+    )
 
     ref_model, ref_sps = reference_loop(args.model, pairs, args.samples, args.seed)
     ref_loss = eval_loss(ref_model, pairs)
     print(f"reference (batch 4, fp32, eager): {ref_sps:7.1f} samples/s   eval L_VAE {ref_loss:.5f}")
 
     ours_sps, ours_loss = train_ours(args.model, ds, pairs, args.samples, args.seed, quick.batch_size, quick.lr)
-    print(f"ours (quick recipe, batch {quick.batch_size}, lr {quick.lr:g}, {quick.precision}): {ours_sps:7.1f} samples/s   "
-          f"eval L_VAE {ours_loss:.5f}")
+    print(
+        f"ours (quick recipe, batch {quick.batch_size}, lr {quick.lr:g}, {quick.precision}): {ours_sps:7.1f} samples/s   "
+        f"eval L_VAE {ours_loss:.5f}"
+    )
     ratio = ours_sps / ref_sps
     verdict = "met" if ratio >= 3 and ours_loss <= ref_loss else "NOT met"
     print(f"speed-up {ratio:.2f}x; loss ours/reference {ours_loss / ref_loss:.3f} (target >= 3x at <= loss: {verdict})")
     for batch, lr in args.candidates:
         sps, loss = train_ours(args.model, ds, pairs, args.samples, args.seed, batch, lr)
-        print(f"candidate batch {batch}, lr {lr:g}: {sps:7.1f} samples/s ({sps / ref_sps:.2f}x)   eval L_VAE {loss:.5f} "
-              f"({loss / ref_loss:.3f} of the reference)")
+        print(
+            f"candidate batch {batch}, lr {lr:g}: {sps:7.1f} samples/s ({sps / ref_sps:.2f}x)   eval L_VAE {loss:.5f} "
+            f"({loss / ref_loss:.3f} of the reference)"
+        )
     ratios = [("train_speedup", ratio, 3), ("train_loss_vs_reference", ours_loss / ref_loss, 1)]
     if args.speedup_only:
         print_ratios(ratios)
@@ -353,22 +417,44 @@ def main() -> None:
     best = max((k for k in seeds if k not in ("sequential", "shared_weights_bound")), key=lambda k: -seeds[k])
     arch = QUICK_ARCHITECTURE if args.seeds_architecture == "quick" else None
     group = trainer_seeds_at_once(args.seeds, ds, args.group_steps, arch, args.model)
-    print(f"{args.seeds} {args.model} seeds through the trainer ({args.seeds_architecture} architecture, {args.group_steps} steps "
-          f"each): one after another {group['one_after_another_s']:.1f} s, as one seed group {group['group_s']:.1f} s "
-          f"({group['one_after_another_s'] / group['group_s']:.2f}x)")
+    print(
+        f"{args.seeds} {args.model} seeds through the trainer ({args.seeds_architecture} architecture, {args.group_steps} steps "
+        f"each): one after another {group['one_after_another_s']:.1f} s, as one seed group {group['group_s']:.1f} s "
+        f"({group['one_after_another_s'] / group['group_s']:.2f}x)"
+    )
     peak, peak_dtype = machine_peak_flops()
     fps = flops_per_sample(args.model)
     achieved = fps * ours_sps
-    print(f"peak estimate {peak / 1e9:.1f} GFLOP/s ({peak_dtype} 4096^2 matmul); one {args.model} training sample "
-          f"{fps / 1e9:.2f} GFLOP; ours {achieved / 1e9:.1f} GFLOP/s = {100 * achieved / peak:.1f} % of peak")
-    print(json.dumps({"model": args.model, "samples": args.samples, "reference_samples_per_s": ref_sps,
-                      "ours_samples_per_s": ours_sps, "speedup": ratio, "reference_eval_loss": ref_loss,
-                      "ours_eval_loss": ours_loss, "seeds_seconds": seeds, "peak_flops": peak,
-                      "flops_per_sample": fps, "seed_group_seconds": group}))
-    print_ratios(ratios + [("seeds_at_once_trainer", group["one_after_another_s"] / group["group_s"], 2),
-                           (f"seeds_at_once_{best}", seeds["sequential"] / seeds[best], 2),
-                           ("seeds_shared_weights_bound", seeds["sequential"] / seeds["shared_weights_bound"], 2),
-                           ("share_of_peak", achieved / peak, 1)])
+    print(
+        f"peak estimate {peak / 1e9:.1f} GFLOP/s ({peak_dtype} 4096^2 matmul); one {args.model} training sample "
+        f"{fps / 1e9:.2f} GFLOP; ours {achieved / 1e9:.1f} GFLOP/s = {100 * achieved / peak:.1f} % of peak"
+    )
+    print(
+        json.dumps(
+            {
+                "model": args.model,
+                "samples": args.samples,
+                "reference_samples_per_s": ref_sps,
+                "ours_samples_per_s": ours_sps,
+                "speedup": ratio,
+                "reference_eval_loss": ref_loss,
+                "ours_eval_loss": ours_loss,
+                "seeds_seconds": seeds,
+                "peak_flops": peak,
+                "flops_per_sample": fps,
+                "seed_group_seconds": group,
+            }
+        )
+    )
+    print_ratios(
+        ratios
+        + [
+            ("seeds_at_once_trainer", group["one_after_another_s"] / group["group_s"], 2),
+            (f"seeds_at_once_{best}", seeds["sequential"] / seeds[best], 2),
+            ("seeds_shared_weights_bound", seeds["sequential"] / seeds["shared_weights_bound"], 2),
+            ("share_of_peak", achieved / peak, 1),
+        ]
+    )
 
 
 def main_time_to_quality(args) -> None:
@@ -385,26 +471,55 @@ def main_time_to_quality(args) -> None:
     val_pairs = load_dataset(args.val_dataset).pairs(progress=False)
     quick = get_recipe("quick")
     choice = choose_precision(quick.precision)
-    print(f"time to quality: {args.model} on {ds.name}@{ds.version}, validation L_VAE on {args.val_dataset} "
-          f"(256 pairs) every {args.eval_every} samples; {args.runs} runs per side (seeds {args.seed}..); "
-          f"CPU {cpu_kind().label}, {torch.get_num_threads()} torch threads; ours in {choice.used} ({choice.reason})")
-    ref_curves = [reference_to_quality(args.model, pairs, val_pairs, args.samples, args.eval_every, args.seed + r)
-                  for r in range(args.runs)]
+    print(
+        f"time to quality: {args.model} on {ds.name}@{ds.version}, validation L_VAE on {args.val_dataset} "
+        f"(256 pairs) every {args.eval_every} samples; {args.runs} runs per side (seeds {args.seed}..); "
+        f"CPU {cpu_kind().label}, {torch.get_num_threads()} torch threads; ours in {choice.used} ({choice.reason})"
+    )
+    ref_curves = [
+        reference_to_quality(args.model, pairs, val_pairs, args.samples, args.eval_every, args.seed + r)
+        for r in range(args.runs)
+    ]
     target = max(c[-1][2] for c in ref_curves)
     ref_times = [next(t for t, _, loss in c if loss <= target) for c in ref_curves]
     for r, (c, t) in enumerate(zip(ref_curves, ref_times)):
         print(f"reference run {r}: final L_VAE {c[-1][2]:.5f}, target reached at {t:.1f} s")
-    ours = [ours_to_quality(args.model, ds, val_pairs, target, args.eval_every, 4 * args.samples, args.seed + r,
-                            quick.batch_size, quick.lr) for r in range(args.runs)]
+    ours = [
+        ours_to_quality(
+            args.model,
+            ds,
+            val_pairs,
+            target,
+            args.eval_every,
+            4 * args.samples,
+            args.seed + r,
+            quick.batch_size,
+            quick.lr,
+        )
+        for r in range(args.runs)
+    ]
     for r, (t, c) in enumerate(ours):
         reached = f"target reached at {t:.1f} s after {c[-1][1]} samples" if t is not None else "target NOT reached"
         print(f"ours run {r}: {reached} (last L_VAE {c[-1][2]:.5f})")
     ref_t, ours_t = time_to_quality(ref_times), time_to_quality([t for t, _ in ours])
-    print(f"target validation L_VAE {target:.5f}; reference {ref_t:.1f} s" +
-          (f", ours {ours_t:.1f} s" if ours_t is not None else ", ours did not reach it"))
-    print(json.dumps({"model": args.model, "target": target, "reference_seconds": ref_times,
-                      "ours_seconds": [t for t, _ in ours], "reference_curves": ref_curves, "ours_curves": [c for _, c in ours],
-                      "cpu_kind": cpu_kind().label, "precision": choice.to_dict()}))
+    print(
+        f"target validation L_VAE {target:.5f}; reference {ref_t:.1f} s"
+        + (f", ours {ours_t:.1f} s" if ours_t is not None else ", ours did not reach it")
+    )
+    print(
+        json.dumps(
+            {
+                "model": args.model,
+                "target": target,
+                "reference_seconds": ref_times,
+                "ours_seconds": [t for t, _ in ours],
+                "reference_curves": ref_curves,
+                "ours_curves": [c for _, c in ours],
+                "cpu_kind": cpu_kind().label,
+                "precision": choice.to_dict(),
+            }
+        )
+    )
     print_ratios([("train_time_to_quality", ref_t / ours_t if ours_t else 0.0, 3)])
 
 

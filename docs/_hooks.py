@@ -23,8 +23,9 @@ MARKER = "<!-- cli-reference -->"
 def on_files(files, config):
     for folder, uri in OUTSIDE.items():
         for path in sorted((ROOT / folder).rglob("*.md")):
-            files.append(File.generated(config, f"{uri}/{path.relative_to(ROOT / folder).as_posix()}",
-                                        abs_src_path=str(path)))
+            files.append(
+                File.generated(config, f"{uri}/{path.relative_to(ROOT / folder).as_posix()}", abs_src_path=str(path))
+            )
     files.append(File.generated(config, "changelog.md", abs_src_path=str(ROOT / "CHANGELOG.md")))
     return files
 

@@ -44,7 +44,9 @@ def main() -> None:
     p.add_argument("--objects", nargs="+", default=["red_cube", "blue_cylinder", "yellow_prism", "pink_half_sphere"])
     p.add_argument("--grasp", nargs="+", type=parse_grasp, default=[("centre", {}), ("low6", {"grasp_height": 0.006})])
     p.add_argument("--layouts", type=int, default=16, help="layouts per object")
-    p.add_argument("--offset", type=float, default=0.0, help="metres between the true target position and the one planned for")
+    p.add_argument(
+        "--offset", type=float, default=0.0, help="metres between the true target position and the one planned for"
+    )
     p.add_argument("--yaw-zero", action="store_true", help="grasp every object at wrist yaw 0")
     a = p.parse_args()
     if a.yaw_zero:
@@ -56,7 +58,9 @@ def main() -> None:
         for label, kw in a.grasp:
             cfg, ok, t = dataclasses.replace(CANONICAL_EXPERT, **kw), 0, time.perf_counter()
             for i in range(a.layouts):
-                layout, target, _ = sample_pick_task(env, LAYOUT_SEED, i, RELATIONS[i % len(RELATIONS)], ids, expert=CANONICAL_EXPERT)
+                layout, target, _ = sample_pick_task(
+                    env, LAYOUT_SEED, i, RELATIONS[i % len(RELATIONS)], ids, expert=CANONICAL_EXPERT
+                )
                 z0 = env.observe().object_poses[:, 2].copy()
                 angle = 2 * np.pi * ((i * 0.618) % 1)
                 planned = layout.positions.copy()

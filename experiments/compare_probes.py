@@ -70,29 +70,48 @@ def main() -> None:
     for v in args.variants:
         group = trained_encoders(args.encoders, v)
         if not group:
-            raise SystemExit(f"no trained encoders of {v!r} under {args.encoders}/train: run advae-hub reproduce there first")
+            raise SystemExit(
+                f"no trained encoders of {v!r} under {args.encoders}/train: run advae-hub reproduce there first"
+            )
         groups[v] = group
     ds = load_dataset(args.dataset)
+
     def settings(prefix: str) -> tuple[dict, dict]:
-        a = {k: getattr(args, prefix + k) for k in ("head_precision", "head_epochs", "mlp_hidden", "mlp_steps",
-                                                     "fresh_hidden", "fresh_steps") if getattr(args, prefix + k) is not None}
+        a = {
+            k: getattr(args, prefix + k)
+            for k in ("head_precision", "head_epochs", "mlp_hidden", "mlp_steps", "fresh_hidden", "fresh_steps")
+            if getattr(args, prefix + k) is not None
+        }
         head = {k.removeprefix("head_"): v for k, v in a.items() if k.startswith("head_")}
         return head, {k: v for k, v in a.items() if not k.startswith("head_")}
 
-    default = EvalConfig(dataset=args.dataset, baselines=False, finetune=False, max_train_scenes=None, max_test_scenes=None,
-                         progress=False)
+    default = EvalConfig(
+        dataset=args.dataset,
+        baselines=False,
+        finetune=False,
+        max_train_scenes=None,
+        max_test_scenes=None,
+        progress=False,
+    )
     base_head, base_attack = settings("base_")
-    base = dataclasses.replace(default, head=dataclasses.replace(default.head, **base_head),
-                               attackers=dataclasses.replace(default.attackers, **base_attack))
+    base = dataclasses.replace(
+        default,
+        head=dataclasses.replace(default.head, **base_head),
+        attackers=dataclasses.replace(default.attackers, **base_attack),
+    )
     head, attack = settings("")
     if not head and not attack:
         raise SystemExit("give at least one candidate setting (--head-precision, --fresh-hidden, ...)")
     runs = {
         "A": base,
-        "A'": dataclasses.replace(base, head_seeds=tuple(s + 1000 for s in base.head_seeds),
-                                  attackers=dataclasses.replace(base.attackers, seed=1000)),
-        "B": dataclasses.replace(base, head=dataclasses.replace(base.head, **head),
-                                 attackers=dataclasses.replace(base.attackers, **attack)),
+        "A'": dataclasses.replace(
+            base,
+            head_seeds=tuple(s + 1000 for s in base.head_seeds),
+            attackers=dataclasses.replace(base.attackers, seed=1000),
+        ),
+        "B": dataclasses.replace(
+            base, head=dataclasses.replace(base.head, **head), attackers=dataclasses.replace(base.attackers, **attack)
+        ),
     }
     values, seconds = {}, {}
     out = Path(args.output_dir)
@@ -101,10 +120,16 @@ def main() -> None:
         values[tag] = per_encoder(res, list(groups))
         seconds[tag] = res["meta"]["stage_seconds"]["batched_probes"]
         print(f"{tag}: batched probes {seconds[tag]:.1f} s for {sum(map(len, groups.values()))} encoders", flush=True)
-    report = {"baseline": {"head": dataclasses.asdict(base.head), "attackers": dataclasses.asdict(base.attackers)},
-              "candidate": {"head": head, "attackers": attack}, "batched_probe_seconds": seconds, "metrics": {}}
+    report = {
+        "baseline": {"head": dataclasses.asdict(base.head), "attackers": dataclasses.asdict(base.attackers)},
+        "candidate": {"head": head, "attackers": attack},
+        "batched_probe_seconds": seconds,
+        "metrics": {},
+    }
     variant_of = np.concatenate([[v] * len(g) for v, g in groups.items()])
-    print(f"{'metric':<26} {'A mean':>8} {'B - A [95 % CI]':>24} {'floor: A\' - A [95 % CI]':>26} {'Spearman all / within':>22}")
+    print(
+        f"{'metric':<26} {'A mean':>8} {'B - A [95 % CI]':>24} {"floor: A' - A [95 % CI]":>26} {'Spearman all / within':>22}"
+    )
     for name in values["A"]:
         a, a2, b = (values[t][name] for t in ("A", "A'", "B"))
         d, dn = b - a, a2 - a
@@ -112,12 +137,21 @@ def main() -> None:
         rho = float(stats.spearmanr(a, b).statistic)
         within = [stats.spearmanr(a[variant_of == v], b[variant_of == v]).statistic for v in groups]
         rho_within = float(np.nanmean(within)) if not np.all(np.isnan(within)) else float("nan")
-        report["metrics"][name] = {"a_mean": float(a.mean()), "b_minus_a": float(d.mean()), "b_minus_a_ci95": ci,
-                                   "floor_mean": float(dn.mean()), "floor_ci95": cin, "floor_mean_abs": float(np.abs(dn).mean()),
-                                   "b_minus_a_mean_abs": float(np.abs(d).mean()), "spearman": rho,
-                                   "spearman_within_variants": rho_within}
-        print(f"{name:<26} {a.mean():8.3f} {d.mean():+8.3f} [{ci[0]:+.3f}, {ci[1]:+.3f}] "
-              f"{dn.mean():+9.3f} [{cin[0]:+.3f}, {cin[1]:+.3f}] {rho:10.3f} / {rho_within:.3f}")
+        report["metrics"][name] = {
+            "a_mean": float(a.mean()),
+            "b_minus_a": float(d.mean()),
+            "b_minus_a_ci95": ci,
+            "floor_mean": float(dn.mean()),
+            "floor_ci95": cin,
+            "floor_mean_abs": float(np.abs(dn).mean()),
+            "b_minus_a_mean_abs": float(np.abs(d).mean()),
+            "spearman": rho,
+            "spearman_within_variants": rho_within,
+        }
+        print(
+            f"{name:<26} {a.mean():8.3f} {d.mean():+8.3f} [{ci[0]:+.3f}, {ci[1]:+.3f}] "
+            f"{dn.mean():+9.3f} [{cin[0]:+.3f}, {cin[1]:+.3f}] {rho:10.3f} / {rho_within:.3f}"
+        )
     print(f"batched probes: A {seconds['A']:.1f} s, B {seconds['B']:.1f} s ({seconds['A'] / seconds['B']:.2f}x)")
     out.mkdir(parents=True, exist_ok=True)
     (out / "comparison.json").write_text(json.dumps(report, indent=1))

@@ -36,22 +36,36 @@ def main() -> None:
         for tag, root in (("A", args.a), ("B", args.b)):
             group = trained_encoders(root, v)
             if not group:
-                raise SystemExit(f"no trained encoders of {v!r} under {root}/train: run advae-hub reproduce there first")
+                raise SystemExit(
+                    f"no trained encoders of {v!r} under {root}/train: run advae-hub reproduce there first"
+                )
             groups[f"{v}@{tag}"] = group
     noise = ("dvae@B", "dvae-noise@B") if {"dvae", "dvae-noise"} <= set(args.variants) else None
-    cfg = EvalConfig(dataset=args.dataset, output_dir=args.output_dir, baselines=False, finetune=False,
-                     max_train_scenes=None, max_test_scenes=None,
-                     comparisons=tuple((f"{v}@B", f"{v}@A") for v in args.variants), noise_pair=noise)
+    cfg = EvalConfig(
+        dataset=args.dataset,
+        output_dir=args.output_dir,
+        baselines=False,
+        finetune=False,
+        max_train_scenes=None,
+        max_test_scenes=None,
+        comparisons=tuple((f"{v}@B", f"{v}@A") for v in args.variants),
+        noise_pair=noise,
+    )
     results = evaluate(groups, cfg, dataset=load_dataset(args.dataset))
     sel = results["selection"]
     print(f"{'variant':<12} {'recipe':<6} {'c0':>6} {'c1':>6} {'c2':>6} {'MLP id':>7} {'k-NN id':>8}")
     for v in args.variants:
         for tag in ("A", "B"):
             s, leak = sel[f"{v}@{tag}/frozen"], results["leakage"][f"{v}@{tag}"]
-            print(f"{v:<12} {tag:<6} " + " ".join(f"{100 * s[c]['mean']:6.1f}" for c in ("0", "1", "2"))
-                  + f" {100 * leak['mlp_accuracy']['mean']:7.1f} {100 * leak['knn_accuracy']['mean']:8.1f}")
+            print(
+                f"{v:<12} {tag:<6} "
+                + " ".join(f"{100 * s[c]['mean']:6.1f}" for c in ("0", "1", "2"))
+                + f" {100 * leak['mlp_accuracy']['mean']:7.1f} {100 * leak['knn_accuracy']['mean']:8.1f}"
+            )
     for name, d in results["paired"].items():
-        cells = "; ".join(f"{k} {100 * m['mean']:+.1f} [{100 * m['ci95'][0]:+.1f}, {100 * m['ci95'][1]:+.1f}]" for k, m in d.items())
+        cells = "; ".join(
+            f"{k} {100 * m['mean']:+.1f} [{100 * m['ci95'][0]:+.1f}, {100 * m['ci95'][1]:+.1f}]" for k, m in d.items()
+        )
         print(f"{name}: {cells}")
     print(f"report: {Path(args.output_dir) / 'report.md'}")
 

@@ -43,7 +43,9 @@ def main() -> None:
     p.add_argument("--only", nargs="*", default=None, help="run only these candidates")
     p.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
     p.add_argument("--max-steps", type=int, default=600)
-    p.add_argument("--precision", default="fp32", help="training and probe arithmetic (fp32: the same on every CPU kind)")
+    p.add_argument(
+        "--precision", default="fp32", help="training and probe arithmetic (fp32: the same on every CPU kind)"
+    )
     p.add_argument("--output-dir", default="outputs/select-invariance")
     args = p.parse_args()
     cands = {k: v for k, v in CANDIDATES.items() if not args.only or k in args.only}
@@ -51,9 +53,21 @@ def main() -> None:
     groups, timings = {}, {}
     for name, (dataset, overrides) in cands.items():
         ds = load_dataset(dataset)
-        cfgs = [TrainConfig(model="advae", recipe="quick", dataset=ds.name, output_dir=str(out / "train" / f"{name}-seed{s}"),
-                            seed=s, epochs=100, max_steps=args.max_steps, model_overrides=overrides, progress=False,
-                            precision=args.precision) for s in args.seeds]
+        cfgs = [
+            TrainConfig(
+                model="advae",
+                recipe="quick",
+                dataset=ds.name,
+                output_dir=str(out / "train" / f"{name}-seed{s}"),
+                seed=s,
+                epochs=100,
+                max_steps=args.max_steps,
+                model_overrides=overrides,
+                progress=False,
+                precision=args.precision,
+            )
+            for s in args.seeds
+        ]
         t0 = time.perf_counter()
         finals = [Path(c.output_dir) / "model" for c in cfgs]
         if not all((f / "config.json").exists() for f in finals):
@@ -62,25 +76,48 @@ def main() -> None:
         print(f"{name}: trained {len(cfgs)} seeds in {timings[name]} s", flush=True)
         groups[name] = [RelationAutoencoder.from_pretrained(f) for f in finals]
     names = list(groups)
-    cfg = EvalConfig(dataset="advae-hub/tabletop-relations-val", transfer_dataset="advae-hub/tabletop-relations-novel",
-                     output_dir=str(out / "eval"), finetune=False, baselines=False, progress=False,
-                     comparisons=tuple((n, "advae-paper") for n in names if n != "advae-paper" and "advae-paper" in groups),
-                     head=FitConfig(precision=args.precision), attackers=AttackerConfig(precision=args.precision))
+    cfg = EvalConfig(
+        dataset="advae-hub/tabletop-relations-val",
+        transfer_dataset="advae-hub/tabletop-relations-novel",
+        output_dir=str(out / "eval"),
+        finetune=False,
+        baselines=False,
+        progress=False,
+        comparisons=tuple((n, "advae-paper") for n in names if n != "advae-paper" and "advae-paper" in groups),
+        head=FitConfig(precision=args.precision),
+        attackers=AttackerConfig(precision=args.precision),
+    )
     t0 = time.perf_counter()
-    res = evaluate(groups, cfg, provenance={"command": "python experiments/select_invariance.py " + " ".join(
-        f"--{k.replace('_', '-')} {' '.join(map(str, v)) if isinstance(v, list) else v}" for k, v in vars(args).items() if v),
-        "train_seconds": timings})
+    res = evaluate(
+        groups,
+        cfg,
+        provenance={
+            "command": "python experiments/select_invariance.py "
+            + " ".join(
+                f"--{k.replace('_', '-')} {' '.join(map(str, v)) if isinstance(v, list) else v}"
+                for k, v in vars(args).items()
+                if v
+            ),
+            "train_seconds": timings,
+        },
+    )
     print(f"evaluated {sum(len(g) for g in groups.values())} encoders in {time.perf_counter() - t0:.0f} s")
     disp = res["transfer"]["rows"]["displacement/frozen"]["mean"]
-    print(f"{'displacement':>20}: selection " + " / ".join(f"{100 * v['mean']:.1f}" for v in res["selection"]["displacement/frozen"].values())
-          + f"  MLP identity {100 * res['leakage']['displacement']['mlp_accuracy']['mean']:.1f}  transfer {100 * disp:.1f}")
+    print(
+        f"{'displacement':>20}: selection "
+        + " / ".join(f"{100 * v['mean']:.1f}" for v in res["selection"]["displacement/frozen"].values())
+        + f"  MLP identity {100 * res['leakage']['displacement']['mlp_accuracy']['mean']:.1f}  transfer {100 * disp:.1f}"
+    )
     for n in names:
         sel = res["selection"][f"{n}/frozen"]
         leak = res["leakage"][n]
         tr = res.get("transfer", {}).get("rows", {}).get(f"{n}/frozen")
-        print(f"{n:>20}: selection " + " / ".join(f"{100 * sel[c]['mean']:.1f}" for c in sel)
-              + f"  MLP identity {100 * leak['mlp_accuracy']['mean']:.1f}  k-NN {100 * leak['knn_accuracy']['mean']:.1f}"
-              + (f"  transfer {100 * tr['mean']:.1f}" if tr else ""))
+        print(
+            f"{n:>20}: selection "
+            + " / ".join(f"{100 * sel[c]['mean']:.1f}" for c in sel)
+            + f"  MLP identity {100 * leak['mlp_accuracy']['mean']:.1f}  k-NN {100 * leak['knn_accuracy']['mean']:.1f}"
+            + (f"  transfer {100 * tr['mean']:.1f}" if tr else "")
+        )
     (out / "select.json").write_text(json.dumps({"args": vars(args), "train_seconds": timings}, indent=1))
 
 

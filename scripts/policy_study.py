@@ -1,7 +1,7 @@
 """The policy study: ``advae-hub study policy`` (``advae_hub.studies.policy_study``), with the same flags.
 
-    .venv/bin/python scripts/policy_study.py --conditions 1 2 --seeds 0 1 2 --demos-version v1.3   # the defaults
-    .venv/bin/python scripts/policy_study.py --help                                                # every flag
+.venv/bin/python scripts/policy_study.py --conditions 1 2 --seeds 0 1 2 --demos-version v1.3   # the defaults
+.venv/bin/python scripts/policy_study.py --help                                                # every flag
 """
 
 import sys

@@ -30,8 +30,8 @@ def renderer():
 @pytest.fixture(scope="session")
 def mini(renderer, _isolated_cache):
     """The registered mini dataset, rendered once through the public loader (offline, cache empty)."""
-    from advae_hub.data.writer import render_dataset
     from advae_hub import load_dataset
+    from advae_hub.data.writer import render_dataset
 
     from .helpers import MINI
 
@@ -52,7 +52,9 @@ def pick_mini(arm_env, tmp_path_factory):
     """The registered 8-episode pick dataset, recorded once per session."""
     from advae_hub.robot.episodes import load_episodes
 
-    return load_episodes("advae-hub/tabletop-pick-mini", root=tmp_path_factory.mktemp("ep") / "pick", progress=False, env=arm_env)
+    return load_episodes(
+        "advae-hub/tabletop-pick-mini", root=tmp_path_factory.mktemp("ep") / "pick", progress=False, env=arm_env
+    )
 
 
 @pytest.fixture(scope="session")

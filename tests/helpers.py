@@ -20,8 +20,22 @@ def free_port() -> int:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
 
+
 # An 8-vertex box whose bounding box is far from the file's origin (x in [2, 3]); outward, counter-clockwise faces.
-_BOX_FACES = ((1, 3, 2), (1, 4, 3), (5, 6, 7), (5, 7, 8), (1, 2, 6), (1, 6, 5), (4, 8, 7), (4, 7, 3), (1, 5, 8), (1, 8, 4), (2, 3, 7), (2, 7, 6))
+_BOX_FACES = (
+    (1, 3, 2),
+    (1, 4, 3),
+    (5, 6, 7),
+    (5, 7, 8),
+    (1, 2, 6),
+    (1, 6, 5),
+    (4, 8, 7),
+    (4, 7, 3),
+    (1, 5, 8),
+    (1, 8, 4),
+    (2, 3, 7),
+    (2, 7, 6),
+)
 OFF_CENTRE_BOX = ((2.0, 1.0, 0.0), (3.0, 1.5, 0.75))  # (min xyz, max xyz) in the file's units
 
 
@@ -30,23 +44,39 @@ def off_centre_box_catalog(folder, scale: float = 0.04):
     from advae_hub.sim.catalog import Catalog, ObjectSpec, paper_catalog
 
     (x0, y0, z0), (x1, y1, z1) = OFF_CENTRE_BOX
-    corners = [(x0, y0, z0), (x1, y0, z0), (x1, y1, z0), (x0, y1, z0), (x0, y0, z1), (x1, y0, z1), (x1, y1, z1), (x0, y1, z1)]
+    corners = [
+        (x0, y0, z0),
+        (x1, y0, z0),
+        (x1, y1, z0),
+        (x0, y1, z0),
+        (x0, y0, z1),
+        (x1, y0, z1),
+        (x1, y1, z1),
+        (x0, y1, z1),
+    ]
     path = folder / "off_centre_box.obj"
-    path.write_text("".join(f"v {x} {y} {z}\n" for x, y, z in corners) + "".join(f"f {a} {b} {c}\n" for a, b, c in _BOX_FACES))
+    path.write_text(
+        "".join(f"v {x} {y} {z}\n" for x, y, z in corners) + "".join(f"f {a} {b} {c}\n" for a, b, c in _BOX_FACES)
+    )
     paper = paper_catalog()
     box = ObjectSpec("orange_box", "mesh", (scale,), (1.0, 0.55, 0.05, 1.0), "boxy", "orange", mesh_path=str(path))
-    return Catalog("user-mesh", (paper.objects[paper.reference_index], box, paper.objects[paper.index("pink_half_sphere")]))
+    return Catalog(
+        "user-mesh", (paper.objects[paper.reference_index], box, paper.objects[paper.index("pink_half_sphere")])
+    )
 
 
 def shapes_catalog():
     """The reference cube with a red capsule (lying along x) and a blue cone (apex up)."""
     from advae_hub.sim.catalog import GREEN, Catalog, ObjectSpec
 
-    return Catalog("shapes", (
-        ObjectSpec("green_cube", "box", (0.02, 0.02, 0.02), GREEN, "boxy", "green", reference=True),
-        ObjectSpec("red_capsule", "capsule", (0.012, 0.02), (0.9, 0.1, 0.1, 1.0), "round", "red"),
-        ObjectSpec("blue_cone", "cone", (0.022, 0.025), (0.1, 0.2, 0.95, 1.0), "round", "blue"),
-    ))
+    return Catalog(
+        "shapes",
+        (
+            ObjectSpec("green_cube", "box", (0.02, 0.02, 0.02), GREEN, "boxy", "green", reference=True),
+            ObjectSpec("red_capsule", "capsule", (0.012, 0.02), (0.9, 0.1, 0.1, 1.0), "round", "red"),
+            ObjectSpec("blue_cone", "cone", (0.022, 0.025), (0.1, 0.2, 0.95, 1.0), "round", "blue"),
+        ),
+    )
 
 
 def closed_and_outward(obj_text: str):
@@ -55,8 +85,8 @@ def closed_and_outward(obj_text: str):
     import numpy as np
 
     lines = obj_text.splitlines()
-    v = np.array([[float(x) for x in l.split()[1:4]] for l in lines if l.startswith("v ")])
-    f = np.array([[int(x) - 1 for x in l.split()[1:4]] for l in lines if l.startswith("f ")])
+    v = np.array([[float(x) for x in line.split()[1:4]] for line in lines if line.startswith("v ")])
+    f = np.array([[int(x) - 1 for x in line.split()[1:4]] for line in lines if line.startswith("f ")])
     edges = {}
     for a, b, c in f:
         for e in ((a, b), (b, c), (c, a)):

@@ -33,9 +33,21 @@ def _cli(*args, code=None):
 def test_train_fields_reach_the_trainer(tmp_path, mini):
     """`--lr`, `--precision`, `--model_overrides`... set from the command line drive an actual training run."""
     out = tmp_path / "run"
-    rc = main(["train", "--model=vae", f"--dataset={MINI}", "--lr=0.0123", "--precision=fp32", "--device=cpu",
-               "--max_steps=1", "--batch_size=8", f"--model_overrides={SMALL}", f"--output_dir={out}",
-               "--progress=false"])
+    rc = main(
+        [
+            "train",
+            "--model=vae",
+            f"--dataset={MINI}",
+            "--lr=0.0123",
+            "--precision=fp32",
+            "--device=cpu",
+            "--max_steps=1",
+            "--batch_size=8",
+            f"--model_overrides={SMALL}",
+            f"--output_dir={out}",
+            "--progress=false",
+        ]
+    )
     assert rc == 0
     ckpt = sorted((out / "checkpoints").iterdir())[-1]
     state = json.loads((ckpt / "state.json").read_text())
@@ -48,26 +60,49 @@ def test_train_fields_reach_the_trainer(tmp_path, mini):
 
 
 def test_nested_and_policy_fields_parse():
-    ev = parse_config("eval", ["--models=advae-tabletop", "--head.lr=0.02", "--head.epochs=7", "--finetune_fit.lr=5e-5",
-                               "--split_seed=3", "--relation=left"])
+    ev = parse_config(
+        "eval",
+        [
+            "--models=advae-tabletop",
+            "--head.lr=0.02",
+            "--head.epochs=7",
+            "--finetune_fit.lr=5e-5",
+            "--split_seed=3",
+            "--relation=left",
+        ],
+    )
     assert (ev.head.lr, ev.head.epochs, ev.split_seed, ev.relation) == (0.02, 7, 3, "left")
     # a nested group given on the command line keeps its own defaults (3 epochs of 16 scenes), not FitConfig's
     assert (ev.finetune_fit.lr, ev.finetune_fit.epochs, ev.finetune_fit.batch_scenes) == (5e-5, 3, 16)
     assert type(ev.eval_config()).__name__ == "EvalConfig" and ev.eval_config().head == ev.head
 
-    tp = parse_config("train-policy", ["--policy.dim_model=64", "--policy.chunk_size=5", "--policy.n_action_steps=5",
-                                       "--policy.freeze_encoder=false", "--lr_schedule=constant", "--num_workers=2"])
+    tp = parse_config(
+        "train-policy",
+        [
+            "--policy.dim_model=64",
+            "--policy.chunk_size=5",
+            "--policy.n_action_steps=5",
+            "--policy.freeze_encoder=false",
+            "--lr_schedule=constant",
+            "--num_workers=2",
+        ],
+    )
     assert (tp.policy.dim_model, tp.policy.chunk_size, tp.policy.freeze_encoder) == (64, 5, False)
     assert (tp.lr_schedule, tp.num_workers, tp.policy.type) == ("constant", 2, "advae_act")
 
     pe = parse_config("eval-policy", ["--policy=[a, b]", "--eval.relations=[top]", "--eval.n_videos=0"])
-    assert [(c.split, c.relations, c.n_videos) for c in pe.run_configs()] == [("seen", ("top",), 0), ("unseen", ("top",), 0)]
+    assert [(c.split, c.relations, c.n_videos) for c in pe.run_configs()] == [
+        ("seen", ("top",), 0),
+        ("unseen", ("top",), 0),
+    ]
 
 
 def test_help_lists_the_fields(capsys):
-    for command, fields in {"train": ("--lr", "--precision", "--device", "--model_overrides", "--noise_seed"),
-                            "eval": ("--head.lr", "--finetune_fit.epochs", "--models", "--config_path"),
-                            "train-policy": ("--policy.dim_model", "--policy.encoder", "--steps")}.items():
+    for command, fields in {
+        "train": ("--lr", "--precision", "--device", "--model_overrides", "--noise_seed"),
+        "eval": ("--head.lr", "--finetune_fit.epochs", "--models", "--config_path"),
+        "train-policy": ("--policy.dim_model", "--policy.encoder", "--steps"),
+    }.items():
         with pytest.raises(SystemExit) as e:
             main([command, "--help"])
         assert e.value.code == 0
@@ -90,31 +125,113 @@ def test_legacy_spellings_give_the_same_configs():
         "summary": ([], [f"--name={MINI}"]),
         "zoo": (["build", "advae-tabletop", "--seed", "2"], ["--action=build", "--name=advae-tabletop", "--seed=2"]),
         "fetch-robot": (["--force"], ["--force=true"]),
-        "record": (["advae-hub/tabletop-pick", "--version", "v1.1"], ["--name=advae-hub/tabletop-pick", "--version=v1.1"]),
+        "record": (
+            ["advae-hub/tabletop-pick", "--version", "v1.1"],
+            ["--name=advae-hub/tabletop-pick", "--version=v1.1"],
+        ),
     }
     for command, (old, new) in same.items():
         assert parse_config(command, old) == parse_config(command, new), command
     # What the argparse CLI built from these arguments, field by field.
-    assert parse_config("train", ["--model", "vae", "--recipe", "paper", "--version", "v1.0", "--output-dir", "o",
-                                  "--batch-size", "4", "--max-steps", "9", "--epochs", "2"]) == TrainConfig(
-        model="vae", recipe="paper", dataset_version="v1.0", output_dir="o", batch_size=4, max_steps=9, epochs=2)
+    assert parse_config(
+        "train",
+        [
+            "--model",
+            "vae",
+            "--recipe",
+            "paper",
+            "--version",
+            "v1.0",
+            "--output-dir",
+            "o",
+            "--batch-size",
+            "4",
+            "--max-steps",
+            "9",
+            "--epochs",
+            "2",
+        ],
+    ) == TrainConfig(
+        model="vae", recipe="paper", dataset_version="v1.0", output_dir="o", batch_size=4, max_steps=9, epochs=2
+    )
     assert parse_config("finetune", ["--from", "advae-tabletop"]) == FinetuneConfig(
-        init_from="advae-tabletop", dataset="advae-hub/tabletop-relations-novel", output_dir="outputs/finetune")
-    assert parse_config("finetune", ["--from", "advae-tabletop", "--episodes", "advae-hub/tabletop-undirected"]).episodes == \
-        "advae-hub/tabletop-undirected"
-    assert parse_config("eval", ["--models", "advae=run0/model,run1/model", "vae-tabletop", "--no-finetune",
-                                 "--conditions", "0", "2", "--head-seeds", "1", "2", "3", "--max-test-scenes", "50"]
-                        ) == EvalRunConfig(models=("advae=run0/model,run1/model", "vae-tabletop"), finetune=False,
-                                           conditions=(0, 2), head_seeds=(1, 2, 3), max_test_scenes=50)
-    assert parse_config("eval-policy", ["--policy", "p1", "p2", "--condition", "1", "--split", "seen", "unseen",
-                                        "--layouts", "16", "--videos", "2", "--max-steps", "40"]) == PolicyEvalRunConfig(
-        policy=("p1", "p2"), split=("seen", "unseen"), eval=PolicyEvalConfig(condition=1, n_layouts=16, n_videos=2, max_steps=40))
+        init_from="advae-tabletop", dataset="advae-hub/tabletop-relations-novel", output_dir="outputs/finetune"
+    )
+    assert (
+        parse_config("finetune", ["--from", "advae-tabletop", "--episodes", "advae-hub/tabletop-undirected"]).episodes
+        == "advae-hub/tabletop-undirected"
+    )
+    assert parse_config(
+        "eval",
+        [
+            "--models",
+            "advae=run0/model,run1/model",
+            "vae-tabletop",
+            "--no-finetune",
+            "--conditions",
+            "0",
+            "2",
+            "--head-seeds",
+            "1",
+            "2",
+            "3",
+            "--max-test-scenes",
+            "50",
+        ],
+    ) == EvalRunConfig(
+        models=("advae=run0/model,run1/model", "vae-tabletop"),
+        finetune=False,
+        conditions=(0, 2),
+        head_seeds=(1, 2, 3),
+        max_test_scenes=50,
+    )
+    assert parse_config(
+        "eval-policy",
+        [
+            "--policy",
+            "p1",
+            "p2",
+            "--condition",
+            "1",
+            "--split",
+            "seen",
+            "unseen",
+            "--layouts",
+            "16",
+            "--videos",
+            "2",
+            "--max-steps",
+            "40",
+        ],
+    ) == PolicyEvalRunConfig(
+        policy=("p1", "p2"),
+        split=("seen", "unseen"),
+        eval=PolicyEvalConfig(condition=1, n_layouts=16, n_videos=2, max_steps=40),
+    )
     assert parse_config("eval-policy", ["--policy=p1", "--split=seen"]).split == ("seen",)  # argparse took --opt=X too
-    pixels = parse_config("train-policy", ["--episodes", "advae-hub/tabletop-pick-c1", "--pixels-only", "--all-demos",
-                                           "--steps", "30", "--batch-size", "16", "--output-dir", "outputs/policy-pixels"])
+    pixels = parse_config(
+        "train-policy",
+        [
+            "--episodes",
+            "advae-hub/tabletop-pick-c1",
+            "--pixels-only",
+            "--all-demos",
+            "--steps",
+            "30",
+            "--batch-size",
+            "16",
+            "--output-dir",
+            "outputs/policy-pixels",
+        ],
+    )
     assert pixels == TrainPolicyConfig(
-        episodes="advae-hub/tabletop-pick-c1", steps=30, batch_size=16, output_dir="outputs/policy-pixels", successful_only=False,
-        policy=ADVAEACTConfig(encoder=None, use_relation_embeddings=False, act_sees_images=True))
+        episodes="advae-hub/tabletop-pick-c1",
+        steps=30,
+        batch_size=16,
+        output_dir="outputs/policy-pixels",
+        successful_only=False,
+        policy=ADVAEACTConfig(encoder=None, use_relation_embeddings=False, act_sees_images=True),
+    )
     ft = parse_config("train-policy", ["--encoder", "vae-tabletop", "--finetune-encoder", "--act-images"])
     assert (ft.policy.encoder, ft.policy.freeze_encoder, ft.policy.act_sees_images) == ("vae-tabletop", False, True)
 
@@ -147,11 +264,17 @@ def test_every_documented_command_line_parses():
     """
     for line in filter(None, map(str.split, lines.splitlines())):
         parse_config(line[0], line[1:])
-    docs = [REPO / "README.md", *(REPO / "docs").glob("*.md"), *(REPO / "scripts").glob("*.sh"),
-            *(REPO / "dataset_cards").glob("*.md")]
+    docs = [
+        REPO / "README.md",
+        *(REPO / "docs").glob("*.md"),
+        *(REPO / "scripts").glob("*.sh"),
+        *(REPO / "dataset_cards").glob("*.md"),
+    ]
     readme = "".join(p.read_text() for p in docs)
     for line in filter(None, map(str.strip, lines.splitlines())):
-        assert f"advae-hub {line}" in readme.replace(" vae=...", " vae=a,b"), line  # the list above is what the docs say
+        assert f"advae-hub {line}" in readme.replace(" vae=...", " vae=a,b"), (
+            line
+        )  # the list above is what the docs say
 
 
 # --- config files ---------------------------------------------------------------------------------------
@@ -159,8 +282,10 @@ def test_every_documented_command_line_parses():
 
 def test_config_path_loads_a_yaml_and_the_command_line_overrides_it(tmp_path):
     path = tmp_path / "eval.yaml"
-    path.write_text("models:\n  - advae=run0/model,run1/model\n  - vae-tabletop\nconditions: [1, 2]\nfinetune: false\n"
-                    "output_dir: outputs/e\nhead:\n  lr: 0.01\n  epochs: 9\nfinetune_fit:\n  lr: 0.0002\n")
+    path.write_text(
+        "models:\n  - advae=run0/model,run1/model\n  - vae-tabletop\nconditions: [1, 2]\nfinetune: false\n"
+        "output_dir: outputs/e\nhead:\n  lr: 0.01\n  epochs: 9\nfinetune_fit:\n  lr: 0.0002\n"
+    )
     cfg = parse_config("eval", [f"--config_path={path}", "--head.epochs=5", "--output-dir", "outputs/f"])
     assert cfg.models == ("advae=run0/model,run1/model", "vae-tabletop") and cfg.conditions == (1, 2)
     assert (cfg.finetune, cfg.head.lr, cfg.head.epochs, cfg.output_dir) == (False, 0.01, 5, "outputs/f")
@@ -206,7 +331,9 @@ def test_user_errors_print_one_line_and_exit_2(tmp_path, capsys):
 @pytest.mark.slow
 def test_argparse_errors_exit_2_with_the_usage():
     r = _cli("render", "NAME", "--bogus", "1")
-    assert r.returncode == 2 and "usage: advae-hub render" in r.stderr and "unrecognized arguments: --bogus=1" in r.stderr
+    assert (
+        r.returncode == 2 and "usage: advae-hub render" in r.stderr and "unrecognized arguments: --bogus=1" in r.stderr
+    )
     r = _cli("no-such-command")
     assert r.returncode == 2 and "invalid choice: 'no-such-command'" in r.stderr
     assert "Traceback" not in r.stderr
@@ -215,16 +342,19 @@ def test_argparse_errors_exit_2_with_the_usage():
 @pytest.mark.slow
 def test_a_bug_keeps_its_traceback(monkeypatch):
     for exc in (RuntimeError, KeyError, ValueError):  # all three were once turned into one-line errors
+
         def broken(cfg, exc=exc):
             raise exc("an internal bug")
 
         monkeypatch.setitem(COMMANDS, "datasets", dataclasses.replace(COMMANDS["datasets"], run=broken))
         with pytest.raises(exc, match="an internal bug"):
             main(["datasets"])
-    code = ("import dataclasses, sys\nfrom advae_hub import cli\n"
-            "def broken(cfg):\n    raise RuntimeError('boom: an internal bug')\n"
-            "cli.COMMANDS['datasets'] = dataclasses.replace(cli.COMMANDS['datasets'], run=broken)\n"
-            "sys.exit(cli.main(['datasets']))\n")
+    code = (
+        "import dataclasses, sys\nfrom advae_hub import cli\n"
+        "def broken(cfg):\n    raise RuntimeError('boom: an internal bug')\n"
+        "cli.COMMANDS['datasets'] = dataclasses.replace(cli.COMMANDS['datasets'], run=broken)\n"
+        "sys.exit(cli.main(['datasets']))\n"
+    )
     r = _cli(code=code)
     assert r.returncode == 1 and "Traceback" in r.stderr and "RuntimeError: boom: an internal bug" in r.stderr
 
@@ -236,9 +366,14 @@ def test_user_error_classes_keep_their_builtin_types():
     from advae_hub.robot.assets import RobotAssetsMissing
     from advae_hub.sim.device import RenderDeviceError
 
-    for cls, base in ((DatasetIntegrityError, RuntimeError), (PretrainedLoadError, RuntimeError),
-                      (RenderDeviceError, RuntimeError), (RobotAssetsMissing, FileNotFoundError),
-                      (ConfigError, ValueError), (UnknownNameError, KeyError)):
+    for cls, base in (
+        (DatasetIntegrityError, RuntimeError),
+        (PretrainedLoadError, RuntimeError),
+        (RenderDeviceError, RuntimeError),
+        (RobotAssetsMissing, FileNotFoundError),
+        (ConfigError, ValueError),
+        (UnknownNameError, KeyError),
+    ):
         assert issubclass(cls, AdvaeHubError) and issubclass(cls, base), cls
     with pytest.raises(KeyError) as e:
         get_dataset_entry("advae-hub/nope")
@@ -255,8 +390,9 @@ def test_a_missing_policy_directory_is_a_user_error(tmp_path):
 
 def test_legacy_args_rewrites_only_the_old_spellings():
     ev = COMMANDS["eval"]
-    assert cli.legacy_args(["--models", "a=x,y", "b", "--no-finetune", "--head.lr=0.1", "--max-train-scenes", "-1"], ev) == [
-        '--models=["a=x,y", "b"]', "--finetune=false", "--head.lr=0.1", "--max_train_scenes=-1"]
+    assert cli.legacy_args(
+        ["--models", "a=x,y", "b", "--no-finetune", "--head.lr=0.1", "--max-train-scenes", "-1"], ev
+    ) == ['--models=["a=x,y", "b"]', "--finetune=false", "--head.lr=0.1", "--max_train_scenes=-1"]
     assert cli.legacy_args(["--models=[a, b]", "--finetune", "false"], ev) == ["--models=[a, b]", "--finetune=false"]
     assert cli.legacy_args(["--conditions", "[0, 2]", "--models=x"], ev) == ["--conditions=[0, 2]", '--models=["x"]']
     assert cli.legacy_args(["zoo-name", "--help"], COMMANDS["zoo"]) == ["--action=zoo-name", "--help"]

@@ -52,7 +52,11 @@ def test_every_field_has_its_docstring_help(command, capsys, monkeypatch):
         assert shown and shown != "(default: None)", (command, f.name)
         first = first_of.setdefault(_plain(f.help), f.name)
         # a shared entry (``a / b: text``, a group extending another's class) is printed once, at its first field
-        assert _plain(f.help) in shown if first == f.name else shown.startswith(f"see --{first}."), (command, f.name, shown)
+        assert _plain(f.help) in shown if first == f.name else shown.startswith(f"see --{first}."), (
+            command,
+            f.name,
+            shown,
+        )
     # nothing twice: each option line once (draccus registers ``--head`` twice), each field's text once
     lines = [line.strip() for line in text.split("options:", 1)[1].splitlines() if line.strip().startswith("--")]
     texts = [re.sub(r" \(default: .*\)$", "", d) for _, d in options]

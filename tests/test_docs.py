@@ -22,14 +22,25 @@ REPO = Path(__file__).resolve().parents[1]
 
 def test_docs_site_builds_strict(tmp_path):
     env = {**os.environ, "NO_MKDOCS_2_WARNING": "1", "HF_HUB_OFFLINE": "1", "OMP_NUM_THREADS": "1"}
-    r = subprocess.run([sys.executable, "-m", "mkdocs", "build", "--strict", "-d", str(tmp_path / "site")], cwd=REPO,
-                       env=env, capture_output=True, text=True, timeout=600)
+    r = subprocess.run(
+        [sys.executable, "-m", "mkdocs", "build", "--strict", "-d", str(tmp_path / "site")],
+        cwd=REPO,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
     site = tmp_path / "site"
     cli = (site / "cli" / "index.html").read_text()
     assert "advae-hub train-policy" in cli and "--head.precision" in cli and "<!-- cli-reference -->" not in cli
-    for page in ("reports/reproduction/index.html", "reports/policy-study/2026-12-15-v1.3/index.html",
-                 "dataset_cards/tabletop-relations-mini/index.html", "changelog/index.html", "api/index.html"):
+    for page in (
+        "reports/reproduction/index.html",
+        "reports/policy-study/2026-12-15-v1.3/index.html",
+        "dataset_cards/tabletop-relations-mini/index.html",
+        "changelog/index.html",
+        "api/index.html",
+    ):
         assert (site / page).is_file(), page
 
 

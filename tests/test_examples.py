@@ -11,8 +11,6 @@ fine-tune a zoo model on it (the zoo model is built from its recipe on a miss), 
 conditions.
 """
 
-import contextlib
-import io
 import json
 import re
 import shlex
@@ -149,7 +147,10 @@ def test_readme_run_blocks_run(capsys):
 def test_readme_block_markers_are_read():
     text = "x\n<!-- test: run -->\n```python\nprint(1)\n```\n\n```bash\nadvae-hub doctor  # hi\n```\n<!-- test: skip -->\n```text\nout\n```\n"
     assert [(b.lang, b.marker, b.line) for b in readme_blocks(text)] == [
-        ("python", "run", 3), ("bash", "check", 7), ("text", "skip", 11)]
+        ("python", "run", 3),
+        ("bash", "check", 7),
+        ("text", "skip", 11),
+    ]
     assert shell_commands("a --x 1 \\\n  --y 2  # c\nb && c d\n") == [["a", "--x", "1", "--y", "2"], ["b"], ["c", "d"]]
     with pytest.raises(AssertionError, match="does not know how to check"):
         check_command(["rm", "-rf", "x"], "t")
@@ -159,8 +160,14 @@ def test_readme_block_markers_are_read():
 
 def _tiny_copy(src: Path, dest: Path, n_scenes: int) -> Path:
     text = src.read_text()
-    lines = [f"n_scenes: {n_scenes}" if line.startswith("n_scenes:") else
-             "chunk_size: 20" if line.startswith("chunk_size:") else line for line in text.splitlines()]
+    lines = [
+        f"n_scenes: {n_scenes}"
+        if line.startswith("n_scenes:")
+        else "chunk_size: 20"
+        if line.startswith("chunk_size:")
+        else line
+        for line in text.splitlines()
+    ]
     dest.write_text("\n".join(lines) + "\n")
     return dest
 
@@ -177,22 +184,65 @@ def test_new_object_set_end_to_end_with_the_cli(tmp_path, mini, capsys):
         assert main(["render", str(f), "--root", str(root / name)]) == 0
         lock = json.loads(Path(f"{f}.lock.json").read_text())  # the first render pins the geometry
         assert lock["name"] == f"my-lab/{name}" and len(lock["checksum"]) == 64
-    assert main(["summary", str(train_file), "--root", str(root / "novel-shapes"), "--out", str(tmp_path / "summary")]) == 0
+    assert (
+        main(["summary", str(train_file), "--root", str(root / "novel-shapes"), "--out", str(tmp_path / "summary")])
+        == 0
+    )
     capsys.readouterr()
     from advae_hub.models.zoo import installed_path
 
     shutil.rmtree(installed_path("test-advae-tiny"), ignore_errors=True)  # whatever an earlier test installed
     # test-advae-tiny is in no cache and the Hub is unreachable: --from takes the weights shipped with the package
-    assert main(["finetune", "--from", "test-advae-tiny", "--dataset", str(train_file), "--root", str(root / "novel-shapes"),
-                 "--max-steps", "4", "--batch-size", "8", "--output-dir", str(tmp_path / "ft")]) == 0
+    assert (
+        main(
+            [
+                "finetune",
+                "--from",
+                "test-advae-tiny",
+                "--dataset",
+                str(train_file),
+                "--root",
+                str(root / "novel-shapes"),
+                "--max-steps",
+                "4",
+                "--batch-size",
+                "8",
+                "--output-dir",
+                str(tmp_path / "ft"),
+            ]
+        )
+        == 0
+    )
     out = capsys.readouterr().out
     assert "building it" not in out
     tuned = json.loads((tmp_path / "ft" / "model" / "config.json").read_text())
     assert tuned["dataset"] == "my-lab/novel-shapes"
-    assert main(["eval", "--models", "test-advae-tiny", f"tuned={tmp_path / 'ft' / 'model'}", "--dataset", str(eval_file),
-                 "--root", str(root / "novel-shapes-eval"), "--no-finetune", "--max-train-scenes", "30",
-                 "--max-test-scenes", "30", "--head.epochs=2", "--knn_train_per_type=40", "--probe_pairs=100",
-                 "--tsne_arrangements=10", "--output-dir", str(tmp_path / "eval")]) == 0
+    assert (
+        main(
+            [
+                "eval",
+                "--models",
+                "test-advae-tiny",
+                f"tuned={tmp_path / 'ft' / 'model'}",
+                "--dataset",
+                str(eval_file),
+                "--root",
+                str(root / "novel-shapes-eval"),
+                "--no-finetune",
+                "--max-train-scenes",
+                "30",
+                "--max-test-scenes",
+                "30",
+                "--head.epochs=2",
+                "--knn_train_per_type=40",
+                "--probe_pairs=100",
+                "--tsne_arrangements=10",
+                "--output-dir",
+                str(tmp_path / "eval"),
+            ]
+        )
+        == 0
+    )
     results = json.loads((tmp_path / "eval" / "results.json").read_text())
     # the file's own condition 1 beside condition 0; the paper's conditions name objects this catalog lacks
     assert sorted(results["splits"]) == ["0", "1"]
@@ -201,6 +251,19 @@ def test_new_object_set_end_to_end_with_the_cli(tmp_path, mini, capsys):
     report = (tmp_path / "eval" / "report.md").read_text()
     assert "my-lab/novel-shapes-eval@v1.0" in report and "Too small for a reliable figure" in report
     # the fine-tuned encoder is refused on the scenes it was fine-tuned on
-    assert main(["eval", "--models", f"tuned={tmp_path / 'ft' / 'model'}", "--dataset", str(train_file),
-                 "--root", str(root / "novel-shapes"), "--no-finetune"]) == 2
+    assert (
+        main(
+            [
+                "eval",
+                "--models",
+                f"tuned={tmp_path / 'ft' / 'model'}",
+                "--dataset",
+                str(train_file),
+                "--root",
+                str(root / "novel-shapes"),
+                "--no-finetune",
+            ]
+        )
+        == 2
+    )
     assert "trained on my-lab/novel-shapes" in capsys.readouterr().err

@@ -81,20 +81,23 @@ def test_no_module_imports_from_a_higher_layer_or_a_private_name_of_another_pack
     assert not problems, "\n".join(problems)
 
 
-@pytest.mark.parametrize("module, source, expect", [
-    ("advae_hub.models.zoo", "def f():\n    from ..train.trainer import train\n", "higher layer"),
-    ("advae_hub.sim.renderer", "from .catalog import _obj_bounds\n", None),  # same package: allowed
-    ("advae_hub.train.checkpoint", "from ..models._hub import save\n", "private module"),
-    ("advae_hub.robot.env", "from ..sim.renderer import _mask\n", "private name"),
-    ("advae_hub.data.writer", "import advae_hub.eval.evaluate\n", "higher layer"),
-    ("advae_hub.eval.evaluate", "from ..models import zoo\n", None),
-    ("advae_hub.eval.evaluate", "from .. import reproduce\n", "higher layer"),
-    ("advae_hub.policies.training", "from ..studies.policy_study import run_row\n", "higher layer"),
-    ("advae_hub.studies.policy_study", "def f():\n    from .. import cli\n", "higher layer"),
-    ("advae_hub.studies.policy_study", "from ..policies.training import train_policy\n", None),
-    ("advae_hub.reproduce", "from .studies.reproduction import *\n", None),
-    ("advae_hub.reproduce", "from .studies.reproduction import _recipe\n", "private name"),
-])
+@pytest.mark.parametrize(
+    "module, source, expect",
+    [
+        ("advae_hub.models.zoo", "def f():\n    from ..train.trainer import train\n", "higher layer"),
+        ("advae_hub.sim.renderer", "from .catalog import _obj_bounds\n", None),  # same package: allowed
+        ("advae_hub.train.checkpoint", "from ..models._hub import save\n", "private module"),
+        ("advae_hub.robot.env", "from ..sim.renderer import _mask\n", "private name"),
+        ("advae_hub.data.writer", "import advae_hub.eval.evaluate\n", "higher layer"),
+        ("advae_hub.eval.evaluate", "from ..models import zoo\n", None),
+        ("advae_hub.eval.evaluate", "from .. import reproduce\n", "higher layer"),
+        ("advae_hub.policies.training", "from ..studies.policy_study import run_row\n", "higher layer"),
+        ("advae_hub.studies.policy_study", "def f():\n    from .. import cli\n", "higher layer"),
+        ("advae_hub.studies.policy_study", "from ..policies.training import train_policy\n", None),
+        ("advae_hub.reproduce", "from .studies.reproduction import *\n", None),
+        ("advae_hub.reproduce", "from .studies.reproduction import _recipe\n", "private name"),
+    ],
+)
 def test_the_layer_check_catches_what_it_should(module, source, expect):
     got = violations(module, source)
     assert (expect is None and not got) or (expect and any(expect in v for v in got)), got

@@ -18,7 +18,9 @@ def _ruff(*args: str) -> subprocess.CompletedProcess:
 
 def test_ruff_check_is_clean():
     res = _ruff("check", "--no-cache", ".")
-    assert res.returncode == 0, f"`ruff check .` found problems (`ruff check --fix .` fixes some):\n{res.stdout[-4000:]}"
+    assert res.returncode == 0, (
+        f"`ruff check .` found problems (`ruff check --fix .` fixes some):\n{res.stdout[-4000:]}"
+    )
 
 
 def test_ruff_format_is_clean():

@@ -12,12 +12,22 @@ NARROW = {"hidden_dims": (8, 8, 16, 16, 16), "latent_dim": 16}
 
 @pytest.mark.slow
 def test_ray_trains_the_encoders_local_processes_train(ray_cluster, mini, tmp_path, monkeypatch):
-    tiny = rp.ReproduceRecipe("tiny-executors", "quick", 1, 1, MINI, EvalConfig(dataset=MINI, finetune=False),
-                              model_overrides=dict(NARROW), train_overrides={"max_steps": 2, "batch_size": 8},
-                              variants=("vae", "advae"))
+    tiny = rp.ReproduceRecipe(
+        "tiny-executors",
+        "quick",
+        1,
+        1,
+        MINI,
+        EvalConfig(dataset=MINI, finetune=False),
+        model_overrides=dict(NARROW),
+        train_overrides={"max_steps": 2, "batch_size": 8},
+        variants=("vae", "advae"),
+    )
     monkeypatch.setitem(rp.REPRODUCE_RECIPES, tiny.name, tiny)
     local = rp.train_encoders(tiny.name, tmp_path / "local", progress=False, seed_groups=False, dataset=mini, workers=2)
-    remote = rp.train_encoders(tiny.name, tmp_path / "ray", progress=False, seed_groups=False, dataset=mini, executor="ray")
+    remote = rp.train_encoders(
+        tiny.name, tmp_path / "ray", progress=False, seed_groups=False, dataset=mini, executor="ray"
+    )
     assert list(local) == list(remote) == [("vae", 0), ("advae", 0)]
     for k in local:
         a, b = (local[k] / "model.safetensors").read_bytes(), (remote[k] / "model.safetensors").read_bytes()

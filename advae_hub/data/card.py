@@ -21,17 +21,21 @@ def dataset_card(entry: DatasetEntry) -> str:
     features = "\n".join(f"- `{k}`" for k in [IMAGE_KEY, *GEOMETRY_KEYS])
     draw = ""
     if n < len(sc.catalog.objects):
-        draw = (f"\n\nEach arrangement draws its {n - 1} objects besides the reference at random from the catalog's "
-                f"{len(sc.catalog.objects) - 1}, so `objects.catalog_id` differs from scene to scene.")
+        draw = (
+            f"\n\nEach arrangement draws its {n - 1} objects besides the reference at random from the catalog's "
+            f"{len(sc.catalog.objects) - 1}, so `objects.catalog_id` differs from scene to scene."
+        )
     if sc.catalog.name == "random":
         from ..sim.catalog import EXCLUDED_HUES_DEG, RANDOM_SHAPES
 
         hues = ", ".join(f"{k} {lo:g}-{hi:g}" for k, (lo, hi) in EXCLUDED_HUES_DEG.items())
-        draw += (f" Besides the paper's objects, the catalog is a procedural family: shapes {', '.join(RANDOM_SHAPES)} "
-                 "with random sizes and saturated random colours. Kept out of it, so that "
-                 "`advae-hub/tabletop-relations-novel` stays unseen: spheres, boxes and cylinders within 25 % of a "
-                 f"novel object's size in every dimension, hues (degrees) {hues}, and white and greys (saturation "
-                 ">= 0.6).")
+        draw += (
+            f" Besides the paper's objects, the catalog is a procedural family: shapes {', '.join(RANDOM_SHAPES)} "
+            "with random sizes and saturated random colours. Kept out of it, so that "
+            "`advae-hub/tabletop-relations-novel` stays unseen: spheres, boxes and cylinders within 25 % of a "
+            f"novel object's size in every dimension, hues (degrees) {hues}, and white and greys (saturation "
+            ">= 0.6)."
+        )
     return f"""---
 license: apache-2.0
 task_categories:
@@ -44,9 +48,9 @@ tags:
 configs:
 - config_name: default
   data_files: data/*/*.parquet
-pretty_name: {r.name.split('/')[-1]}
+pretty_name: {r.name.split("/")[-1]}
 size_categories:
-- {'1K<n<10K' if r.n_scenes >= 1000 else 'n<1K'}
+- {"1K<n<10K" if r.n_scenes >= 1000 else "n<1K"}
 ---
 
 # {r.name} ({r.version})
@@ -77,7 +81,7 @@ ds.lerobot                              # the plain LeRobotDataset
 | camera | eye {sc.camera.eye}, target {sc.camera.target}, vertical fov {sc.camera.fovy_deg:g} deg |
 | distance to reference | {sc.distance_range[0] * 100:g}-{sc.distance_range[1] * 100:g} cm |
 | reference position | uniform in +-{sc.reference_half_range * 100:g} cm around the table centre |
-| geometry checksum | `{entry.checksum or 'not pinned'}` |
+| geometry checksum | `{entry.checksum or "not pinned"}` |
 
 Catalog `{sc.catalog.name}` (sizes in cm: box half extents, cylinder radius and half height, sphere radius):
 

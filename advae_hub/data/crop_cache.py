@@ -29,7 +29,9 @@ def image_fingerprint(root: Path) -> str:
     """Names and sizes of a dataset's stored frames (parquet and video files): a re-render or a download with
     other pixels but the same pinned geometry gets other crops."""
     files = sorted(p for sub in ("data", "videos") for p in (Path(root) / sub).rglob("*") if p.is_file())
-    return hashlib.sha256("".join(f"{p.relative_to(root)}:{p.stat().st_size};" for p in files).encode()).hexdigest()[:12]
+    return hashlib.sha256("".join(f"{p.relative_to(root)}:{p.stat().st_size};" for p in files).encode()).hexdigest()[
+        :12
+    ]
 
 
 def cache_key(checksum: str, crop, images: str = "") -> str:
@@ -37,8 +39,9 @@ def cache_key(checksum: str, crop, images: str = "") -> str:
     return f"{checksum[:24]}-{hashlib.sha256(settings.encode()).hexdigest()[:12]}"
 
 
-def cached_crops(checksum: str | None, crop, compute: Callable[[], tuple[torch.Tensor, torch.Tensor, np.ndarray]],
-                 images: str = ""):
+def cached_crops(
+    checksum: str | None, crop, compute: Callable[[], tuple[torch.Tensor, torch.Tensor, np.ndarray]], images: str = ""
+):
     """(objects, pairs, scenes) of every scene, from memory, else disk, else ``compute()`` (then stored).
     ``images``: a fingerprint of the stored frames. Without a checksum nothing is cached."""
     if not checksum:

@@ -76,12 +76,19 @@ def _check_continuous(boxes: torch.Tensor, h: int, w: int) -> None:
         raise ConfigError("crop boxes contain NaN or Inf values")
     empty = (boxes[:, 2] <= boxes[:, 0]) | (boxes[:, 3] <= boxes[:, 1])
     outside = (boxes[:, :2] < 0).any(1) | (boxes[:, 2] > w) | (boxes[:, 3] > h)
-    for bad, what in ((empty, "has zero or negative width or height (x2 <= x1 or y2 <= y1): an object is not visible in its image, or x and y are swapped"),
-                      (outside, f"reaches outside the {w}x{h} image (continuous boxes lie in [0, {w}] x [0, {h}])")):
+    for bad, what in (
+        (
+            empty,
+            "has zero or negative width or height (x2 <= x1 or y2 <= y1): an object is not visible in its image, or x and y are swapped",
+        ),
+        (outside, f"reaches outside the {w}x{h} image (continuous boxes lie in [0, {w}] x [0, {h}])"),
+    ):
         if bad.any():
             k = int(bad.nonzero()[0, 0])
-            raise ConfigError(f"crop box {k} {[round(float(v), 2) for v in boxes[k]]} {what}; "
-                             f"{int(bad.sum())} of {len(boxes)} boxes are like it")
+            raise ConfigError(
+                f"crop box {k} {[round(float(v), 2) for v in boxes[k]]} {what}; "
+                f"{int(bad.sum())} of {len(boxes)} boxes are like it"
+            )
 
 
 def crop_boxes(images: torch.Tensor, boxes: torch.Tensor, batch_index: torch.Tensor, cfg: CropConfig) -> torch.Tensor:
@@ -131,8 +138,10 @@ def _check_pixel_boxes(boxes, images: torch.Tensor, allow_hidden: bool, scene_id
         raise TypeError(f"boxes must be a torch.Tensor (B, N, 4), got {type(boxes).__name__}")
     b, _, h, w = images.shape
     if boxes.ndim != 3 or boxes.shape[-1] != 4 or boxes.shape[0] != b or boxes.shape[1] < 2:
-        raise ConfigError(f"boxes must be (B={b}, N >= 2, 4) inclusive pixel boxes (x1, y1, x2, y2), reference first, "
-                         f"one row of N per image; got {tuple(boxes.shape)}")
+        raise ConfigError(
+            f"boxes must be (B={b}, N >= 2, 4) inclusive pixel boxes (x1, y1, x2, y2), reference first, "
+            f"one row of N per image; got {tuple(boxes.shape)}"
+        )
     if not torch.isfinite(boxes).all():
         raise ConfigError("boxes contain NaN or Inf values")
     hidden = (boxes == -1).all(-1)
@@ -140,17 +149,27 @@ def _check_pixel_boxes(boxes, images: torch.Tensor, allow_hidden: bool, scene_id
     reversed_ = ~hidden & ((x1 > x2) | (y1 > y2))
     outside = ~hidden & ~reversed_ & ((x1 < 0) | (y1 < 0) | (x2 > w - 1) | (y2 > h - 1))
     problems = [(reversed_, "is reversed (x1 > x2 or y1 > y2): boxes are (x1, y1, x2, y2) with x1 <= x2, y1 <= y2")]
-    problems.append((outside, f"is not inside the {w}x{h} image: inclusive pixel boxes lie in [0, {w - 1}] x [0, {h - 1}]"))
+    problems.append(
+        (outside, f"is not inside the {w}x{h} image: inclusive pixel boxes lie in [0, {w - 1}] x [0, {h - 1}]")
+    )
     if not allow_hidden:
-        problems.insert(0, (hidden, "is the empty-mask marker (-1, -1, -1, -1): the object is not visible in this "
-                                    "image; drop this frame, or pass allow_hidden=True to get zero crops and a visible mask"))
+        problems.insert(
+            0,
+            (
+                hidden,
+                "is the empty-mask marker (-1, -1, -1, -1): the object is not visible in this "
+                "image; drop this frame, or pass allow_hidden=True to get zero crops and a visible mask",
+            ),
+        )
     for bad, what in problems:
         if bad.any():
             i, k = (int(v) for v in bad.nonzero()[0])
             scene = f"scene {int(scene_ids[i])}" if scene_ids is not None else f"image {i} of the batch"
             obj = "the reference object (0)" if k == 0 else f"object {k}"
-            raise ConfigError(f"{scene}, {obj}: box {[round(float(v), 2) for v in boxes[i, k]]} {what} "
-                             f"({int(bad.sum())} such box{'es' if int(bad.sum()) > 1 else ''} in this batch)")
+            raise ConfigError(
+                f"{scene}, {obj}: box {[round(float(v), 2) for v in boxes[i, k]]} {what} "
+                f"({int(bad.sum())} such box{'es' if int(bad.sum()) > 1 else ''} in this batch)"
+            )
     return ~hidden
 
 
@@ -166,7 +185,10 @@ def to_uint8(crops: torch.Tensor) -> torch.Tensor:
 
 
 def scene_crops(
-    images: torch.Tensor, boxes: torch.Tensor, cfg: CropConfig = CropConfig(), allow_hidden: bool = False,
+    images: torch.Tensor,
+    boxes: torch.Tensor,
+    cfg: CropConfig = CropConfig(),
+    allow_hidden: bool = False,
     scene_ids=None,
 ):
     """Object and pair crops for a batch of scenes.

@@ -66,8 +66,15 @@ COLORS: dict[str, tuple[float, float, float, float]] = {
     "brown": (0.45, 0.28, 0.12, 1.0),
 }
 # ``shape_class`` when a file does not set it (the paper's labels: "boxy" and "round").
-DEFAULT_SHAPE_CLASS = {"box": "boxy", "cylinder": "round", "half_sphere": "round", "sphere": "round",
-                       "capsule": "round", "cone": "round", "mesh": "mesh"}
+DEFAULT_SHAPE_CLASS = {
+    "box": "boxy",
+    "cylinder": "round",
+    "half_sphere": "round",
+    "sphere": "round",
+    "capsule": "round",
+    "cone": "round",
+    "mesh": "mesh",
+}
 
 
 class DatasetFileError(ConfigError):
@@ -123,6 +130,7 @@ def _schema_problems(doc) -> list[str]:
 
     validator = jsonschema.Draft202012Validator(schema())
     problems = []
+
     def order(e):  # by path in the file, list indices numerically
         return [(0, p, "") if isinstance(p, int) else (1, 0, str(p)) for p in e.absolute_path], e.message
 
@@ -181,19 +189,22 @@ def _object(item: dict, i: int, base: Path, problems: list[str]) -> ObjectSpec |
         mesh = Path(item["mesh"])
         full = mesh if mesh.is_absolute() else base / mesh
         if full.suffix.lower() != ".obj":
-            problems.append(f"{where}.mesh: {item['mesh']!r} is not an .obj file; convert it to OBJ "
-                            "(faces consistently oriented)")
+            problems.append(
+                f"{where}.mesh: {item['mesh']!r} is not an .obj file; convert it to OBJ (faces consistently oriented)"
+            )
             return None
         if not full.is_file():
-            problems.append(f"{where}.mesh: mesh file {item['mesh']!r} not found (looked for {full}; mesh paths "
-                            "are relative to the dataset file)")
+            problems.append(
+                f"{where}.mesh: mesh file {item['mesh']!r} not found (looked for {full}; mesh paths "
+                "are relative to the dataset file)"
+            )
             return None
         try:
             lo, hi = obj_bounds(full)
         except (ValueError, IndexError) as e:
             problems.append(f"{where}.mesh: cannot read {full} as an OBJ mesh ({e})")
             return None
-        if any(h - l <= 0 for l, h in zip(lo, hi)):
+        if any(high - low <= 0 for low, high in zip(lo, hi)):
             problems.append(f"{where}.mesh: {full} is flat (zero extent along an axis); a mesh object needs volume")
             return None
         mesh_path = str(full.resolve())
@@ -222,11 +233,15 @@ def _recipe(doc: dict, path: Path) -> DatasetRecipe:
     names = [o["name"] for o in items]
     for i, n in enumerate(names):
         if n in names[:i]:
-            problems.append(f"catalog[{i}].name: {n!r} is already the name of catalog[{names.index(n)}]; names must be unique")
+            problems.append(
+                f"catalog[{i}].name: {n!r} is already the name of catalog[{names.index(n)}]; names must be unique"
+            )
     refs = [i for i, o in enumerate(items) if o.get("reference", False)]
     if len(refs) != 1:
         marked = ", ".join(f"catalog[{i}] ({names[i]})" for i in refs) or "none"
-        problems.append(f"catalog: exactly one object needs reference: true (the green cube of the paper); marked: {marked}")
+        problems.append(
+            f"catalog: exactly one object needs reference: true (the green cube of the paper); marked: {marked}"
+        )
     objects = [_object(item, i, base, problems) for i, item in enumerate(items)]
     conditions = None
     if "conditions" in doc:
@@ -235,23 +250,31 @@ def _recipe(doc: dict, path: Path) -> DatasetRecipe:
         seen: dict[int, int] = {}
         for c, cond in enumerate(doc["conditions"]):
             if cond["index"] in seen:
-                problems.append(f"conditions[{c}].index: {cond['index']} is already the index of conditions[{seen[cond['index']]}]")
+                problems.append(
+                    f"conditions[{c}].index: {cond['index']} is already the index of conditions[{seen[cond['index']]}]"
+                )
             seen.setdefault(cond["index"], c)
             for key in ("train_objects", "test_objects"):
                 for j, n in enumerate(cond.get(key) or ()):
                     if n not in names:
-                        problems.append(f"conditions[{c}].{key}[{j}]: no object {n!r} in the catalog; have {', '.join(names)}")
+                        problems.append(
+                            f"conditions[{c}].{key}[{j}]: no object {n!r} in the catalog; have {', '.join(names)}"
+                        )
                     elif n == ref_name:
-                        problems.append(f"conditions[{c}].{key}[{j}]: {n!r} is the reference object, which is never a "
-                                        "target; list only other objects")
+                        problems.append(
+                            f"conditions[{c}].{key}[{j}]: {n!r} is the reference object, which is never a "
+                            "target; list only other objects"
+                        )
             train, test = cond.get("train_objects"), cond.get("test_objects")
-            conditions.append(Condition(
-                index=cond["index"],
-                train_objects=tuple(train) if train else None,
-                test_objects=tuple(test) if test else None,
-                codes=(", ".join(train) if train else "All", ", ".join(test) if test else "All"),
-                description=cond.get("description", ""),
-            ))
+            conditions.append(
+                Condition(
+                    index=cond["index"],
+                    train_objects=tuple(train) if train else None,
+                    test_objects=tuple(test) if test else None,
+                    codes=(", ".join(train) if train else "All", ", ".join(test) if test else "All"),
+                    description=cond.get("description", ""),
+                )
+            )
     if problems:
         raise DatasetFileError(path, problems)
     catalog = Catalog(name=doc["name"], objects=tuple(objects))  # type: ignore[arg-type]
@@ -335,7 +358,7 @@ def _advae_hub_version() -> str:
 
 def _changed(path: Path, pinned_in: Path, checksum: str, changes: list[str], root: Path) -> DatasetFileChanged:
     shown = "\n".join(f"  {c}" for c in changes[:12]) + ("\n  ..." if len(changes) > 12 else "")
-    how = (f"delete {pinned_in}" if pinned_in != path else f"delete the checksum: and pinned_recipe: lines of {path}")
+    how = f"delete {pinned_in}" if pinned_in != path else f"delete the checksum: and pinned_recipe: lines of {path}"
     return DatasetFileChanged(
         f"{path} changed since its geometry was pinned (checksum {checksum[:16]}... in {pinned_in}):\n{shown}\n"
         f"Undo the change to keep the pinned dataset; or bump `version:` in the file to render the change as a new "
@@ -356,8 +379,10 @@ def _read_pin(path: Path, doc: dict, recipe: DatasetRecipe) -> tuple[str | None,
             return None, ""
         pinned = doc.get("pinned_recipe")
         if pinned is not None and pinned != fp:
-            changes = ["the recipe's fingerprint differs from pinned_recipe (no render of the pinned recipe at "
-                       f"{root} to name the fields from; a mesh file's contents may have changed)"]
+            changes = [
+                "the recipe's fingerprint differs from pinned_recipe (no render of the pinned recipe at "
+                f"{root} to name the fields from; a mesh file's contents may have changed)"
+            ]
             if is_complete(root):
                 old = json.loads((root / MANIFEST).read_text()).get("recipe", {})
                 named = describe_changes(old, json.loads(json.dumps(recipe.to_dict())))
@@ -371,13 +396,24 @@ def _read_pin(path: Path, doc: dict, recipe: DatasetRecipe) -> tuple[str | None,
         pin = json.loads(lock.read_text())
         pinned_name, pinned_version, checksum = pin["name"], pin["version"], pin["checksum"]
     except (ValueError, KeyError, TypeError) as e:
-        raise DatasetFileError(path, [f"lock file {lock} is unreadable ({e!r}); delete it to re-pin on the next render"]) from None
+        raise DatasetFileError(
+            path, [f"lock file {lock} is unreadable ({e!r}); delete it to re-pin on the next render"]
+        ) from None
     if (pinned_name, pinned_version) != (recipe.name, recipe.version):
-        log.info("%s pins %s@%s, not %s@%s: the next render of %s pins the new version", lock, pinned_name,
-                 pinned_version, recipe.name, recipe.version, path)
+        log.info(
+            "%s pins %s@%s, not %s@%s: the next render of %s pins the new version",
+            lock,
+            pinned_name,
+            pinned_version,
+            recipe.name,
+            recipe.version,
+            path,
+        )
         return None, ""
     if pin.get("recipe_fingerprint") != fp:
-        changes = describe_changes(pin.get("recipe", {}), summary) or ["the recipe's fingerprint (the lock has no summary)"]
+        changes = describe_changes(pin.get("recipe", {}), summary) or [
+            "the recipe's fingerprint (the lock has no summary)"
+        ]
         raise _changed(path, lock, checksum, changes, root)
     return checksum, str(lock)
 
@@ -406,15 +442,19 @@ def _register(entry: DatasetEntry) -> DatasetEntry:
         if old.recipe != entry.recipe:
             from .loading import recipe_changes
 
-            changed = recipe_changes(json.loads(json.dumps(old.recipe.to_dict())), json.loads(json.dumps(entry.recipe.to_dict())))
+            changed = recipe_changes(
+                json.loads(json.dumps(old.recipe.to_dict())), json.loads(json.dumps(entry.recipe.to_dict()))
+            )
             raise ConfigError(
                 f"{entry.name}@{entry.version} is already registered ({old.source or 'by code'}) with another recipe "
                 f"(changed: {'; '.join(changed[:4])}); give {entry.source} another name or version"
             )
         if old.checksum and entry.checksum and old.checksum != entry.checksum:
-            raise ConfigError(f"{entry.name}@{entry.version} is registered ({old.source or 'by code'}) with checksum "
-                             f"{old.checksum}, but {entry.pinned_in} pins {entry.checksum}; give {entry.source} another "
-                             "name or version")
+            raise ConfigError(
+                f"{entry.name}@{entry.version} is registered ({old.source or 'by code'}) with checksum "
+                f"{old.checksum}, but {entry.pinned_in} pins {entry.checksum}; give {entry.source} another "
+                "name or version"
+            )
         if old.checksum and entry.checksum is None:  # the earlier pin holds for the same recipe
             entry = dataclasses.replace(entry, checksum=old.checksum, pinned_in=old.pinned_in)
     elif old.recipe != entry.recipe:
@@ -428,12 +468,16 @@ def resolve_dataset(spec: str | os.PathLike, version: str | None = None) -> Data
     text = str(spec)
     if text.lower().endswith(SUFFIXES):
         if not is_dataset_file(text):
-            raise DatasetFileMissing(f"dataset file {text} does not exist; pass the path of a .yaml dataset file "
-                                    "or a registered dataset name (`advae-hub datasets` lists them)")
+            raise DatasetFileMissing(
+                f"dataset file {text} does not exist; pass the path of a .yaml dataset file "
+                "or a registered dataset name (`advae-hub datasets` lists them)"
+            )
         entry = load_dataset_file(text)
         if version is not None and version != entry.version:
-            raise ConfigError(f"{text} defines {entry.name}@{entry.version}, not version {version!r}: drop the version "
-                             "argument or edit the file's version: field")
+            raise ConfigError(
+                f"{text} defines {entry.name}@{entry.version}, not version {version!r}: drop the version "
+                "argument or edit the file's version: field"
+            )
         return _register(entry)
     return get_dataset_entry(text, version)
 
@@ -446,27 +490,45 @@ def _write_pin(path: Path, entry: DatasetEntry, checksum: str) -> DatasetEntry:
     fp = recipe_fingerprint(summary)
     doc = read_dataset_file(path)
     if doc.get("pin", "lock") == "in_file":
-        keep = [line for line in path.read_text().splitlines()
-                if not re.match(r"^(checksum|pinned_recipe)\s*:", line) and line.strip() != PIN_COMMENT]
+        keep = [
+            line
+            for line in path.read_text().splitlines()
+            if not re.match(r"^(checksum|pinned_recipe)\s*:", line) and line.strip() != PIN_COMMENT
+        ]
         text = "\n".join(keep).rstrip("\n") + f"\n{PIN_COMMENT}\nchecksum: {checksum}\npinned_recipe: {fp}\n"
-        want = {**{k: v for k, v in doc.items() if k not in ("checksum", "pinned_recipe")}, "checksum": checksum,
-                "pinned_recipe": fp}
+        want = {
+            **{k: v for k, v in doc.items() if k not in ("checksum", "pinned_recipe")},
+            "checksum": checksum,
+            "pinned_recipe": fp,
+        }
         if yaml.safe_load(text) != want:
-            raise DatasetFileError(path, ["checksum: cannot append the pin to this file (its last lines continue a "
-                                          "block); end it with a top-level field, or use pin: lock"])
+            raise DatasetFileError(
+                path,
+                [
+                    "checksum: cannot append the pin to this file (its last lines continue a "
+                    "block); end it with a top-level field, or use pin: lock"
+                ],
+            )
         atomic_write(path, text)
         pinned_in = str(path)
     else:
         lock = lock_path(path)
-        atomic_write(lock, json.dumps({
-            "name": entry.name,
-            "version": entry.version,
-            "checksum": checksum,
-            "advae_hub_version": _advae_hub_version(),
-            "pinned_unix": int(time.time()),
-            "recipe_fingerprint": fp,
-            "recipe": summary,
-        }, indent=2) + "\n")
+        atomic_write(
+            lock,
+            json.dumps(
+                {
+                    "name": entry.name,
+                    "version": entry.version,
+                    "checksum": checksum,
+                    "advae_hub_version": _advae_hub_version(),
+                    "pinned_unix": int(time.time()),
+                    "recipe_fingerprint": fp,
+                    "recipe": summary,
+                },
+                indent=2,
+            )
+            + "\n",
+        )
         pinned_in = str(lock)
     log.info("pinned %s@%s geometry %s in %s", entry.name, entry.version, checksum[:16], pinned_in)
     return register_dataset(dataclasses.replace(entry, checksum=checksum, pinned_in=pinned_in), overwrite=True)

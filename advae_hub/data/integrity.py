@@ -38,7 +38,11 @@ def check_codebase_version(root: Path, info: dict, fix: str) -> None:
         return
     newer = have is not None and _major(have) is not None and _major(have) > _major(need)
     what = f"a LeRobot {have} dataset" if have else "a dataset without a codebase_version in meta/info.json"
-    hint = f"upgrade lerobot (pip install -U lerobot), or {fix}" if newer else f"{fix} (it is rendered by advae_hub: re-render it, do not convert it)"
+    hint = (
+        f"upgrade lerobot (pip install -U lerobot), or {fix}"
+        if newer
+        else f"{fix} (it is rendered by advae_hub: re-render it, do not convert it)"
+    )
     raise DatasetIntegrityError(
         f"{root} is {what}, but the installed lerobot {getattr(lerobot, '__version__', '?')} reads {need} datasets: {hint}"
     )
@@ -66,7 +70,9 @@ def check_lerobot_files(root: str | Path, fix: str) -> dict:
     check_codebase_version(root, info, fix)
     total = int(info.get("total_episodes", 0))
     if int(info.get("total_tasks", 0)) > 0 and not (root / "meta" / "tasks.parquet").is_file():
-        raise DatasetIntegrityError(f"{root}: meta/tasks.parquet is missing (info.json counts {info['total_tasks']} tasks); {fix}")
+        raise DatasetIntegrityError(
+            f"{root}: meta/tasks.parquet is missing (info.json counts {info['total_tasks']} tasks); {fix}"
+        )
     videos = [k for k, f in info.get("features", {}).items() if f.get("dtype") == "video"]
     cols = ["episode_index", "data/chunk_index", "data/file_index"]
     cols += [f"videos/{k}/{x}" for k in videos for x in ("chunk_index", "file_index")]
@@ -91,9 +97,13 @@ def check_lerobot_files(root: str | Path, fix: str) -> dict:
     wanted: dict[str, list[int]] = {}
     for r in rows:
         ep = int(r["episode_index"])
-        wanted.setdefault(info["data_path"].format(chunk_index=r["data/chunk_index"], file_index=r["data/file_index"]), []).append(ep)
+        wanted.setdefault(
+            info["data_path"].format(chunk_index=r["data/chunk_index"], file_index=r["data/file_index"]), []
+        ).append(ep)
         for k in videos:
-            path = info["video_path"].format(video_key=k, chunk_index=r[f"videos/{k}/chunk_index"], file_index=r[f"videos/{k}/file_index"])
+            path = info["video_path"].format(
+                video_key=k, chunk_index=r[f"videos/{k}/chunk_index"], file_index=r[f"videos/{k}/file_index"]
+            )
             wanted.setdefault(path, []).append(ep)
     for rel, eps in sorted(wanted.items()):
         if not (root / rel).is_file():

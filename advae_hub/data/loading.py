@@ -21,16 +21,24 @@ from torch.utils.data import Dataset
 from ..errors import ConfigError
 from ..sim.catalog import Catalog, ObjectSpec
 from ..sim.layout import RELATIONS
-from . import schema
 from ..utils.io import atomic_dir_write
 from ..utils.progress import progress_bar, quiet_libraries
+from . import schema
 from .crops import CropConfig, scene_crops, to_uint8
 from .integrity import check_lerobot_files
 from .registry import SCHEMA_VERSION, DatasetEntry, get_dataset_entry
-from .writer import (MANIFEST, DatasetIntegrityError, _names_a_file, default_root, is_complete, read_geometry,
-                     render_dataset)
+from .writer import (
+    MANIFEST,
+    DatasetIntegrityError,
+    _names_a_file,
+    default_root,
+    is_complete,
+    read_geometry,
+    render_dataset,
+)
 
 log = logging.getLogger(__name__)
+DEFAULT_CROP = CropConfig()  # the paper's 64x64 crops (a frozen dataclass: safe as a shared default)
 SOURCES = ("auto", "local", "hub", "render")
 
 
@@ -55,7 +63,11 @@ def verify_dataset(root: Path, entry: DatasetEntry) -> dict:
     fix = f"delete {root} and run `{render_command(entry, root)}`"
     if not is_complete(root):
         build = root.with_name(root.name + ".build")
-        hint = f"a partial render is at {build}: rerun `{render_command(entry, root)}` to resume it" if build.exists() else fix
+        hint = (
+            f"a partial render is at {build}: rerun `{render_command(entry, root)}` to resume it"
+            if build.exists()
+            else fix
+        )
         raise DatasetIntegrityError(f"{root} is not a finished advae_hub dataset (no {MANIFEST}); {hint}")
     manifest = json.loads((root / MANIFEST).read_text())
     if manifest.get("name") != entry.name:
@@ -123,8 +135,11 @@ def recipe_diff(old: dict, new: dict) -> list[tuple[str, object, object]]:
     """``(path, old, new)`` for every leaf that differs between two (JSON) recipe dicts, in path order;
     ``"(absent)"`` stands for a leaf only one of them has."""
     a, b = _flatten(old), _flatten(new)
-    return [(k, a.get(k, "(absent)"), b.get(k, "(absent)")) for k in sorted(set(a) | set(b))
-            if k not in a or k not in b or a[k] != b[k]]
+    return [
+        (k, a.get(k, "(absent)"), b.get(k, "(absent)"))
+        for k in sorted(set(a) | set(b))
+        if k not in a or k not in b or a[k] != b[k]
+    ]
 
 
 def recipe_changes(old: dict, new: dict) -> list[str]:
@@ -142,9 +157,8 @@ def _download(entry: DatasetEntry, root: Path, verbose: bool | None = None) -> b
     """Fetch the dataset from the Hub at revision ``version`` into ``root``. False when unreachable."""
     if _hub_offline():
         return False
-    from lerobot.datasets.lerobot_dataset import LeRobotDataset
-
     from huggingface_hub import hf_hub_download
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     def fetch(tmp: Path) -> None:
         with quiet_libraries(verbose):
@@ -259,7 +273,7 @@ class TabletopRelations:
             yield idx, torch.stack(list(rows[schema.IMAGE_KEY]))
 
     def crops(
-        self, crop: CropConfig = CropConfig(), scenes=None, progress: bool = True
+        self, crop: CropConfig = DEFAULT_CROP, scenes=None, progress: bool = True
     ) -> tuple[torch.Tensor, torch.Tensor, np.ndarray]:
         """Object crops (S, N, 3, s, s) and pair crops (S, N - 1, 3, s, s) as uint8, with their scene indices.
         Decoded once per dataset version and crop setting (``advae_hub.data.crop_cache``)."""
@@ -267,8 +281,12 @@ class TabletopRelations:
 
         if self._images_fp is None:
             self._images_fp = image_fingerprint(self.root)
-        objs, pairs, order = cached_crops(self.manifest.get("checksum"), crop, lambda: self._decode_crops(crop, None, progress),
-                                          images=self._images_fp)
+        objs, pairs, order = cached_crops(
+            self.manifest.get("checksum"),
+            crop,
+            lambda: self._decode_crops(crop, None, progress),
+            images=self._images_fp,
+        )
         if scenes is None:
             return objs, pairs, order
         wanted = torch.as_tensor(np.asarray(scenes), dtype=torch.long)
@@ -284,7 +302,7 @@ class TabletopRelations:
             order.append(idx)
         return torch.cat(objs), torch.cat(pairs), np.concatenate(order)
 
-    def pairs(self, crop: CropConfig = CropConfig(), scenes=None, progress: bool = True) -> "RelationPairs":
+    def pairs(self, crop: CropConfig = DEFAULT_CROP, scenes=None, progress: bool = True) -> "RelationPairs":
         """Torch view over (reference, object) pairs: items are ``(o_i, o_j, p_ij, labels)``."""
         return RelationPairs(self, crop, scenes, progress)
 
@@ -293,12 +311,21 @@ class PairCrops(Dataset):
     """One item per (image, non-reference object) of uint8 crops: o_i the reference crop, o_j the object crop,
     p_ij the pair crop (float32 CHW in [0, 1] when read); ``labels`` are per-item arrays (evaluation only)."""
 
-    def __init__(self, objects: torch.Tensor, pair_crops: torch.Tensor, scenes: np.ndarray, crop: CropConfig,
-                 labels: dict[str, np.ndarray] | None = None):
+    def __init__(
+        self,
+        objects: torch.Tensor,
+        pair_crops: torch.Tensor,
+        scenes: np.ndarray,
+        crop: CropConfig,
+        labels: dict[str, np.ndarray] | None = None,
+    ):
         self.crop, self.objects, self.pair_crops, self.scenes = crop, objects, pair_crops, np.asarray(scenes)
         self.n_pairs_per_scene = pair_crops.shape[1]
         n = self.n_pairs_per_scene + 1
-        self.labels = {"scene": np.repeat(self.scenes, n - 1), "object_index": np.tile(np.arange(1, n), len(self.scenes))}
+        self.labels = {
+            "scene": np.repeat(self.scenes, n - 1),
+            "object_index": np.tile(np.arange(1, n), len(self.scenes)),
+        }
         self.labels.update(labels or {})
 
     def __len__(self) -> int:
@@ -338,6 +365,10 @@ class RelationPairs(PairCrops):
             "displacement": (g["objects.pixel_center"][s, 1:] - g["objects.pixel_center"][s, :1]).reshape(-1, 2),
             "is_target": (targets[:, None, :] == obj_idx[:, :, None]).reshape(-1, len(RELATIONS)),
         }
-        super().__init__(objects, pair_crops, s, crop, {k: v.astype(np.float32) if v.dtype.kind == "f" else v
-                                                        for k, v in labels.items()})
-
+        super().__init__(
+            objects,
+            pair_crops,
+            s,
+            crop,
+            {k: v.astype(np.float32) if v.dtype.kind == "f" else v for k, v in labels.items()},
+        )

@@ -112,19 +112,61 @@ def get_dataset_entry(name: str, version: str | None = None) -> DatasetEntry:
 
 # name, catalog, arrangements, seed, chunk size, card, description
 _BUILTIN = [
-    ("advae-hub/tabletop-relations", "paper", 2000, 2023, 100, "tabletop-relations.md",
-     "Paper-sized: 2000 arrangements of the paper's five objects (10,000 object and 8,000 pair crops)"),
-    ("advae-hub/tabletop-relations-mini", "paper", 240, 7, 40, "tabletop-relations-mini.md",
-     "Mini: 240 arrangements of the paper's objects, for tests and the quickstart"),
-    ("advae-hub/tabletop-relations-novel", "novel", 400, 11, 50, "tabletop-relations-novel.md",
-     "Unseen shapes and colours around the same green cube, for fine-tuning recipes"),
-    ("advae-hub/tabletop-relations-val", "paper", 400, 31, 50, "tabletop-relations-val.md",
-     "Validation: 400 arrangements of the paper's objects for choosing settings, disjoint from training and test sets"),
-    ("advae-hub/tabletop-relations-train", "paper", 2000, 2024, 100, "tabletop-relations-train.md",
-     "Paper-sized training set: 2000 arrangements, disjoint from the evaluation set advae-hub/tabletop-relations"),
-    ("advae-hub/tabletop-relations-random", "random", 960, 2027, 80, "tabletop-relations-random.md",
-     "Randomised objects: 960 arrangements of the green cube and four objects drawn per scene from 44 (the "
-     "paper's four and 40 procedural ones), none of the novel set's shapes or colours"),
+    (
+        "advae-hub/tabletop-relations",
+        "paper",
+        2000,
+        2023,
+        100,
+        "tabletop-relations.md",
+        "Paper-sized: 2000 arrangements of the paper's five objects (10,000 object and 8,000 pair crops)",
+    ),
+    (
+        "advae-hub/tabletop-relations-mini",
+        "paper",
+        240,
+        7,
+        40,
+        "tabletop-relations-mini.md",
+        "Mini: 240 arrangements of the paper's objects, for tests and the quickstart",
+    ),
+    (
+        "advae-hub/tabletop-relations-novel",
+        "novel",
+        400,
+        11,
+        50,
+        "tabletop-relations-novel.md",
+        "Unseen shapes and colours around the same green cube, for fine-tuning recipes",
+    ),
+    (
+        "advae-hub/tabletop-relations-val",
+        "paper",
+        400,
+        31,
+        50,
+        "tabletop-relations-val.md",
+        "Validation: 400 arrangements of the paper's objects for choosing settings, disjoint from training and test sets",
+    ),
+    (
+        "advae-hub/tabletop-relations-train",
+        "paper",
+        2000,
+        2024,
+        100,
+        "tabletop-relations-train.md",
+        "Paper-sized training set: 2000 arrangements, disjoint from the evaluation set advae-hub/tabletop-relations",
+    ),
+    (
+        "advae-hub/tabletop-relations-random",
+        "random",
+        960,
+        2027,
+        80,
+        "tabletop-relations-random.md",
+        "Randomised objects: 960 arrangements of the green cube and four objects drawn per scene from 44 (the "
+        "paper's four and 40 procedural ones), none of the novel set's shapes or colours",
+    ),
 ]
 # Objects per scene, reference included, where a scene draws from a larger catalog (default: the whole catalog).
 _OBJECTS_PER_SCENE = {"advae-hub/tabletop-relations-random": 5}
@@ -133,8 +175,9 @@ _OBJECTS_PER_SCENE = {"advae-hub/tabletop-relations-random": 5}
 def _builtin() -> None:
     for name, catalog, n, seed, chunk, card, desc in _BUILTIN:
         scene = SceneConfig(catalog=get_catalog(catalog), objects_per_scene=_OBJECTS_PER_SCENE.get(name))
-        recipe = DatasetRecipe(name=name, version="v1.0", scene=scene,
-                               n_scenes=n, seed=seed, chunk_size=chunk, description=desc)
+        recipe = DatasetRecipe(
+            name=name, version="v1.0", scene=scene, n_scenes=n, seed=seed, chunk_size=chunk, description=desc
+        )
         register_dataset(DatasetEntry(recipe, checksum=PINNED[f"{name}@v1.0"], card=card))
 
 

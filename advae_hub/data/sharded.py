@@ -44,14 +44,29 @@ def _render_shard(job: dict) -> str | None:
         spec = name
     scene = _scene_of(job["spec"])
     renderer = None if scene is None else per_process(("scene-renderer", repr(scene)), lambda: SceneRenderer(scene))
-    out = render_dataset(spec, job["version"], root=job["root"], shard=job["shard"], progress=job["progress"],
-                         renderer=renderer, verbose=job["verbose"])
+    out = render_dataset(
+        spec,
+        job["version"],
+        root=job["root"],
+        shard=job["shard"],
+        progress=job["progress"],
+        renderer=renderer,
+        verbose=job["verbose"],
+    )
     return None if out is None else str(out)
 
 
-def render_shards(name: str | os.PathLike | DatasetRecipe, version: str | None = None, root: str | Path | None = None,
-                  shards: int = 2, executor: str | Executor = "local", workers: int | None = None,
-                  address: str | None = None, progress: bool = True, verbose: bool | None = None) -> Path:
+def render_shards(
+    name: str | os.PathLike | DatasetRecipe,
+    version: str | None = None,
+    root: str | Path | None = None,
+    shards: int = 2,
+    executor: str | Executor = "local",
+    workers: int | None = None,
+    address: str | None = None,
+    progress: bool = True,
+    verbose: bool | None = None,
+) -> Path:
     """Render ``name`` (a registered dataset, a dataset file or a ``DatasetRecipe``) as ``shards`` shards on
     ``executor`` (``local``: ``workers`` processes, default one per shard up to the CPU count; ``ray``: tasks on
     the cluster at ``address``; or an ``advae_hub.utils.executor.Executor``), then merge and verify it; returns
@@ -74,15 +89,36 @@ def render_shards(name: str | os.PathLike | DatasetRecipe, version: str | None =
             final = default_root(entry.recipe.name, entry.recipe.version)
         if is_complete(final):
             return final
-    pool = executor if isinstance(executor, Executor) else make_executor(
-        executor, workers=workers if workers is not None or executor != "local" else min(shards, os.cpu_count() or 1),
-        address=address)
+    pool = (
+        executor
+        if isinstance(executor, Executor)
+        else make_executor(
+            executor,
+            workers=workers if workers is not None or executor != "local" else min(shards, os.cpu_count() or 1),
+            address=address,
+        )
+    )
     try:
         # Per-scene bars only where they do not interleave: one shard after another in this process.
-        jobs = [{"spec": spec, "version": version, "root": None if root is None else str(root), "shard": (i, shards),
-                 "progress": progress and pool.kind == "inline", "verbose": verbose} for i in range(shards)]
-        done = pool.run(_render_shard, jobs, desc=f"render {shards} shards", unit="shard",
-                        progress=progress and pool.kind != "inline", label=lambda job: f"shard {job['shard'][0]}/{shards}")
+        jobs = [
+            {
+                "spec": spec,
+                "version": version,
+                "root": None if root is None else str(root),
+                "shard": (i, shards),
+                "progress": progress and pool.kind == "inline",
+                "verbose": verbose,
+            }
+            for i in range(shards)
+        ]
+        done = pool.run(
+            _render_shard,
+            jobs,
+            desc=f"render {shards} shards",
+            unit="shard",
+            progress=progress and pool.kind != "inline",
+            label=lambda job: f"shard {job['shard'][0]}/{shards}",
+        )
     finally:
         if pool is not executor:
             pool.close()

@@ -38,11 +38,15 @@ class Condition:
         for field_name in ("train_objects", "test_objects"):
             for n in getattr(self, field_name) or ():
                 if n not in names:
-                    raise ValueError(f"condition {self.index}: {field_name} names {n!r}, which catalog "
-                                     f"{catalog.name!r} lacks; have {names}")
+                    raise ValueError(
+                        f"condition {self.index}: {field_name} names {n!r}, which catalog "
+                        f"{catalog.name!r} lacks; have {names}"
+                    )
                 if n == ref:
-                    raise ValueError(f"condition {self.index}: {field_name} names the reference object {n!r}, which "
-                                     "is never a target; list only other objects")
+                    raise ValueError(
+                        f"condition {self.index}: {field_name} names the reference object {n!r}, which "
+                        "is never a target; list only other objects"
+                    )
 
     def catalog_ids(self, catalog: Catalog) -> tuple[np.ndarray, np.ndarray]:
         everything = [i for i, o in enumerate(catalog.objects) if not o.reference]

@@ -20,11 +20,11 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import AdvaeHubError, ConfigError
-from ..utils.chunked import ChunkedBuild
-from ..utils.progress import progress_bar, quiet_libraries
 from ..paths import datasets_dir
 from ..sim.layout import Layout, check_layouts, compute_relations, sample_layout, scene_rng
 from ..sim.renderer import RenderedScene, SceneRenderer
+from ..utils.chunked import ChunkedBuild
+from ..utils.progress import progress_bar, quiet_libraries
 from . import schema
 from .registry import SCHEMA_VERSION, DatasetRecipe, get_dataset_entry
 
@@ -98,8 +98,9 @@ def generate_scene(recipe: DatasetRecipe, index: int, renderer: SceneRenderer, f
     raise RuntimeError(f"scene {index}: every attempt left an object hidden; spread the objects further apart")
 
 
-def _write_chunk(recipe: DatasetRecipe, chunk: int, out: Path, renderer: SceneRenderer, bar,
-                 layouts: dict[int, Layout] | None = None) -> None:
+def _write_chunk(
+    recipe: DatasetRecipe, chunk: int, out: Path, renderer: SceneRenderer, bar, layouts: dict[int, Layout] | None = None
+) -> None:
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     feats = schema.features(recipe.scene.n_objects, recipe.scene.image_size)
@@ -132,8 +133,11 @@ def _finish(recipe: DatasetRecipe, merged: Path, expected: str | None, pinned_in
     checksum = schema.geometry_checksum(read_geometry(merged))
     if expected is not None and checksum != expected:
         where = pinned_in or "the registry"
-        fix = (f"If the new geometry is intended, delete the pin in {pinned_in} to re-pin it, or bump the file's "
-               "version." if pinned_in else "Report it, or render under a new version.")
+        fix = (
+            f"If the new geometry is intended, delete the pin in {pinned_in} to re-pin it, or bump the file's version."
+            if pinned_in
+            else "Report it, or render under a new version."
+        )
         raise DatasetIntegrityError(
             f"rendered {recipe.name}@{recipe.version} has geometry checksum {checksum}, but {where} pins "
             f"{expected}. The renderer or a dependency changed the geometry (kept for inspection at {merged}). {fix}"
@@ -162,8 +166,14 @@ def _build_for(name, version, root):
         recipe, expected, pinned_in = entry.recipe, entry.checksum, entry.pinned_in
     recipe.validate()
     final = Path(root) if root is not None else default_root(recipe.name, recipe.version)
-    build = ChunkedBuild(final, json.dumps(recipe.to_dict(), sort_keys=True), f"{recipe.name}@{recipe.version}",
-                         DatasetIntegrityError, n_chunks=recipe.n_chunks, chunk_bytes=chunk_bytes_estimate(recipe))
+    build = ChunkedBuild(
+        final,
+        json.dumps(recipe.to_dict(), sort_keys=True),
+        f"{recipe.name}@{recipe.version}",
+        DatasetIntegrityError,
+        n_chunks=recipe.n_chunks,
+        chunk_bytes=chunk_bytes_estimate(recipe),
+    )
     return recipe, (expected, pinned_in), final, build
 
 
@@ -171,7 +181,7 @@ def chunk_bytes_estimate(recipe: DatasetRecipe) -> int:
     """About how many bytes one finished chunk takes on disk, for the space a full disk's error asks for before
     any chunk is finished (then finished chunks are measured). Rendered tabletops compress to ~1/27 of their
     raw pixels as PNG (a 40-scene chunk at 256x256: 291 kB, ~40 kB of it LeRobot's metadata)."""
-    return 40_000 + recipe.chunk_size * recipe.scene.image_size ** 2 * 3 // 25
+    return 40_000 + recipe.chunk_size * recipe.scene.image_size**2 * 3 // 25
 
 
 def _names_a_file(name) -> bool:
@@ -217,8 +227,13 @@ def render_dataset(
     todo = [c for c in mine if c not in build.finished()]
     # Every layout first (numpy, ~3 ms a scene): a config whose layouts cannot be drawn fails here, before
     # the build directory is claimed or the renderer started, so it leaves nothing behind.
-    layouts = check_layouts(recipe.scene, recipe.seed, [s for c in todo for s in recipe.chunk_range(c)],
-                            label=f"{recipe.name}@{recipe.version}", progress=progress)
+    layouts = check_layouts(
+        recipe.scene,
+        recipe.seed,
+        [s for c in todo for s in recipe.chunk_range(c)],
+        label=f"{recipe.name}@{recipe.version}",
+        progress=progress,
+    )
     if final.exists() and not any(final.iterdir()):
         try:
             final.rmdir()  # an empty directory left by a failed Hub download
@@ -231,8 +246,12 @@ def render_dataset(
         desc = f"render {recipe.name.split('/')[-1]}@{recipe.version}" + (f" shard {i}/{n}" if n > 1 else "")
         with progress_bar(total=total, desc=desc, unit="scene", disable=not progress) as bar, quiet_libraries(verbose):
             # other processes rendering the same dataset into this root share the chunks (utils.chunked)
-            build.write_chunks(todo, lambda c, tmp: _write_chunk(recipe, c, tmp, renderer, bar, layouts), shard=shard,
-                               skipped=lambda c: bar.update(len(recipe.chunk_range(c))))
+            build.write_chunks(
+                todo,
+                lambda c, tmp: _write_chunk(recipe, c, tmp, renderer, bar, layouts),
+                shard=shard,
+                skipped=lambda c: bar.update(len(recipe.chunk_range(c))),
+            )
     if n > 1:
         log.info("shard %d/%d done; merge with `advae-hub merge %s` once every shard has finished", i, n, recipe.name)
         return None
@@ -240,8 +259,12 @@ def render_dataset(
     return merge_dataset(recipe if isinstance(name, DatasetRecipe) else name, version, root=final, verbose=verbose)
 
 
-def merge_dataset(name: str | os.PathLike | DatasetRecipe, version: str | None = None,
-                  root: str | Path | None = None, verbose: bool | None = None) -> Path:
+def merge_dataset(
+    name: str | os.PathLike | DatasetRecipe,
+    version: str | None = None,
+    root: str | Path | None = None,
+    verbose: bool | None = None,
+) -> Path:
     """Join the chunks that every shard rendered into the final dataset (LeRobot's ``aggregate_datasets``),
     verify its geometry checksum, and rename it into place. Fails, naming the missing chunks and the shards
     that own them, if any shard has not finished. A dataset file's merge pins it like its render."""
@@ -261,4 +284,6 @@ def merge_dataset(name: str | os.PathLike | DatasetRecipe, version: str | None =
             f"cannot merge {recipe.name}@{recipe.version}: chunks {missing[:8]}{' ...' if len(missing) > 8 else ''} "
             f"are not rendered yet (with --shard I/N, chunk c belongs to shard c % N); finish those shards first"
         )
-    return build.merge(recipe.name, recipe.n_chunks, lambda merged: _finish(recipe, merged, expected, pinned_in), verbose=verbose)
+    return build.merge(
+        recipe.name, recipe.n_chunks, lambda merged: _finish(recipe, merged, expected, pinned_in), verbose=verbose
+    )

@@ -7,5 +7,16 @@ from .paper import PAPER_TABLE2, PAPER_TABLE3
 from .selection import FitConfig
 from .zoo_metrics import measure_zoo_metrics
 
-__all__ = ["PAPER_CONDITIONS", "PAPER_TABLE2", "PAPER_TABLE3", "Condition", "EvalConfig", "FitConfig",
-           "RelationSelectionHead", "SceneSplit", "evaluate", "make_split", "measure_zoo_metrics"]
+__all__ = [
+    "PAPER_CONDITIONS",
+    "PAPER_TABLE2",
+    "PAPER_TABLE3",
+    "Condition",
+    "EvalConfig",
+    "FitConfig",
+    "RelationSelectionHead",
+    "SceneSplit",
+    "evaluate",
+    "make_split",
+    "measure_zoo_metrics",
+]

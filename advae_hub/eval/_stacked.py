@@ -15,8 +15,12 @@ class StackedMLP(nn.Module):
     def __init__(self, layers: list[list[nn.Linear]]):
         super().__init__()
         depth = len(layers[0])
-        self.weights = nn.ParameterList([nn.Parameter(torch.stack([n[i].weight.detach().T for n in layers])) for i in range(depth)])
-        self.biases = nn.ParameterList([nn.Parameter(torch.stack([n[i].bias.detach()[None] for n in layers])) for i in range(depth)])
+        self.weights = nn.ParameterList(
+            [nn.Parameter(torch.stack([n[i].weight.detach().T for n in layers])) for i in range(depth)]
+        )
+        self.biases = nn.ParameterList(
+            [nn.Parameter(torch.stack([n[i].bias.detach()[None] for n in layers])) for i in range(depth)]
+        )
 
     @classmethod
     def seeded(cls, sizes: list[int], seeds: list[int]) -> "StackedMLP":

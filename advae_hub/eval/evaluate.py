@@ -17,20 +17,35 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from ..data.splits import PAPER_CONDITIONS, dataset_conditions, make_split
 from ..errors import ConfigError
 from ..sim.layout import RELATIONS
-from ..utils.memory import retained_heap
 from ..utils.amp import choose_precision
 from ..utils.hardware import cpu_kind
+from ..utils.memory import retained_heap
 from ..utils.progress import progress_bar
 from . import features as F
-from .probes import AttackerConfig, identity_leakage, identity_leakages, knn_relation_probe, relation_probe, relation_probes
-from .selection import FinetuneFitConfig, FitConfig, finetuned_selector, fit_frozen_heads, fit_selector, selection_accuracy
-from ..data.splits import PAPER_CONDITIONS, dataset_conditions, make_split
 from .paper import PAPER_TABLE2, PAPER_TABLE3, paper_key
+from .probes import (
+    AttackerConfig,
+    identity_leakage,
+    identity_leakages,
+    knn_relation_probe,
+    relation_probe,
+    relation_probes,
+)
+from .selection import (
+    FinetuneFitConfig,
+    FitConfig,
+    finetuned_selector,
+    fit_frozen_heads,
+    fit_selector,
+    selection_accuracy,
+)
 from .stats import noise_floor, paired_difference, summarize
 
 log = logging.getLogger(__name__)
+
 
 @dataclass
 class EvalConfig:
@@ -95,7 +110,9 @@ class EvalConfig:
         if self.relation not in RELATIONS:
             raise ConfigError(f"relation must be one of {RELATIONS}, got {self.relation!r}")
         if self.conditions is not None and (not self.conditions or any(c < 0 for c in self.conditions)):
-            raise ConfigError(f"conditions must be None (the dataset's own) or condition numbers, got {list(self.conditions)}")
+            raise ConfigError(
+                f"conditions must be None (the dataset's own) or condition numbers, got {list(self.conditions)}"
+            )
         if self.transfer_adapt_epochs < 0:
             raise ConfigError("transfer_adapt_epochs must be >= 0")
         if not self.head_seeds:
@@ -166,10 +183,13 @@ def random_init_group(pairs, n: int, calibration_pairs=None, config=None) -> lis
     initialisation (seeds 0..n-1), batch-norm statistics calibrated on ``calibration_pairs`` (training crops;
     ``pairs`` only when none are given)."""
     from ..models.configuration_advae import ADVAEConfig
-    from ..models.modeling_advae import ADVAE
-    from ..models.modeling_advae import calibrate_batchnorm
+    from ..models.modeling_advae import ADVAE, calibrate_batchnorm
 
-    arch = {k: getattr(config, k) for k in ("image_size", "in_channels", "latent_dim", "hidden_dims", "crop")} if config else {}
+    arch = (
+        {k: getattr(config, k) for k in ("image_size", "in_channels", "latent_dim", "hidden_dims", "crop")}
+        if config
+        else {}
+    )
     group = []
     for seed in range(n):
         torch.manual_seed(seed)
@@ -192,7 +212,9 @@ def check_disjoint(groups: dict[str, list], ds) -> None:
                 )
 
 
-def evaluate(groups: dict[str, list], cfg: EvalConfig, dataset=None, calibration_pairs=None, provenance: dict | None = None) -> dict:
+def evaluate(
+    groups: dict[str, list], cfg: EvalConfig, dataset=None, calibration_pairs=None, provenance: dict | None = None
+) -> dict:
     """``groups``: label -> encoders (the k-th of every group trained with seed k; RelationAutoencoder
     instances). A ``pixels`` group (random init, batch-norm calibrated on ``calibration_pairs``, else on the
     evaluation set's training scenes) is added unless given; the Displacement baseline is always added.
@@ -217,10 +239,21 @@ def _evaluate(groups: dict[str, list], cfg: EvalConfig, dataset, calibration_pai
     conds = tuple(sorted(available)) if cfg.conditions is None else tuple(cfg.conditions)
     unknown = [c for c in conds if c not in available]
     if unknown:
-        raise ConfigError(f"conditions {unknown} are not defined for {ds.name}@{ds.version} (catalog {ds.catalog.name!r}); "
-                         f"it has {sorted(available)}: define them in its dataset file or pass --conditions {' '.join(map(str, sorted(available)))}")
-    splits = {c: make_split(target_ids, ds.catalog, available[c], seed=cfg.split_seed,
-                            max_train=cfg.max_train_scenes, max_test=cfg.max_test_scenes) for c in conds}
+        raise ConfigError(
+            f"conditions {unknown} are not defined for {ds.name}@{ds.version} (catalog {ds.catalog.name!r}); "
+            f"it has {sorted(available)}: define them in its dataset file or pass --conditions {' '.join(map(str, sorted(available)))}"
+        )
+    splits = {
+        c: make_split(
+            target_ids,
+            ds.catalog,
+            available[c],
+            seed=cfg.split_seed,
+            max_train=cfg.max_train_scenes,
+            max_test=cfg.max_test_scenes,
+        )
+        for c in conds
+    }
     transfer = None
     if cfg.transfer_dataset:
         from .transfer import TransferSet
@@ -228,9 +261,20 @@ def _evaluate(groups: dict[str, list], cfg: EvalConfig, dataset, calibration_pai
         novel = load_dataset(cfg.transfer_dataset, progress=cfg.progress)
         check_disjoint(groups, novel)  # the unseen shapes must be unseen
         transfer = TransferSet.build(novel, cfg.relation, cfg.split_seed, progress=cfg.progress)
-        source_split = splits[0] if 0 in splits else make_split(target_ids, ds.catalog, available[0], seed=cfg.split_seed,
-                                                                 max_train=cfg.max_train_scenes, max_test=cfg.max_test_scenes)
+        source_split = (
+            splits[0]
+            if 0 in splits
+            else make_split(
+                target_ids,
+                ds.catalog,
+                available[0],
+                seed=cfg.split_seed,
+                max_train=cfg.max_train_scenes,
+                max_test=cfg.max_test_scenes,
+            )
+        )
     groups = dict(groups)
+
     def pairs_for(model):
         """The evaluation pairs cut as the encoder's weights expect (``transforms()``); same rows as ``pairs``.
         Cheap after the first call per crop setting: the dataset keeps its decoded crops (data.crop_cache)."""
@@ -240,18 +284,27 @@ def _evaluate(groups: dict[str, list], cfg: EvalConfig, dataset, calibration_pai
     if cfg.baselines and not any(paper_key(k) == "pixels" for k in groups):
         template = next((g[0] for g in groups.values() if g), None)
         template_pairs = pairs_for(template) if template is not None else pairs
-        if calibration_pairs is not None and getattr(calibration_pairs, "crop", template_pairs.crop) != template_pairs.crop:
-            raise ConfigError(f"calibration_pairs are cut as {calibration_pairs.crop} but the encoders expect "
-                              f"{template_pairs.crop}: pass dataset.pairs(model.transforms())")
+        if (
+            calibration_pairs is not None
+            and getattr(calibration_pairs, "crop", template_pairs.crop) != template_pairs.crop
+        ):
+            raise ConfigError(
+                f"calibration_pairs are cut as {calibration_pairs.crop} but the encoders expect "
+                f"{template_pairs.crop}: pass dataset.pairs(model.transforms())"
+            )
         if calibration_pairs is None:  # training scenes of some condition that are no condition's test scenes
             train_scenes = np.unique(np.concatenate([sp.train for sp in splits.values()]))
             test_scenes = np.unique(np.concatenate([sp.test for sp in splits.values()]))
             calib = np.setdiff1d(train_scenes, test_scenes)
             if len(calib) == 0:
-                raise ConfigError("no scene is a training scene without being some condition's test scene, so the "
-                                  "random-init baseline cannot be calibrated; pass calibration_pairs= (training crops)")
+                raise ConfigError(
+                    "no scene is a training scene without being some condition's test scene, so the "
+                    "random-init baseline cannot be calibrated; pass calibration_pairs= (training crops)"
+                )
             calibration_pairs = _PairSubset(template_pairs, calib)
-        groups["pixels"] = random_init_group(template_pairs, n_seeds, calibration_pairs, template.config if template else None)
+        groups["pixels"] = random_init_group(
+            template_pairs, n_seeds, calibration_pairs, template.config if template else None
+        )
     # Pair-level split for probes: pairs of one half of the scenes fit, the other half scores.
     rng = np.random.default_rng(cfg.split_seed)
     scene_perm = rng.permutation(len(targets))
@@ -270,10 +323,17 @@ def _evaluate(groups: dict[str, list], cfg: EvalConfig, dataset, calibration_pai
     results: dict = {"selection": {}, "knn": {}, "leakage": {}, "relation_probe": {}, "splits": {}, "runs": {}}
     for c, sp in splits.items():
         cond = available[c]
-        codes = cond.codes if cond.codes != ("All", "All") or cond.train_objects is None else (
-            ", ".join(cond.train_objects), ", ".join(cond.test_objects or ()))
-        results["splits"][str(c)] = {**sp.sizes(), "train_objects": codes[0], "test_objects": codes[1],
-                                     "binomial_se_at_50pct": float(np.sqrt(0.25 / len(sp.test)))}
+        codes = (
+            cond.codes
+            if cond.codes != ("All", "All") or cond.train_objects is None
+            else (", ".join(cond.train_objects), ", ".join(cond.test_objects or ()))
+        )
+        results["splits"][str(c)] = {
+            **sp.sizes(),
+            "train_objects": codes[0],
+            "test_objects": codes[1],
+            "binomial_se_at_50pct": float(np.sqrt(0.25 / len(sp.test))),
+        }
     head_jobs = [(c, h) for c in conds for h in cfg.head_seeds]
 
     def frozen_runs(es: np.ndarray) -> dict[int, list[float]]:
@@ -282,8 +342,15 @@ def _evaluate(groups: dict[str, list], cfg: EvalConfig, dataset, calibration_pai
         return {c: [float(a) for (cc, _), a in zip(head_jobs, r["test"]) if cc == c] for c in conds}
 
     def leakage_of(feats: np.ndarray, seed: int, objects=probe_o_j) -> dict:
-        return identity_leakage(feats[probe_rows], ids[probe_rows], objects, probe_tr, probe_te, seed + cfg.attackers.seed,
-                                attackers=cfg.attackers)
+        return identity_leakage(
+            feats[probe_rows],
+            ids[probe_rows],
+            objects,
+            probe_tr,
+            probe_te,
+            seed + cfg.attackers.seed,
+            attackers=cfg.attackers,
+        )
 
     n_jobs = sum(len(g) for g in groups.values())
     stages = {"setup": time.perf_counter() - t_start}
@@ -298,16 +365,23 @@ def _evaluate(groups: dict[str, list], cfg: EvalConfig, dataset, calibration_pai
     results["leakage"]["displacement"] = {k: summarize([v]) for k, v in leakage_of(disp_pairs, 0, None).items()}
     results["leakage"]["raw_pixels"] = {k: summarize([v]) for k, v in leakage_of(pix, 0, None).items()}
     for label, feats in (("displacement", disp_pairs), ("raw_pixels", pix)):
-        results["relation_probe"][label] = {k: summarize([v]) for k, v in
-                                            relation_probe(feats, lab["relation"], ids, probe_fit, probe_test, 0).items()}
+        results["relation_probe"][label] = {
+            k: summarize([v]) for k, v in relation_probe(feats, lab["relation"], ids, probe_fit, probe_test, 0).items()
+        }
     if transfer is not None:
         novel_disp = F.per_scene(F.displacement_features(transfer.pairs), transfer.pairs)
-        v = transfer.accuracy(F.per_scene(disp_pairs, pairs), targets, source_split, novel_disp, cfg.head_seeds, cfg.head)
-        results["transfer"] = {"dataset": f"{transfer.dataset.name}@{transfer.dataset.version}",
-                               "source_train_scenes": len(source_split.train), "test_scenes": len(transfer.test),
-                               "adapt_scenes": len(transfer.adapt), "adapt_epochs": cfg.transfer_adapt_epochs,
-                               "binomial_se_at_50pct": float(np.sqrt(0.25 / len(transfer.test))),
-                               "rows": {"displacement/frozen": summarize([float(np.mean(v))]) | {"head_values": [v]}}}
+        v = transfer.accuracy(
+            F.per_scene(disp_pairs, pairs), targets, source_split, novel_disp, cfg.head_seeds, cfg.head
+        )
+        results["transfer"] = {
+            "dataset": f"{transfer.dataset.name}@{transfer.dataset.version}",
+            "source_train_scenes": len(source_split.train),
+            "test_scenes": len(transfer.test),
+            "adapt_scenes": len(transfer.adapt),
+            "adapt_epochs": cfg.transfer_adapt_epochs,
+            "binomial_se_at_50pct": float(np.sqrt(0.25 / len(transfer.test))),
+            "rows": {"displacement/frozen": summarize([float(np.mean(v))]) | {"head_values": [v]}},
+        }
     bar.update(1)
     stages["baselines"], t_stage = time.perf_counter() - t_stage, time.perf_counter()
 
@@ -333,7 +407,10 @@ def _evaluate(groups: dict[str, list], cfg: EvalConfig, dataset, calibration_pai
                 run.novel = F.pair_embeddings(model, transfer.pairs_for(model.transforms()))
                 if do_adapt:
                     m2 = transfer.adapted(model, seed, cfg.transfer_adapt_epochs)
-                    run.adapted = (F.pair_embeddings(m2, pm), F.pair_embeddings(m2, transfer.pairs_for(m2.transforms())))
+                    run.adapted = (
+                        F.pair_embeddings(m2, pm),
+                        F.pair_embeddings(m2, transfer.pairs_for(m2.transforms())),
+                    )
             runs.append(run)
             bar.update(1)
     bar.close()
@@ -343,7 +420,9 @@ def _evaluate(groups: dict[str, list], cfg: EvalConfig, dataset, calibration_pai
     # batched computation each (frozen heads of every condition and head seed, transfer heads, identity
     # attackers, relation probes), each probe as it would run alone; k-NN probes are cheap and stay per encoder.
     dims = sorted({r.embeddings.shape[1] for r in runs})
-    probe_bar = progress_bar(total=4 * len(dims), desc=f"probes of {len(runs)} encoders", unit="probe", disable=not cfg.progress)
+    probe_bar = progress_bar(
+        total=4 * len(dims), desc=f"probes of {len(runs)} encoders", unit="probe", disable=not cfg.progress
+    )
     probe_seconds: dict[str, float] = {}
     last = [time.perf_counter()]
 
@@ -358,30 +437,53 @@ def _evaluate(groups: dict[str, list], cfg: EvalConfig, dataset, calibration_pai
         probe_bar.set_postfix(probe="selection heads")
         es = np.stack([F.per_scene(r.embeddings, pairs) for r in batch])
         jobs = [(k, c, h) for k in range(len(batch)) for c, h in head_jobs]
-        test = fit_frozen_heads(es, targets, [splits[c] for _, c, _ in jobs], [h for _, _, h in jobs], cfg.head,
-                                feature_index=[k for k, _, _ in jobs])["test"]
+        test = fit_frozen_heads(
+            es,
+            targets,
+            [splits[c] for _, c, _ in jobs],
+            [h for _, _, h in jobs],
+            cfg.head,
+            feature_index=[k for k, _, _ in jobs],
+        )["test"]
         for k, r in enumerate(batch):
             r.heads = {c: [float(a) for (kk, cc, _), a in zip(jobs, test) if kk == k and cc == c] for c in conds}
         probe_done("selection_heads")
         probe_bar.set_postfix(probe="transfer heads")
         if transfer is not None:
             novel = [F.per_scene(r.novel, transfer.pairs) for r in batch]
-            for r, acc in zip(batch, transfer.accuracies(list(es), targets, source_split, novel, cfg.head_seeds, cfg.head)):
+            for r, acc in zip(
+                batch, transfer.accuracies(list(es), targets, source_split, novel, cfg.head_seeds, cfg.head)
+            ):
                 r.transfer["frozen"] = acc
             moved = [r for r in batch if r.adapted is not None]
             if moved:
-                accs = transfer.accuracies([F.per_scene(r.adapted[0], pairs) for r in moved], targets, source_split,
-                                           [F.per_scene(r.adapted[1], transfer.pairs) for r in moved], cfg.head_seeds, cfg.head)
+                accs = transfer.accuracies(
+                    [F.per_scene(r.adapted[0], pairs) for r in moved],
+                    targets,
+                    source_split,
+                    [F.per_scene(r.adapted[1], transfer.pairs) for r in moved],
+                    cfg.head_seeds,
+                    cfg.head,
+                )
                 for r, acc in zip(moved, accs):
                     r.transfer["adapted"] = acc
         probe_done("transfer_heads")
         probe_bar.set_postfix(probe="identity attackers")
         seeds = [r.seed for r in batch]
-        leaks = identity_leakages(np.stack([r.embeddings[probe_rows] for r in batch]), ids[probe_rows], probe_o_j,
-                                  probe_tr, probe_te, [s + cfg.attackers.seed for s in seeds], attackers=cfg.attackers)
+        leaks = identity_leakages(
+            np.stack([r.embeddings[probe_rows] for r in batch]),
+            ids[probe_rows],
+            probe_o_j,
+            probe_tr,
+            probe_te,
+            [s + cfg.attackers.seed for s in seeds],
+            attackers=cfg.attackers,
+        )
         probe_done("identity_attackers")
         probe_bar.set_postfix(probe="relation probes")
-        relps = relation_probes(np.stack([r.embeddings for r in batch]), lab["relation"], ids, probe_fit, probe_test, seeds)
+        relps = relation_probes(
+            np.stack([r.embeddings for r in batch]), lab["relation"], ids, probe_fit, probe_test, seeds
+        )
         probe_done("relation_probes")
         for r, leak, relp in zip(batch, leaks, relps):
             r.leakage, r.relation_probe = leak, relp
@@ -394,23 +496,32 @@ def _evaluate(groups: dict[str, list], cfg: EvalConfig, dataset, calibration_pai
         mine = [r for r in runs if r.label == label]
         heads = {c: [r.heads[c] for r in mine] for c in conds}
         frozen = {c: [float(np.mean(h)) for h in heads[c]] for c in conds}  # head seeds averaged within an encoder
-        results["selection"][f"{label}/frozen"] = {str(c): summarize(v) | {"head_values": heads[c]} for c, v in frozen.items()}
+        results["selection"][f"{label}/frozen"] = {
+            str(c): summarize(v) | {"head_values": heads[c]} for c, v in frozen.items()
+        }
         if any(tuned[label][c] for c in conds):
             results["selection"][f"{label}/finetuned"] = {str(c): summarize(v) for c, v in tuned[label].items()}
         if transfer is not None:
             for mode in ("frozen", "adapted"):
                 values = [r.transfer[mode] for r in mine if mode in r.transfer]
                 if values:
-                    results["transfer"]["rows"][f"{label}/{mode}"] = summarize([float(np.mean(v)) for v in values]) | {"head_values": values}
+                    results["transfer"]["rows"][f"{label}/{mode}"] = summarize([float(np.mean(v)) for v in values]) | {
+                        "head_values": values
+                    }
         embeds = [r.embeddings for r in mine]
         results["knn"][label] = _knn_group(embeds, lab, cfg)
         results["leakage"][label] = {k: summarize([r.leakage[k] for r in mine]) for k in mine[0].leakage}
-        results["relation_probe"][label] = {k: summarize([r.relation_probe[k] for r in mine]) for k in mine[0].relation_probe}
+        results["relation_probe"][label] = {
+            k: summarize([r.relation_probe[k] for r in mine]) for k in mine[0].relation_probe
+        }
         tsne_panels[label] = embeds[0][:n_tsne]
     stages["knn_probes"], t_stage = time.perf_counter() - t_stage, time.perf_counter()
     results["noise_floor"] = _noise_floor(results, cfg)
-    results["paired"] = {f"{a} - {b}": _paired(results, a, b, results["noise_floor"]) for a, b in cfg.comparisons
-                         if f"{a}/frozen" in results["selection"] and f"{b}/frozen" in results["selection"]}
+    results["paired"] = {
+        f"{a} - {b}": _paired(results, a, b, results["noise_floor"])
+        for a, b in cfg.comparisons
+        if f"{a}/frozen" in results["selection"] and f"{b}/frozen" in results["selection"]
+    }
     if cfg.target_variants:
         from .report import target_rows
 
@@ -422,8 +533,11 @@ def _evaluate(groups: dict[str, list], cfg: EvalConfig, dataset, calibration_pai
     rows = {k: {int(c): (v["mean"], v["ci95"]) for c, v in d.items()} for k, d in results["selection"].items()}
     # the paper's figures only beside the paper's objects and conditions
     comparable = ds.catalog.name == "paper" and all(available[c] == PAPER_CONDITIONS.get(c) for c in conds)
-    paper_rows = {k: PAPER_TABLE2[(paper_key(k.split("/")[0]), k.split("/")[1])] for k in rows
-                  if comparable and (paper_key(k.split("/")[0]), k.split("/")[1]) in PAPER_TABLE2}
+    paper_rows = {
+        k: PAPER_TABLE2[(paper_key(k.split("/")[0]), k.split("/")[1])]
+        for k in rows
+        if comparable and (paper_key(k.split("/")[0]), k.split("/")[1]) in PAPER_TABLE2
+    }
     plot_selection(rows, paper_rows, out / "selection.png")
     if {1, 2} <= set(conds):
         plot_leakage_vs_selection(results, out / "leakage_vs_selection.png")
@@ -443,9 +557,11 @@ def _evaluate(groups: dict[str, list], cfg: EvalConfig, dataset, calibration_pai
         "machine": f"{platform.node()}, CPU {cpu_kind().label} ({torch.get_num_threads()} torch threads)",
         "cpu": cpu_kind().to_dict(),
         # the heads' and attackers' arithmetic: bf16 and fp32 give different (equally valid) figures
-        "precision": {"head": choose_precision(cfg.head.precision).to_dict(),
-                      "attackers": choose_precision(cfg.attackers.precision).to_dict(),
-                      **({"finetune": choose_precision(cfg.finetune_fit.precision).to_dict()} if cfg.finetune else {})},
+        "precision": {
+            "head": choose_precision(cfg.head.precision).to_dict(),
+            "attackers": choose_precision(cfg.attackers.precision).to_dict(),
+            **({"finetune": choose_precision(cfg.finetune_fit.precision).to_dict()} if cfg.finetune else {}),
+        },
         "paper_comparable": comparable,
         "paper_table2": {f"{k[0]}/{k[1]}": v for k, v in PAPER_TABLE2.items()},
         "paper_table3": PAPER_TABLE3,
@@ -494,11 +610,20 @@ def _paired(results: dict, a: str, b: str, floor: dict | None) -> dict:
 
 
 def _knn_group(embeds: list[np.ndarray], lab: dict, cfg: EvalConfig) -> dict:
-    runs = [knn_relation_probe(e, lab["relation"], lab["axis"], seed=s, n_train=cfg.knn_train_per_type, catalog_id=lab["catalog_id"])
-            for s, e in enumerate(embeds)]
-    return {t: {k: summarize([r[t][k] for r in runs]) for k in ("accuracy", "control_accuracy", "selectivity", "majority_rate")}
-            | {"n_test": runs[0][t]["n_test"], "n_train": runs[0][t]["n_train"]}
-            for t in runs[0]}
+    runs = [
+        knn_relation_probe(
+            e, lab["relation"], lab["axis"], seed=s, n_train=cfg.knn_train_per_type, catalog_id=lab["catalog_id"]
+        )
+        for s, e in enumerate(embeds)
+    ]
+    return {
+        t: {
+            k: summarize([r[t][k] for r in runs])
+            for k in ("accuracy", "control_accuracy", "selectivity", "majority_rate")
+        }
+        | {"n_test": runs[0][t]["n_test"], "n_train": runs[0][t]["n_train"]}
+        for t in runs[0]
+    }
 
 
 def _jsonable(d):

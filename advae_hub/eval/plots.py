@@ -12,7 +12,9 @@ import numpy as np  # noqa: E402
 from sklearn.manifold import TSNE  # noqa: E402
 
 
-def plot_tsne(panels: dict[str, np.ndarray], catalog_id: np.ndarray, axis: np.ndarray, catalog, path: Path, seed: int = 0) -> Path:
+def plot_tsne(
+    panels: dict[str, np.ndarray], catalog_id: np.ndarray, axis: np.ndarray, catalog, path: Path, seed: int = 0
+) -> Path:
     """``panels``: model label -> (pairs, d) embeddings of the same pairs. Colour = object type (the object's own
     colour), marker = primary relation axis (x: top/bottom, o: left/right), as in Figure 3."""
     fig, axes = plt.subplots(1, len(panels), figsize=(4.2 * len(panels), 4.2), squeeze=False)
@@ -22,9 +24,15 @@ def plot_tsne(panels: dict[str, np.ndarray], catalog_id: np.ndarray, axis: np.nd
             obj = catalog.objects[int(cid)]
             for a, marker in ((1, "x"), (0, "o")):
                 m = (catalog_id == cid) & (axis == a)
-                ax.scatter(xy[m, 0], xy[m, 1], s=14, marker=marker, color=obj.color[:3],
-                           facecolors=obj.color[:3] if marker == "x" else "none",
-                           label=f"{obj.name} ({'top/bottom' if a else 'left/right'})")
+                ax.scatter(
+                    xy[m, 0],
+                    xy[m, 1],
+                    s=14,
+                    marker=marker,
+                    color=obj.color[:3],
+                    facecolors=obj.color[:3] if marker == "x" else "none",
+                    label=f"{obj.name} ({'top/bottom' if a else 'left/right'})",
+                )
         ax.set_title(label)
         ax.set_xticks([])
         ax.set_yticks([])
@@ -37,7 +45,9 @@ def plot_tsne(panels: dict[str, np.ndarray], catalog_id: np.ndarray, axis: np.nd
     return path
 
 
-def plot_selection(rows: dict[str, dict[int, tuple[float, list]]], paper: dict[str, dict[int, float]], path: Path) -> Path:
+def plot_selection(
+    rows: dict[str, dict[int, tuple[float, list]]], paper: dict[str, dict[int, float]], path: Path
+) -> Path:
     """Grouped bars of test accuracy per condition (ours: mean with its 95 % bootstrap interval over encoder
     seeds; paper: hollow markers)."""
     labels = list(rows)
@@ -67,7 +77,9 @@ def plot_leakage_vs_selection(results: dict, path: Path) -> Path:
     """One point per encoder run: post-hoc MLP identity of its pair embeddings against its frozen selection
     accuracy in conditions 1 and 2 (the paper's mechanism: less identity, better transfer to unseen targets)."""
     fig, axes = plt.subplots(1, 2, figsize=(10, 4.2), sharex=True, sharey=True, squeeze=False)
-    labels = [k.split("/")[0] for k in results["selection"] if k.endswith("/frozen") and k.split("/")[0] in results["leakage"]]
+    labels = [
+        k.split("/")[0] for k in results["selection"] if k.endswith("/frozen") and k.split("/")[0] in results["leakage"]
+    ]
     colours = plt.get_cmap("tab10")
     for ax, c in zip(axes[0], ("1", "2")):
         for i, label in enumerate(labels):

@@ -20,8 +20,8 @@ from sklearn.neighbors import KNeighborsClassifier
 from sklearn.preprocessing import StandardScaler
 
 from ..errors import ConfigError
-from ..utils.amp import autocast, autocast_dtype, check_precision
 from ..sim.layout import RELATIONS
+from ..utils.amp import autocast, autocast_dtype, check_precision
 from ._stacked import StackedMLP
 
 # Table 3's two relation types: pairs whose primary axis is vertical are top/bottom, horizontal left/right.
@@ -43,9 +43,17 @@ def control_labels(catalog_id: np.ndarray, relation_bin: np.ndarray, n_classes: 
     return out
 
 
-def knn_relation_probe(feats: np.ndarray, relation: np.ndarray, axis: np.ndarray, seed: int, n_train: int = 400,
-                       max_test: int | None = None, k: int = 5, catalog_id: np.ndarray | None = None,
-                       standardize: bool = True) -> dict:
+def knn_relation_probe(
+    feats: np.ndarray,
+    relation: np.ndarray,
+    axis: np.ndarray,
+    seed: int,
+    n_train: int = 400,
+    max_test: int | None = None,
+    k: int = 5,
+    catalog_id: np.ndarray | None = None,
+    standardize: bool = True,
+) -> dict:
     """Per relation type: k-NN accuracy trained on ``n_train`` pairs, tested on the held-out rest; with
     ``catalog_id``, the same classifier on the control task (a random binary label per object and relation)
     and the selectivity. ``n_train`` shrinks to half of the available pairs on small datasets (the result
@@ -144,8 +152,15 @@ def linear_probes(feats, y, train: np.ndarray, test: np.ndarray, C: float = 1.0,
     xt, tt = x[:, tr], t[:, tr]
     w = torch.zeros(n_problems, d, k, requires_grad=True)
     b = torch.zeros(n_problems, 1, k, requires_grad=True)
-    opt = torch.optim.LBFGS([w, b], lr=1.0, max_iter=max_iter, tolerance_grad=1e-6, tolerance_change=1e-10,
-                            history_size=20, line_search_fn="strong_wolfe")
+    opt = torch.optim.LBFGS(
+        [w, b],
+        lr=1.0,
+        max_iter=max_iter,
+        tolerance_grad=1e-6,
+        tolerance_change=1e-10,
+        history_size=20,
+        line_search_fn="strong_wolfe",
+    )
 
     def closure():
         opt.zero_grad()
@@ -165,8 +180,18 @@ def linear_probe(feats: np.ndarray, y: np.ndarray, train: np.ndarray, test: np.n
     return float(linear_probes(feats, y, train, test)[0])
 
 
-def mlp_probes(feats, y, train: np.ndarray, test: np.ndarray, seeds: list[int], hidden: int = 128, steps: int = 800,
-               lr: float = 1e-3, weight_decay: float = 1e-4, precision: str = "auto") -> np.ndarray:
+def mlp_probes(
+    feats,
+    y,
+    train: np.ndarray,
+    test: np.ndarray,
+    seeds: list[int],
+    hidden: int = 128,
+    steps: int = 800,
+    lr: float = 1e-3,
+    weight_decay: float = 1e-4,
+    precision: str = "auto",
+) -> np.ndarray:
     """Held-out accuracy of two-hidden-layer MLP classifiers (non-linear post-hoc attackers; 128 units per layer:
     256 scored the same within 0.1 point on average over 25 quick-recipe encoders, on validation scenes as on
     the evaluation set, at 2.5x the cost) trained with Adam
@@ -202,8 +227,9 @@ def mlp_probe(feats: np.ndarray, y: np.ndarray, train: np.ndarray, test: np.ndar
     return float(mlp_probes(feats, y, train, test, [seed], **kw)[0])
 
 
-def relation_probes(feats, relation: np.ndarray, catalog_id: np.ndarray, train: np.ndarray, test: np.ndarray,
-                    seeds: list[int]) -> list[dict]:
+def relation_probes(
+    feats, relation: np.ndarray, catalog_id: np.ndarray, train: np.ndarray, test: np.ndarray, seeds: list[int]
+) -> list[dict]:
     """Linear relation probe (four relations), its control task and the selectivity, for E feature sets at
     once (``feats`` (E, N, D), one control seed each): the 2E logistic regressions are fitted together."""
     x = _stacked(feats)
@@ -211,12 +237,15 @@ def relation_probes(feats, relation: np.ndarray, catalog_id: np.ndarray, train: 
     y = np.stack([np.asarray(relation)] * len(x) + controls)
     acc = linear_probes(torch.cat([x, x]), y, train, test)
     n = len(x)
-    return [{"accuracy": float(acc[e]), "control_accuracy": float(acc[n + e]), "selectivity": float(acc[e] - acc[n + e])}
-            for e in range(n)]
+    return [
+        {"accuracy": float(acc[e]), "control_accuracy": float(acc[n + e]), "selectivity": float(acc[e] - acc[n + e])}
+        for e in range(n)
+    ]
 
 
-def relation_probe(feats: np.ndarray, relation: np.ndarray, catalog_id: np.ndarray, train: np.ndarray,
-                   test: np.ndarray, seed: int) -> dict:
+def relation_probe(
+    feats: np.ndarray, relation: np.ndarray, catalog_id: np.ndarray, train: np.ndarray, test: np.ndarray, seed: int
+) -> dict:
     """Linear relation probe (four relations), its control task and the selectivity."""
     return relation_probes(feats, relation, catalog_id, train, test, [seed])[0]
 
@@ -229,9 +258,19 @@ def variance_explained(feats: np.ndarray, y: np.ndarray) -> float:
     return float(between / max(total, 1e-12))
 
 
-def fresh_adversary_errors(feats, objects: torch.Tensor, train: np.ndarray, test: np.ndarray, seeds: list[int],
-                           size: int = 16, steps: int = 600, lr: float = 1e-3, hidden: int = 256, batch: int = 256,
-                           precision: str = "auto") -> list[dict]:
+def fresh_adversary_errors(
+    feats,
+    objects: torch.Tensor,
+    train: np.ndarray,
+    test: np.ndarray,
+    seeds: list[int],
+    size: int = 16,
+    steps: int = 600,
+    lr: float = 1e-3,
+    hidden: int = 256,
+    batch: int = 256,
+    precision: str = "auto",
+) -> list[dict]:
     """Train a new adversary after the fact on frozen embeddings to regenerate the object crop o_j (an MLP with
     a sigmoid output, on standardized features), and compare its held-out error with a blind baseline that
     always predicts the mean training object image. ``relative_error`` near 1 means the embeddings say nothing
@@ -260,16 +299,28 @@ def fresh_adversary_errors(feats, objects: torch.Tensor, train: np.ndarray, test
     with torch.no_grad():
         err = ((torch.sigmoid(adv(x[:, te])) - target[te]) ** 2).mean((1, 2))
         blind = float(F.mse_loss(target[tr].mean(0, keepdim=True).expand(len(te), -1), target[te]))
-    return [{"adversary_mse": float(e), "blind_mse": blind, "relative_error": float(e) / max(blind, 1e-12)} for e in err]
+    return [
+        {"adversary_mse": float(e), "blind_mse": blind, "relative_error": float(e) / max(blind, 1e-12)} for e in err
+    ]
 
 
-def fresh_adversary_error(feats: np.ndarray, objects: torch.Tensor, train: np.ndarray, test: np.ndarray, seed: int, **kw) -> dict:
+def fresh_adversary_error(
+    feats: np.ndarray, objects: torch.Tensor, train: np.ndarray, test: np.ndarray, seed: int, **kw
+) -> dict:
     """``fresh_adversary_errors`` for one feature set."""
     return fresh_adversary_errors(feats, objects, train, test, [seed], **kw)[0]
 
 
-def identity_leakages(feats, catalog_id: np.ndarray, objects: torch.Tensor | None, train: np.ndarray,
-                      test: np.ndarray, seeds: list[int], k: int = 5, attackers: AttackerConfig = AttackerConfig()) -> list[dict]:
+def identity_leakages(
+    feats,
+    catalog_id: np.ndarray,
+    objects: torch.Tensor | None,
+    train: np.ndarray,
+    test: np.ndarray,
+    seeds: list[int],
+    k: int = 5,
+    attackers: AttackerConfig = AttackerConfig(),
+) -> list[dict]:
     """Object identity left in pair embeddings, on held-out pairs of other scenes and standardized features:
     variance explained, k-NN, logistic and MLP attackers, and a fresh adversary regenerating the object crop
     (skipped when ``objects`` is None). Chance is 1 / number of objects. E feature sets at once (``feats``
@@ -278,9 +329,24 @@ def identity_leakages(feats, catalog_id: np.ndarray, objects: torch.Tensor | Non
     xs = x.numpy()
     linear = linear_probes(x, catalog_id, train, test)
     a = attackers
-    mlp = mlp_probes(x, catalog_id, train, test, list(seeds), hidden=a.mlp_hidden, steps=a.mlp_steps, precision=a.precision)
-    fresh = None if objects is None else fresh_adversary_errors(
-        x, objects, train, test, list(seeds), hidden=a.fresh_hidden, steps=a.fresh_steps, batch=a.fresh_batch, precision=a.precision)
+    mlp = mlp_probes(
+        x, catalog_id, train, test, list(seeds), hidden=a.mlp_hidden, steps=a.mlp_steps, precision=a.precision
+    )
+    fresh = (
+        None
+        if objects is None
+        else fresh_adversary_errors(
+            x,
+            objects,
+            train,
+            test,
+            list(seeds),
+            hidden=a.fresh_hidden,
+            steps=a.fresh_steps,
+            batch=a.fresh_batch,
+            precision=a.precision,
+        )
+    )
     out = []
     for e in range(len(xs)):
         knn = KNeighborsClassifier(k).fit(xs[e][train], catalog_id[train])
@@ -297,7 +363,15 @@ def identity_leakages(feats, catalog_id: np.ndarray, objects: torch.Tensor | Non
     return out
 
 
-def identity_leakage(feats: np.ndarray, catalog_id: np.ndarray, objects: torch.Tensor | None, train: np.ndarray,
-                     test: np.ndarray, seed: int, k: int = 5, attackers: AttackerConfig = AttackerConfig()) -> dict:
+def identity_leakage(
+    feats: np.ndarray,
+    catalog_id: np.ndarray,
+    objects: torch.Tensor | None,
+    train: np.ndarray,
+    test: np.ndarray,
+    seed: int,
+    k: int = 5,
+    attackers: AttackerConfig = AttackerConfig(),
+) -> dict:
     """``identity_leakages`` for one feature set."""
     return identity_leakages(feats, catalog_id, objects, train, test, [seed], k, attackers)[0]

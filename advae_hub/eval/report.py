@@ -7,13 +7,31 @@ from pathlib import Path
 
 from .paper import paper_key
 
-_DISPLAY = {"displacement": "Displacement", "pixels": "Pixels", "random-init": "Pixels", "vae": "VAE", "dvae": "DVAE",
-            "advae": "ADVAE", "advae-noadv": "ADVAE, lambda=0 (ablation)", "raw_pixels": "Raw pixels (16x16)",
-            "dvae-noise": "DVAE, other noise seed (noise floor)", "advae-hsic": "ADVAE + HSIC penalty", "advae-id": "ADVAE + identity adversary"}
+_DISPLAY = {
+    "displacement": "Displacement",
+    "pixels": "Pixels",
+    "random-init": "Pixels",
+    "vae": "VAE",
+    "dvae": "DVAE",
+    "advae": "ADVAE",
+    "advae-noadv": "ADVAE, lambda=0 (ablation)",
+    "raw_pixels": "Raw pixels (16x16)",
+    "dvae-noise": "DVAE, other noise seed (noise floor)",
+    "advae-hsic": "ADVAE + HSIC penalty",
+    "advae-id": "ADVAE + identity adversary",
+}
 
 # The identity issue's targets for the best ADVAE-family variant (quick recipe).
-TARGETS = {"selection_c0": 0.97, "selection_c12": 0.95, "half_width": 0.03, "knn_identity": 0.35, "mlp_identity": 0.40,
-           "fresh_adversary": 0.7, "relation_probe": 0.95, "beats_control_by": 0.05}
+TARGETS = {
+    "selection_c0": 0.97,
+    "selection_c12": 0.95,
+    "half_width": 0.03,
+    "knn_identity": 0.35,
+    "mlp_identity": 0.40,
+    "fresh_adversary": 0.7,
+    "relation_probe": 0.95,
+    "beats_control_by": 0.05,
+}
 
 
 def display(label: str) -> str:
@@ -51,18 +69,29 @@ def _transfer_section(results: dict) -> list[str]:
     t = results.get("transfer")
     if not t:
         return []
-    lines = [f"## Transfer to unseen shapes: heads trained on this set, tested on {t['dataset']}, in %", "",
-             f"Frozen heads (the same head seeds) trained on {t['source_train_scenes']} condition-0 training scenes of "
-             f"the evaluation set and tested on {t['test_scenes']} scenes of {t['dataset']} (shapes and colours no "
-             f"encoder or head has seen; binomial s.e. {100 * t['binomial_se_at_50pct']:.1f} points at 50 %). "
-             + (f"Adapted: each encoder first fine-tuned without labels (its own VAE objective) for {t['adapt_epochs']} "
-                f"epochs on the other {t['adapt_scenes']} scenes of that set. " if t["adapt_epochs"] else "")
-             + "Displacement (box geometry only) is the upper bound.", "",
-             "| Features | frozen encoder | adapted encoder |", "|---|---|---|"]
+    lines = [
+        f"## Transfer to unseen shapes: heads trained on this set, tested on {t['dataset']}, in %",
+        "",
+        f"Frozen heads (the same head seeds) trained on {t['source_train_scenes']} condition-0 training scenes of "
+        f"the evaluation set and tested on {t['test_scenes']} scenes of {t['dataset']} (shapes and colours no "
+        f"encoder or head has seen; binomial s.e. {100 * t['binomial_se_at_50pct']:.1f} points at 50 %). "
+        + (
+            f"Adapted: each encoder first fine-tuned without labels (its own VAE objective) for {t['adapt_epochs']} "
+            f"epochs on the other {t['adapt_scenes']} scenes of that set. "
+            if t["adapt_epochs"]
+            else ""
+        )
+        + "Displacement (box geometry only) is the upper bound.",
+        "",
+        "| Features | frozen encoder | adapted encoder |",
+        "|---|---|---|",
+    ]
     rows = t["rows"]
     labels = list(dict.fromkeys(k.split("/")[0] for k in rows))
     for label in labels:
-        lines.append(f"| {display(label)} | {_pct(rows.get(f'{label}/frozen'))} | {_pct(rows.get(f'{label}/adapted'))} |")
+        lines.append(
+            f"| {display(label)} | {_pct(rows.get(f'{label}/frozen'))} | {_pct(rows.get(f'{label}/adapted'))} |"
+        )
     return lines + [""]
 
 
@@ -81,20 +110,34 @@ def write_report(results: dict, path: Path) -> Path:
         f"{len(meta.get('head_seeds', [0]))} frozen heads with seeds {meta.get('head_seeds')} (the same for every "
         f"encoder). The paper's figure follows in braces. Run time {meta['seconds'] / 60:.1f} min "
         f"({meta.get('seconds_per_encoder', 0):.1f} s per encoder) on {meta['machine']}.",
-        *(["", "Encoders: " + ", ".join(f"{k.replace('_', ' ')} {v}" for k, v in meta["provenance"].items()) + "."]
-          if meta.get("provenance") else []),
-        *(["", "Precision: " + "; ".join(f"{part} {c['used']} ({c['requested']}: {c['reason']})"
-                                         for part, c in meta["precision"].items()) + "."]
-          if meta.get("precision") else []),
+        *(
+            ["", "Encoders: " + ", ".join(f"{k.replace('_', ' ')} {v}" for k, v in meta["provenance"].items()) + "."]
+            if meta.get("provenance")
+            else []
+        ),
+        *(
+            [
+                "",
+                "Precision: "
+                + "; ".join(
+                    f"{part} {c['used']} ({c['requested']}: {c['reason']})" for part, c in meta["precision"].items()
+                )
+                + ".",
+            ]
+            if meta.get("precision")
+            else []
+        ),
         "",
-        f"## Relation selection (Table 2): test accuracy, target relation \"{meta['relation']}\", in %",
+        f'## Relation selection (Table 2): test accuracy, target relation "{meta["relation"]}", in %',
         "",
         "| Condition | train/val targets | test targets | train / val / test scenes | binomial s.e. at 50 % |",
         "|---|---|---|---|---|",
     ]
     for c in conds:
         s = results["splits"][c]
-        lines.append(f"| {c} | {s['train_objects']} | {s['test_objects']} | {s['train']} / {s['val']} / {s['test']} | {100 * s['binomial_se_at_50pct']:.1f} |")
+        lines.append(
+            f"| {c} | {s['train_objects']} | {s['test_objects']} | {s['train']} / {s['val']} / {s['test']} | {100 * s['binomial_se_at_50pct']:.1f} |"
+        )
     lines += ["", "| Features | " + " | ".join(f"condition {c}" for c in conds) + " |", "|---|" + "---|" * len(conds)]
     rank = ["displacement", "pixels", "vae", "dvae", "advae"]
 
@@ -106,55 +149,82 @@ def write_report(results: dict, path: Path) -> Path:
     for key in sorted(results["selection"], key=sort_key):
         label, mode = key.split("/")
         paper = p2.get(f"{paper_key(label)}/{mode}", {})
-        name = display(label) + ("" if label == "displacement" else f" ({'ftuned' if mode == 'finetuned' else 'frozen'})")
-        cells = [f"{_pct(results['selection'][key].get(c))} {{{_paper(paper.get(c, paper.get(int(c))))}}}" for c in conds]
+        name = display(label) + (
+            "" if label == "displacement" else f" ({'ftuned' if mode == 'finetuned' else 'frozen'})"
+        )
+        cells = [
+            f"{_pct(results['selection'][key].get(c))} {{{_paper(paper.get(c, paper.get(int(c))))}}}" for c in conds
+        ]
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
     lines += ["", "![relation selection](selection.png)", ""]
     small = [c for c in conds if results["splits"][c]["binomial_se_at_50pct"] > SMALL_SPLIT_SE]
     if small:
-        lines += [f"Too small for a reliable figure: condition(s) {', '.join(small)} test on fewer than "
-                  f"{round(0.25 / SMALL_SPLIT_SE ** 2)} scenes (binomial s.e. above {100 * SMALL_SPLIT_SE:.0f} points at 50 %); "
-                  "render more arrangements for them.", ""]
+        lines += [
+            f"Too small for a reliable figure: condition(s) {', '.join(small)} test on fewer than "
+            f"{round(0.25 / SMALL_SPLIT_SE**2)} scenes (binomial s.e. above {100 * SMALL_SPLIT_SE:.0f} points at 50 %); "
+            "render more arrangements for them.",
+            "",
+        ]
     lines += _transfer_section(results)
     lines += _paired_section(results)
     lines += _targets_section(results)
     knn0 = next(iter(results["knn"].values()))
-    lines += ["## k-NN relation probes (Table 3), in %", "",
-              f"k-NN (k=5) on standardised embeddings, trained on {knn0['top_bottom']['n_train']} pairs per relation type, "
-              f"tested on {knn0['top_bottom']['n_test']} (top-bottom) and {knn0['left_right']['n_test']} (left-right) held-out "
-              f"pairs (binomial s.e. {100 * (0.25 / max(1, min(knn0['top_bottom']['n_test'], knn0['left_right']['n_test']))) ** 0.5:.1f} "
-              "points at 50 %). The control task (Hewitt & Liang, 2019) gives each (object, relation) a random but consistent label: "
-              "features that score well on it memorise identity. Selectivity = accuracy - control accuracy (higher is better). "
-              "The paper's k-NN data had a moving arm in view; ours does not.", "",
-              "| Features | top-bottom | left-right | control (tb / lr) | selectivity (tb / lr) | majority class (tb / lr) |",
-              "|---|---|---|---|---|---|"]
+    lines += [
+        "## k-NN relation probes (Table 3), in %",
+        "",
+        f"k-NN (k=5) on standardised embeddings, trained on {knn0['top_bottom']['n_train']} pairs per relation type, "
+        f"tested on {knn0['top_bottom']['n_test']} (top-bottom) and {knn0['left_right']['n_test']} (left-right) held-out "
+        f"pairs (binomial s.e. {100 * (0.25 / max(1, min(knn0['top_bottom']['n_test'], knn0['left_right']['n_test']))) ** 0.5:.1f} "
+        "points at 50 %). The control task (Hewitt & Liang, 2019) gives each (object, relation) a random but consistent label: "
+        "features that score well on it memorise identity. Selectivity = accuracy - control accuracy (higher is better). "
+        "The paper's k-NN data had a moving arm in view; ours does not.",
+        "",
+        "| Features | top-bottom | left-right | control (tb / lr) | selectivity (tb / lr) | majority class (tb / lr) |",
+        "|---|---|---|---|---|---|",
+    ]
     for label, r in results["knn"].items():
         pk = "raw_pixels" if label == "raw_pixels" else paper_key(label)
         paper = p3.get(pk, {}) if pk != "pixels" else {}
         tb, lr = r["top_bottom"], r["left_right"]
-        lines.append(f"| {display(label)} | {_pct(tb['accuracy'])} {{{_paper(paper.get('top_bottom'))}}} | "
-                     f"{_pct(lr['accuracy'])} {{{_paper(paper.get('left_right'))}}} | "
-                     f"{_pct(tb['control_accuracy'])} / {_pct(lr['control_accuracy'])} | "
-                     f"{_pct(tb['selectivity'])} / {_pct(lr['selectivity'])} | "
-                     f"{_pct(tb['majority_rate'])} / {_pct(lr['majority_rate'])} |")
-    lines += ["", "## Object identity left in pair embeddings (not in the paper)", "",
-              "Post-hoc attackers trained after the encoder is frozen, on the standardised pair embeddings of one half of "
-              "the evaluation scenes, scored on the other half. Lower identity accuracy means less identity (chance 25 % "
-              "for the paper's four objects). Fresh adversary / blind: error of an MLP trained to regenerate the object "
-              "crop from the embedding, relative to the mean object image (1.0 = nothing recoverable). Displacement is the "
-              "floor (no identity by construction), raw pixels the ceiling. The linear relation probe (4-way) comes with "
-              "its control task and selectivity.", "",
-              "| Features | variance explained | k-NN identity | linear identity | MLP identity | fresh adversary / blind | "
-              "relation probe | control | selectivity |",
-              "|---|---|---|---|---|---|---|---|---|"]
+        lines.append(
+            f"| {display(label)} | {_pct(tb['accuracy'])} {{{_paper(paper.get('top_bottom'))}}} | "
+            f"{_pct(lr['accuracy'])} {{{_paper(paper.get('left_right'))}}} | "
+            f"{_pct(tb['control_accuracy'])} / {_pct(lr['control_accuracy'])} | "
+            f"{_pct(tb['selectivity'])} / {_pct(lr['selectivity'])} | "
+            f"{_pct(tb['majority_rate'])} / {_pct(lr['majority_rate'])} |"
+        )
+    lines += [
+        "",
+        "## Object identity left in pair embeddings (not in the paper)",
+        "",
+        "Post-hoc attackers trained after the encoder is frozen, on the standardised pair embeddings of one half of "
+        "the evaluation scenes, scored on the other half. Lower identity accuracy means less identity (chance 25 % "
+        "for the paper's four objects). Fresh adversary / blind: error of an MLP trained to regenerate the object "
+        "crop from the embedding, relative to the mean object image (1.0 = nothing recoverable). Displacement is the "
+        "floor (no identity by construction), raw pixels the ceiling. The linear relation probe (4-way) comes with "
+        "its control task and selectivity.",
+        "",
+        "| Features | variance explained | k-NN identity | linear identity | MLP identity | fresh adversary / blind | "
+        "relation probe | control | selectivity |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
     for label, r in results["leakage"].items():
         rp = results["relation_probe"].get(label, {})
         fresh = _ratio(r["fresh_adversary_relative_error"]) if "fresh_adversary_relative_error" in r else "-"
-        lines.append(f"| {display(label)} | {_pct(r['variance_explained'])} | {_pct(r['knn_accuracy'])} | "
-                     f"{_pct(r['linear_probe_accuracy'])} | {_pct(r['mlp_accuracy'])} | {fresh} | "
-                     f"{_pct(rp.get('accuracy'))} | {_pct(rp.get('control_accuracy'))} | {_pct(rp.get('selectivity'))} |")
-    lines += ["", "![identity leakage against selection](leakage_vs_selection.png)", "",
-              "## Figure 3: t-SNE of pair embeddings", "", "![t-SNE](tsne.png)", ""]
+        lines.append(
+            f"| {display(label)} | {_pct(r['variance_explained'])} | {_pct(r['knn_accuracy'])} | "
+            f"{_pct(r['linear_probe_accuracy'])} | {_pct(r['mlp_accuracy'])} | {fresh} | "
+            f"{_pct(rp.get('accuracy'))} | {_pct(rp.get('control_accuracy'))} | {_pct(rp.get('selectivity'))} |"
+        )
+    lines += [
+        "",
+        "![identity leakage against selection](leakage_vs_selection.png)",
+        "",
+        "## Figure 3: t-SNE of pair embeddings",
+        "",
+        "![t-SNE](tsne.png)",
+        "",
+    ]
     text = "\n".join(lines)
     if not comparable:  # no paper figure to show: drop the empty braces
         text = text.replace(" {-}", "").replace(" The paper's figure follows in braces.", "")
@@ -170,12 +240,16 @@ def _paired_section(results: dict) -> list[str]:
     lines = ["## Paired differences (same seed = same initialisation and data order), in points", ""]
     if floor:
         a, b = floor["pair"]
-        lines += [f"Noise floor: {display(a)} against {display(b)}, which differ only in the sampling-noise seed. One "
-                  "retrain moves a run by the mean absolute difference; the floor is the 95 % Student-t bound of a mean "
-                  f"of {floor['metrics'][next(iter(floor['metrics']))]['n_seeds']} such noise differences, the scale "
-                  "of a comparison of means. A difference of means within the floor is marked *within noise*; "
-                  "(excl. 0) marks one whose bootstrap and t intervals both exclude zero.", "",
-                  "| Measure | one retrain (mean abs. difference) | floor for a mean over seeds |", "|---|---|---|"]
+        lines += [
+            f"Noise floor: {display(a)} against {display(b)}, which differ only in the sampling-noise seed. One "
+            "retrain moves a run by the mean absolute difference; the floor is the 95 % Student-t bound of a mean "
+            f"of {floor['metrics'][next(iter(floor['metrics']))]['n_seeds']} such noise differences, the scale "
+            "of a comparison of means. A difference of means within the floor is marked *within noise*; "
+            "(excl. 0) marks one whose bootstrap and t intervals both exclude zero.",
+            "",
+            "| Measure | one retrain (mean abs. difference) | floor for a mean over seeds |",
+            "|---|---|---|",
+        ]
         for k, v in floor["metrics"].items():
             lines.append(f"| {k} | {100 * v['per_run']:.1f} | {100 * v['floor']:.1f} |")
         lines.append("")
@@ -186,7 +260,9 @@ def _paired_section(results: dict) -> list[str]:
             cells = []
             for m in measures:
                 v = d[m]
-                mark = " *within noise*" if v.get("inside_noise_floor") else (" (excl. 0)" if v["excludes_zero"] else "")
+                mark = (
+                    " *within noise*" if v.get("inside_noise_floor") else (" (excl. 0)" if v["excludes_zero"] else "")
+                )
                 cells.append(f"{100 * v['mean']:+.1f} [{100 * v['ci95'][0]:+.1f}, {100 * v['ci95'][1]:+.1f}]{mark}")
             a, b = name.split(" - ")
             lines.append(f"| {display(a)} - {display(b)} | " + " | ".join(cells) + " |")
@@ -200,10 +276,15 @@ def _targets_section(results: dict) -> list[str]:
         blocks = [blocks]
     if not blocks:
         return []
-    lines = ["## Targets of the identity issue", "",
-             "Half-widths are those of the wider of the bootstrap and Student-t intervals; the control of every ADVAE "
-             "variant is DVAE (ADVAE at lambda = 0 trains the same encoder bit for bit).", "",
-             "| Target | " + " | ".join(f"{display(t['variant'])}" for t in blocks) + " |", "|---|" + "---|" * len(blocks)]
+    lines = [
+        "## Targets of the identity issue",
+        "",
+        "Half-widths are those of the wider of the bootstrap and Student-t intervals; the control of every ADVAE "
+        "variant is DVAE (ADVAE at lambda = 0 trains the same encoder bit for bit).",
+        "",
+        "| Target | " + " | ".join(f"{display(t['variant'])}" for t in blocks) + " |",
+        "|---|" + "---|" * len(blocks),
+    ]
     for i, row in enumerate(blocks[0]["rows"]):
         cells = []
         for t in blocks:
@@ -227,10 +308,18 @@ def target_rows(results: dict, variant: str, control: str) -> dict | None:
     hw = _hw
 
     if "0" in sel:
-        add(">= 97 % selection, condition 0, half-width <= 3", sel["0"], sel["0"]["mean"] >= TARGETS["selection_c0"] and hw(sel["0"]) <= TARGETS["half_width"])
+        add(
+            ">= 97 % selection, condition 0, half-width <= 3",
+            sel["0"],
+            sel["0"]["mean"] >= TARGETS["selection_c0"] and hw(sel["0"]) <= TARGETS["half_width"],
+        )
     for c in ("1", "2"):
         if c in sel:
-            add(f">= 95 % selection, condition {c}, half-width <= 3", sel[c], sel[c]["mean"] >= TARGETS["selection_c12"] and hw(sel[c]) <= TARGETS["half_width"])
+            add(
+                f">= 95 % selection, condition {c}, half-width <= 3",
+                sel[c],
+                sel[c]["mean"] >= TARGETS["selection_c12"] and hw(sel[c]) <= TARGETS["half_width"],
+            )
     add("k-NN identity <= 35 %", leak["knn_accuracy"], leak["knn_accuracy"]["mean"] <= TARGETS["knn_identity"])
     add("MLP identity <= 40 %", leak["mlp_accuracy"], leak["mlp_accuracy"]["mean"] <= TARGETS["mlp_identity"])
     fa = leak["fresh_adversary_relative_error"]
@@ -240,6 +329,9 @@ def target_rows(results: dict, variant: str, control: str) -> dict | None:
     d = (results.get("paired") or {}).get(f"{variant} - {control}", {}).get("conditions 1-2 (mean)")
     if d is not None:
         measured = f"{100 * d['mean']:+.1f} [{100 * d['ci95'][0]:+.1f}, {100 * d['ci95'][1]:+.1f}] points"
-        add(">= +5 points over its lambda=0 control on conditions 1-2, interval excluding 0", measured,
-            d["mean"] >= TARGETS["beats_control_by"] and d["excludes_zero"] and d["ci95"][0] > 0)
+        add(
+            ">= +5 points over its lambda=0 control on conditions 1-2, interval excluding 0",
+            measured,
+            d["mean"] >= TARGETS["beats_control_by"] and d["excludes_zero"] and d["ci95"][0] > 0,
+        )
     return {"variant": variant, "control": control, "rows": rows}

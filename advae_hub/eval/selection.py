@@ -85,7 +85,13 @@ class FinetuneFitConfig(FitConfig):
     batch_scenes: int = 16
 
 
-def selection_accuracy(model: nn.Module, inputs: Callable[[np.ndarray], torch.Tensor], targets: np.ndarray, scenes: np.ndarray, batch: int = 64) -> float:
+def selection_accuracy(
+    model: nn.Module,
+    inputs: Callable[[np.ndarray], torch.Tensor],
+    targets: np.ndarray,
+    scenes: np.ndarray,
+    batch: int = 64,
+) -> float:
     model.eval()
     hits = 0
     with torch.no_grad():
@@ -189,9 +195,13 @@ def fit_frozen_heads(
         raise ValueError("fit_frozen_heads needs one feature_index entry per split")
     fi = torch.as_tensor(feature_index)[:, None]  # (H, 1): each head's feature set
     tgt = torch.as_tensor(targets)
-    heads = [frozen_selector(x[f].numpy(), sp.train, seed, hidden).head for sp, seed, f in zip(splits, seeds, feature_index)]
+    heads = [
+        frozen_selector(x[f].numpy(), sp.train, seed, hidden).head for sp, seed, f in zip(splits, seeds, feature_index)
+    ]
     model = BatchedHeads(heads)
-    opt = torch.optim.Adam(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay, fused=True)  # same steps, fewer passes
+    opt = torch.optim.Adam(
+        model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay, fused=True
+    )  # same steps, fewer passes
     gens = [torch.Generator().manual_seed(seed) for seed in seeds]
     n_heads, bs = len(splits), cfg.batch_scenes
     steps = max(-(-len(sp.train) // bs) for sp in splits)
@@ -211,7 +221,10 @@ def fit_frozen_heads(
     best_state = {k: v.detach().clone() for k, v in model.state_dict().items()}
     for _ in range(cfg.epochs):
         # Each head walks its own permutation; heads with fewer training scenes wrap around within an epoch.
-        perms = [sp.train[np.resize(torch.randperm(len(sp.train), generator=g).numpy(), steps * bs)] for sp, g in zip(splits, gens)]
+        perms = [
+            sp.train[np.resize(torch.randperm(len(sp.train), generator=g).numpy(), steps * bs)]
+            for sp, g in zip(splits, gens)
+        ]
         for s in range(steps):
             idx = torch.stack([torch.as_tensor(p[s * bs : (s + 1) * bs]) for p in perms])  # (H, bs)
             with autocast("cpu", amp):

@@ -22,8 +22,14 @@ def bootstrap_ci(values, confidence: float = 0.95, seed: int = 0) -> tuple[float
     if len(a) < 2 or np.allclose(a, a[0]):
         m = float(a.mean()) if len(a) else float("nan")
         return m, m
-    res = stats.bootstrap((a,), np.mean, confidence_level=confidence, n_resamples=N_RESAMPLES, method="percentile",
-                          random_state=np.random.default_rng(seed))
+    res = stats.bootstrap(
+        (a,),
+        np.mean,
+        confidence_level=confidence,
+        n_resamples=N_RESAMPLES,
+        method="percentile",
+        random_state=np.random.default_rng(seed),
+    )
     return float(res.confidence_interval.low), float(res.confidence_interval.high)
 
 
@@ -42,8 +48,14 @@ def summarize(values) -> dict:
     a = np.asarray(values, dtype=float)
     lo, hi = bootstrap_ci(a)
     tlo, thi = t_interval(a)
-    return {"mean": float(a.mean()), "std": float(a.std(ddof=1)) if len(a) > 1 else 0.0, "ci95": [lo, hi],
-            "ci95_t": [tlo, thi], "values": a.tolist(), "n_seeds": len(a)}
+    return {
+        "mean": float(a.mean()),
+        "std": float(a.std(ddof=1)) if len(a) > 1 else 0.0,
+        "ci95": [lo, hi],
+        "ci95_t": [tlo, thi],
+        "values": a.tolist(),
+        "n_seeds": len(a),
+    }
 
 
 def paired_difference(a, b) -> dict:
@@ -101,8 +113,9 @@ def layout_paired_test(a, b) -> float:
     return float(stats.binomtest(wins, wins + losses, 0.5, alternative="greater").pvalue)
 
 
-def cluster_bootstrap_difference(a, b, clusters, seed: int = 0, n_resamples: int = N_RESAMPLES,
-                                 confidence: float = 0.95) -> tuple[float, float]:
+def cluster_bootstrap_difference(
+    a, b, clusters, seed: int = 0, n_resamples: int = N_RESAMPLES, confidence: float = 0.95
+) -> tuple[float, float]:
     """Percentile interval of mean(a - b) over paired layouts, resampling seeds (``clusters``: the policy seed
     of each layout) and then layouts within each drawn seed: a seed's layouts share one trained policy, so
     they are not independent of each other."""

@@ -11,8 +11,9 @@ from .probes import AttackerConfig
 from .selection import FitConfig
 
 
-def measure_zoo_metrics(name: str, model, progress: bool = True, dataset: str | None = None,
-                        precision: str | None = None) -> dict:
+def measure_zoo_metrics(
+    name: str, model, progress: bool = True, dataset: str | None = None, precision: str | None = None
+) -> dict:
     """Frozen selection per Table 2 condition (mean of three head seeds), identity attackers on the pair
     embeddings and the linear relation probe, on ``dataset`` (default the entry's ``eval_dataset``; a shipped
     entry's ``check_metrics`` use ``zoo.CHECK_DATASET``), in ``precision`` (default the entry's; the check runs
@@ -22,14 +23,26 @@ def measure_zoo_metrics(name: str, model, progress: bool = True, dataset: str | 
     precision = precision or entry.precision
     label = "random-init" if entry.recipe is None else name
     with tempfile.TemporaryDirectory() as tmp:
-        cfg = EvalConfig(dataset=dataset, output_dir=tmp, finetune=False, max_train_scenes=300, max_test_scenes=600,
-                         baselines=False, progress=progress, head=FitConfig(precision=precision),
-                         attackers=AttackerConfig(precision=precision))
+        cfg = EvalConfig(
+            dataset=dataset,
+            output_dir=tmp,
+            finetune=False,
+            max_train_scenes=300,
+            max_test_scenes=600,
+            baselines=False,
+            progress=progress,
+            head=FitConfig(precision=precision),
+            attackers=AttackerConfig(precision=precision),
+        )
         res = evaluate({label: [model]}, cfg)
     sel = res["selection"][f"{label}/frozen"]
     leak = res["leakage"][label]
-    return {"eval_dataset": dataset, **{f"selection_c{c}": round(sel[c]["mean"], 4) for c in sel},
-            "knn_identity": round(leak["knn_accuracy"]["mean"], 4), "mlp_identity": round(leak["mlp_accuracy"]["mean"], 4),
-            "linear_identity": round(leak["linear_probe_accuracy"]["mean"], 4),
-            "fresh_adversary_over_blind": round(leak["fresh_adversary_relative_error"]["mean"], 4),
-            "relation_probe": round(res["relation_probe"][label]["accuracy"]["mean"], 4)}
+    return {
+        "eval_dataset": dataset,
+        **{f"selection_c{c}": round(sel[c]["mean"], 4) for c in sel},
+        "knn_identity": round(leak["knn_accuracy"]["mean"], 4),
+        "mlp_identity": round(leak["mlp_accuracy"]["mean"], 4),
+        "linear_identity": round(leak["linear_probe_accuracy"]["mean"], 4),
+        "fresh_adversary_over_blind": round(leak["fresh_adversary_relative_error"]["mean"], 4),
+        "relation_probe": round(res["relation_probe"][label]["accuracy"]["mean"], 4),
+    }

@@ -40,8 +40,16 @@ def _complete(directory: Path) -> bool:
     return (directory / CONFIG_NAME).is_file() and (directory / WEIGHTS_NAME).is_file()
 
 
-def resolve_pretrained(name_or_path: str | Path, *, revision: str | None = None, cache_dir=None, token=None,
-                       force_download: bool = False, local_files_only: bool = False, build: bool = True) -> Path:
+def resolve_pretrained(
+    name_or_path: str | Path,
+    *,
+    revision: str | None = None,
+    cache_dir=None,
+    token=None,
+    force_download: bool = False,
+    local_files_only: bool = False,
+    build: bool = True,
+) -> Path:
     """A directory with config.json + model.safetensors for a local directory, a zoo name or a Hub repo id.
 
     Zoo names: the local zoo cache, then the weights shipped with the package (``zoo.SHIPPED_WEIGHTS``), then
@@ -59,7 +67,11 @@ def resolve_pretrained(name_or_path: str | Path, *, revision: str | None = None,
         local = zoo.installed_path(name)
         if _complete(local) and not force_download:
             return local
-        shipped = None if force_download or revision not in (None, zoo.get_zoo_entry(name).hub_revision) else zoo.shipped_path(name)
+        shipped = (
+            None
+            if force_download or revision not in (None, zoo.get_zoo_entry(name).hub_revision)
+            else zoo.shipped_path(name)
+        )
         if shipped is not None:
             return shipped
         entry = zoo.get_zoo_entry(name)
@@ -71,18 +83,30 @@ def resolve_pretrained(name_or_path: str | Path, *, revision: str | None = None,
                 zoo.get_zoo_entry(name)
             except KeyError as e:  # names the closest zoo models
                 hint = f"; {e.args[0]}"
-        raise PretrainedLoadError(f"{name} is neither a directory with {CONFIG_NAME} and {WEIGHTS_NAME}, a zoo name "
-                                  f"nor a Hub repo id (owner/name){hint}")
+        raise PretrainedLoadError(
+            f"{name} is neither a directory with {CONFIG_NAME} and {WEIGHTS_NAME}, a zoo name "
+            f"nor a Hub repo id (owner/name){hint}"
+        )
     try:
-        return Path(snapshot_download(repo_id, revision=rev, cache_dir=cache_dir, token=token, force_download=force_download,
-                                      local_files_only=local_files_only, allow_patterns=[CONFIG_NAME, WEIGHTS_NAME, CARD_NAME]))
+        return Path(
+            snapshot_download(
+                repo_id,
+                revision=rev,
+                cache_dir=cache_dir,
+                token=token,
+                force_download=force_download,
+                local_files_only=local_files_only,
+                allow_patterns=[CONFIG_NAME, WEIGHTS_NAME, CARD_NAME],
+            )
+        )
     except Exception as e:
         why = f"{type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}"
         if zoo.is_zoo_name(name):
             if local_files_only or not build:
                 raise PretrainedLoadError(
                     f"zoo model {name!r} is not in the local zoo cache ({zoo.installed_path(name)}) nor the Hub cache "
-                    f"({why}); local_files_only=True never builds: build it with `advae-hub zoo build {name}`") from e
+                    f"({why}); local_files_only=True never builds: build it with `advae-hub zoo build {name}`"
+                ) from e
             log.info("%s: not cached and the Hub is unreachable (%s)", name, why)
             return zoo.build(name)
         raise PretrainedLoadError(f"could not resolve {name!r} (revision {rev}) locally or on the Hub: {why}") from e
@@ -111,7 +135,7 @@ def load_weights(model: torch.nn.Module, path: Path, strict: bool = True) -> Non
     want = model.state_dict()
     try:
         with safe_open(str(path), framework="pt") as f:
-            got = {k: f.get_tensor(k) for k in f.keys()}
+            got = {k: f.get_tensor(k) for k in f.keys()}  # noqa: SIM118  (safe_open is no mapping)
     except Exception as e:
         raise PretrainedLoadError(f"{path} is not a readable safetensors file: {e}") from e
     # Training-state buffers added after weights were first published (the adversary's blind bound, the
@@ -119,7 +143,11 @@ def load_weights(model: torch.nn.Module, path: Path, strict: bool = True) -> Non
     optional = ("blind.mean_image", "blind.count", "pseudo_labels.frequencies")
     missing = sorted(k for k in set(want) - set(got) if k not in optional)
     unexpected = sorted(set(got) - set(want))
-    shapes = [f"{k}: file {tuple(got[k].shape)} vs model {tuple(want[k].shape)}" for k in want if k in got and got[k].shape != want[k].shape]
+    shapes = [
+        f"{k}: file {tuple(got[k].shape)} vs model {tuple(want[k].shape)}"
+        for k in want
+        if k in got and got[k].shape != want[k].shape
+    ]
     if strict and (missing or unexpected) or shapes:
         parts = []
         if missing:
@@ -145,9 +173,17 @@ class HubMixin(
         state = {k: v.detach().cpu().contiguous() for k, v in self.state_dict().items()}
         save_file(state, str(save_directory / WEIGHTS_NAME), metadata={"format": "pt"})
 
-    def save_pretrained(self, save_directory: str | Path, *, model_card: str | None = None, push_to_hub: bool = False,
-                        repo_id: str | None = None, config: dict | None = None, model_card_kwargs: dict | None = None,
-                        **push_to_hub_kwargs) -> Path:
+    def save_pretrained(
+        self,
+        save_directory: str | Path,
+        *,
+        model_card: str | None = None,
+        push_to_hub: bool = False,
+        repo_id: str | None = None,
+        config: dict | None = None,
+        model_card_kwargs: dict | None = None,
+        **push_to_hub_kwargs,
+    ) -> Path:
         """Write config.json, model.safetensors and README.md (the model card) atomically; returns the folder.
         ``config`` is ignored: config.json is always the model's own ``config`` (the mixin's push passes it)."""
 
@@ -176,23 +212,51 @@ class HubMixin(
         return ModelCard(f"---\n{data.to_yaml()}\n---\n\n{card.model_card(self.config)}")
 
     @classmethod
-    def from_pretrained(cls, pretrained_model_name_or_path: str | Path, *, force_download: bool = False, token=None,
-                        cache_dir=None, local_files_only: bool = False, revision: str | None = None,
-                        map_location: str = "cpu", strict: bool = True, build: bool = True, **model_kwargs):
+    def from_pretrained(
+        cls,
+        pretrained_model_name_or_path: str | Path,
+        *,
+        force_download: bool = False,
+        token=None,
+        cache_dir=None,
+        local_files_only: bool = False,
+        revision: str | None = None,
+        map_location: str = "cpu",
+        strict: bool = True,
+        build: bool = True,
+        **model_kwargs,
+    ):
         """Load from a local directory, a Hub repo id (``revision``, ``token``, ``cache_dir``,
         ``local_files_only`` as in huggingface_hub) or a zoo name; returns the model in eval mode.
 
         A zoo name missing from the caches is built from its recipe (``build=False`` or
         ``local_files_only=True`` refuse instead)."""
-        directory = resolve_pretrained(pretrained_model_name_or_path, revision=revision, cache_dir=cache_dir, token=token,
-                                       force_download=force_download, local_files_only=local_files_only, build=build)
-        return cls._from_pretrained(model_id=str(directory), revision=revision, cache_dir=cache_dir, force_download=force_download,
-                                    local_files_only=local_files_only, token=token, map_location=map_location, strict=strict,
-                                    name=str(pretrained_model_name_or_path), **model_kwargs)
+        directory = resolve_pretrained(
+            pretrained_model_name_or_path,
+            revision=revision,
+            cache_dir=cache_dir,
+            token=token,
+            force_download=force_download,
+            local_files_only=local_files_only,
+            build=build,
+        )
+        return cls._from_pretrained(
+            model_id=str(directory),
+            revision=revision,
+            cache_dir=cache_dir,
+            force_download=force_download,
+            local_files_only=local_files_only,
+            token=token,
+            map_location=map_location,
+            strict=strict,
+            name=str(pretrained_model_name_or_path),
+            **model_kwargs,
+        )
 
     @classmethod
-    def _from_pretrained(cls, *, model_id: str, map_location: str = "cpu", strict: bool = True, name: str | None = None,
-                         **_hub_kwargs):
+    def _from_pretrained(
+        cls, *, model_id: str, map_location: str = "cpu", strict: bool = True, name: str | None = None, **_hub_kwargs
+    ):
         from .configuration_advae import ADVAEConfig
         from .modeling_advae import MODEL_CLASSES
 
@@ -212,14 +276,26 @@ class HubMixin(
         load_weights(model, directory / WEIGHTS_NAME, strict=strict)
         return model.to(map_location).eval()
 
-    def push_to_hub(self, repo_id: str, *, token: str | None = None, private: bool | None = None,
-                    commit_message: str = "Upload advae_hub model", **kwargs) -> str:
+    def push_to_hub(
+        self,
+        repo_id: str,
+        *,
+        token: str | None = None,
+        private: bool | None = None,
+        commit_message: str = "Upload advae_hub model",
+        **kwargs,
+    ) -> str:
         """Create ``repo_id`` if needed and upload the saved model in one commit (huggingface_hub's own path)."""
         if constants.HF_HUB_OFFLINE:
             raise HubUnavailableError("push_to_hub: HF_HUB_OFFLINE is set; unset it on a machine with network access")
         try:
-            return str(PyTorchModelHubMixin.push_to_hub(self, repo_id, token=token, private=private,
-                                                        commit_message=commit_message, **kwargs))
+            return str(
+                PyTorchModelHubMixin.push_to_hub(
+                    self, repo_id, token=token, private=private, commit_message=commit_message, **kwargs
+                )
+            )
         except Exception as e:
-            raise HubUnavailableError(f"push_to_hub {repo_id}: {type(e).__name__}: {e}; log in with `hf auth login` or pass "
-                                         "token=..., on a machine that can reach the Hub") from e
+            raise HubUnavailableError(
+                f"push_to_hub {repo_id}: {type(e).__name__}: {e}; log in with `hf auth login` or pass "
+                "token=..., on a machine that can reach the Hub"
+            ) from e

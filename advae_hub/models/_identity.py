@@ -62,7 +62,9 @@ class PseudoLabels(nn.Module):
         self.register_buffer("initialised", torch.zeros((), dtype=torch.bool))
 
     def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs):
-        state_dict.setdefault(prefix + "frequencies", self.frequencies.detach().clone())  # added after the first release
+        state_dict.setdefault(
+            prefix + "frequencies", self.frequencies.detach().clone()
+        )  # added after the first release
         super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
 
     @staticmethod
@@ -73,7 +75,11 @@ class PseudoLabels(nn.Module):
         """(seed's standardised embeddings, its prototypes, its frequencies) for each seed; views of the buffers."""
         for s in range(self.seeds):
             rows = slice(s * self.k, (s + 1) * self.k)
-            yield self._standardise(full_precision(seed_slice(e, self.seeds, s))), self.prototypes[rows], self.frequencies[rows]
+            yield (
+                self._standardise(full_precision(seed_slice(e, self.seeds, s))),
+                self.prototypes[rows],
+                self.frequencies[rows],
+            )
 
     @torch.no_grad()
     def assign(self, e: torch.Tensor) -> torch.Tensor:
@@ -113,8 +119,13 @@ class IdentityAdversary(nn.Module):
     def __init__(self, dim: int, k: int, hidden: int = 256, seeds: int = 1):
         super().__init__()
         self.norm = nn.BatchNorm1d(seeds * dim, affine=False)
-        self.net = nn.Sequential(SeedLinear(dim, hidden, seeds), nn.ReLU(), SeedLinear(hidden, hidden, seeds), nn.ReLU(),
-                                 SeedLinear(hidden, k, seeds))
+        self.net = nn.Sequential(
+            SeedLinear(dim, hidden, seeds),
+            nn.ReLU(),
+            SeedLinear(hidden, hidden, seeds),
+            nn.ReLU(),
+            SeedLinear(hidden, k, seeds),
+        )
 
     def forward(self, mu_p: torch.Tensor) -> torch.Tensor:
         return self.net(self.norm(full_precision(mu_p)))

@@ -112,7 +112,9 @@ class NoiseStreams:
 
     def randn(self, rows: int, dim: int, like: torch.Tensor) -> torch.Tensor:
         """(rows, K*dim) standard normal noise: seed k's columns from its own generator."""
-        return torch.cat([torch.randn(rows, dim, generator=g, device=like.device, dtype=like.dtype) for g in self.generators], dim=1)
+        return torch.cat(
+            [torch.randn(rows, dim, generator=g, device=like.device, dtype=like.dtype) for g in self.generators], dim=1
+        )
 
     def state_dict(self) -> dict:
         return {"states": [g.get_state() for g in self.generators]}
@@ -124,5 +126,7 @@ class NoiseStreams:
             try:
                 g.set_state(s)
             except RuntimeError as e:
-                raise ValueError(f"a noise stream saved on another device type cannot be restored on {g.device}: resume "
-                                 f"on the device the run started on ({e})") from None
+                raise ValueError(
+                    f"a noise stream saved on another device type cannot be restored on {g.device}: resume "
+                    f"on the device the run started on ({e})"
+                ) from None

@@ -21,14 +21,26 @@ TRAIN_TASK = "Training objective, mean over the last epoch"
 # on metrics["eval_dataset"]'s test scenes; ``final_*`` on the training dataset. The key is the metric's name.
 EVAL_METRICS = (
     (r"selection_c(\d+)", "accuracy", "relation selection by a frozen head (Table 2, condition \\1)"),
-    (r"knn_identity", "accuracy", "object identity recovered from the pair embeddings by a k-NN classifier "
-     "(leakage: lower is better)"),
-    (r"mlp_identity", "accuracy", "object identity recovered from the pair embeddings by an MLP classifier "
-     "(leakage: lower is better)"),
-    (r"linear_identity", "accuracy", "object identity recovered from the pair embeddings by a linear classifier "
-     "(leakage: lower is better)"),
-    (r"fresh_adversary_over_blind", "relative_error", "a fresh adversary's object reconstruction error over the "
-     "blind bound (higher is better)"),
+    (
+        r"knn_identity",
+        "accuracy",
+        "object identity recovered from the pair embeddings by a k-NN classifier (leakage: lower is better)",
+    ),
+    (
+        r"mlp_identity",
+        "accuracy",
+        "object identity recovered from the pair embeddings by an MLP classifier (leakage: lower is better)",
+    ),
+    (
+        r"linear_identity",
+        "accuracy",
+        "object identity recovered from the pair embeddings by a linear classifier (leakage: lower is better)",
+    ),
+    (
+        r"fresh_adversary_over_blind",
+        "relative_error",
+        "a fresh adversary's object reconstruction error over the blind bound (higher is better)",
+    ),
     (r"relation_probe", "accuracy", "linear probe of the relation from the pair embeddings"),
 )
 TRAIN_METRIC = (r"final_(\w+)", "loss", "training loss term \\1")
@@ -74,11 +86,26 @@ def eval_results(config) -> list[EvalResult]:
         if evaluation and isinstance(eval_dataset, str):
             task, dataset, name, split = EVAL_TASK, eval_dataset, eval_dataset, "test"
         elif not evaluation and config.dataset:
-            task, dataset, name, split = TRAIN_TASK, config.dataset, f"{config.dataset}@{config.dataset_version}", "train"
+            task, dataset, name, split = (
+                TRAIN_TASK,
+                config.dataset,
+                f"{config.dataset}@{config.dataset_version}",
+                "train",
+            )
         else:
             continue
-        out.append(EvalResult(task_type=TASK_TYPE, task_name=task, dataset_type=dataset, dataset_name=name,
-                              dataset_split=split, metric_type=metric, metric_name=key, metric_value=value))
+        out.append(
+            EvalResult(
+                task_type=TASK_TYPE,
+                task_name=task,
+                dataset_type=dataset,
+                dataset_name=name,
+                dataset_split=split,
+                metric_type=metric,
+                metric_name=key,
+                metric_value=value,
+            )
+        )
     return out
 
 
@@ -91,14 +118,19 @@ def model_name(config) -> str:
 def model_card(config) -> str:
     """The card's Markdown text (without its YAML metadata)."""
     metrics = config.metrics or {}
-    rows = "\n".join(f"| {k} | {f'{v:.4g}' if isinstance(v, float) else v} | "
-                     f"{_kind(k)[2] if _kind(k) else OTHER_ENTRIES.get(k, '')} |" for k, v in metrics.items())
+    rows = "\n".join(
+        f"| {k} | {f'{v:.4g}' if isinstance(v, float) else v} | "
+        f"{_kind(k)[2] if _kind(k) else OTHER_ENTRIES.get(k, '')} |"
+        for k, v in metrics.items()
+    )
     ds = f"{config.dataset}@{config.dataset_version}" if config.dataset else "none (random initialisation)"
     where = ""
     if eval_results(config):
-        where = ("\nThe evaluation figures are measured on the test scenes of "
-                 f"`{metrics.get('eval_dataset', '-')}`; with the final training losses (`final_*`) they are also "
-                 "in the card's `model-index` metadata.\n")
+        where = (
+            "\nThe evaluation figures are measured on the test scenes of "
+            f"`{metrics.get('eval_dataset', '-')}`; with the final training losses (`final_*`) they are also "
+            "in the card's `model-index` metadata.\n"
+        )
     return f"""# {config.model_type.upper()} relation encoder
 
 Object encoder f_o and pair encoder f_p ({config.latent_dim}-d latents, convs {list(config.hidden_dims)}, {config.image_size}x{config.image_size}
@@ -106,10 +138,10 @@ crops) from "Learning Adversarial Unsupervised Representations for Scenes from U
 implemented by advae_hub.
 
 - model type: `{config.model_type}`
-- training recipe: `{config.recipe or 'untrained'}`
+- training recipe: `{config.recipe or "untrained"}`
 - dataset: `{ds}`
-- crops (`model.transforms()`): {config.crop.size} px, margin {config.crop.margin_px} px, {'letterboxed' if config.crop.keep_aspect else 'stretched'}
-- KLD weight {config.kld_weight}, adversarial weight {config.adv_weight if config.model_type == 'advae' else 'n/a'}
+- crops (`model.transforms()`): {config.crop.size} px, margin {config.crop.margin_px} px, {"letterboxed" if config.crop.keep_aspect else "stretched"}
+- KLD weight {config.kld_weight}, adversarial weight {config.adv_weight if config.model_type == "advae" else "n/a"}
 
 ```python
 from advae_hub import {config.model_type.upper()}
@@ -121,5 +153,5 @@ e_ij = model.embed_pairs(pair_crops)   # (B, 3, 64, 64) float in [0, 1] -> (B, {
 {where}
 | metric | value | what it measures |
 |---|---|---|
-{rows or '| (none recorded) | | |'}
+{rows or "| (none recorded) | | |"}
 """

@@ -95,15 +95,23 @@ class ADVAEConfig:
             self.crop = CropConfig(**self.crop)
         self.crop.validate()
         if self.crop.size != self.image_size:
-            raise ValueError(f"crop.size {self.crop.size} must equal image_size {self.image_size}: the encoder sees crops of that side")
+            raise ValueError(
+                f"crop.size {self.crop.size} must equal image_size {self.image_size}: the encoder sees crops of that side"
+            )
         if self.model_type not in MODEL_TYPES:
             raise ConfigError(f"model_type must be one of {MODEL_TYPES}, got {self.model_type!r}")
         down = 2 ** len(self.hidden_dims)
         if self.image_size % down:
-            raise ConfigError(f"image_size {self.image_size} must be a multiple of {down} for {len(self.hidden_dims)} convs")
+            raise ConfigError(
+                f"image_size {self.image_size} must be a multiple of {down} for {len(self.hidden_dims)} convs"
+            )
         if self.latent_dim < 1:
             raise ConfigError("latent_dim must be >= 1")
-        choices = {"adv_input": ("mean", "sample"), "identity_loss": ("confusion", "reversal"), "independence": ("hsic", "xcov")}
+        choices = {
+            "adv_input": ("mean", "sample"),
+            "identity_loss": ("confusion", "reversal"),
+            "independence": ("hsic", "xcov"),
+        }
         for name, allowed in choices.items():
             if getattr(self, name) not in allowed:
                 raise ConfigError(f"{name} must be one of {allowed}, got {getattr(self, name)!r}")

@@ -10,11 +10,15 @@ from torch import nn
 class RelationSelectionHead(nn.Module):
     """feature (..., d) -> energy (...). Inputs are standardized with statistics of the training features."""
 
-    def __init__(self, in_dim: int, hidden: int = 128, mean: torch.Tensor | None = None, std: torch.Tensor | None = None):
+    def __init__(
+        self, in_dim: int, hidden: int = 128, mean: torch.Tensor | None = None, std: torch.Tensor | None = None
+    ):
         super().__init__()
         self.register_buffer("mean", mean if mean is not None else torch.zeros(in_dim))
         self.register_buffer("std", std if std is not None else torch.ones(in_dim))
-        self.mlp = nn.Sequential(nn.Linear(in_dim, hidden), nn.ReLU(), nn.Linear(hidden, hidden), nn.ReLU(), nn.Linear(hidden, 1))
+        self.mlp = nn.Sequential(
+            nn.Linear(in_dim, hidden), nn.ReLU(), nn.Linear(hidden, hidden), nn.ReLU(), nn.Linear(hidden, 1)
+        )
 
     def forward(self, feats: torch.Tensor) -> torch.Tensor:
         return self.mlp((feats - self.mean) / self.std).squeeze(-1)

@@ -18,11 +18,30 @@ from ..utils.amp import full_precision
 from ._hub import HubMixin
 from ._identity import BlindBound, IdentityAdversary, PseudoLabels, cross_correlation, hsic, identity_generator_loss
 from ._inputs import check_images
-from ._seeds import (NoiseStreams, SeedLinear, group_batches, per_seed, seed_cat, seed_mse, seed_slice, seed_view, split_state,
-                     stack_state)
+from ._seeds import (
+    NoiseStreams,
+    SeedLinear,
+    group_batches,
+    per_seed,
+    seed_cat,
+    seed_mse,
+    seed_slice,
+    seed_view,
+    split_state,
+    stack_state,
+)
 
-__all__ = ["ADVAE", "DVAE", "VAE", "MODEL_CLASSES", "NoiseStreams", "RelationAutoencoder", "calibrate_batchnorm", "group_batches",
-           "seed_cat"]
+__all__ = [
+    "ADVAE",
+    "DVAE",
+    "VAE",
+    "MODEL_CLASSES",
+    "NoiseStreams",
+    "RelationAutoencoder",
+    "calibrate_batchnorm",
+    "group_batches",
+    "seed_cat",
+]
 from .configuration_advae import ADVAEConfig
 
 
@@ -57,8 +76,11 @@ class Decoder(nn.Module):
         self.fc = SeedLinear(in_dim, dims[0] * self.side * self.side, seeds)
         layers = []
         for a, b in zip(dims[:-1], dims[1:]):
-            layers += [nn.ConvTranspose2d(k * a, k * b, 3, 2, 1, output_padding=1, groups=k), nn.BatchNorm2d(k * b),
-                       nn.ReLU(inplace=True)]
+            layers += [
+                nn.ConvTranspose2d(k * a, k * b, 3, 2, 1, output_padding=1, groups=k),
+                nn.BatchNorm2d(k * b),
+                nn.ReLU(inplace=True),
+            ]
         layers += [
             nn.ConvTranspose2d(k * dims[-1], k * dims[-1], 3, 2, 1, output_padding=1, groups=k),
             nn.BatchNorm2d(k * dims[-1]),
@@ -170,7 +192,9 @@ class RelationAutoencoder(nn.Module, HubMixin):
         return self.config.crop
 
     # ---- training -------------------------------------------------------------------------------------
-    def forward(self, o_i, o_j, p_ij, sample: bool = True, noise: NoiseStreams | None = None) -> dict[str, torch.Tensor]:
+    def forward(
+        self, o_i, o_j, p_ij, sample: bool = True, noise: NoiseStreams | None = None
+    ) -> dict[str, torch.Tensor]:
         """``noise``: each seed's own noise stream (a group's trainer); None draws from the global generator."""
         b = o_i.shape[0]
         objs = torch.cat([o_i, o_j])  # one encoder call for both objects keeps BatchNorm statistics shared
@@ -199,8 +223,13 @@ class RelationAutoencoder(nn.Module, HubMixin):
         kl_o, kl_p = kld(out["mu_o"], out["logvar_o"], k), kld(out["mu_p"], out["logvar_p"], k)
         w = self.config.kld_weight
         w_p = w if self.config.pair_kld_weight is None else self.config.pair_kld_weight
-        return {"rec_objects": rec_o, "rec_pair": rec_p, "kld": kl_o + kl_p, "kld_pair": kl_p,
-                "vae": rec_o + rec_p + w * kl_o + w_p * kl_p}
+        return {
+            "rec_objects": rec_o,
+            "rec_pair": rec_p,
+            "kld": kl_o + kl_p,
+            "kld_pair": kl_p,
+            "vae": rec_o + rec_p + w * kl_o + w_p * kl_p,
+        }
 
     def adversary_input(self, out: dict) -> torch.Tensor:
         """The pair embedding the adversaries see (mu_p unless ``adv_input='sample'``)."""
@@ -225,8 +254,11 @@ class RelationAutoencoder(nn.Module, HubMixin):
         e_j = out["mu_o"][b:].detach()  # e_j: the other object's embedding, a target only
         if cfg.identity_weight > 0:
             labels = self.pseudo_labels.assign(e_j)
-            ident = self._per_seed_labelled(lambda lg, lb, prior: identity_generator_loss(lg, lb, cfg.identity_loss, prior),
-                                            out["identity_logits"], labels)
+            ident = self._per_seed_labelled(
+                lambda lg, lb, prior: identity_generator_loss(lg, lb, cfg.identity_loss, prior),
+                out["identity_logits"],
+                labels,
+            )
             penalty = penalty + cfg.identity_weight * scale * ident
             terms.update(identity_gen=ident, pseudo_labels=labels)
         if cfg.independence_weight > 0:
@@ -236,16 +268,18 @@ class RelationAutoencoder(nn.Module, HubMixin):
         terms["penalty"] = penalty
         return terms
 
-    def adversary_step_loss(self, e_ij: torch.Tensor, o_i, o_j, labels: torch.Tensor | None,
-                            mu_p: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+    def adversary_step_loss(
+        self, e_ij: torch.Tensor, o_i, o_j, labels: torch.Tensor | None, mu_p: torch.Tensor | None = None
+    ) -> dict[str, torch.Tensor]:
         """What the adversaries minimise on a detached pair embedding: L_ADV, plus the identity classifier's
         cross-entropy against the pseudo-labels when that option is on."""
         losses = {"adv": self.adversary_loss(e_ij, o_i, o_j)}
         if labels is not None and hasattr(self, "identity_adversary"):
             # the identity classifier always reads mu_p, as in the generator step (``e_ij`` may be z_p)
             mu_p = mu_p if mu_p is not None else e_ij
-            losses["identity_ce"] = self._per_seed_labelled(lambda lg, lb, _: F.cross_entropy(lg, lb),
-                                                            self.identity_adversary(mu_p), labels)
+            losses["identity_ce"] = self._per_seed_labelled(
+                lambda lg, lb, _: F.cross_entropy(lg, lb), self.identity_adversary(mu_p), labels
+            )
         return losses
 
     def _per_seed_labelled(self, fn, logits: torch.Tensor, labels: torch.Tensor) -> torch.Tensor:

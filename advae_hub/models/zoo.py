@@ -82,20 +82,99 @@ _ZOO: VersionedRegistry[ZooEntry] = VersionedRegistry("zoo model")
 # build's own figures are in its config; these are the ones a build should reproduce (tests/models/test_zoo.py
 # checks it for the smoke-test entry).
 REFERENCE_METRICS: dict[str, dict] = {
-    "advae-tabletop": {"final_vae": 0.0494, "train_samples_per_s": 81.117, "selection_c0": 0.9408, "selection_c1": 0.9106, "selection_c2": 0.9567, "knn_identity": 0.5835, "mlp_identity": 0.8555, "linear_identity": 0.695, "fresh_adversary_over_blind": 0.4701, "relation_probe": 0.9605},
-    "advae-paper-tabletop": {"final_vae": 0.0191, "train_samples_per_s": 81.4701, "selection_c0": 0.9683, "selection_c1": 0.9467, "selection_c2": 0.9433, "knn_identity": 0.6855, "mlp_identity": 0.941, "linear_identity": 0.8295, "fresh_adversary_over_blind": 0.3942, "relation_probe": 0.9735},
-    "dvae-tabletop": {"final_vae": 0.0192, "train_samples_per_s": 114.0817, "selection_c0": 0.9517, "selection_c1": 0.9461, "selection_c2": 0.9283, "knn_identity": 0.821, "mlp_identity": 0.9845, "linear_identity": 0.9265, "fresh_adversary_over_blind": 0.2011, "relation_probe": 0.9725},
-    "vae-tabletop": {"final_vae": 0.0218, "train_samples_per_s": 112.1779, "selection_c0": 0.955, "selection_c1": 0.8528, "selection_c2": 0.5694, "knn_identity": 0.9685, "mlp_identity": 0.984, "linear_identity": 0.952, "fresh_adversary_over_blind": 0.1321, "relation_probe": 0.966},
-    "random-init": {"selection_c0": 0.8975, "selection_c1": 0.6056, "selection_c2": 0.5044, "knn_identity": 0.9645, "mlp_identity": 0.9775, "linear_identity": 0.8915, "fresh_adversary_over_blind": 0.1855, "relation_probe": 0.908},
+    "advae-tabletop": {
+        "final_vae": 0.0494,
+        "train_samples_per_s": 81.117,
+        "selection_c0": 0.9408,
+        "selection_c1": 0.9106,
+        "selection_c2": 0.9567,
+        "knn_identity": 0.5835,
+        "mlp_identity": 0.8555,
+        "linear_identity": 0.695,
+        "fresh_adversary_over_blind": 0.4701,
+        "relation_probe": 0.9605,
+    },
+    "advae-paper-tabletop": {
+        "final_vae": 0.0191,
+        "train_samples_per_s": 81.4701,
+        "selection_c0": 0.9683,
+        "selection_c1": 0.9467,
+        "selection_c2": 0.9433,
+        "knn_identity": 0.6855,
+        "mlp_identity": 0.941,
+        "linear_identity": 0.8295,
+        "fresh_adversary_over_blind": 0.3942,
+        "relation_probe": 0.9735,
+    },
+    "dvae-tabletop": {
+        "final_vae": 0.0192,
+        "train_samples_per_s": 114.0817,
+        "selection_c0": 0.9517,
+        "selection_c1": 0.9461,
+        "selection_c2": 0.9283,
+        "knn_identity": 0.821,
+        "mlp_identity": 0.9845,
+        "linear_identity": 0.9265,
+        "fresh_adversary_over_blind": 0.2011,
+        "relation_probe": 0.9725,
+    },
+    "vae-tabletop": {
+        "final_vae": 0.0218,
+        "train_samples_per_s": 112.1779,
+        "selection_c0": 0.955,
+        "selection_c1": 0.8528,
+        "selection_c2": 0.5694,
+        "knn_identity": 0.9685,
+        "mlp_identity": 0.984,
+        "linear_identity": 0.952,
+        "fresh_adversary_over_blind": 0.1321,
+        "relation_probe": 0.966,
+    },
+    "random-init": {
+        "selection_c0": 0.8975,
+        "selection_c1": 0.6056,
+        "selection_c2": 0.5044,
+        "knn_identity": 0.9645,
+        "mlp_identity": 0.9775,
+        "linear_identity": 0.8915,
+        "fresh_adversary_over_blind": 0.1855,
+        "relation_probe": 0.908,
+    },
     # fp32 (its entry's precision), built on a 2-core AMD EPYC (amd-avx2) with 2 torch threads
-    "test-advae-tiny": {"selection_c0": 0.925, "selection_c1": 0.9202, "selection_c2": 0.8423, "knn_identity": 0.4525, "mlp_identity": 0.5813, "linear_identity": 0.3475, "fresh_adversary_over_blind": 0.748, "relation_probe": 0.8788},
+    "test-advae-tiny": {
+        "selection_c0": 0.925,
+        "selection_c1": 0.9202,
+        "selection_c2": 0.8423,
+        "knn_identity": 0.4525,
+        "mlp_identity": 0.5813,
+        "linear_identity": 0.3475,
+        "fresh_adversary_over_blind": 0.748,
+        "relation_probe": 0.8788,
+    },
 }
 
 # Every ADVAEConfig field that is a training option (not architecture or provenance): what a zoo entry's
 # config passes to the trainer.
-TRAINING_FIELDS = ("kld_weight", "pair_kld_weight", "adv_weight", "adv_bound", "adv_input", "adv_steps", "adv_warmup_steps", "adv_ramp_steps",
-                    "blind_momentum", "identity_weight", "identity_loss", "identity_clusters", "independence_weight",
-                    "independence", "color_permutation", "hidden_dims", "latent_dim", "crop")
+TRAINING_FIELDS = (
+    "kld_weight",
+    "pair_kld_weight",
+    "adv_weight",
+    "adv_bound",
+    "adv_input",
+    "adv_steps",
+    "adv_warmup_steps",
+    "adv_ramp_steps",
+    "blind_momentum",
+    "identity_weight",
+    "identity_loss",
+    "identity_clusters",
+    "independence_weight",
+    "independence",
+    "color_permutation",
+    "hidden_dims",
+    "latent_dim",
+    "crop",
+)
 
 
 # The identity-removal settings of advae-tabletop beyond the paper's adversary, chosen on validation scenes
@@ -109,12 +188,17 @@ def register_zoo_model(entry: ZooEntry, overwrite: bool = False) -> ZooEntry:
     return _ZOO.register(entry.name, entry.version, entry, overwrite=overwrite)
 
 
-
 for _name, _config, _desc in (
-    ("advae-tabletop", ADVAEConfig(model_type="advae", **IDENTITY_REMOVAL),
-     "ADVAE with an HSIC independence penalty between mu_p and e_j beside the paper's adversary d_psi"),
-    ("advae-paper-tabletop", ADVAEConfig(model_type="advae"),
-     "ADVAE as in the paper: the adversary d_psi regenerates (o_i, o_j) from e_ij (posterior mean, out-of-sample bound)"),
+    (
+        "advae-tabletop",
+        ADVAEConfig(model_type="advae", **IDENTITY_REMOVAL),
+        "ADVAE with an HSIC independence penalty between mu_p and e_j beside the paper's adversary d_psi",
+    ),
+    (
+        "advae-paper-tabletop",
+        ADVAEConfig(model_type="advae"),
+        "ADVAE as in the paper: the adversary d_psi regenerates (o_i, o_j) from e_ij (posterior mean, out-of-sample bound)",
+    ),
     ("dvae-tabletop", ADVAEConfig(model_type="dvae"), "DVAE: pair generator conditioned on the object embeddings"),
     ("vae-tabletop", ADVAEConfig(model_type="vae"), "VAE: independent object and pair autoencoders"),
 ):
@@ -161,9 +245,17 @@ register_zoo_model(
         precision="fp32",
         # shipped: `advae-hub zoo build test-advae-tiny && advae-hub zoo ship test-advae-tiny` (amd-avx2, 2 threads)
         weights_sha256="885771adb55e4314f7a2f590cf70d38eb81c7daa528649bfe6836b1babab57b2",
-        check_metrics={"eval_dataset": CHECK_DATASET, "selection_c0": 0.925, "selection_c1": 0.9202, "selection_c2": 0.8423,
-                       "knn_identity": 0.4525, "mlp_identity": 0.5813, "linear_identity": 0.3475,
-                       "fresh_adversary_over_blind": 0.748, "relation_probe": 0.8788},
+        check_metrics={
+            "eval_dataset": CHECK_DATASET,
+            "selection_c0": 0.925,
+            "selection_c1": 0.9202,
+            "selection_c2": 0.8423,
+            "knn_identity": 0.4525,
+            "mlp_identity": 0.5813,
+            "linear_identity": 0.3475,
+            "fresh_adversary_over_blind": 0.748,
+            "relation_probe": 0.8788,
+        },
     )
 )
 
@@ -201,8 +293,11 @@ def shipped_path(name: str) -> Path | None:
     if not entry.weights_sha256 or not _repo_folder(entry.hub_repo_id).is_dir():
         return None
     try:
-        path = Path(snapshot_download(entry.hub_repo_id, revision=entry.hub_revision, cache_dir=SHIPPED_WEIGHTS,
-                                      local_files_only=True))
+        path = Path(
+            snapshot_download(
+                entry.hub_repo_id, revision=entry.hub_revision, cache_dir=SHIPPED_WEIGHTS, local_files_only=True
+            )
+        )
     except Exception:  # a partial or foreign folder: not shipped, resolution goes on to the Hub
         return None
     return path if all((path / f).is_file() for f in _SHIPPED_FILES[:2]) else None
@@ -228,15 +323,18 @@ def ship(name: str, directory: str | Path) -> Path:
     src = Path(directory)
     missing = [f for f in _SHIPPED_FILES if not (src / f).is_file()]
     if missing:
-        raise FileNotFoundError(f"{src} lacks {missing}: ship a complete save_pretrained folder (advae-hub zoo build {name})")
+        raise FileNotFoundError(
+            f"{src} lacks {missing}: ship a complete save_pretrained folder (advae-hub zoo build {name})"
+        )
     digest = hashlib.sha1()  # the snapshot's name stands in for a Hub commit hash: 40 hex digits of its content
     for f in _SHIPPED_FILES:
         digest.update(f.encode() + b"\0" + (src / f).read_bytes())
     commit = digest.hexdigest()
     repo = _repo_folder(entry.hub_repo_id)
     shutil.rmtree(repo, ignore_errors=True)
-    snapshot = atomic_dir_write(repo / "snapshots" / commit,
-                                lambda tmp: [shutil.copyfile(src / f, tmp / f) for f in _SHIPPED_FILES])
+    snapshot = atomic_dir_write(
+        repo / "snapshots" / commit, lambda tmp: [shutil.copyfile(src / f, tmp / f) for f in _SHIPPED_FILES]
+    )
     (repo / "refs").mkdir(parents=True, exist_ok=True)
     (repo / "refs" / entry.hub_revision).write_text(commit)
     return snapshot
@@ -256,4 +354,3 @@ def build(name: str, seed: int = 0, progress: bool = True) -> Path:
     if _BUILDER is None:
         raise RuntimeError("no zoo builder registered: import advae_hub (advae_hub.train.zoo registers it)")
     return _BUILDER(name, seed=seed, progress=progress)
-

@@ -17,7 +17,8 @@ import numpy as np
 import torch
 
 from ..errors import ConfigError
-from ..robot.episodes import EVAL_SPLITS as SPLITS, check_held_out
+from ..robot.episodes import EVAL_SPLITS as SPLITS
+from ..robot.episodes import check_held_out
 from ..sim.layout import RELATIONS
 from ..utils.progress import progress_bar
 
@@ -68,8 +69,12 @@ def rollout(policy, pre, post, env, layout, relation: str, max_steps: int = 50) 
     frames, selected, reach, closed_on = [obs.image], None, float("nan"), -1
     oracle = getattr(policy.config, "selection", "head") == "oracle"  # told the target; every other policy is not
     for _ in range(max_steps):
-        batch = observation_batch(obs, task_string(relation), target if oracle else None,
-                                  getattr(policy.config, "target_feature", "observation.target_index"))
+        batch = observation_batch(
+            obs,
+            task_string(relation),
+            target if oracle else None,
+            getattr(policy.config, "target_feature", "observation.target_index"),
+        )
         with torch.no_grad():
             action = post(policy.select_action(pre(batch))).squeeze(0).cpu().numpy()
         if selected is None and getattr(policy, "last_selection", None) is not None:
@@ -81,7 +86,9 @@ def rollout(policy, pre, post, env, layout, relation: str, max_steps: int = 50) 
         frames.append(obs.image)
     lifted = [int(i) for i in lifted_objects(env, z0)]
     names = [env.cfg.scene.catalog.objects[int(i)].name for i in layout.object_ids]
-    return RolloutResult(picked_only(lifted, target), target, lifted, reach, closed_on, selected, relation, names, frames)
+    return RolloutResult(
+        picked_only(lifted, target), target, lifted, reach, closed_on, selected, relation, names, frames
+    )
 
 
 @dataclass(frozen=True)
@@ -191,19 +198,32 @@ def summarize_rollouts(results: list[RolloutResult], by_relation: bool = True) -
     closed = rate([r.closed_on >= 0 for r in results])
     reach = [r.reach_error_m for r in results if np.isfinite(r.reach_error_m)]
     picks = [r.selected == r.target for r in results if r.selected is not None]
-    summary = {"n_rollouts": n, "success_rate": success, "wilson95": list(wilson_interval(sum(r.success for r in results), n)),
-               "closed_on_target_rate": closed_on_target,
-               "closed_rate": closed,
-               "median_reach_error_m": float(np.median(reach)) if reach else None,
-               "head_selection_accuracy": float(np.mean(picks)) if picks else None}
+    summary = {
+        "n_rollouts": n,
+        "success_rate": success,
+        "wilson95": list(wilson_interval(sum(r.success for r in results), n)),
+        "closed_on_target_rate": closed_on_target,
+        "closed_rate": closed,
+        "median_reach_error_m": float(np.median(reach)) if reach else None,
+        "head_selection_accuracy": float(np.mean(picks)) if picks else None,
+    }
     if by_relation:
-        summary["per_relation"] = {rel: summarize_rollouts([r for r in results if r.relation == rel], by_relation=False)
-                                   for rel in RELATIONS if any(r.relation == rel for r in results)}
+        summary["per_relation"] = {
+            rel: summarize_rollouts([r for r in results if r.relation == rel], by_relation=False)
+            for rel in RELATIONS
+            if any(r.relation == rel for r in results)
+        }
     return summary
 
 
-def evaluate_policy(path: str | Path, cfg: PolicyEvalConfig | None = None, env=None, progress: bool = True,
-                    output_dir: str | Path | None = None, name: str | None = None) -> dict:
+def evaluate_policy(
+    path: str | Path,
+    cfg: PolicyEvalConfig | None = None,
+    env=None,
+    progress: bool = True,
+    output_dir: str | Path | None = None,
+    name: str | None = None,
+) -> dict:
     """Roll a saved policy out on held-out tasks of ``cfg``'s condition and split; with ``output_dir``, writes
     ``<name>_c<condition>_<split>.json`` (``name``: the policy directory's; per-rollout records too), MP4s and a
     frame strip there."""
@@ -213,7 +233,9 @@ def evaluate_policy(path: str | Path, cfg: PolicyEvalConfig | None = None, env=N
     cfg = cfg or PolicyEvalConfig()
     policy, pre, post = load_policy(path)
     if cfg.selection is not None:
-        if getattr(policy.config, "selection", None) is None or (cfg.selection == "head" and not hasattr(policy, "selection_head")):
+        if getattr(policy.config, "selection", None) is None or (
+            cfg.selection == "head" and not hasattr(policy, "selection_head")
+        ):
             raise ConfigError(f"{path} is not an advae_act policy that can select with {cfg.selection!r}")
         policy.config.selection = cfg.selection
     if cfg.hold_selection is not None:
@@ -224,10 +246,16 @@ def evaluate_policy(path: str | Path, cfg: PolicyEvalConfig | None = None, env=N
     tasks = held_out_tasks(env, cfg)
     results = []
     name = name or Path(path).name
-    for layout, relation in progress_bar(tasks, desc=f"eval {name} c{cfg.condition}/{cfg.split}", unit="rollout", disable=not progress):
+    for layout, relation in progress_bar(
+        tasks, desc=f"eval {name} c{cfg.condition}/{cfg.split}", unit="rollout", disable=not progress
+    ):
         results.append(rollout(policy, pre, post, env, layout, relation, cfg.max_steps))
-    report = {"policy": str(path), **asdict(cfg), **summarize_rollouts(results),
-              "rollouts": [{k: v for k, v in asdict(r).items() if k != "frames"} for r in results]}
+    report = {
+        "policy": str(path),
+        **asdict(cfg),
+        **summarize_rollouts(results),
+        "rollouts": [{k: v for k, v in asdict(r).items() if k != "frames"} for r in results],
+    }
     if output_dir:
         out = Path(output_dir)
         stem = f"{name}_c{cfg.condition}_{cfg.split}"

@@ -22,14 +22,24 @@ import torch
 
 from ..errors import ConfigError
 from ..models import PretrainedLoadError
-from ..utils.progress import progress_bar, quiet_libraries
 from ..train.state import ShuffledBatches, TrainingRun, TrainObjects
 from ..utils.io import atomic_dir_write
+from ..utils.progress import progress_bar, quiet_libraries
 from .advae_act.configuration_advae_act import ADVAEACTConfig
 
 # Config fields that are filled in while the policy is built or do not change training.
-_UNTRAINED_FIELDS = ("device", "input_features", "output_features", "encoder_arch", "image_key", "push_to_hub",
-                     "repo_id", "private", "tags", "license")
+_UNTRAINED_FIELDS = (
+    "device",
+    "input_features",
+    "output_features",
+    "encoder_arch",
+    "image_key",
+    "push_to_hub",
+    "repo_id",
+    "private",
+    "tags",
+    "license",
+)
 
 LR_SCHEDULES = ("cosine", "constant")
 
@@ -104,10 +114,24 @@ class FrameCache(torch.utils.data.Dataset):
         return item
 
 
-def train_policy(episodes, config, output_dir: str | Path, steps: int = 200, batch_size: int = 8, seed: int = 0,
-                 progress: bool = True, successful_only: bool = True, cache_frames: bool = True, num_workers: int = 0,
-                 lr_schedule: str = "cosine", *, resume: bool = True, checkpoint_every: int | None = 500,
-                 checkpoint_every_s: float | None = 300.0, training_dir: str | Path | None = None) -> Path:
+def train_policy(
+    episodes,
+    config,
+    output_dir: str | Path,
+    steps: int = 200,
+    batch_size: int = 8,
+    seed: int = 0,
+    progress: bool = True,
+    successful_only: bool = True,
+    cache_frames: bool = True,
+    num_workers: int = 0,
+    lr_schedule: str = "cosine",
+    *,
+    resume: bool = True,
+    checkpoint_every: int | None = 500,
+    checkpoint_every_s: float | None = 300.0,
+    training_dir: str | Path | None = None,
+) -> Path:
     """Train ``config`` (e.g. an ``ADVAEACTConfig``) on an ``InteractionEpisodes`` dataset; saves the policy
     and its processors (``from_pretrained``-loadable) to ``output_dir`` (atomically) and returns it.
 
@@ -135,39 +159,69 @@ def train_policy(episodes, config, output_dir: str | Path, steps: int = 200, bat
     fps = episodes.recipe.env.control_hz
     chosen = episodes.successful_episodes() if successful_only else None
     with quiet_libraries(getattr(episodes, "verbose", None)):
-        ds = LeRobotDataset(episodes.recipe.name, root=episodes.root, video_backend="pyav", episodes=chosen,
-                            delta_timestamps={"action": [i / fps for i in range(config.chunk_size)]})
+        ds = LeRobotDataset(
+            episodes.recipe.name,
+            root=episodes.root,
+            video_backend="pyav",
+            episodes=chosen,
+            delta_timestamps={"action": [i / fps for i in range(config.chunk_size)]},
+        )
     config.device = "cpu" if not torch.cuda.is_available() else config.device or "cuda"
     out = Path(output_dir)
     beside = out.resolve()
-    run = TrainingRun(Path(training_dir) if training_dir else beside.with_name(beside.name + "-training"),
-                      every_steps=checkpoint_every, every_s=checkpoint_every_s)
+    run = TrainingRun(
+        Path(training_dir) if training_dir else beside.with_name(beside.name + "-training"),
+        every_steps=checkpoint_every,
+        every_s=checkpoint_every_s,
+    )
     encoded = draccus.encode(config)
-    settings = {"policy_type": config.type, "policy": {k: v for k, v in encoded.items() if k not in _UNTRAINED_FIELDS},
-                "episodes": f"{episodes.recipe.name}@{episodes.recipe.version}", "demos": chosen, "steps": steps,
-                "batch_size": batch_size, "seed": seed, "successful_only": successful_only, "cache_frames": cache_frames,
-                "lr_schedule": lr_schedule}
+    settings = {
+        "policy_type": config.type,
+        "policy": {k: v for k, v in encoded.items() if k not in _UNTRAINED_FIELDS},
+        "episodes": f"{episodes.recipe.name}@{episodes.recipe.version}",
+        "demos": chosen,
+        "steps": steps,
+        "batch_size": batch_size,
+        "seed": seed,
+        "successful_only": successful_only,
+        "cache_frames": cache_frames,
+        "lr_schedule": lr_schedule,
+    }
     if resume:
         run.check(settings)  # refuse other settings before building the policy and decoding the frames
     policy = make_policy(config, ds_meta=ds.meta)
     pre, post = make_pre_post_processors(config, dataset_stats=ds.meta.stats)
-    opt = torch.optim.AdamW(policy.get_optim_params(), lr=config.optimizer_lr, weight_decay=config.optimizer_weight_decay)
-    sched = torch.optim.lr_scheduler.LambdaLR(opt, (lambda k: 0.5 * (1 + math.cos(math.pi * k / steps))) if lr_schedule == "cosine" else (lambda k: 1.0))
+    opt = torch.optim.AdamW(
+        policy.get_optim_params(), lr=config.optimizer_lr, weight_decay=config.optimizer_weight_decay
+    )
+    sched = torch.optim.lr_scheduler.LambdaLR(
+        opt, (lambda k: 0.5 * (1 + math.cos(math.pi * k / steps))) if lr_schedule == "cosine" else (lambda k: 1.0)
+    )
     data = FrameCache(ds, progress) if cache_frames else ds
     num_workers = 0 if cache_frames else num_workers
     # The order of DataLoader(shuffle=True, generator=Generator().manual_seed(seed)), with its place saved; the
     # loader's own generator only seeds workers (that have no randomness to draw).
     sampler = ShuffledBatches(len(data), batch_size, torch.Generator().manual_seed(seed))
-    loader = torch.utils.data.DataLoader(data, batch_sampler=sampler, num_workers=num_workers,
-                                         generator=torch.Generator().manual_seed(seed), persistent_workers=num_workers > 0)
+    loader = torch.utils.data.DataLoader(
+        data,
+        batch_sampler=sampler,
+        num_workers=num_workers,
+        generator=torch.Generator().manual_seed(seed),
+        persistent_workers=num_workers > 0,
+    )
     if hasattr(policy, "calibrate_selection"):
         # The selection head's feature statistics from up to 1024 training frames, drawn with their own generator
         # (the data order and the global RNG are untouched; a resumed run recomputes them, then loads its own).
         pick = torch.randperm(len(data), generator=torch.Generator().manual_seed(seed))[:1024].tolist()
         collate = torch.utils.data.default_collate
         policy.calibrate_selection(pre(collate([data[i] for i in pick[j : j + 64]])) for j in range(0, len(pick), 64))
-    objects = TrainObjects(modules={"policy": policy}, optimizers={"optimizer": opt}, schedulers={"lr": sched},
-                           stateful={"sampler": sampler}, device=config.device)
+    objects = TrainObjects(
+        modules={"policy": policy},
+        optimizers={"optimizer": opt},
+        schedulers={"lr": sched},
+        stateful={"sampler": sampler},
+        device=config.device,
+    )
     counters = run.start(objects, settings, resume=resume) or {"step": 0, "seconds": 0.0}
     policy.train()
     step, seconds, t0 = counters["step"], counters["seconds"], time.perf_counter()
@@ -195,15 +249,23 @@ def train_policy(episodes, config, output_dir: str | Path, steps: int = 200, bat
     run.close()
     history = run.history()
 
-    card = {"episodes": f"{episodes.recipe.name}@{episodes.recipe.version}", "demos": ds.num_episodes, "frames": len(ds),
-            "steps": steps, "batch_size": batch_size, "seed": seed, "lr_schedule": lr_schedule}
+    card = {
+        "episodes": f"{episodes.recipe.name}@{episodes.recipe.version}",
+        "demos": ds.num_episodes,
+        "frames": len(ds),
+        "steps": steps,
+        "batch_size": batch_size,
+        "seed": seed,
+        "lr_schedule": lr_schedule,
+    }
 
     def write(tmp: Path) -> None:
         policy.save_pretrained(tmp, card_kwargs=card)  # with its model card, README.md
         pre.save_pretrained(tmp)
         post.save_pretrained(tmp)
-        (tmp / "train_history.json").write_text(json.dumps({"history": history, "seconds": seconds,
-                                                            "episodes": chosen, "frames": len(ds)}))
+        (tmp / "train_history.json").write_text(
+            json.dumps({"history": history, "seconds": seconds, "episodes": chosen, "frames": len(ds)})
+        )
 
     atomic_dir_write(out, write)  # a half-written policy directory never looks complete
     run.remove()

@@ -76,7 +76,9 @@ class TabletopArmEnv:
         self.pinocchio = self.robot.create_pinocchio_model()
         self._tcp_index = [link.name for link in self.robot.get_links()].index("panda_hand_tcp")
         objects = Collision(self._material, cfg.object_density)
-        self.actors = [build_object(self.scene, spec, collision=objects, dynamic=True) for spec in cfg.scene.catalog.objects]
+        self.actors = [
+            build_object(self.scene, spec, collision=objects, dynamic=True) for spec in cfg.scene.catalog.objects
+        ]
         self._park_all()
         self.camera = add_camera(self.scene, cfg.scene.camera, cfg.image_size, shader="minimal")
         self._ids = np.array([a.per_scene_id for a in self.actors], dtype=np.int64)
@@ -133,7 +135,9 @@ class TabletopArmEnv:
     def step(self, action: np.ndarray) -> ArmObservation:
         action = np.asarray(action, dtype=np.float64)
         if action.shape != (ACTION_DIM,) or not np.all(np.isfinite(action)):
-            raise ValueError(f"action must be {ACTION_DIM} finite numbers (7 joint targets, gripper opening), got {action}")
+            raise ValueError(
+                f"action must be {ACTION_DIM} finite numbers (7 joint targets, gripper opening), got {action}"
+            )
         grip = float(np.clip(action[ARM_DOF], 0.0, GRIPPER_OPEN))
         targets = np.concatenate([action[:ARM_DOF], [grip, grip]])
         for j, t in zip(self.joints, targets):
@@ -157,7 +161,13 @@ class TabletopArmEnv:
         ids = self._ids[layout.object_ids].astype(seg.dtype)
         boxes, _ = mask_boxes(seg[None, :, :] == ids[:, None, None])
         poses = np.stack([_pose7(self.actors[int(o)].get_pose()) for o in layout.object_ids]).astype(np.float32)
-        return ArmObservation(image, self.robot.get_qpos().astype(np.float32), _pose7(self.tcp_link.get_entity_pose()).astype(np.float32), poses, boxes)
+        return ArmObservation(
+            image,
+            self.robot.get_qpos().astype(np.float32),
+            _pose7(self.tcp_link.get_entity_pose()).astype(np.float32),
+            poses,
+            boxes,
+        )
 
     def solve_ik(self, position, quaternion_wxyz, initial_qpos) -> np.ndarray:
         """Arm joint targets (7,) that put the tool centre point at a world pose; raises if unreachable."""
@@ -165,10 +175,16 @@ class TabletopArmEnv:
         root = self.robot.get_root_pose()
         local = root.inv() * sapien.Pose(list(position), list(quaternion_wxyz))
         q, ok, err = self.pinocchio.compute_inverse_kinematics(
-            self._tcp_index, local, initial_qpos=np.asarray(initial_qpos, dtype=np.float64), active_qmask=[1] * ARM_DOF + [0, 0], max_iterations=300
+            self._tcp_index,
+            local,
+            initial_qpos=np.asarray(initial_qpos, dtype=np.float64),
+            active_qmask=[1] * ARM_DOF + [0, 0],
+            max_iterations=300,
         )
         if not ok:
-            raise ValueError(f"no inverse-kinematics solution for a tool pose at {np.round(position, 3)} (error {np.linalg.norm(err):.3g})")
+            raise ValueError(
+                f"no inverse-kinematics solution for a tool pose at {np.round(position, 3)} (error {np.linalg.norm(err):.3g})"
+            )
         return np.asarray(q[:ARM_DOF], dtype=np.float64)
 
 

@@ -21,15 +21,15 @@ from typing import NamedTuple
 import numpy as np
 import torch
 
-from ..utils.chunked import ChunkedBuild
-from ..utils.progress import progress_bar, quiet_libraries
-from ..utils.registry import VersionedRegistry
-from ..paths import datasets_dir
 from ..data.integrity import check_lerobot_files
 from ..data.splits import PAPER_CONDITIONS
 from ..data.writer import DatasetIntegrityError
 from ..errors import ConfigError
+from ..paths import datasets_dir
 from ..sim.layout import RELATIONS, Layout, check_layouts, compute_relations, sample_layout, scene_rng
+from ..utils.chunked import ChunkedBuild
+from ..utils.progress import progress_bar, quiet_libraries
+from ..utils.registry import VersionedRegistry
 from .env import ACTION_DIM, STATE_DIM, ArmEnvConfig, TabletopArmEnv
 from .expert import PickConfig, PickExpert, WanderExpert, lifted_objects, picked_only
 
@@ -112,29 +112,55 @@ def get_episode_recipe(name: str, version: str | None = None) -> EpisodeRecipe:
     return _EPISODES.get(name, version)
 
 
-for _name, _kind, _n, _seed in (("advae-hub/tabletop-pick", "pick", 80, 31), ("advae-hub/tabletop-undirected", "undirected", 40, 37),
-                                ("advae-hub/tabletop-pick-mini", "pick", 8, 41)):
+for _name, _kind, _n, _seed in (
+    ("advae-hub/tabletop-pick", "pick", 80, 31),
+    ("advae-hub/tabletop-undirected", "undirected", 40, 37),
+    ("advae-hub/tabletop-pick-mini", "pick", 8, 41),
+):
     register_episodes(EpisodeRecipe(_name, "v1.0", _kind, _n, _seed, chunk_size=8 if _n == 8 else 10))
 # v1.1: the expert grasps at the canonical yaw (a policy can imitate it); the -c1/-c2 demo sets for the
 # generalization conditions of Table 2 pick only the condition's training objects.
 CANONICAL_EXPERT = PickConfig(canonical_yaw=True)
-for _name, _n, _seed, _targets in (("advae-hub/tabletop-pick", 80, 31, None), ("advae-hub/tabletop-pick-mini", 8, 41, None),
-                                   ("advae-hub/tabletop-pick-c1", 80, 43, PAPER_CONDITIONS[1].train_objects),
-                                   ("advae-hub/tabletop-pick-c2", 80, 47, PAPER_CONDITIONS[2].train_objects)):
-    register_episodes(EpisodeRecipe(_name, "v1.1", "pick", _n, _seed, chunk_size=8 if _n == 8 else 10,
-                                    target_objects=_targets, expert=CANONICAL_EXPERT))
+for _name, _n, _seed, _targets in (
+    ("advae-hub/tabletop-pick", 80, 31, None),
+    ("advae-hub/tabletop-pick-mini", 8, 41, None),
+    ("advae-hub/tabletop-pick-c1", 80, 43, PAPER_CONDITIONS[1].train_objects),
+    ("advae-hub/tabletop-pick-c2", 80, 47, PAPER_CONDITIONS[2].train_objects),
+):
+    register_episodes(
+        EpisodeRecipe(
+            _name,
+            "v1.1",
+            "pick",
+            _n,
+            _seed,
+            chunk_size=8 if _n == 8 else 10,
+            target_objects=_targets,
+            expert=CANONICAL_EXPERT,
+        )
+    )
 # v1.2: four times the demos of v1.1 (its 80 episodes are the first 80 of these: same seed), for the policy study.
-for _name, _seed, _targets in (("advae-hub/tabletop-pick-c1", 43, PAPER_CONDITIONS[1].train_objects),
-                               ("advae-hub/tabletop-pick-c2", 47, PAPER_CONDITIONS[2].train_objects)):
-    register_episodes(EpisodeRecipe(_name, "v1.2", "pick", 320, _seed, chunk_size=10, target_objects=_targets,
-                                    expert=CANONICAL_EXPERT))
+for _name, _seed, _targets in (
+    ("advae-hub/tabletop-pick-c1", 43, PAPER_CONDITIONS[1].train_objects),
+    ("advae-hub/tabletop-pick-c2", 47, PAPER_CONDITIONS[2].train_objects),
+):
+    register_episodes(
+        EpisodeRecipe(
+            _name, "v1.2", "pick", 320, _seed, chunk_size=10, target_objects=_targets, expert=CANONICAL_EXPERT
+        )
+    )
 # v1.3: the same layouts and instructions as v1.2, the expert grasping 6 mm above the table (PickConfig.grasp_height):
 # it lifts the half-sphere whose dome escaped v1.2's grasp at the object centre.
 LOW_GRASP_EXPERT = PickConfig(canonical_yaw=True, grasp_height=0.006)
-for _name, _seed, _targets in (("advae-hub/tabletop-pick-c1", 43, PAPER_CONDITIONS[1].train_objects),
-                               ("advae-hub/tabletop-pick-c2", 47, PAPER_CONDITIONS[2].train_objects)):
-    register_episodes(EpisodeRecipe(_name, "v1.3", "pick", 320, _seed, chunk_size=10, target_objects=_targets,
-                                    expert=LOW_GRASP_EXPERT))
+for _name, _seed, _targets in (
+    ("advae-hub/tabletop-pick-c1", 43, PAPER_CONDITIONS[1].train_objects),
+    ("advae-hub/tabletop-pick-c2", 47, PAPER_CONDITIONS[2].train_objects),
+):
+    register_episodes(
+        EpisodeRecipe(
+            _name, "v1.3", "pick", 320, _seed, chunk_size=10, target_objects=_targets, expert=LOW_GRASP_EXPERT
+        )
+    )
 
 
 def features(recipe: EpisodeRecipe) -> dict:
@@ -154,8 +180,15 @@ def features(recipe: EpisodeRecipe) -> dict:
     }
 
 
-def sample_pick_task(env: TabletopArmEnv, seed: int, index: int, relation: str, target_ids=None,
-                     attempts: int = 50, expert: PickConfig | None = None) -> tuple[Layout, int, list[np.ndarray]]:
+def sample_pick_task(
+    env: TabletopArmEnv,
+    seed: int,
+    index: int,
+    relation: str,
+    target_ids=None,
+    attempts: int = 50,
+    expert: PickConfig | None = None,
+) -> tuple[Layout, int, list[np.ndarray]]:
     """A layout for "pick up the object to the <relation> of the green cube" whose target is one of
     ``target_ids`` (catalog ids; None: any) and that the expert can reach; returns (layout, target index, the
     expert's actions). The env is left reset to that layout. Redraws are deterministic in (seed, index)."""
@@ -170,8 +203,10 @@ def sample_pick_task(env: TabletopArmEnv, seed: int, index: int, relation: str, 
             return layout, target, PickExpert(env, expert).plan(target)
         except ValueError:
             continue
-    raise RuntimeError(f"task {index}: no reachable layout with an allowed target in {attempts} attempts; move "
-                       "ArmEnvConfig.robot_base closer or allow more target objects")
+    raise RuntimeError(
+        f"task {index}: no reachable layout with an allowed target in {attempts} attempts; move "
+        "ArmEnvConfig.robot_base closer or allow more target objects"
+    )
 
 
 EVAL_SPLITS = ("seen", "unseen")
@@ -194,8 +229,14 @@ class HeldOutTask(NamedTuple):
     expert_actions: list[np.ndarray]  # the scripted expert's plan (what makes the task reachable)
 
 
-def held_out_task(env: TabletopArmEnv, condition: int, split: str, index: int, seed: int = 1000,
-                  relations: tuple[str, ...] = RELATIONS) -> HeldOutTask:
+def held_out_task(
+    env: TabletopArmEnv,
+    condition: int,
+    split: str,
+    index: int,
+    seed: int = 1000,
+    relations: tuple[str, ...] = RELATIONS,
+) -> HeldOutTask:
     """The ``index``-th pick task no demo saw, the env left reset to it. Its instructed object is one of the
     ``split`` (``seen``: the objects the condition's demos pick, ``unseen``: the held-out ones) of Table 2
     condition ``condition``; instructions cycle through ``relations``. Keep ``seed`` apart from the demo
@@ -205,7 +246,9 @@ def held_out_task(env: TabletopArmEnv, condition: int, split: str, index: int, s
     ids = train_ids if split == "seen" else test_ids
     relation = relations[index % len(relations)]
     seed = seed + 10 * condition + EVAL_SPLITS.index(split)  # distinct per (condition, split): no shared layout
-    layout, target, actions = sample_pick_task(env, seed, index, relation, ids, expert=CANONICAL_EXPERT)  # the newest expert decides reachability
+    layout, target, actions = sample_pick_task(
+        env, seed, index, relation, ids, expert=CANONICAL_EXPERT
+    )  # the newest expert decides reachability
     return HeldOutTask(layout, relation, target, actions)
 
 
@@ -213,7 +256,9 @@ def run_episode(env: TabletopArmEnv, recipe: EpisodeRecipe, index: int):
     """Roll the expert out for one episode; returns (frames, success). Each frame is a LeRobot frame dict."""
     if recipe.kind == "pick":
         relation = recipe.relations[index % len(recipe.relations)]
-        layout, target, actions = sample_pick_task(env, recipe.seed, index, relation, recipe.target_ids(), expert=recipe.expert)
+        layout, target, actions = sample_pick_task(
+            env, recipe.seed, index, relation, recipe.target_ids(), expert=recipe.expert
+        )
         task = task_string(relation)
     else:
         rng = scene_rng(recipe.seed, index, 0)
@@ -249,8 +294,14 @@ def _frame(obs, action, layout, target, task) -> dict:
     }
 
 
-def record_episodes(name: str | EpisodeRecipe, version: str | None = None, root: str | Path | None = None,
-                    progress: bool = True, env: TabletopArmEnv | None = None, verbose: bool | None = None) -> Path:
+def record_episodes(
+    name: str | EpisodeRecipe,
+    version: str | None = None,
+    root: str | Path | None = None,
+    progress: bool = True,
+    env: TabletopArmEnv | None = None,
+    verbose: bool | None = None,
+) -> Path:
     """Record (or resume recording) a registered episode dataset; returns its directory. LeRobot's and
     ``datasets``' own progress bars show only when ``verbose`` (None: the ``ADVAE_HUB_VERBOSE`` variable)."""
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
@@ -261,12 +312,17 @@ def record_episodes(name: str | EpisodeRecipe, version: str | None = None, root:
     if (final / MANIFEST).exists():
         return final
     n_chunks = -(-recipe.n_episodes // recipe.chunk_size)
-    build = ChunkedBuild(final, recipe.fingerprint(), f"{recipe.name}@{recipe.version}", DatasetIntegrityError,
-                         n_chunks=n_chunks)
+    build = ChunkedBuild(
+        final, recipe.fingerprint(), f"{recipe.name}@{recipe.version}", DatasetIntegrityError, n_chunks=n_chunks
+    )
     todo = [c for c in range(n_chunks) if c not in build.finished()]
     # Every episode's first layout before anything is written or the arm scene built (numpy, ~3 ms each).
-    check_layouts(recipe.env.scene, recipe.seed, [i for c in todo for i in range(c * recipe.chunk_size,
-                  c * recipe.chunk_size + _chunk_len(recipe, c))], label=f"{recipe.name}@{recipe.version}")
+    check_layouts(
+        recipe.env.scene,
+        recipe.seed,
+        [i for c in todo for i in range(c * recipe.chunk_size, c * recipe.chunk_size + _chunk_len(recipe, c))],
+        label=f"{recipe.name}@{recipe.version}",
+    )
     build.claim()
     env = env or (TabletopArmEnv(recipe.env) if todo else None)
 
@@ -282,9 +338,16 @@ def record_episodes(name: str | EpisodeRecipe, version: str | None = None, root:
         ds.finalize()
         (tmp / SUCCESSES).write_text(json.dumps(successes))  # inside the chunk: renamed into place with it
 
-    with progress_bar(total=recipe.n_episodes, initial=recipe.n_episodes - sum(_chunk_len(recipe, c) for c in todo),
-              desc=f"record {recipe.name.split('/')[-1]}@{recipe.version}", unit="episode", disable=not progress) as bar, \
-            quiet_libraries(verbose):
+    with (
+        progress_bar(
+            total=recipe.n_episodes,
+            initial=recipe.n_episodes - sum(_chunk_len(recipe, c) for c in todo),
+            desc=f"record {recipe.name.split('/')[-1]}@{recipe.version}",
+            unit="episode",
+            disable=not progress,
+        ) as bar,
+        quiet_libraries(verbose),
+    ):
         # other processes recording the same set into this root share the chunks (utils.chunked)
         build.write_chunks(todo, lambda c, tmp: write(c, tmp, bar), skipped=lambda c: bar.update(_chunk_len(recipe, c)))
 
@@ -293,8 +356,14 @@ def record_episodes(name: str | EpisodeRecipe, version: str | None = None, root:
         for p in build.finished().values():
             successes |= json.loads((p / SUCCESSES).read_text())
         rate = float(np.mean([successes[str(i)] for i in range(recipe.n_episodes)])) if recipe.kind == "pick" else None
-        manifest = {"name": recipe.name, "version": recipe.version, "kind": recipe.kind, "n_episodes": recipe.n_episodes,
-                    "expert_success_rate": rate, "recipe": json.loads(recipe.fingerprint())}
+        manifest = {
+            "name": recipe.name,
+            "version": recipe.version,
+            "kind": recipe.kind,
+            "n_episodes": recipe.n_episodes,
+            "expert_success_rate": rate,
+            "recipe": json.loads(recipe.fingerprint()),
+        }
         (merged / MANIFEST).write_text(json.dumps(manifest, indent=2))
 
     return build.merge(recipe.name, n_chunks, finish, verbose=verbose)
@@ -340,7 +409,9 @@ class InteractionEpisodes:
 
     def visible_frames(self) -> np.ndarray:
         """Global indices of the frames in which the arm hides no object (every box is a real box)."""
-        boxes = self.lerobot.hf_dataset.select_columns(["observation.boxes"]).with_format("numpy")[:]["observation.boxes"]
+        boxes = self.lerobot.hf_dataset.select_columns(["observation.boxes"]).with_format("numpy")[:][
+            "observation.boxes"
+        ]
         return np.flatnonzero((np.asarray(boxes) >= 0).all(axis=1))
 
     def relation_crops(self, frames, crop=None) -> tuple[torch.Tensor, torch.Tensor]:
@@ -352,7 +423,9 @@ class InteractionEpisodes:
         images = torch.stack([it["observation.images.front"] for it in items])
         boxes = torch.stack([it["observation.boxes"].view(n, 4) for it in items])
         if (boxes < 0).any():
-            raise ValueError("an object is hidden (by the arm) in one of these frames; pick frames where every box is visible")
+            raise ValueError(
+                "an object is hidden (by the arm) in one of these frames; pick frames where every box is visible"
+            )
         return scene_crops(images, boxes, crop or CropConfig())
 
     def pairs(self, crop=None, scenes=None, progress: bool = True, batch: int = 64):
@@ -365,7 +438,9 @@ class InteractionEpisodes:
         crop = crop or CropConfig()
         frames = self.visible_frames() if scenes is None else np.asarray(scenes)
         objs, pairs = [], []
-        for start in progress_bar(range(0, len(frames), batch), desc=f"crop {self.recipe.name} frames", disable=not progress):
+        for start in progress_bar(
+            range(0, len(frames), batch), desc=f"crop {self.recipe.name} frames", disable=not progress
+        ):
             o, p = self.relation_crops(frames[start : start + batch], crop)
             objs.append(to_uint8(o))
             pairs.append(to_uint8(p))
@@ -374,15 +449,25 @@ class InteractionEpisodes:
         return PairCrops(torch.cat(objs), torch.cat(pairs), frames, crop)
 
 
-def load_episodes(name: str, version: str | None = None, root: str | Path | None = None, progress: bool = True,
-                  env: TabletopArmEnv | None = None, verbose: bool | None = None) -> InteractionEpisodes:
+def load_episodes(
+    name: str,
+    version: str | None = None,
+    root: str | Path | None = None,
+    progress: bool = True,
+    env: TabletopArmEnv | None = None,
+    verbose: bool | None = None,
+) -> InteractionEpisodes:
     """Load an episode dataset by name and version, recording it locally when it is not there yet.
     ``verbose``: also show the libraries' own progress bars (None: the ``ADVAE_HUB_VERBOSE`` variable)."""
     recipe = get_episode_recipe(name, version)
     path = record_episodes(recipe, root=root, progress=progress, env=env, verbose=verbose)
     manifest = json.loads((path / MANIFEST).read_text())
     if manifest["recipe"] != json.loads(recipe.fingerprint()):
-        raise DatasetIntegrityError(f"{path} was recorded from a different recipe than {recipe.name}@{recipe.version}; move it away")
+        raise DatasetIntegrityError(
+            f"{path} was recorded from a different recipe than {recipe.name}@{recipe.version}; move it away"
+        )
     where = "" if root is None or Path(root) == datasets_dir() / recipe.name / recipe.version else f" --root {path}"
-    check_lerobot_files(path, f"delete {path} and run `advae-hub record {recipe.name} --version {recipe.version}{where}`")
+    check_lerobot_files(
+        path, f"delete {path} and run `advae-hub record {recipe.name} --version {recipe.version}{where}`"
+    )
     return InteractionEpisodes(recipe, path, manifest, verbose)

@@ -40,8 +40,17 @@ class TabletopPickEnv(gym.Env):
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
 
-    def __init__(self, condition: int = 0, split: str = "unseen", layout_seed: int = 1000, relations=RELATIONS,
-                 episode_length: int = 50, image_size: int = 128, control_hz: int = 10, render_mode: str = "rgb_array"):
+    def __init__(
+        self,
+        condition: int = 0,
+        split: str = "unseen",
+        layout_seed: int = 1000,
+        relations=RELATIONS,
+        episode_length: int = 50,
+        image_size: int = 128,
+        control_hz: int = 10,
+        render_mode: str = "rgb_array",
+    ):
         check_held_out(condition, split, relations)
         if episode_length < 1:
             raise ValueError(f"episode_length must be >= 1, got {episode_length}")
@@ -53,11 +62,13 @@ class TabletopPickEnv(gym.Env):
         self.metadata = {**self.metadata, "render_fps": control_hz}
         n, s = self.arm.cfg.scene.n_objects, image_size
         q = self.arm.robot.get_qlimits().astype(np.float32)  # (9, 2): 7 arm joints, 2 fingers
-        self.observation_space = gym.spaces.Dict({
-            "pixels": gym.spaces.Dict({CAMERA: gym.spaces.Box(0, 255, (s, s, 3), np.uint8)}),
-            "agent_pos": gym.spaces.Box(q[:, 0], q[:, 1], (STATE_DIM,), np.float32),
-            "boxes": gym.spaces.Box(-1.0, float(s), (n * 4,), np.float32),
-        })
+        self.observation_space = gym.spaces.Dict(
+            {
+                "pixels": gym.spaces.Dict({CAMERA: gym.spaces.Box(0, 255, (s, s, 3), np.uint8)}),
+                "agent_pos": gym.spaces.Box(q[:, 0], q[:, 1], (STATE_DIM,), np.float32),
+                "boxes": gym.spaces.Box(-1.0, float(s), (n * 4,), np.float32),
+            }
+        )
         low = np.append(q[:ARM_DOF, 0], 0.0).astype(np.float32)
         high = np.append(q[:ARM_DOF, 1], GRIPPER_OPEN).astype(np.float32)
         self.action_space = gym.spaces.Box(low, high, (ACTION_DIM,), np.float32)
@@ -68,7 +79,9 @@ class TabletopPickEnv(gym.Env):
         super().reset(seed=seed)
         self.index = self._next_index if seed is None else int(seed)
         self._next_index = self.index + 1
-        self.held_out = held_out_task(self.arm, self.condition, self.split, self.index, self.layout_seed, self.relations)
+        self.held_out = held_out_task(
+            self.arm, self.condition, self.split, self.index, self.layout_seed, self.relations
+        )
         self.task = self.task_description = task_string(self.held_out.relation)
         self._obs = self.arm.reset(self.held_out.layout)
         self._z0 = self._obs.object_poses[:, 2].copy()
@@ -110,14 +123,22 @@ class TabletopPickEnvConfig(EnvConfig):
     relations: list[str] = field(default_factory=lambda: list(RELATIONS))
     image_size: int = 128
     features: dict[str, PolicyFeature] = field(default_factory=dict)
-    features_map: dict[str, str] = field(default_factory=lambda: {
-        ACTION: ACTION, "agent_pos": OBS_STATE, f"pixels/{CAMERA}": f"{OBS_IMAGES}.{CAMERA}", "boxes": "observation.boxes"})
+    features_map: dict[str, str] = field(
+        default_factory=lambda: {
+            ACTION: ACTION,
+            "agent_pos": OBS_STATE,
+            f"pixels/{CAMERA}": f"{OBS_IMAGES}.{CAMERA}",
+            "boxes": "observation.boxes",
+        }
+    )
 
     def __post_init__(self):
         check_held_out(self.condition, self.split, self.relations)
         sim_hz = ArmEnvConfig.sim_hz
         if self.fps < 1 or sim_hz % self.fps:
-            raise ValueError(f"fps must divide the physics rate of {sim_hz} Hz (the recorded datasets use 10), got {self.fps}")
+            raise ValueError(
+                f"fps must divide the physics rate of {sim_hz} Hz (the recorded datasets use 10), got {self.fps}"
+            )
         n = SceneConfig().n_objects
         self.features = {
             ACTION: PolicyFeature(type=FeatureType.ACTION, shape=(ACTION_DIM,)),
@@ -136,6 +157,13 @@ class TabletopPickEnvConfig(EnvConfig):
 
     @property
     def gym_kwargs(self) -> dict:
-        return {"condition": self.condition, "split": self.split, "layout_seed": self.layout_seed,
-                "relations": tuple(self.relations), "episode_length": self.episode_length, "image_size": self.image_size,
-                "control_hz": self.fps, "max_episode_steps": self.episode_length}
+        return {
+            "condition": self.condition,
+            "split": self.split,
+            "layout_seed": self.layout_seed,
+            "relations": tuple(self.relations),
+            "episode_length": self.episode_length,
+            "image_size": self.image_size,
+            "control_hz": self.fps,
+            "max_episode_steps": self.episode_length,
+        }

@@ -68,7 +68,9 @@ class ObjectSpec:
                 f"({', '.join(SIZE_FIELDS[self.shape])}), got {self.size}"
             )
         if any(not (s > 0 and math.isfinite(s)) for s in self.size):
-            raise ConfigError(f"object {self.name!r}: sizes must be positive metres, got {self.size} (zero-size object)")
+            raise ConfigError(
+                f"object {self.name!r}: sizes must be positive metres, got {self.size} (zero-size object)"
+            )
         if len(self.color) != 4 or any(not 0 <= c <= 1 for c in self.color):
             raise ConfigError(f"object {self.name!r}: color must be RGBA in [0, 1], got {self.color}")
         if self.shape == "mesh":
@@ -93,7 +95,7 @@ class ObjectSpec:
         if self.shape == "cone":
             return (s[0], s[0], s[1])
         lo, hi = obj_bounds(self.mesh_path)  # type: ignore[arg-type]
-        return tuple(float((h - l) / 2 * s[0]) for l, h in zip(lo, hi))  # type: ignore[return-value]
+        return tuple(float((high - low) / 2 * s[0]) for low, high in zip(lo, hi))  # type: ignore[return-value]
 
     def footprint_radius(self) -> float:
         """Radius of a vertical cylinder around the object's centre axis that contains it (any yaw)."""
@@ -181,13 +183,29 @@ def novel_catalog() -> Catalog:
 # near the reference's green are kept out too, so the reference stays the one green object.
 RANDOM_SHAPES = ("box", "cylinder", "half_sphere", "capsule", "cone")
 # Uniform ranges of each size value (SIZE_FIELDS order, metres): tabletop objects of 2-6 cm, as the paper's.
-RANDOM_SIZE_RANGES = {"box": ((0.012, 0.03), (0.012, 0.03), (0.01, 0.025)), "cylinder": ((0.012, 0.026), (0.012, 0.028)),
-                      "half_sphere": ((0.018, 0.03),), "capsule": ((0.01, 0.016), (0.006, 0.016)),
-                      "cone": ((0.015, 0.026), (0.015, 0.028))}
-EXCLUDED_HUES_DEG = {"green (reference)": (90.0, 165.0), "orange": (18.0, 45.0), "cyan": (170.0, 200.0),
-                     "purple": (262.0, 292.0)}
-_HUE_NAMES = ((10, "red"), (60, "yellow"), (90, "lime"), (240, "blue"), (262, "indigo"), (320, "magenta"),
-              (345, "pink"), (360, "red"))
+RANDOM_SIZE_RANGES = {
+    "box": ((0.012, 0.03), (0.012, 0.03), (0.01, 0.025)),
+    "cylinder": ((0.012, 0.026), (0.012, 0.028)),
+    "half_sphere": ((0.018, 0.03),),
+    "capsule": ((0.01, 0.016), (0.006, 0.016)),
+    "cone": ((0.015, 0.026), (0.015, 0.028)),
+}
+EXCLUDED_HUES_DEG = {
+    "green (reference)": (90.0, 165.0),
+    "orange": (18.0, 45.0),
+    "cyan": (170.0, 200.0),
+    "purple": (262.0, 292.0),
+}
+_HUE_NAMES = (
+    (10, "red"),
+    (60, "yellow"),
+    (90, "lime"),
+    (240, "blue"),
+    (262, "indigo"),
+    (320, "magenta"),
+    (345, "pink"),
+    (360, "red"),
+)
 
 
 def _hue_name(hue: float) -> str:
@@ -219,8 +237,16 @@ def random_catalog(n_random: int = 40, seed: int = 2027) -> Catalog:
             continue
         rgb = colorsys.hsv_to_rgb(hue / 360, float(rng.uniform(0.6, 0.95)), float(rng.uniform(0.55, 0.95)))
         name = f"{_hue_name(hue)}_{shape}_{len(objects):02d}"
-        objects.append(ObjectSpec(name, shape, size, (*(round(c, 4) for c in rgb), 1.0),
-                                  "boxy" if shape == "box" else "round", _hue_name(hue)))
+        objects.append(
+            ObjectSpec(
+                name,
+                shape,
+                size,
+                (*(round(c, 4) for c in rgb), 1.0),
+                "boxy" if shape == "box" else "round",
+                _hue_name(hue),
+            )
+        )
     return Catalog(name="random", objects=tuple(objects))
 
 

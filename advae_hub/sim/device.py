@@ -34,9 +34,7 @@ def configure_vulkan_env() -> None:
 def mesa_version() -> str | None:
     if not shutil.which("dpkg-query"):
         return None
-    out = subprocess.run(
-        ["dpkg-query", "-W", "-f=${Version}", "mesa-vulkan-drivers"], capture_output=True, text=True
-    )
+    out = subprocess.run(["dpkg-query", "-W", "-f=${Version}", "mesa-vulkan-drivers"], capture_output=True, text=True)
     return out.stdout.strip() or None
 
 

@@ -80,7 +80,11 @@ class SceneConfig:
         if not 0 < lo < hi:
             raise ConfigError(f"distance_range must be 0 < low < high, got {self.distance_range}")
         ref = self.catalog.objects[self.catalog.reference_index]
-        nearest = ref.footprint_radius() + min(self.catalog.objects[i].footprint_radius() for i in self.catalog.others) + self.min_gap
+        nearest = (
+            ref.footprint_radius()
+            + min(self.catalog.objects[i].footprint_radius() for i in self.catalog.others)
+            + self.min_gap
+        )
         if hi < nearest:
             raise ConfigError(
                 f"distance_range {self.distance_range} ends before {nearest:.4g} m, the closest any object can stand "
@@ -166,9 +170,7 @@ def sample_layout(cfg: SceneConfig, rng: np.random.Generator) -> Layout:
                     continue
                 p = ref_xy + d * np.array([math.cos(math.radians(a)), math.sin(math.radians(a))])
                 r = specs[k].footprint_radius()
-                if any(
-                    np.linalg.norm(p - q) < r + specs[m].footprint_radius() + cfg.min_gap for m, q in enumerate(xy)
-                ):
+                if any(np.linalg.norm(p - q) < r + specs[m].footprint_radius() + cfg.min_gap for m, q in enumerate(xy)):
                     continue
                 xy.append(p)
                 angles.append(a)
@@ -193,13 +195,17 @@ def sample_layout(cfg: SceneConfig, rng: np.random.Generator) -> Layout:
     raise LayoutError(f"no valid layout in {cfg.max_attempts} attempts ({layout_settings(cfg)}): {LAYOUT_FIX}")
 
 
-LAYOUT_FIX = ("lower objects_per_scene or min_angle_sep_deg, widen distance_range, lower min_gap or use smaller "
-              "objects (or raise max_attempts)")
+LAYOUT_FIX = (
+    "lower objects_per_scene or min_angle_sep_deg, widen distance_range, lower min_gap or use smaller "
+    "objects (or raise max_attempts)"
+)
 
 
 def layout_settings(cfg: SceneConfig) -> str:
-    return (f"{cfg.n_objects} objects (the reference + {cfg.n_objects - 1}), min_angle_sep_deg={cfg.min_angle_sep_deg}, "
-            f"distance_range={tuple(cfg.distance_range)}, min_gap={cfg.min_gap}, max_attempts={cfg.max_attempts}")
+    return (
+        f"{cfg.n_objects} objects (the reference + {cfg.n_objects - 1}), min_angle_sep_deg={cfg.min_angle_sep_deg}, "
+        f"distance_range={tuple(cfg.distance_range)}, min_gap={cfg.min_gap}, max_attempts={cfg.max_attempts}"
+    )
 
 
 def check_layouts(cfg: SceneConfig, seed: int, indices, label: str = "", progress: bool = False) -> dict[int, Layout]:

@@ -11,6 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+
 from ..errors import ConfigError
 from .layout import Layout, SceneConfig
 from .scene import add_camera, add_lights, build_object, build_table, import_sapien, new_render_system, new_scene
@@ -62,7 +63,7 @@ class SceneRenderer:
 
     def render(self, layout: Layout) -> RenderedScene:
         sapien = self._sapien
-        used = set(int(i) for i in layout.object_ids)
+        used = {int(i) for i in layout.object_ids}
         quats = layout.quaternions()
         for k, oid in enumerate(layout.object_ids):
             self.actors[oid].set_pose(sapien.Pose(list(layout.positions[k]), list(quats[k])))

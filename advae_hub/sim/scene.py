@@ -108,7 +108,7 @@ def mesh_file(spec: ObjectSpec) -> tuple[str, tuple[float, float, float], float]
         raise ValueError(f"object {spec.name!r} is a {spec.shape!r}, not a mesh")
     scale = spec.size[0]
     lo, hi = obj_bounds(path)
-    offset = tuple(-(l + h) / 2 * scale for l, h in zip(lo, hi))
+    offset = tuple(-(low + high) / 2 * scale for low, high in zip(lo, hi))
     return path, offset, scale  # type: ignore[return-value]
 
 

@@ -81,8 +81,20 @@ VARIANTS = {
     "pixels-encoder": "pixels only, the zoo encoder's frozen conv stack",
 }
 # Settings that decide what a finished policy or evaluation is: a rerun with others would mix studies.
-STUDY_SETTINGS = ("encoder", "act_images", "steps", "batch_size", "pixels_backbone", "demos_version", "max_steps",
-                  "adapt_epochs", "adapt_lr", "layouts_from", "act_reads_pair_features", "hold_selection")
+STUDY_SETTINGS = (
+    "encoder",
+    "act_images",
+    "steps",
+    "batch_size",
+    "pixels_backbone",
+    "demos_version",
+    "max_steps",
+    "adapt_epochs",
+    "adapt_lr",
+    "layouts_from",
+    "act_reads_pair_features",
+    "hold_selection",
+)
 # What studies from before a setting existed ran with (their settings.json lacks it).
 EARLIER_SETTINGS = {"layouts_from": "study", "act_reads_pair_features": True, "hold_selection": False}
 ADAPT_EPISODES = "advae-hub/tabletop-undirected"
@@ -178,20 +190,38 @@ def layout_seed(seed: int, layouts_from: str = "study") -> int:
     return LAYOUT_BASES[layouts_from] + 100 * seed
 
 
-def variant_config(variant: str, encoder: str, act_images: bool, pixels_backbone: str = "encoder",
-                   act_reads_pair_features: bool = False, hold_selection: bool = True) -> ADVAEACTConfig:
+def variant_config(
+    variant: str,
+    encoder: str,
+    act_images: bool,
+    pixels_backbone: str = "encoder",
+    act_reads_pair_features: bool = False,
+    hold_selection: bool = True,
+) -> ADVAEACTConfig:
     if variant == "pixels":
-        return ADVAEACTConfig(use_relation_embeddings=False, pixels_backbone=pixels_backbone,
-                              encoder=encoder if pixels_backbone == "encoder" else None)
+        return ADVAEACTConfig(
+            use_relation_embeddings=False,
+            pixels_backbone=pixels_backbone,
+            encoder=encoder if pixels_backbone == "encoder" else None,
+        )
     if variant == "displacement":
-        return ADVAEACTConfig(encoder=None, pair_features="displacement", act_sees_images=act_images,
-                              act_reads_pair_features=act_reads_pair_features, hold_selection=hold_selection)
+        return ADVAEACTConfig(
+            encoder=None,
+            pair_features="displacement",
+            act_sees_images=act_images,
+            act_reads_pair_features=act_reads_pair_features,
+            hold_selection=hold_selection,
+        )
     if variant.startswith("oracle"):
         raise ValueError("an oracle row is a relation policy evaluated with selection='oracle': it trains nothing")
-    return ADVAEACTConfig(encoder=encoder, act_sees_images=act_images, freeze_encoder=variant != "relation-ft",
-                          act_input="soft" if variant == "relation-soft" else "target",
-                          act_reads_pair_features=act_reads_pair_features or variant == "relation-embedding",
-                          hold_selection=hold_selection)
+    return ADVAEACTConfig(
+        encoder=encoder,
+        act_sees_images=act_images,
+        freeze_encoder=variant != "relation-ft",
+        act_input="soft" if variant == "relation-soft" else "target",
+        act_reads_pair_features=act_reads_pair_features or variant == "relation-embedding",
+        hold_selection=hold_selection,
+    )
 
 
 def trained_policy(variant: str, pixels_backbone: str) -> tuple[str, str, str]:
@@ -217,8 +247,12 @@ def adapted_encoder(out: Path, encoder: str, epochs: int, lr: float, env=None) -
 
     model = out / "adapted-encoder" / "model"
     if not (model / "config.json").exists():
-        train(FinetuneConfig(init_from=encoder, episodes=ADAPT_EPISODES, epochs=epochs, lr=lr, seed=0,
-                             output_dir=str(model.parent)), dataset=load_episodes(ADAPT_EPISODES, env=env))
+        train(
+            FinetuneConfig(
+                init_from=encoder, episodes=ADAPT_EPISODES, epochs=epochs, lr=lr, seed=0, output_dir=str(model.parent)
+            ),
+            dataset=load_episodes(ADAPT_EPISODES, env=env),
+        )
     return str(model)
 
 
@@ -229,12 +263,20 @@ def run_row(condition: int, seed: int, variant: str, split: str, report: dict, t
     # training objects among the objects it could wrongly pick (chance).
     wrong = [r for r in rolls if r.selected is not None and r.selected != r.target]
     chance = [np.mean([o in training for k, o in enumerate(r.objects[1:], 1) if k != r.target]) for r in wrong]
-    return ({"condition": condition, "seed": seed, "variant": variant, "split": split} | {m: report[m] for m in METRICS}
-            | {"successes": int(sum(r.success for r in rolls)), "n_rollouts": len(rolls),
-               "outcomes": [int(r.success) for r in rolls], "layout_seed": report.get("seed"),
-               "wrong_picks": len(wrong), "wrong_picks_of_training_objects": int(sum(r.objects[r.selected] in training for r in wrong)),
-               "wrong_pick_chance": float(np.sum(chance)),
-               "per_relation": summarize_rollouts(rolls)["per_relation"]})
+    return (
+        {"condition": condition, "seed": seed, "variant": variant, "split": split}
+        | {m: report[m] for m in METRICS}
+        | {
+            "successes": int(sum(r.success for r in rolls)),
+            "n_rollouts": len(rolls),
+            "outcomes": [int(r.success) for r in rolls],
+            "layout_seed": report.get("seed"),
+            "wrong_picks": len(wrong),
+            "wrong_picks_of_training_objects": int(sum(r.objects[r.selected] in training for r in wrong)),
+            "wrong_pick_chance": float(np.sum(chance)),
+            "per_relation": summarize_rollouts(rolls)["per_relation"],
+        }
+    )
 
 
 def _paired(sel: list[dict], base: list[dict]) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
@@ -254,21 +296,38 @@ def summarize_study(rows: list[dict]) -> list[dict]:
     """One row per (condition, split, variant): pooled counts over seeds, a Wilson interval, the per-seed rates
     (ddof = 1), and against pixels-only the layout-paired difference with its cluster-bootstrap interval, the
     one-sided permutation p and the Holm-adjusted p over every comparison in the summary."""
-    keys = sorted({(r["condition"], r["split"], r["variant"]) for r in rows},
-                  key=lambda k: (k[0], SPLITS.index(k[1]), list(VARIANTS).index(k[2])))
+    keys = sorted(
+        {(r["condition"], r["split"], r["variant"]) for r in rows},
+        key=lambda k: (k[0], SPLITS.index(k[1]), list(VARIANTS).index(k[2])),
+    )
     out = []
     for c, split, variant in keys:
-        sel = sorted((r for r in rows if (r["condition"], r["split"], r["variant"]) == (c, split, variant)), key=lambda r: r["seed"])
+        sel = sorted(
+            (r for r in rows if (r["condition"], r["split"], r["variant"]) == (c, split, variant)),
+            key=lambda r: r["seed"],
+        )
         k, n = sum(r["successes"] for r in sel), sum(r["n_rollouts"] for r in sel)
         rates = [r["success_rate"] for r in sel]
         heads = [r["head_selection_accuracy"] for r in sel if r["head_selection_accuracy"] is not None]
-        row = {"condition": c, "split": split, "variant": variant, "successes": k, "rollouts": n, "layouts": n,
-               "seeds": [r["seed"] for r in sel], "success_rate": k / n if n else None,
-               "wilson95": list(wilson_interval(k, n)),
-               "per_seed_rates": rates, "per_seed_std": float(np.std(rates, ddof=1)) if len(rates) > 1 else None,
-               "head_accuracy": float(np.mean(heads)) if heads else None,
-               "closed_on_target_rate": float(np.mean([r["closed_on_target_rate"] for r in sel])),
-               "p_vs_pixels": None, "p_vs_pixels_holm": None, "diff_vs_pixels": None, "diff_ci95": None}
+        row = {
+            "condition": c,
+            "split": split,
+            "variant": variant,
+            "successes": k,
+            "rollouts": n,
+            "layouts": n,
+            "seeds": [r["seed"] for r in sel],
+            "success_rate": k / n if n else None,
+            "wilson95": list(wilson_interval(k, n)),
+            "per_seed_rates": rates,
+            "per_seed_std": float(np.std(rates, ddof=1)) if len(rates) > 1 else None,
+            "head_accuracy": float(np.mean(heads)) if heads else None,
+            "closed_on_target_rate": float(np.mean([r["closed_on_target_rate"] for r in sel])),
+            "p_vs_pixels": None,
+            "p_vs_pixels_holm": None,
+            "diff_vs_pixels": None,
+            "diff_ci95": None,
+        }
         base = [r for r in rows if (r["condition"], r["split"], r["variant"]) == (c, split, BASELINE)]
         paired = _paired(sel, base) if variant != BASELINE and base else None
         if paired is not None:
@@ -291,14 +350,24 @@ def check_targets(summary: list[dict]) -> list[tuple[str, bool | None, str]]:
         for row, goal in ((seen, 0.75), (unseen, 0.60)):
             if row:
                 lo, hi = row["wilson95"]
-                checks.append((f"condition {c} {row['split']}: relation >= {100 * goal:.0f} %", row["success_rate"] >= goal,
-                               f"{100 * row['success_rate']:.1f} % [{100 * lo:.1f}, {100 * hi:.1f}]"))
+                checks.append(
+                    (
+                        f"condition {c} {row['split']}: relation >= {100 * goal:.0f} %",
+                        row["success_rate"] >= goal,
+                        f"{100 * row['success_rate']:.1f} % [{100 * lo:.1f}, {100 * hi:.1f}]",
+                    )
+                )
         if seen and unseen:
             ratio = unseen["success_rate"] / seen["success_rate"] if seen["success_rate"] else float("nan")
             checks.append((f"condition {c}: unseen >= 0.8 x seen", bool(ratio >= 0.8), f"ratio {ratio:.2f}"))
         if unseen and unseen["p_vs_pixels_holm"] is not None:
-            checks.append((f"condition {c} unseen: relation beats pixels-only, layout-paired p < 0.01 (Holm)",
-                           unseen["p_vs_pixels_holm"] < 0.01, f"p = {unseen['p_vs_pixels_holm']:.2g}"))
+            checks.append(
+                (
+                    f"condition {c} unseen: relation beats pixels-only, layout-paired p < 0.01 (Holm)",
+                    unseen["p_vs_pixels_holm"] < 0.01,
+                    f"p = {unseen['p_vs_pixels_holm']:.2g}",
+                )
+            )
     return checks
 
 
@@ -308,45 +377,74 @@ def _pct(x) -> str:
 
 def report(rows: list[dict], header: str) -> str:
     summary = summarize_study(rows)
-    lines = [header, "",
-             "Rates pool the seeds' rollouts (one per layout; every seed has its own layouts) with 95 % Wilson intervals; "
-             "per-seed spread is the standard deviation over seeds (ddof = 1). Against pixels-only: the mean per-layout "
-             "difference with a 95 % cluster-bootstrap interval (seeds, then layouts), the one-sided exact paired permutation "
-             f"p, and that p Holm-adjusted over all {sum(r['p_vs_pixels'] is not None for r in summary)} comparisons "
-             "in this table.", "",
-             "| condition | instructed objects | policy | seeds | success | 95 % Wilson | per-seed std | head picked it (%) | "
-             "closed on it (%) | vs pixels-only (points) | p | p (Holm) |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    lines = [
+        header,
+        "",
+        "Rates pool the seeds' rollouts (one per layout; every seed has its own layouts) with 95 % Wilson intervals; "
+        "per-seed spread is the standard deviation over seeds (ddof = 1). Against pixels-only: the mean per-layout "
+        "difference with a 95 % cluster-bootstrap interval (seeds, then layouts), the one-sided exact paired permutation "
+        f"p, and that p Holm-adjusted over all {sum(r['p_vs_pixels'] is not None for r in summary)} comparisons "
+        "in this table.",
+        "",
+        "| condition | instructed objects | policy | seeds | success | 95 % Wilson | per-seed std | head picked it (%) | "
+        "closed on it (%) | vs pixels-only (points) | p | p (Holm) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
     for r in summary:
-        diff = "-" if r["diff_vs_pixels"] is None else (f"{100 * r['diff_vs_pixels']:+.1f} [{100 * r['diff_ci95'][0]:+.1f}, "
-                                                        f"{100 * r['diff_ci95'][1]:+.1f}]")
+        diff = (
+            "-"
+            if r["diff_vs_pixels"] is None
+            else (f"{100 * r['diff_vs_pixels']:+.1f} [{100 * r['diff_ci95'][0]:+.1f}, {100 * r['diff_ci95'][1]:+.1f}]")
+        )
         p = "-" if r["p_vs_pixels"] is None else f"{r['p_vs_pixels']:.2g}"
         ph = "-" if r["p_vs_pixels_holm"] is None else f"{r['p_vs_pixels_holm']:.2g}"
-        lines.append(f"| {r['condition']} | {r['split']} | {VARIANTS[r['variant']]} | {len(r['seeds'])} | "
-                     f"{r['successes']} / {r['rollouts']} = {_pct(r['success_rate'])} % | "
-                     f"[{_pct(r['wilson95'][0])}, {_pct(r['wilson95'][1])}] | {_pct(r['per_seed_std'])} | "
-                     f"{_pct(r['head_accuracy'])} | {_pct(r['closed_on_target_rate'])} | {diff} | {p} | {ph} |")
+        lines.append(
+            f"| {r['condition']} | {r['split']} | {VARIANTS[r['variant']]} | {len(r['seeds'])} | "
+            f"{r['successes']} / {r['rollouts']} = {_pct(r['success_rate'])} % | "
+            f"[{_pct(r['wilson95'][0])}, {_pct(r['wilson95'][1])}] | {_pct(r['per_seed_std'])} | "
+            f"{_pct(r['head_accuracy'])} | {_pct(r['closed_on_target_rate'])} | {diff} | {p} | {ph} |"
+        )
     checks = check_targets(summary)
     if checks:
         lines += ["", "Targets (frozen-encoder relation policy):", "", "| target | met | measured |", "|---|---|---|"]
         lines += [f"| {t} | {'yes' if ok else 'no'} | {ev} |" for t, ok, ev in checks]
-    lines += ["", "Per instructed relation (success % / head picked the instructed object %, mean over seeds), and the "
-              "head's wrong picks, all seeds pooled: how many went to one of the condition's training objects, against "
-              "the number expected if it picked among the other objects at random:", "",
-              "| condition | instructed objects | policy | " + " | ".join(RELATIONS) + " | wrong picks: training objects / expected / all |",
-              "|---|---|---|" + "---|" * (len(RELATIONS) + 1)]
+    lines += [
+        "",
+        "Per instructed relation (success % / head picked the instructed object %, mean over seeds), and the "
+        "head's wrong picks, all seeds pooled: how many went to one of the condition's training objects, against "
+        "the number expected if it picked among the other objects at random:",
+        "",
+        "| condition | instructed objects | policy | "
+        + " | ".join(RELATIONS)
+        + " | wrong picks: training objects / expected / all |",
+        "|---|---|---|" + "---|" * (len(RELATIONS) + 1),
+    ]
     for r in summary:
-        sel = [x for x in rows if (x["condition"], x["split"], x["variant"]) == (r["condition"], r["split"], r["variant"])]
+        sel = [
+            x for x in rows if (x["condition"], x["split"], x["variant"]) == (r["condition"], r["split"], r["variant"])
+        ]
 
-        def rel_cell(rel):
+        def rel_cell(rel, sel=sel):
             vals = [x["per_relation"][rel] for x in sel if rel in x["per_relation"]]
             head = [v["head_selection_accuracy"] for v in vals if v["head_selection_accuracy"] is not None]
-            return "-" if not vals else f"{100 * np.mean([v['success_rate'] for v in vals]):.0f}" + (f" / {100 * np.mean(head):.0f}" if head else "")
+            return (
+                "-"
+                if not vals
+                else f"{100 * np.mean([v['success_rate'] for v in vals]):.0f}"
+                + (f" / {100 * np.mean(head):.0f}" if head else "")
+            )
 
         wrong = sum(x["wrong_picks"] for x in sel)
-        biased = (f"{sum(x['wrong_picks_of_training_objects'] for x in sel)} / {sum(x['wrong_pick_chance'] for x in sel):.1f} / {wrong}"
-                  if sel[0]["head_selection_accuracy"] is not None and not r["variant"].startswith("oracle") else "-")
-        lines.append(f"| {r['condition']} | {r['split']} | {VARIANTS[r['variant']]} | " + " | ".join(rel_cell(rel) for rel in RELATIONS) + f" | {biased} |")
+        biased = (
+            f"{sum(x['wrong_picks_of_training_objects'] for x in sel)} / {sum(x['wrong_pick_chance'] for x in sel):.1f} / {wrong}"
+            if sel[0]["head_selection_accuracy"] is not None and not r["variant"].startswith("oracle")
+            else "-"
+        )
+        lines.append(
+            f"| {r['condition']} | {r['split']} | {VARIANTS[r['variant']]} | "
+            + " | ".join(rel_cell(rel) for rel in RELATIONS)
+            + f" | {biased} |"
+        )
     return "\n".join(lines)
 
 
@@ -355,7 +453,11 @@ ARM_ENV = "tabletop-arm-env"  # advae_hub.utils.executor.per_process key: one ar
 
 def evaluated_name(variant: str, seed: int, pixels_backbone: str) -> str:
     """The name a variant's evaluation records carry: an oracle row its own, every other row its policy's folder."""
-    return f"{variant}-s{seed}" if variant.startswith("oracle") else f"{trained_policy(variant, pixels_backbone)[2]}-s{seed}"
+    return (
+        f"{variant}-s{seed}"
+        if variant.startswith("oracle")
+        else f"{trained_policy(variant, pixels_backbone)[2]}-s{seed}"
+    )
 
 
 def study_jobs(a, out: Path, encoder_of) -> list[dict]:
@@ -369,21 +471,50 @@ def study_jobs(a, out: Path, encoder_of) -> list[dict]:
             for variant in a.variants:
                 trained_as, backbone, name = trained_policy(variant, a.pixels_backbone)
                 pol = out / f"c{c}" / f"{name}-s{seed}"
-                job = jobs.setdefault(pol, {
-                    "policy": str(pol), "condition": c, "seed": seed, "demos": DEMOS[c], "demos_version": a.demos_version,
-                    "train": None if (pol / "train_history.json").exists() else {
-                        "config": variant_config(trained_as, encoder_of(trained_as), a.act_images, backbone,
-                                                 a.act_reads_pair_features, a.hold_selection),
-                        "steps": a.steps, "batch_size": a.batch_size},
-                    "evals": []})
+                job = jobs.setdefault(
+                    pol,
+                    {
+                        "policy": str(pol),
+                        "condition": c,
+                        "seed": seed,
+                        "demos": DEMOS[c],
+                        "demos_version": a.demos_version,
+                        "train": None
+                        if (pol / "train_history.json").exists()
+                        else {
+                            "config": variant_config(
+                                trained_as,
+                                encoder_of(trained_as),
+                                a.act_images,
+                                backbone,
+                                a.act_reads_pair_features,
+                                a.hold_selection,
+                            ),
+                            "steps": a.steps,
+                            "batch_size": a.batch_size,
+                        },
+                        "evals": [],
+                    },
+                )
                 evaluated = evaluated_name(variant, seed, a.pixels_backbone)
                 for split in SPLITS:
                     rec = out / f"c{c}" / "eval" / f"{evaluated}_c{c}_{split}.json"
                     if not rec.exists() and all(e["record"] != str(rec) for e in job["evals"]):
-                        job["evals"].append({"record": str(rec), "name": evaluated, "config": PolicyEvalConfig(
-                            condition=c, split=split, n_layouts=a.layouts, seed=layout_seed(seed, a.layouts_from),
-                            max_steps=a.max_steps, n_videos=a.videos if seed == a.seeds[0] else 0,
-                            selection="oracle" if variant.startswith("oracle") else None)})
+                        job["evals"].append(
+                            {
+                                "record": str(rec),
+                                "name": evaluated,
+                                "config": PolicyEvalConfig(
+                                    condition=c,
+                                    split=split,
+                                    n_layouts=a.layouts,
+                                    seed=layout_seed(seed, a.layouts_from),
+                                    max_steps=a.max_steps,
+                                    n_videos=a.videos if seed == a.seeds[0] else 0,
+                                    selection="oracle" if variant.startswith("oracle") else None,
+                                ),
+                            }
+                        )
     return [j for j in jobs.values() if j["train"] is not None or j["evals"]]
 
 
@@ -396,11 +527,20 @@ def policy_job(job: dict) -> None:
     env = per_process(ARM_ENV, TabletopArmEnv)
     pol = Path(job["policy"])
     if job["train"] is not None and not (pol / "train_history.json").exists():
-        demos = per_process(("episodes", job["demos"], job["demos_version"]),
-                            lambda: load_episodes(job["demos"], job["demos_version"], env=env))
+        demos = per_process(
+            ("episodes", job["demos"], job["demos_version"]),
+            lambda: load_episodes(job["demos"], job["demos_version"], env=env),
+        )
         t = time.perf_counter()
-        train_policy(demos, job["train"]["config"], pol, steps=job["train"]["steps"], batch_size=job["train"]["batch_size"],
-                     seed=job["seed"], progress=job["progress"])
+        train_policy(
+            demos,
+            job["train"]["config"],
+            pol,
+            steps=job["train"]["steps"],
+            batch_size=job["train"]["batch_size"],
+            seed=job["seed"],
+            progress=job["progress"],
+        )
         print(f"trained {pol} in {time.perf_counter() - t:.0f} s", flush=True)
     for e in job["evals"]:
         rec = Path(e["record"])
@@ -417,20 +557,33 @@ def run_jobs(a, out: Path) -> None:
     from ..robot.episodes import load_episodes
     from ..utils.executor import make_executor, per_process
 
-    with make_executor(a.executor, workers=1 if a.executor == "local" and a.workers is None else a.workers,
-                       address=a.address) as ex:
+    with make_executor(
+        a.executor, workers=1 if a.executor == "local" and a.workers is None else a.workers, address=a.address
+    ) as ex:
         # in this process only when the jobs run here too: a worker makes its own arm scene
         env = per_process(ARM_ENV, TabletopArmEnv) if ex.kind == "inline" else None
         for c in a.conditions:  # recorded once, before the jobs that read them
-            per_process(("episodes", DEMOS[c], a.demos_version), lambda c=c: load_episodes(DEMOS[c], a.demos_version, env=env))
-        adapted = adapted_encoder(out, a.encoder, a.adapt_epochs, a.adapt_lr, env) if "relation-adapted" in a.variants else None
+            per_process(
+                ("episodes", DEMOS[c], a.demos_version), lambda c=c: load_episodes(DEMOS[c], a.demos_version, env=env)
+            )
+        adapted = (
+            adapted_encoder(out, a.encoder, a.adapt_epochs, a.adapt_lr, env)
+            if "relation-adapted" in a.variants
+            else None
+        )
         jobs = study_jobs(a, out, lambda v: adapted if v == "relation-adapted" else a.encoder)
         for j in jobs:  # per-step bars only where they do not interleave: jobs one after another here
             j["progress"] = ex.kind == "inline"
         if jobs:
             print(f"{len(jobs)} policy jobs in {ex.describe()}", flush=True)
-        for _ in ex.map(policy_job, jobs, desc="policy study", unit="policy", progress=ex.kind != "inline",
-                        label=lambda j: Path(j["policy"]).name):
+        for _ in ex.map(
+            policy_job,
+            jobs,
+            desc="policy study",
+            unit="policy",
+            progress=ex.kind != "inline",
+            label=lambda j: Path(j["policy"]).name,
+        ):
             pass
 
 
@@ -441,7 +594,9 @@ def _check_settings(out: Path, settings: dict) -> None:
         saved = EARLIER_SETTINGS | saved
         diff = {k: (saved.get(k), settings.get(k)) for k in STUDY_SETTINGS if saved.get(k) != settings.get(k)}
         if diff:
-            raise ConfigError(f"{out} holds a study run with other settings ({diff}): rerun with those, or use another --out")
+            raise ConfigError(
+                f"{out} holds a study run with other settings ({diff}): rerun with those, or use another --out"
+            )
     else:
         out.mkdir(parents=True, exist_ok=True)
         path.write_text(json.dumps(settings, indent=1))
@@ -469,14 +624,24 @@ def run_policy_study(cfg: PolicyStudyConfig) -> str:
         for c in cfg.conditions:
             for variant in cfg.variants:
                 for split in SPLITS:
-                    rec = out / f"c{c}" / "eval" / f"{evaluated_name(variant, seed, cfg.pixels_backbone)}_c{c}_{split}.json"
+                    rec = (
+                        out
+                        / f"c{c}"
+                        / "eval"
+                        / f"{evaluated_name(variant, seed, cfg.pixels_backbone)}_c{c}_{split}.json"
+                    )
                     if rec.exists():
                         rows.append(run_row(c, seed, variant, split, json.loads(rec.read_text()), training[c]))
-    header = (f"# Policy study ({cfg.steps} steps of batch {cfg.batch_size}, {cfg.layouts} held-out layouts per split and seed, "
-              f"encoder {cfg.encoder}, pixels-only backbone {cfg.pixels_backbone}, ACT reads the selected "
-              f"{'embedding and box' if cfg.act_reads_pair_features else 'box'}, the head's pick "
-              f"{'held for the episode' if cfg.hold_selection else 'made again every chunk'})")
-    text = report(rows, header) + f"\n\ntotal {time.perf_counter() - t0:.0f} s this run (finished steps of earlier runs are skipped)"
+    header = (
+        f"# Policy study ({cfg.steps} steps of batch {cfg.batch_size}, {cfg.layouts} held-out layouts per split and seed, "
+        f"encoder {cfg.encoder}, pixels-only backbone {cfg.pixels_backbone}, ACT reads the selected "
+        f"{'embedding and box' if cfg.act_reads_pair_features else 'box'}, the head's pick "
+        f"{'held for the episode' if cfg.hold_selection else 'made again every chunk'})"
+    )
+    text = (
+        report(rows, header)
+        + f"\n\ntotal {time.perf_counter() - t0:.0f} s this run (finished steps of earlier runs are skipped)"
+    )
     out.mkdir(parents=True, exist_ok=True)
     (out / "results.md").write_text(text + "\n")
     (out / "results.json").write_text(json.dumps(rows, indent=1))

@@ -18,6 +18,7 @@ from ..eval.evaluate import EvalConfig
 from ..eval.selection import FitConfig
 from ..utils.executor import Executor
 
+
 @dataclass(frozen=True)
 class Variant:
     """An encoder variant of the reproduction.
@@ -34,7 +35,7 @@ class Variant:
     noise_seed_offset: int = 0
 
 
-from ..models.zoo import IDENTITY_REMOVAL  # chosen on validation scenes (experiments/select_identity.py)
+from ..models.zoo import IDENTITY_REMOVAL  # noqa: E402  (beside the variants it configures)
 
 # Encoder variants, label -> Variant. The lambda=0 control of every ADVAE variant is DVAE: the adversaries
 # never touch the generator at lambda=0 and the noise stream starts after initialisation, so ADVAE with
@@ -83,19 +84,44 @@ QUICK_EPOCHS = 10
 QUICK_ARCHITECTURE = {"image_size": 32, "hidden_dims": (16, 32, 64, 128, 256)}
 NOVEL = "advae-hub/tabletop-relations-novel"  # unseen shapes and colours: the transfer rows beside Table 2
 REPRODUCE_RECIPES = {
-    "quick": ReproduceRecipe("quick", "quick", QUICK_EPOCHS, 5, "advae-hub/tabletop-relations-mini",
-                             EvalConfig(max_train_scenes=300, max_test_scenes=600, finetune=False,
-                                        transfer_dataset=NOVEL, transfer_adapt_epochs=0),
-                             model_overrides=QUICK_ARCHITECTURE),
-    "paper": ReproduceRecipe("paper", "paper", None, 5, "advae-hub/tabletop-relations-train",
-                             EvalConfig(max_train_scenes=None, max_test_scenes=None, finetune_fit=FitConfig(epochs=20, batch_scenes=16),
-                                        transfer_dataset=NOVEL, transfer_adapt_epochs=10)),
+    "quick": ReproduceRecipe(
+        "quick",
+        "quick",
+        QUICK_EPOCHS,
+        5,
+        "advae-hub/tabletop-relations-mini",
+        EvalConfig(
+            max_train_scenes=300, max_test_scenes=600, finetune=False, transfer_dataset=NOVEL, transfer_adapt_epochs=0
+        ),
+        model_overrides=QUICK_ARCHITECTURE,
+    ),
+    "paper": ReproduceRecipe(
+        "paper",
+        "paper",
+        None,
+        5,
+        "advae-hub/tabletop-relations-train",
+        EvalConfig(
+            max_train_scenes=None,
+            max_test_scenes=None,
+            finetune_fit=FitConfig(epochs=20, batch_scenes=16),
+            transfer_dataset=NOVEL,
+            transfer_adapt_epochs=10,
+        ),
+    ),
 }
 
 
-def reproduce(recipe: str = "quick", output_dir: str | Path = "outputs/reproduce", progress: bool = True,
-              workers: int | None = None, seed_groups: bool | None = None, executor: str | Executor = "local",
-              address: str | None = None, **eval_overrides) -> dict:
+def reproduce(
+    recipe: str = "quick",
+    output_dir: str | Path = "outputs/reproduce",
+    progress: bool = True,
+    workers: int | None = None,
+    seed_groups: bool | None = None,
+    executor: str | Executor = "local",
+    address: str | None = None,
+    **eval_overrides,
+) -> dict:
     """Run the whole pipeline and return the evaluation results (also in ``output_dir/eval``). ``workers``:
     training processes (default: 2 of one thread each on a CPU-only machine with at least 2 cores, which
     measured 1.12x the throughput of one process of two threads; 1 on a GPU machine). ``executor``: what runs
@@ -131,25 +157,43 @@ def reproduce(recipe: str = "quick", output_dir: str | Path = "outputs/reproduce
             ds.pairs(c, progress=progress)
     t_datasets = time.perf_counter() - t0
     t_train = time.perf_counter()
-    model_dirs = train_encoders(recipe, out, progress=progress, workers=workers, seed_groups=seed_groups, dataset=train_ds,
-                                executor=executor, address=address)
+    model_dirs = train_encoders(
+        recipe,
+        out,
+        progress=progress,
+        workers=workers,
+        seed_groups=seed_groups,
+        dataset=train_ds,
+        executor=executor,
+        address=address,
+    )
     train_seconds = time.perf_counter() - t_train
     groups: dict[str, list] = {label: [] for label in r.variants}
-    for (label, seed), model_dir in model_dirs.items():
+    for (label, _seed), model_dir in model_dirs.items():
         groups[label].append(RelationAutoencoder.from_pretrained(model_dir))
     _stage(f"[3/3] evaluation on {eval_ds.name}@{eval_ds.version}")
     labels = set(r.variants)
     eval_overrides.setdefault("comparisons", tuple((a, b) for a, b in COMPARISONS if {a, b} <= labels))
     eval_overrides.setdefault("noise_pair", NOISE_PAIR if set(NOISE_PAIR) <= labels else None)
-    eval_overrides.setdefault("target_variants", tuple((v, BEST_CONTROL) for v in (BEST_VARIANT, "advae") if {v, BEST_CONTROL} <= labels))
+    eval_overrides.setdefault(
+        "target_variants", tuple((v, BEST_CONTROL) for v in (BEST_VARIANT, "advae") if {v, BEST_CONTROL} <= labels)
+    )
     cfg = dataclasses.replace(r.eval, output_dir=str(out / "eval"), progress=progress, **eval_overrides)
-    provenance = {"reproduce_recipe": r.name, "train_recipe": r.train_recipe, "train_epochs": r.train_epochs,
-                  "seeds": r.seeds, "train_dataset": f"{train_ds.name}@{train_ds.version}",
-                  "seed_groups": _use_seed_groups(seed_groups),
-                  "train_precision": _train_precision(r),
-                  "seconds_before_evaluation": round(time.perf_counter() - t0, 1), "dataset_seconds": round(t_datasets, 1),
-                  "training_seconds": round(train_seconds, 1)}
-    results = evaluate(groups, cfg, dataset=eval_ds, calibration_pairs=train_ds.pairs(crop, progress=False), provenance=provenance)
+    provenance = {
+        "reproduce_recipe": r.name,
+        "train_recipe": r.train_recipe,
+        "train_epochs": r.train_epochs,
+        "seeds": r.seeds,
+        "train_dataset": f"{train_ds.name}@{train_ds.version}",
+        "seed_groups": _use_seed_groups(seed_groups),
+        "train_precision": _train_precision(r),
+        "seconds_before_evaluation": round(time.perf_counter() - t0, 1),
+        "dataset_seconds": round(t_datasets, 1),
+        "training_seconds": round(train_seconds, 1),
+    }
+    results = evaluate(
+        groups, cfg, dataset=eval_ds, calibration_pairs=train_ds.pairs(crop, progress=False), provenance=provenance
+    )
     _stage(f"done in {(time.perf_counter() - t0) / 60:.1f} min: {out / 'eval' / 'report.md'}")
     return results
 
@@ -169,12 +213,21 @@ def _recipe(name: str) -> ReproduceRecipe:
     try:
         return REPRODUCE_RECIPES[name]
     except KeyError:
-        raise UnknownNameError(f"unknown reproduce recipe {name!r}; choose one of {sorted(REPRODUCE_RECIPES)}") from None
+        raise UnknownNameError(
+            f"unknown reproduce recipe {name!r}; choose one of {sorted(REPRODUCE_RECIPES)}"
+        ) from None
 
 
-def train_encoders(recipe: str = "quick", output_dir: str | Path = "outputs/reproduce", progress: bool = True,
-                   workers: int | None = None, seed_groups: bool | None = None, dataset=None,
-                   executor: str | Executor = "local", address: str | None = None) -> dict[tuple[str, int], Path]:
+def train_encoders(
+    recipe: str = "quick",
+    output_dir: str | Path = "outputs/reproduce",
+    progress: bool = True,
+    workers: int | None = None,
+    seed_groups: bool | None = None,
+    dataset=None,
+    executor: str | Executor = "local",
+    address: str | None = None,
+) -> dict[tuple[str, int], Path]:
     """Stage 2 of ``reproduce``: train every (variant, seed) of the recipe that is not trained yet into
     ``output_dir/train/VARIANT-seedS/model`` (see ``reproduce`` for ``workers``, ``executor``, ``address`` and
     ``seed_groups``); returns those folders by (variant, seed), in the recipe's order."""
@@ -193,10 +246,21 @@ def train_encoders(recipe: str = "quick", output_dir: str | Path = "outputs/repr
         v = VARIANTS[label]
         run_dir = _run_dir(out, label, seed)
         configs[(label, seed)] = TrainConfig(
-            model=v.model, recipe=r.train_recipe, dataset=train_ds.name, dataset_version=train_ds.version,
-            output_dir=str(run_dir), seed=seed, noise_seed=seed + v.noise_seed_offset, epochs=r.train_epochs,
-            model_overrides={**r.model_overrides, **v.overrides}, progress=progress, **r.train_overrides)
-    todo = [k for k in runs if not (Path(configs[k].output_dir) / "model" / "config.json").exists()]  # atomic: present = done
+            model=v.model,
+            recipe=r.train_recipe,
+            dataset=train_ds.name,
+            dataset_version=train_ds.version,
+            output_dir=str(run_dir),
+            seed=seed,
+            noise_seed=seed + v.noise_seed_offset,
+            epochs=r.train_epochs,
+            model_overrides={**r.model_overrides, **v.overrides},
+            progress=progress,
+            **r.train_overrides,
+        )
+    todo = [
+        k for k in runs if not (Path(configs[k].output_dir) / "model" / "config.json").exists()
+    ]  # atomic: present = done
     for k in set(runs) - set(todo):
         _check_architecture(Path(configs[k].output_dir) / "model", r.model_overrides | VARIANTS[k[0]].overrides)
     grouped = _use_seed_groups(seed_groups) and r.seeds > 1
@@ -205,15 +269,20 @@ def train_encoders(recipe: str = "quick", output_dir: str | Path = "outputs/repr
         # A variant with any seed left trains as its whole group, so the group (and its folder's checkpoint) is
         # always the same one: a group that finished but was stopped while saving its members resumes at its
         # last step and only saves them again.
-        jobs = [([configs[(label, s)] for s in range(r.seeds)], str(out / "train" / f"{label}-group"))
-                for label in r.variants if any(k[0] == label for k in todo)]
+        jobs = [
+            ([configs[(label, s)] for s in range(r.seeds)], str(out / "train" / f"{label}-group"))
+            for label in r.variants
+            if any(k[0] == label for k in todo)
+        ]
     else:
         jobs = [([configs[k]], None) for k in todo]
     what = "seed groups" if grouped else "encoders"
     pool = _train_executor(executor, workers, address) if jobs else None
     if pool is not None and pool.kind != "inline":
-        _stage(f"[2/3] training {len(todo)} of {len(runs)} encoders as {len(jobs)} {what} ({r.train_recipe} recipe) in "
-               f"{pool.describe()}")
+        _stage(
+            f"[2/3] training {len(todo)} of {len(runs)} encoders as {len(jobs)} {what} ({r.train_recipe} recipe) in "
+            f"{pool.describe()}"
+        )
         try:
             _train_parallel(jobs, pool, progress, train_ds.entry)
         finally:
@@ -222,8 +291,10 @@ def train_encoders(recipe: str = "quick", output_dir: str | Path = "outputs/repr
     else:
         for k, (cfgs, group_dir) in enumerate(jobs, 1):
             seeds = ", ".join(str(c.seed) for c in cfgs)
-            _stage(f"[2/3] training {k}/{len(jobs)}: {Path(cfgs[0].output_dir).name.rsplit('-seed', 1)[0]}, seed{'s' if len(cfgs) > 1 else ''} "
-                   f"{seeds} ({r.train_recipe} recipe)")
+            _stage(
+                f"[2/3] training {k}/{len(jobs)}: {Path(cfgs[0].output_dir).name.rsplit('-seed', 1)[0]}, seed{'s' if len(cfgs) > 1 else ''} "
+                f"{seeds} ({r.train_recipe} recipe)"
+            )
             train_group(cfgs, dataset=train_ds, group_dir=group_dir)
     return {k: Path(configs[k].output_dir) / "model" for k in runs}
 
@@ -238,7 +309,10 @@ def trained_encoders(output_dir: str | Path, variant: str) -> list:
     from ..models.modeling_advae import RelationAutoencoder
 
     dirs = (Path(output_dir) / "train").glob(f"{variant}-seed*/model")
-    return [RelationAutoencoder.from_pretrained(d) for d in sorted(dirs, key=lambda p: int(p.parent.name.rsplit("seed", 1)[1]))]
+    return [
+        RelationAutoencoder.from_pretrained(d)
+        for d in sorted(dirs, key=lambda p: int(p.parent.name.rsplit("seed", 1)[1]))
+    ]
 
 
 def _check_architecture(model_dir: Path, overrides: dict) -> None:
@@ -249,11 +323,15 @@ def _check_architecture(model_dir: Path, overrides: dict) -> None:
 
     want = ADVAEConfig(**overrides).to_dict()
     have = json.loads((model_dir / "config.json").read_text())
-    differ = sorted(k for k in ("image_size", "hidden_dims", "latent_dim", "crop", *overrides) if have.get(k) != want.get(k))
+    differ = sorted(
+        k for k in ("image_size", "hidden_dims", "latent_dim", "crop", *overrides) if have.get(k) != want.get(k)
+    )
     if differ:
-        raise ConfigError(f"{model_dir} was trained with other settings than this recipe's ({', '.join(differ)}: "
-                          f"{ {k: have.get(k) for k in differ} } vs { {k: want.get(k) for k in differ} }); pass another "
-                          f"--output-dir, or delete {model_dir.parent} to retrain it")
+        raise ConfigError(
+            f"{model_dir} was trained with other settings than this recipe's ({', '.join(differ)}: "
+            f"{ {k: have.get(k) for k in differ} } vs { {k: want.get(k) for k in differ} }); pass another "
+            f"--output-dir, or delete {model_dir.parent} to retrain it"
+        )
 
 
 def _train_workers() -> int:
@@ -300,8 +378,15 @@ def _train_one(job: tuple[list, str | None], entry) -> list[str]:
 def _train_parallel(jobs: list, executor: Executor, progress: bool, entry) -> None:
     import functools
 
-    executor.run(functools.partial(_train_one, entry=entry), jobs, desc="train encoders", unit="encoder", progress=progress,
-                 weights=[len(cfgs) for cfgs, _ in jobs], label=lambda job: Path(job[1] or job[0][0].output_dir).name)
+    executor.run(
+        functools.partial(_train_one, entry=entry),
+        jobs,
+        desc="train encoders",
+        unit="encoder",
+        progress=progress,
+        weights=[len(cfgs) for cfgs, _ in jobs],
+        label=lambda job: Path(job[1] or job[0][0].output_dir).name,
+    )
 
 
 def _stage(msg: str) -> None:

@@ -80,8 +80,11 @@ def rng_state(device=None) -> tuple[dict[str, torch.Tensor], dict]:
         tensors["cuda"] = torch.cuda.get_rng_state(cuda)
     a, b, c = random.getstate()
     s = np.random.get_state()
-    meta = {"python": [a, list(b), c], "numpy": [s[0], s[1].tolist(), int(s[2]), int(s[3]), float(s[4])],
-            "cuda_device": None if cuda is None else str(cuda)}
+    meta = {
+        "python": [a, list(b), c],
+        "numpy": [s[0], s[1].tolist(), int(s[2]), int(s[3]), float(s[4])],
+        "cuda_device": None if cuda is None else str(cuda),
+    }
     return tensors, meta
 
 
@@ -92,8 +95,12 @@ def set_rng_state(tensors: dict[str, torch.Tensor], meta: dict, device=None) -> 
     if "cuda" in tensors and cuda is not None:
         torch.cuda.set_rng_state(tensors["cuda"], cuda)
     elif "cuda" in tensors:
-        log.warning("checkpoint written on %s, resumed on %s: its CUDA random stream is not restored, so the "
-                    "run will not match an uninterrupted one", meta.get("cuda_device"), device or "cpu")
+        log.warning(
+            "checkpoint written on %s, resumed on %s: its CUDA random stream is not restored, so the "
+            "run will not match an uninterrupted one",
+            meta.get("cuda_device"),
+            device or "cpu",
+        )
     elif cuda is not None:
         log.warning("checkpoint written on the CPU, resumed on %s: the CUDA random stream starts afresh", cuda)
     a, b, c = meta["python"]
@@ -166,9 +173,16 @@ def save_checkpoint(path: str | Path, objects: TrainObjects, counters: dict, set
             save_file(tensors, str(tmp / "stateful" / f"{name}.safetensors"))
         rng_tensors, rng_meta = rng_state(objects.device)
         save_file(rng_tensors, str(tmp / "rng.safetensors"))
-        meta = {"format": FORMAT, "counters": counters, "settings": settings, "rng": rng_meta, "stateful": stateful,
-                "modules": sorted(objects.modules), "optimizers": sorted(objects.optimizers),
-                "schedulers": sorted(objects.schedulers)}
+        meta = {
+            "format": FORMAT,
+            "counters": counters,
+            "settings": settings,
+            "rng": rng_meta,
+            "stateful": stateful,
+            "modules": sorted(objects.modules),
+            "optimizers": sorted(objects.optimizers),
+            "schedulers": sorted(objects.schedulers),
+        }
         (tmp / STATE).write_text(json.dumps(meta))  # written last: fsynced and renamed with the rest
 
     return atomic_dir_write(path, write)
@@ -201,8 +215,9 @@ def load_checkpoint(path: str | Path, objects: TrainObjects) -> dict:
         if have != want:
             raise CheckpointError(f"{path} holds {kind} {have}, but {want} are being restored")
     if sorted(meta["stateful"]) != sorted(objects.stateful):
-        raise CheckpointError(f"{path} holds state of {sorted(meta['stateful'])}, but {sorted(objects.stateful)} "
-                              "are being restored")
+        raise CheckpointError(
+            f"{path} holds state of {sorted(meta['stateful'])}, but {sorted(objects.stateful)} are being restored"
+        )
     for name, module in objects.modules.items():
         try:
             load_model(module, str(path / "modules" / f"{name}.safetensors"), strict=True)
@@ -241,11 +256,15 @@ def load_legacy_checkpoint(path: str | Path, model, optimizers: dict, schedulers
     tensors = load_file(str(path / "optim.safetensors")) if (path / "optim.safetensors").exists() else {}
     for name, opt in optimizers.items():
         saved = meta["optimizers"][name]
-        state = {int(pid): {k: tensors[v["tensor"]] if isinstance(v, dict) and "tensor" in v else v for k, v in s.items()}
-                 for pid, s in saved["state"].items()}
+        state = {
+            int(pid): {k: tensors[v["tensor"]] if isinstance(v, dict) and "tensor" in v else v for k, v in s.items()}
+            for pid, s in saved["state"].items()
+        }
         opt.load_state_dict({"state": state, "param_groups": saved["param_groups"]})
     for name, sched in schedulers.items():
         sched.load_state_dict(meta["schedulers"][name])
-    set_rng_state(load_file(str(path / "rng.safetensors")),
-                  {"python": meta["python_rng"], "numpy": meta["numpy_rng"], "cuda_device": None})
+    set_rng_state(
+        load_file(str(path / "rng.safetensors")),
+        {"python": meta["python_rng"], "numpy": meta["numpy_rng"], "cuda_device": None},
+    )
     return meta["trainer"]

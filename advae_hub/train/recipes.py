@@ -40,7 +40,15 @@ class TrainRecipe:
 
 
 RECIPES = {
-    "paper": TrainRecipe("paper", epochs=150, batch_size=4, lr=3e-4, channels_last=False, precision="fp32", dataset="advae-hub/tabletop-relations-train"),
+    "paper": TrainRecipe(
+        "paper",
+        epochs=150,
+        batch_size=4,
+        lr=3e-4,
+        channels_last=False,
+        precision="fp32",
+        dataset="advae-hub/tabletop-relations-train",
+    ),
     "quick": TrainRecipe("quick", epochs=10, batch_size=16, lr=2e-3),
 }
 

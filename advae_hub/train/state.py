@@ -33,8 +33,15 @@ from ..errors import AdvaeHubError
 from ..utils.io import atomic_write_text, fsync_dir
 from .checkpoint import CheckpointError, TrainObjects, load_checkpoint, read_checkpoint_meta, save_checkpoint
 
-__all__ = ["CheckpointError", "CheckpointSchedule", "HistoryLog", "ShuffledBatches", "TrainObjects", "TrainStateError",
-           "TrainingRun"]
+__all__ = [
+    "CheckpointError",
+    "CheckpointSchedule",
+    "HistoryLog",
+    "ShuffledBatches",
+    "TrainObjects",
+    "TrainStateError",
+    "TrainingRun",
+]
 
 CHECKPOINTS = "checkpoints"
 HISTORY = "history.jsonl"
@@ -104,8 +111,10 @@ class HistoryLog:
         kept = [r for r in records if r["step"] < n_steps]
         if [r["step"] for r in kept] != list(range(n_steps)):
             have = f"{len(kept)} records" + (f" (steps {kept[0]['step']}..{kept[-1]['step']})" if kept else "")
-            raise TrainStateError(f"{self.path} has {have} before step {n_steps}, expected one for each of steps "
-                                  f"0..{n_steps - 1}: the history does not belong to this checkpoint")
+            raise TrainStateError(
+                f"{self.path} has {have} before step {n_steps}, expected one for each of steps "
+                f"0..{n_steps - 1}: the history does not belong to this checkpoint"
+            )
         if self.path.exists() and (len(kept) != len(records) or not self.path.read_bytes().endswith(b"\n")):
             atomic_write_text(self.path, "".join(json.dumps(r) + "\n" for r in kept))
         return kept
@@ -114,7 +123,7 @@ class HistoryLog:
         """Append one record (flushed to the OS at once: a killed process loses none of it)."""
         if self._f is None:
             self.path.parent.mkdir(parents=True, exist_ok=True)
-            self._f = open(self.path, "a", encoding="utf-8")
+            self._f = open(self.path, "a", encoding="utf-8")  # noqa: SIM115  (open across appends; close() shuts it)
         self._f.write(json.dumps(record) + "\n")
         self._f.flush()
 
@@ -148,8 +157,15 @@ class TrainingRun:
     ``writer=False`` (ranks other than 0 in data-parallel training) restores but never writes.
     """
 
-    def __init__(self, root: str | Path, *, every_steps: int | None = None, every_s: float | None = None,
-                 keep: int = 1, writer: bool = True):
+    def __init__(
+        self,
+        root: str | Path,
+        *,
+        every_steps: int | None = None,
+        every_s: float | None = None,
+        keep: int = 1,
+        writer: bool = True,
+    ):
         if keep < 1:
             raise ValueError(f"keep must be at least 1, got {keep}")
         self.root = Path(root)
@@ -217,10 +233,15 @@ class TrainingRun:
         saved, settings = read_checkpoint_meta(ckpt)["settings"], _json_normal(settings)
         if saved != settings:
             old, new = saved or {}, settings or {}
-            diff = ", ".join(f"{k}: {old.get(k)!r} -> {new.get(k)!r}" for k in sorted(set(old) | set(new))
-                             if old.get(k) != new.get(k))
-            raise TrainStateError(f"{ckpt} was written with other settings ({diff}); resume with the same ones, "
-                                  f"start over (resume=False), or use another output directory")
+            diff = ", ".join(
+                f"{k}: {old.get(k)!r} -> {new.get(k)!r}"
+                for k in sorted(set(old) | set(new))
+                if old.get(k) != new.get(k)
+            )
+            raise TrainStateError(
+                f"{ckpt} was written with other settings ({diff}); resume with the same ones, "
+                f"start over (resume=False), or use another output directory"
+            )
         return ckpt
 
     def log(self, record: dict) -> None:
@@ -328,6 +349,8 @@ class ShuffledBatches(torch.utils.data.Sampler):
 
     def load_state_dict(self, state: dict) -> None:
         if (state["n"], state["batch_size"]) != (self.n, self.batch_size):
-            raise CheckpointError(f"sampler state is for {state['n']} items in batches of {state['batch_size']}, "
-                                  f"not {self.n} in batches of {self.batch_size}")
+            raise CheckpointError(
+                f"sampler state is for {state['n']} items in batches of {state['batch_size']}, "
+                f"not {self.n} in batches of {self.batch_size}"
+            )
         self._epoch_start, self._taken, self._replay = state["epoch_start"].clone(), int(state["taken"]), True

@@ -32,16 +32,16 @@ import numpy as np
 import torch
 import torch.distributed as dist
 
-from ..utils.amp import PrecisionChoice, autocast, choose_precision
-from ..utils.hardware import cpu_kind
-from ..utils.progress import progress_bar
 from ..errors import ConfigError
 from ..models.configuration_advae import ADVAEConfig
 from ..models.modeling_advae import MODEL_CLASSES, NoiseStreams, RelationAutoencoder, group_batches, seed_cat
+from ..utils.amp import PrecisionChoice, autocast, choose_precision
+from ..utils.hardware import cpu_kind
+from ..utils.progress import progress_bar
 from .augment import augmentation_generator, permute_colors
 from .checkpoint import load_legacy_checkpoint
-from .state import TrainingRun, TrainObjects
 from .recipes import TrainRecipe, get_recipe
+from .state import TrainingRun, TrainObjects
 
 log = logging.getLogger(__name__)
 
@@ -109,7 +109,6 @@ class TrainConfig:
     progress: bool = True
     resume: bool = True
 
-
     def __post_init__(self):
         if self.model not in MODEL_CLASSES:
             raise ConfigError(f"model must be one of {sorted(MODEL_CLASSES)}, got {self.model!r}")
@@ -132,8 +131,10 @@ class TrainConfig:
             if not self.seeds or len(set(self.seeds)) != len(self.seeds):
                 raise ConfigError(f"seeds must be distinct and at least one, got {self.seeds}")
             if self.noise_seed is not None or self.seed != 0:
-                raise ConfigError("seeds trains each seed with its own noise: leave seed and noise_seed unset (or train "
-                                  "one seed at a time with --seed / --noise_seed; from Python, train_group takes a config per seed)")
+                raise ConfigError(
+                    "seeds trains each seed with its own noise: leave seed and noise_seed unset (or train "
+                    "one seed at a time with --seed / --noise_seed; from Python, train_group takes a config per seed)"
+                )
 
     @property
     def noise_stream_seed(self) -> int:
@@ -144,12 +145,25 @@ class TrainConfig:
         """One config per seed of ``seeds`` (output ``output_dir/seed-S``), or [self]."""
         if self.seeds is None:
             return [self]
-        return [dataclasses.replace(self, seeds=None, seed=x, output_dir=str(Path(self.output_dir) / f"seed-{x}")) for x in self.seeds]
+        return [
+            dataclasses.replace(self, seeds=None, seed=x, output_dir=str(Path(self.output_dir) / f"seed-{x}"))
+            for x in self.seeds
+        ]
 
 
 # TrainConfig fields a resumed run may change: they do not alter the trajectory of the steps already taken.
-_RESUMABLE_CHANGES = ("output_dir", "seeds", "dataset_root", "epochs", "max_steps", "checkpoint_every", "checkpoint_every_s", "device",
-                      "progress", "resume")
+_RESUMABLE_CHANGES = (
+    "output_dir",
+    "seeds",
+    "dataset_root",
+    "epochs",
+    "max_steps",
+    "checkpoint_every",
+    "checkpoint_every_s",
+    "device",
+    "progress",
+    "resume",
+)
 
 
 @dataclass
@@ -261,12 +275,13 @@ def _gen_step(model, batch, opts, world, amp_dtype=None, step: int = 0, noise: N
         # The bound and the pseudo-labels learn from this batch only after it was scored: out of sample.
         model.blind.update(seed_cat([o_i, o_j], model.seeds))
         if labels is not None:
-            model.pseudo_labels.update(out["mu_o"][o_i.shape[0]:].detach(), labels)
+            model.pseudo_labels.update(out["mu_o"][o_i.shape[0] :].detach(), labels)
     return {k: _value(v) for k, v in losses.items()}
 
 
-def _migrate_legacy_checkpoint(legacy: Path, run: TrainingRun, objects: TrainObjects, settings: dict, rank: int,
-                               world: int) -> dict:
+def _migrate_legacy_checkpoint(
+    legacy: Path, run: TrainingRun, objects: TrainObjects, settings: dict, rank: int, world: int
+) -> dict:
     """Resume a checkpoint of the earlier layout (``out/checkpoint``): restore it, write it and its loss history
     in the current layout, then delete it. Returns the trainer counters."""
     if rank == 0:
@@ -341,17 +356,23 @@ def train_group(cfgs: list[TrainConfig], dataset=None, scenes=None, group_dir: s
     out = Path(cfg.output_dir if group_dir is None else group_dir)
     ds_name = cfg.dataset or recipe.dataset
     if cfg.episodes and getattr(dataset, "name", None) != cfg.episodes:
-        raise ConfigError(f"episodes={cfg.episodes!r} trains on an episode dataset the caller loads (the robot layer sits "
-                          f"above this one): train(cfg, dataset=advae_hub.robot.episodes.load_episodes({cfg.episodes!r})); "
-                          "`advae-hub train` and `advae-hub finetune` do it for --episodes")
-    dataset = dataset or load_dataset(ds_name, cfg.dataset_version, root=cfg.dataset_root, progress=cfg.progress and rank == 0)
+        raise ConfigError(
+            f"episodes={cfg.episodes!r} trains on an episode dataset the caller loads (the robot layer sits "
+            f"above this one): train(cfg, dataset=advae_hub.robot.episodes.load_episodes({cfg.episodes!r})); "
+            "`advae-hub train` and `advae-hub finetune` do it for --episodes"
+        )
+    dataset = dataset or load_dataset(
+        ds_name, cfg.dataset_version, root=cfg.dataset_root, progress=cfg.progress and rank == 0
+    )
     members = []
     for c in cfgs:
         torch.manual_seed(c.seed)
         members.append(build_model(c, recipe, dataset))
     model = members[0] if k_seeds == 1 else RelationAutoencoder.stack(members)
     del members
-    pairs = dataset.pairs(model.transforms(), scenes=scenes, progress=cfg.progress and rank == 0)  # the crops the weights expect
+    pairs = dataset.pairs(
+        model.transforms(), scenes=scenes, progress=cfg.progress and rank == 0
+    )  # the crops the weights expect
     n = len(pairs)
     # The noise stream starts after initialisation, so variants that share modules (DVAE, ADVAE, its lambda=0
     # control) share their initialisation, data order and noise at the same seed. A group gives each seed the
@@ -375,8 +396,13 @@ def train_group(cfgs: list[TrainConfig], dataset=None, scenes=None, group_dir: s
     if steps_per_epoch == 0:
         raise ConfigError(f"batch_size {batch_size} is larger than the dataset's {n} pairs")
     run = TrainingRun(out, every_steps=cfg.checkpoint_every, every_s=cfg.checkpoint_every_s, writer=rank == 0)
-    objects = TrainObjects(modules={"model": model}, optimizers=opts, schedulers=scheds, device=device,
-                           stateful={"noise": noise} if noise is not None else {})
+    objects = TrainObjects(
+        modules={"model": model},
+        optimizers=opts,
+        schedulers=scheds,
+        device=device,
+        stateful={"noise": noise} if noise is not None else {},
+    )
     settings = _group_settings(cfgs)
     settings["dataset_resolved"] = f"{dataset.name}@{dataset.version}"
     legacy = out / "checkpoint"
@@ -398,16 +424,30 @@ def train_group(cfgs: list[TrainConfig], dataset=None, scenes=None, group_dir: s
     per_rank = batch_size // world
     total_steps = epochs * steps_per_epoch
     label = cfg.model if k_seeds == 1 else f"{cfg.model} x{k_seeds} seeds"
-    bar = progress_bar(total=total_steps, initial=state["global_step"], desc=f"train {label}", unit="step", disable=not (cfg.progress and rank == 0))
+    bar = progress_bar(
+        total=total_steps,
+        initial=state["global_step"],
+        desc=f"train {label}",
+        unit="step",
+        disable=not (cfg.progress and rank == 0),
+    )
     t0 = time.perf_counter()
     stopped = False
     while state["epoch"] < epochs and not stopped:
-        perms = [torch.randperm(n, generator=torch.Generator().manual_seed(c.seed * 100003 + state["epoch"])) for c in cfgs]
+        perms = [
+            torch.randperm(n, generator=torch.Generator().manual_seed(c.seed * 100003 + state["epoch"])) for c in cfgs
+        ]
         for step in range(state["step_in_epoch"], steps_per_epoch):
-            idx = [perm[step * batch_size : (step + 1) * batch_size][rank * per_rank : (rank + 1) * per_rank] for perm in perms]
+            idx = [
+                perm[step * batch_size : (step + 1) * batch_size][rank * per_rank : (rank + 1) * per_rank]
+                for perm in perms
+            ]
             samples = [pairs.batch(i) for i in idx]
             if model.config.color_permutation:
-                samples = [permute_colors(t, augmentation_generator(c.seed, state["global_step"])) for t, c in zip(samples, cfgs)]
+                samples = [
+                    permute_colors(t, augmentation_generator(c.seed, state["global_step"]))
+                    for t, c in zip(samples, cfgs)
+                ]
             tensors = samples[0] if k_seeds == 1 else group_batches(samples)
             batch = [t.to(device).contiguous(memory_format=fmt) for t in tensors]
             losses = _gen_step(model, batch, opts, world, amp_dtype, step=state["global_step"], noise=noise)
@@ -416,7 +456,10 @@ def train_group(cfgs: list[TrainConfig], dataset=None, scenes=None, group_dir: s
             state["global_step"] += 1
             state["step_in_epoch"] = step + 1
             bar.update(1)
-            bar.set_postfix(vae=f"{np.mean(losses['vae']):.4f}", **({"adv": f"{np.mean(losses['adv']):.4f}"} if "adv" in losses else {}))
+            bar.set_postfix(
+                vae=f"{np.mean(losses['vae']):.4f}",
+                **({"adv": f"{np.mean(losses['adv']):.4f}"} if "adv" in losses else {}),
+            )
             last = state["step_in_epoch"] == steps_per_epoch
             if last:
                 for s in scheds.values():
@@ -446,14 +489,27 @@ def train_group(cfgs: list[TrainConfig], dataset=None, scenes=None, group_dir: s
         group_history = run.history()
         singles = [model] if k_seeds == 1 else model.split()
         for k, (c, single, final) in enumerate(zip(cfgs, singles, finals)):
-            hist = group_history if k_seeds == 1 else [{f: v[k] if isinstance(v, list) else v for f, v in r.items()}
-                                                        for r in group_history]
+            hist = (
+                group_history
+                if k_seeds == 1
+                else [{f: v[k] if isinstance(v, list) else v for f, v in r.items()} for r in group_history]
+            )
             _save_member(c, single, final, hist, steps_per_epoch, state, batch_size, recipe, pairs, precision)
     return finals
 
 
-def _save_member(cfg: TrainConfig, model: RelationAutoencoder, final: Path, hist: list[dict], steps_per_epoch: int,
-                 state: dict, batch_size: int, recipe: TrainRecipe, pairs, precision: PrecisionChoice) -> None:
+def _save_member(
+    cfg: TrainConfig,
+    model: RelationAutoencoder,
+    final: Path,
+    hist: list[dict],
+    steps_per_epoch: int,
+    state: dict,
+    batch_size: int,
+    recipe: TrainRecipe,
+    pairs,
+    precision: PrecisionChoice,
+) -> None:
     """Write one seed's model (with its final metrics and the precision it trained in, on which CPU kind),
     history and plots under ``cfg.output_dir``."""
     out = Path(cfg.output_dir)
@@ -463,8 +519,11 @@ def _save_member(cfg: TrainConfig, model: RelationAutoencoder, final: Path, hist
     metrics["epochs"] = state["epoch"]
     model.config.metrics = {f"final_{k}" if not k.startswith(("train", "epochs")) else k: v for k, v in metrics.items()}
     # bf16 and fp32 train different encoders, and so do CPU kinds in bf16: a model says which made it
-    model.config.metrics.update(train_precision=precision.used, train_precision_reason=precision.reason,
-                                train_cpu_kind=cpu_kind().label if precision.device == "cpu" else precision.device)
+    model.config.metrics.update(
+        train_precision=precision.used,
+        train_precision_reason=precision.reason,
+        train_cpu_kind=cpu_kind().label if precision.device == "cpu" else precision.device,
+    )
     model.to(device="cpu", memory_format=torch.contiguous_format).eval().save_pretrained(final)
     (out / "history.json").write_text(json.dumps(hist))
     from .plots import plot_history, plot_reconstructions

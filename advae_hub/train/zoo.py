@@ -43,8 +43,14 @@ def build_cost(name: str, seed: int = 0) -> str:
     return what
 
 
-def build_zoo_model(name: str, output_dir: str | Path | None = None, seed: int = 0, progress: bool = True,
-                    measure: Callable[[RelationAutoencoder], dict] | None = None, **train_overrides) -> Path:
+def build_zoo_model(
+    name: str,
+    output_dir: str | Path | None = None,
+    seed: int = 0,
+    progress: bool = True,
+    measure: Callable[[RelationAutoencoder], dict] | None = None,
+    **train_overrides,
+) -> Path:
     """Train (or initialise and calibrate) zoo entry ``name`` and install it into the zoo cache.
 
     ``measure(model) -> dict`` adds figures to the config's metrics before installing (``advae-hub zoo build``
@@ -67,8 +73,17 @@ def build_zoo_model(name: str, output_dir: str | Path | None = None, seed: int =
         overrides = {f: getattr(entry.config, f) for f in zoo.TRAINING_FIELDS}
         overrides["crop"] = entry.config.crop.to_dict()
         fields = {"epochs": entry.epochs, "max_steps": entry.max_steps, "precision": entry.precision, **train_overrides}
-        cfg = TrainConfig(model=entry.config.model_type, recipe=entry.recipe, dataset=ds.name, dataset_version=ds.version,
-                          output_dir=str(out), seed=seed, progress=progress, model_overrides=overrides, **fields)
+        cfg = TrainConfig(
+            model=entry.config.model_type,
+            recipe=entry.recipe,
+            dataset=ds.name,
+            dataset_version=ds.version,
+            output_dir=str(out),
+            seed=seed,
+            progress=progress,
+            model_overrides=overrides,
+            **fields,
+        )
         model = MODEL_CLASSES[entry.config.model_type].from_pretrained(train(cfg, dataset=ds))
     if measure is not None:
         model.config.metrics = {**model.config.metrics, **measure(model)}
@@ -77,8 +92,11 @@ def build_zoo_model(name: str, output_dir: str | Path | None = None, seed: int =
 
 def _build_on_miss(name: str, seed: int = 0, progress: bool = True) -> Path:
     """What ``from_pretrained(NAME)`` runs when a zoo model is in no cache and not on the Hub."""
-    print(f"advae_hub: {name} is not cached and the Hub is unreachable; building it from {build_cost(name, seed)}. "
-          f"Install it once with `advae-hub zoo build {name}`.", flush=True)
+    print(
+        f"advae_hub: {name} is not cached and the Hub is unreachable; building it from {build_cost(name, seed)}. "
+        f"Install it once with `advae-hub zoo build {name}`.",
+        flush=True,
+    )
     return build_zoo_model(name, seed=seed, progress=progress)
 
 

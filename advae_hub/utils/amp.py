@@ -52,7 +52,9 @@ def check_precision(precision: str) -> None:
         raise ConfigError(f"precision must be 'auto', 'fp32' or 'bf16', got {precision!r}")
 
 
-def choose_precision(precision: str, device: torch.device | str = "cpu", kind: CpuKind | None = None) -> PrecisionChoice:
+def choose_precision(
+    precision: str, device: torch.device | str = "cpu", kind: CpuKind | None = None
+) -> PrecisionChoice:
     """What ``precision`` means on ``device``, with the reason; ``kind``: the CPU to decide for (default: this one)."""
     check_precision(precision)
     device = torch.device(device)
@@ -74,7 +76,9 @@ def choose_precision(precision: str, device: torch.device | str = "cpu", kind: C
         return PrecisionChoice(precision, "fp32", f"CPU {kind.label}: {why} (bf16 would be emulated or absent)", "cpu")
     if _onednn_has_bf16():
         _warn_emulated(kind.label)
-        return PrecisionChoice(precision, "bf16", f"bf16 requested; CPU {kind.label} emulates it (slower than fp32)", "cpu")
+        return PrecisionChoice(
+            precision, "bf16", f"bf16 requested; CPU {kind.label} emulates it (slower than fp32)", "cpu"
+        )
     _warn_no_bf16(kind.label)
     return PrecisionChoice(precision, "fp32", f"bf16 requested; CPU {kind.label} has no bf16 kernels", "cpu")
 
@@ -91,7 +95,9 @@ def _onednn_has_bf16() -> bool:
 
 @functools.cache
 def _warn_emulated(label: str) -> None:
-    log.warning("precision=bf16 on CPU %s, which emulates bf16 (slower than fp32 here); precision=auto picks fp32", label)
+    log.warning(
+        "precision=bf16 on CPU %s, which emulates bf16 (slower than fp32 here); precision=auto picks fp32", label
+    )
 
 
 @functools.cache

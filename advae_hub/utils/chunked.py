@@ -57,9 +57,17 @@ class ChunkedBuild:
     finished) size the "space needed" of a full-disk error. ``patience_s``: how long to wait for a chunk a
     silent writer elsewhere is building before building it here too; ``poll_s``: how often to look."""
 
-    def __init__(self, final: Path, fingerprint: str, label: str, error: type[Exception] = RuntimeError,
-                 n_chunks: int | None = None, chunk_bytes: int | None = None,
-                 patience_s: float = WAIT_PATIENCE_S, poll_s: float = 1.0):
+    def __init__(
+        self,
+        final: Path,
+        fingerprint: str,
+        label: str,
+        error: type[Exception] = RuntimeError,
+        n_chunks: int | None = None,
+        chunk_bytes: int | None = None,
+        patience_s: float = WAIT_PATIENCE_S,
+        poll_s: float = 1.0,
+    ):
         self.final, self.label = Path(final), label
         self.dir = self.final.with_name(self.final.name + ".build")
         self.fingerprint, self.error = fingerprint, error
@@ -86,8 +94,10 @@ class ChunkedBuild:
             try:
                 if stamp.exists():
                     if stamp.read_text() != self.fingerprint:
-                        raise self.error(f"{self.dir} holds a partial build of a different recipe for {self.label}; "
-                                         f"delete {self.dir} to start over")
+                        raise self.error(
+                            f"{self.dir} holds a partial build of a different recipe for {self.label}; "
+                            f"delete {self.dir} to start over"
+                        )
                     return
                 (self.dir / "shards").mkdir(parents=True, exist_ok=True)
                 atomic_write(stamp, self.fingerprint)
@@ -116,8 +126,11 @@ class ChunkedBuild:
 
     def building(self, chunk: int) -> list[Path]:
         """Temps of ``chunk`` that a live writer (this host's or another's) is filling, in any shard's folder."""
-        return [t for t in (self.dir / "shards").glob(f"shard-*/.chunk-{chunk:05d}.tmp-*")
-                if not is_stale(t, self.patience_s)]
+        return [
+            t
+            for t in (self.dir / "shards").glob(f"shard-*/.chunk-{chunk:05d}.tmp-*")
+            if not is_stale(t, self.patience_s)
+        ]
 
     def write_chunk(self, chunk: int, write: Callable[[Path], None], shard: tuple[int, int] = (0, 1)) -> Path | None:
         """Run ``write(tmp_dir)`` (which creates a LeRobot dataset there) and rename the result into place.
@@ -131,14 +144,21 @@ class ChunkedBuild:
             return atomic_dir_write(folder / f"chunk-{chunk:05d}", self._noting(write), replace=False, create=False)
         except Exception as e:
             if self.complete():
-                log.debug("%s was finished by another process while chunk %d was written here (%s)", self.final, chunk, e)
+                log.debug(
+                    "%s was finished by another process while chunk %d was written here (%s)", self.final, chunk, e
+                )
                 self.cleanup()
                 return None
             self._raise_if_full(e, 1)
             raise
 
-    def write_chunks(self, chunks: Iterable[int], write: Callable[[int, Path], None], shard: tuple[int, int] = (0, 1),
-                     skipped: Callable[[int], None] | None = None) -> None:
+    def write_chunks(
+        self,
+        chunks: Iterable[int],
+        write: Callable[[int, Path], None],
+        shard: tuple[int, int] = (0, 1),
+        skipped: Callable[[int], None] | None = None,
+    ) -> None:
         """Build ``chunks`` with ``write(chunk, tmp_dir)``, sharing the work with any other writers of this
         dataset: a chunk another writer finished is taken as is (``skipped(chunk)`` is called), a chunk a live
         writer is building is left to it while other chunks remain, then waited for, and built here only if
@@ -158,7 +178,7 @@ class ChunkedBuild:
                 if pending:
                     time.sleep(self.poll_s)
                 continue
-            if self.write_chunk(free, lambda tmp: write(free, tmp), shard) is None:
+            if self.write_chunk(free, lambda tmp, chunk=free: write(chunk, tmp), shard) is None:
                 return
             pending.remove(free)
 
@@ -176,10 +196,15 @@ class ChunkedBuild:
         elif missing:
             raise self.error(f"cannot merge {self.final}: chunks {missing[:5]} are not built")
         else:
+
             def write(merged: Path) -> None:
                 with quiet_libraries(verbose):
-                    aggregate_datasets(repo_ids=[repo_id] * n_chunks, aggr_repo_id=repo_id,
-                                       roots=[chunks[c] for c in range(n_chunks)], aggr_root=merged)
+                    aggregate_datasets(
+                        repo_ids=[repo_id] * n_chunks,
+                        aggr_repo_id=repo_id,
+                        roots=[chunks[c] for c in range(n_chunks)],
+                        aggr_root=merged,
+                    )
                     finish(merged)
 
             try:
@@ -197,6 +222,7 @@ class ChunkedBuild:
     def _noting(self, write: Callable[[Path], None]) -> Callable[[Path], None]:
         """``write``, noting the free space and the bytes it wrote when it fails, before its temp is removed:
         LeRobot logs a failed image write and fails later on the missing file, so the errno can be lost."""
+
         def run(tmp: Path) -> None:
             try:
                 write(tmp)
@@ -206,6 +232,7 @@ class ChunkedBuild:
                 except OSError:
                     pass
                 raise
+
         return run
 
     def _raise_if_full(self, exc: BaseException, building: int) -> None:
@@ -227,8 +254,10 @@ class ChunkedBuild:
         need = (left + n) * per_chunk  # the chunks still to build, then the merged copy of them all
         if per_chunk:
             amount = f"about {_size(max(need - free, per_chunk))} more free space"
-            detail = (f" ({left} of {n} chunks left to build at ~{_size(per_chunk)} each, then ~{_size(n * per_chunk)} "
-                      f"for the merged dataset; {_size(free)} free now)")
+            detail = (
+                f" ({left} of {n} chunks left to build at ~{_size(per_chunk)} each, then ~{_size(n * per_chunk)} "
+                f"for the merged dataset; {_size(free)} free now)"
+            )
         else:
             amount, detail = "more free space", f" ({_size(free)} free now)"
         raise DiskFullError(

@@ -61,12 +61,18 @@ class ExecutorConfig:
 
     def make(self, default_workers: int | None = None) -> Executor:
         """The executor these settings describe; ``default_workers`` when ``workers`` is None (local only)."""
-        return make_executor(self.executor, workers=self.workers if self.workers is not None else default_workers,
-                             address=self.address, threads=self.threads, gpus=self.gpus)
+        return make_executor(
+            self.executor,
+            workers=self.workers if self.workers is not None else default_workers,
+            address=self.address,
+            threads=self.threads,
+            gpus=self.gpus,
+        )
 
 
-def check_executor_args(kind: str, workers: int | None = None, address: str | None = None, threads: int = 1,
-                        gpus: float = 0.0) -> None:
+def check_executor_args(
+    kind: str, workers: int | None = None, address: str | None = None, threads: int = 1, gpus: float = 0.0
+) -> None:
     """Refuse settings no executor can honour, naming the fix."""
     if kind not in EXECUTORS:
         raise ConfigError(f"executor must be one of {EXECUTORS}, got {kind!r}")
@@ -82,8 +88,9 @@ def check_executor_args(kind: str, workers: int | None = None, address: str | No
         raise ConfigError("gpus per job is a Ray setting: pass --executor ray, or leave gpus at 0")
 
 
-def make_executor(kind: str = "local", workers: int | None = None, address: str | None = None, threads: int = 1,
-                  gpus: float = 0.0) -> Executor:
+def make_executor(
+    kind: str = "local", workers: int | None = None, address: str | None = None, threads: int = 1, gpus: float = 0.0
+) -> Executor:
     """An executor: ``local`` (``workers`` processes, default one per CPU core over ``threads``; ``workers=1``
     runs jobs in this process) or ``ray`` (tasks of ``threads`` CPUs and ``gpus`` GPUs on the cluster at
     ``address``, or on a private local instance; ``workers`` caps the tasks in flight)."""
@@ -105,9 +112,18 @@ class Executor:
     kind = "inline"
     workers = 1
 
-    def map(self, fn: Callable[[Any], Any], jobs: Sequence, *, desc: str = "jobs", unit: str = "job", progress: bool = True,
-            weights: Sequence[int] | None = None, label: Callable[[Any], str] | None = None,
-            on_result: Callable[[int, Any], None] | None = None) -> Iterator[tuple[int, Any]]:
+    def map(
+        self,
+        fn: Callable[[Any], Any],
+        jobs: Sequence,
+        *,
+        desc: str = "jobs",
+        unit: str = "job",
+        progress: bool = True,
+        weights: Sequence[int] | None = None,
+        label: Callable[[Any], str] | None = None,
+        on_result: Callable[[int, Any], None] | None = None,
+    ) -> Iterator[tuple[int, Any]]:
         """Run every job; yield ``(index, result)`` in the order jobs finish. ``weights``: the bar's units per
         job (e.g. encoders in a seed group); ``label(job)``: shown beside the bar when the job finishes;
         ``on_result(index, result)``: called as each finishes, before it is yielded."""
@@ -259,8 +275,10 @@ class RayExecutor(Executor):
             try:
                 ray.init(address=address, include_dashboard=False, log_to_driver=True)
             except ConnectionError as e:
-                raise ConfigError(f"cannot reach the Ray cluster at {address!r} ({e}); start one with "
-                                  "`ray start --head` or pass the head's address (--address HOST:6379)") from None
+                raise ConfigError(
+                    f"cannot reach the Ray cluster at {address!r} ({e}); start one with "
+                    "`ray start --head` or pass the head's address (--address HOST:6379)"
+                ) from None
             self._owns = True
 
     def describe(self) -> str:

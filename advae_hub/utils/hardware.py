@@ -14,8 +14,18 @@ import platform
 from dataclasses import asdict, dataclass
 
 # oneDNN ISA names (ONEDNN_MAX_CPU_ISA) whose kernels compute bf16 natively.
-_NATIVE_BF16_ISAS = ("AVX512_CORE_BF16", "AVX10_1_512", "AVX512_CORE_AMX", "AVX512_CORE_AMX_FP16", "AVX10_1_512_AMX",
-                     "AVX10_1_512_AMX_FP16", "AVX10_2_512", "AVX10_2_512_AMX_2", "ALL", "DEFAULT")
+_NATIVE_BF16_ISAS = (
+    "AVX512_CORE_BF16",
+    "AVX10_1_512",
+    "AVX512_CORE_AMX",
+    "AVX512_CORE_AMX_FP16",
+    "AVX10_1_512_AMX",
+    "AVX10_1_512_AMX_FP16",
+    "AVX10_2_512",
+    "AVX10_2_512_AMX_2",
+    "ALL",
+    "DEFAULT",
+)
 
 
 @dataclass(frozen=True)
@@ -114,5 +124,9 @@ def _torch_cpu_probe() -> tuple[bool, bool, bool, bool]:
 
     cpu = torch._C._cpu
     probe = lambda name: bool(getattr(cpu, name, lambda: False)())  # noqa: E731 - absent in older torch: False
-    return (probe("_is_amx_tile_supported"), probe("_is_avx512_bf16_supported"), probe("_is_avx512_supported"),
-            probe("_is_avx2_supported"))
+    return (
+        probe("_is_amx_tile_supported"),
+        probe("_is_avx512_bf16_supported"),
+        probe("_is_avx512_supported"),
+        probe("_is_avx2_supported"),
+    )

@@ -91,8 +91,9 @@ def atomic_write_text(path: str | os.PathLike, text: str, encoding: str = "utf-8
     return atomic_write(path, text.encode(encoding))
 
 
-def atomic_dir_write(target: str | os.PathLike, write: Callable[[Path], object], *, replace: bool = True,
-                     create: bool = True) -> Path:
+def atomic_dir_write(
+    target: str | os.PathLike, write: Callable[[Path], object], *, replace: bool = True, create: bool = True
+) -> Path:
     """Call ``write(tmp)`` to fill a sibling temp directory, fsync it, and rename it to ``target``.
 
     ``replace=True`` swaps out an existing ``target`` (a newer save); ``replace=False`` keeps the existing one

@@ -44,7 +44,9 @@ class VersionedRegistry(Generic[T]):
         parse_version(version)
         versions = self._entries.setdefault(name, {})
         if version in versions and not overwrite:
-            raise ConfigError(f"{self.kind} {name}@{version} is already registered; pass overwrite=True or pick a new version")
+            raise ConfigError(
+                f"{self.kind} {name}@{version} is already registered; pass overwrite=True or pick a new version"
+            )
         versions[version] = entry
         return entry
 

@@ -42,18 +42,23 @@ def test_pair_boxes_are_unions_with_the_reference():
     assert pair_boxes(b).tolist() == [[0, 0, 30, 25], [-5, 0, 10, 10]]
 
 
-
 def _scene(boxes, h=100, w=120):
     return torch.rand(1, 3, h, w), torch.tensor([boxes], dtype=torch.float32)
 
 
-@pytest.mark.parametrize("box, match", [
-    ((49, 39, 10, 20), r"image 0 of the batch, object 1: box \[49.0, 39.0, 10.0, 20.0\] is reversed"),
-    ((-1, -1, -1, -1), r"object 1: box \[-1.0, -1.0, -1.0, -1.0\] is the empty-mask marker .*allow_hidden=True"),
-    ((100, 20, 130, 39), r"object 1: box \[100.0, 20.0, 130.0, 39.0\] is not inside the 120x100 image.*\[0, 119\] x \[0, 99\]"),
-    ((-5, 20, 30, 39), r"is not inside the 120x100 image"),
-    ((10, 90, 30, 100), r"is not inside the 120x100 image"),
-])
+@pytest.mark.parametrize(
+    "box, match",
+    [
+        ((49, 39, 10, 20), r"image 0 of the batch, object 1: box \[49.0, 39.0, 10.0, 20.0\] is reversed"),
+        ((-1, -1, -1, -1), r"object 1: box \[-1.0, -1.0, -1.0, -1.0\] is the empty-mask marker .*allow_hidden=True"),
+        (
+            (100, 20, 130, 39),
+            r"object 1: box \[100.0, 20.0, 130.0, 39.0\] is not inside the 120x100 image.*\[0, 119\] x \[0, 99\]",
+        ),
+        ((-5, 20, 30, 39), r"is not inside the 120x100 image"),
+        ((10, 90, 30, 100), r"is not inside the 120x100 image"),
+    ],
+)
 def test_bad_boxes_are_refused_naming_scene_object_box_and_image_size(box, match):
     img, boxes = _scene([(10, 20, 49, 39), box, (60, 10, 80, 30)])
     with pytest.raises(ValueError, match=match):
@@ -93,11 +98,14 @@ def test_allow_hidden_gives_zero_crops_and_the_visible_mask():
         scene_crops(img, bad, CropConfig(size=16), allow_hidden=True)  # only the marker is accepted
 
 
-@pytest.mark.parametrize("images, err, match", [
-    (torch.rand(1, 3, 100, 120, dtype=torch.float64), TypeError, r"images are float64.*images\.float\(\)"),
-    ((torch.rand(1, 3, 100, 120) * 255).to(torch.uint8), TypeError, r"torch.uint8.*/ 255"),
-    (torch.rand(1, 100, 120, 3), ValueError, "channels last"),
-])
+@pytest.mark.parametrize(
+    "images, err, match",
+    [
+        (torch.rand(1, 3, 100, 120, dtype=torch.float64), TypeError, r"images are float64.*images\.float\(\)"),
+        ((torch.rand(1, 3, 100, 120) * 255).to(torch.uint8), TypeError, r"torch.uint8.*/ 255"),
+        (torch.rand(1, 100, 120, 3), ValueError, "channels last"),
+    ],
+)
 def test_bad_images_are_refused(images, err, match):
     boxes = torch.tensor([[(10, 20, 49, 39), (60, 10, 80, 30)]], dtype=torch.float32)
     with pytest.raises(err, match=match):

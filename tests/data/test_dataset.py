@@ -12,9 +12,9 @@ import pytest
 import torch
 
 import advae_hub
+from advae_hub.data import schema
 from advae_hub.data.registry import DatasetEntry
 from advae_hub.data.writer import DatasetIntegrityError, is_complete, read_geometry, render_dataset
-from advae_hub.data import schema
 
 from ..helpers import MINI, tiny_recipe
 
@@ -40,7 +40,7 @@ def test_readable_by_plain_lerobot_dataset(mini):
     assert ds.num_frames == 240
     item = ds[7]
     assert item["observation.image"].shape == (3, 256, 256)
-    assert 0 <= item["observation.image"].min() and item["observation.image"].max() <= 1
+    assert item["observation.image"].min() >= 0 and item["observation.image"].max() <= 1
     assert item["objects.box"].shape == (20,)
     assert int(item["scene.index"]) == 7
 
@@ -52,7 +52,7 @@ def test_pair_view_items(mini):
     o_i, o_j, p_ij, labels = pairs[6]
     for t in (o_i, o_j, p_ij):
         assert t.shape == (3, 64, 64) and t.dtype == torch.float32
-        assert 0 <= t.min() and t.max() <= 1 and t.std() > 0.01
+        assert t.min() >= 0 and t.max() <= 1 and t.std() > 0.01
     g = mini.geometry()
     s, k = divmod(6, 4)
     assert labels["scene"] == s and labels["object_index"] == k + 1
@@ -138,7 +138,9 @@ def test_resume_after_kill_9(tmp_path, renderer):
     resumed = render_dataset(tiny_recipe(n_scenes=40, chunk_size=4), root=root, renderer=renderer, progress=False)
     g = read_geometry(resumed)
     np.testing.assert_array_equal(np.sort(g["scene.index"].reshape(-1)), np.arange(40))  # none lost or doubled
-    fresh = render_dataset(tiny_recipe(n_scenes=40, chunk_size=4), root=tmp_path / "fresh", renderer=renderer, progress=False)
+    fresh = render_dataset(
+        tiny_recipe(n_scenes=40, chunk_size=4), root=tmp_path / "fresh", renderer=renderer, progress=False
+    )
     assert schema.geometry_checksum(g) == schema.geometry_checksum(read_geometry(fresh))
     assert not root.with_name("killed.build").exists()
 
@@ -213,7 +215,9 @@ def test_crops_are_decoded_once_and_shared(mini, _isolated_cache):
     from advae_hub.data import crop_cache
 
     a = mini.crops(progress=False)
-    key = crop_cache.cache_key(mini.manifest["checksum"], mini.pairs(progress=False).crop, crop_cache.image_fingerprint(mini.root))
+    key = crop_cache.cache_key(
+        mini.manifest["checksum"], mini.pairs(progress=False).crop, crop_cache.image_fingerprint(mini.root)
+    )
     folder = _isolated_cache / "crops" / key
     assert sorted(p.name for p in folder.iterdir()) == ["objects.npy", "pairs.npy", "scenes.npy"]
     assert mini.crops(progress=False)[1] is a[1]  # the same tensor: one copy per process
@@ -237,8 +241,9 @@ def _many_objects_recipe(n_objects: int, max_attempts: int = 20):
     small = tuple(ObjectSpec(f"cube_{k}", "box", (0.008,) * 3, (0.9, 0.1, 0.1, 1.0), "boxy", "red") for k in range(12))
     cat = Catalog("many", (paper.objects[paper.reference_index], *small))
     base = tiny_recipe()
-    scene = dataclasses.replace(base.scene, catalog=cat, objects_per_scene=n_objects, min_angle_sep_deg=30.0,
-                                max_attempts=max_attempts)
+    scene = dataclasses.replace(
+        base.scene, catalog=cat, objects_per_scene=n_objects, min_angle_sep_deg=30.0, max_attempts=max_attempts
+    )
     return dataclasses.replace(base, scene=scene)
 
 
@@ -254,9 +259,12 @@ def test_impossible_layouts_fail_before_anything_is_written(tmp_path, monkeypatc
     with pytest.raises(ValueError, match=r"12 objects around the reference .*objects_per_scene to 12 or less"):
         render_dataset(_many_objects_recipe(13), root=root, progress=False)
     # the reference + 11 at 30 degrees passes validate() but no layout is ever drawn: found by sampling first
-    with pytest.raises(ValueError, match=r"advae-hub/test-tiny@v1.0: scene 0 has no valid layout in 20 attempts with "
-                                         r"12 objects .*min_angle_sep_deg=30.0.*nothing was rendered or written.*"
-                                         r"lower objects_per_scene or min_angle_sep_deg"):
+    with pytest.raises(
+        ValueError,
+        match=r"advae-hub/test-tiny@v1.0: scene 0 has no valid layout in 20 attempts with "
+        r"12 objects .*min_angle_sep_deg=30.0.*nothing was rendered or written.*"
+        r"lower objects_per_scene or min_angle_sep_deg",
+    ):
         render_dataset(_many_objects_recipe(12), root=root, progress=False)
     assert not root.exists() and not root.with_name("ds.build").exists()
     assert list(tmp_path.iterdir()) == []  # not even the parent folder
@@ -267,9 +275,12 @@ def test_old_lerobot_format_says_to_re_render_not_convert(tmp_path, mini):
     info = json.loads((old / "meta/info.json").read_text())
     info["codebase_version"] = "v2.1"
     (old / "meta/info.json").write_text(json.dumps(info))
-    with pytest.raises(DatasetIntegrityError, match=rf"{old} is a LeRobot v2.1 dataset, but the installed lerobot .* reads "
-                                                    rf"v3.0 datasets: delete {old} and run `advae-hub render {MINI} "
-                                                    rf"--version v1.0 --root {old}`"):
+    with pytest.raises(
+        DatasetIntegrityError,
+        match=rf"{old} is a LeRobot v2.1 dataset, but the installed lerobot .* reads "
+        rf"v3.0 datasets: delete {old} and run `advae-hub render {MINI} "
+        rf"--version v1.0 --root {old}`",
+    ):
         advae_hub.load_dataset(MINI, root=old, source="local")
 
 
@@ -277,13 +288,19 @@ def test_missing_files_are_named_with_the_fix_before_lerobot_reads(tmp_path, min
     fix = rf"delete {{root}} and run `advae-hub render {MINI} --version v1.0 --root {{root}}`"
     gone_meta = _copy(mini.root, tmp_path / "no_meta")
     (gone_meta / "meta/episodes/chunk-000/file-000.parquet").unlink()
-    with pytest.raises(DatasetIntegrityError, match=r"meta/episodes/chunk-000/file-000.parquet is missing: info.json counts "
-                                                    r"6 episodes, .* holds 0 .*" + fix.format(root=gone_meta)):
+    with pytest.raises(
+        DatasetIntegrityError,
+        match=r"meta/episodes/chunk-000/file-000.parquet is missing: info.json counts "
+        r"6 episodes, .* holds 0 .*" + fix.format(root=gone_meta),
+    ):
         advae_hub.load_dataset(MINI, root=gone_meta, source="local")
     gone_data = _copy(mini.root, tmp_path / "no_data")
     (gone_data / "data/chunk-000/file-000.parquet").unlink()
-    with pytest.raises(DatasetIntegrityError, match=r"data/chunk-000/file-000.parquet is missing \(it holds episodes "
-                                                    r"\[0, 1, 2, 3, 4\] ...\); " + fix.format(root=gone_data)):
+    with pytest.raises(
+        DatasetIntegrityError,
+        match=r"data/chunk-000/file-000.parquet is missing \(it holds episodes "
+        r"\[0, 1, 2, 3, 4\] ...\); " + fix.format(root=gone_data),
+    ):
         advae_hub.load_dataset(MINI, root=gone_data, source="local")
 
 

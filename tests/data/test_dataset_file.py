@@ -53,7 +53,14 @@ def test_the_example_loads_and_its_schema_is_valid():
     assert not is_dataset_file(str(EXAMPLE.with_name("missing.yaml")))
     entry = load_dataset_file(EXAMPLE)
     r = entry.recipe
-    assert (r.name, r.version, r.n_scenes, r.seed, r.chunk_size, r.scene.image_size) == ("my-lab/novel-shapes", "v1.0", 80, 17, 40, 128)
+    assert (r.name, r.version, r.n_scenes, r.seed, r.chunk_size, r.scene.image_size) == (
+        "my-lab/novel-shapes",
+        "v1.0",
+        80,
+        17,
+        40,
+        128,
+    )
     cat = r.scene.catalog
     assert [o.shape for o in cat.objects] == ["box", "mesh", "capsule", "cone", "sphere"]
     assert cat.objects[cat.reference_index].name == "green_cube"
@@ -75,7 +82,7 @@ def test_the_example_torus_is_closed_and_outward():
 
     text = (EXAMPLE.parent / "torus.obj").read_text()
     v, vol = closed_and_outward(text)
-    assert sum(l.startswith("f ") for l in text.splitlines()) == 576
+    assert sum(line.startswith("f ") for line in text.splitlines()) == 576
     assert vol == pytest.approx(2 * np.pi**2 * 1.0 * 0.4**2, rel=0.08)  # positive: faces point out (24 x 12 polygons)
     np.testing.assert_allclose(v.max(0), [1.4, 1.4, 0.4], atol=0.02)
 
@@ -93,25 +100,59 @@ def _set(path, value):
         for k in keys:
             node = node[k]
         node[last] = value
+
     return change
 
 
 BAD = {
-    "unknown shape": (_set(("catalog", 2, "shape"), "pyramid"), r"catalog\[2\]\.shape: unknown shape; use one of .*capsule, cone"),
-    "wrong size length": (_set(("catalog", 3, "size"), [0.02]), r"catalog\[3\]\.size: expected 2 numbers for a cone \(radius, half_height"),
-    "size not a list": (_set(("catalog", 4, "size"), 0.02), r"catalog\[4\]\.size: expected 1 number for a sphere \(radius"),
+    "unknown shape": (
+        _set(("catalog", 2, "shape"), "pyramid"),
+        r"catalog\[2\]\.shape: unknown shape; use one of .*capsule, cone",
+    ),
+    "wrong size length": (
+        _set(("catalog", 3, "size"), [0.02]),
+        r"catalog\[3\]\.size: expected 2 numbers for a cone \(radius, half_height",
+    ),
+    "size not a list": (
+        _set(("catalog", 4, "size"), 0.02),
+        r"catalog\[4\]\.size: expected 1 number for a sphere \(radius",
+    ),
     "missing mesh": (_set(("catalog", 1, "mesh"), "nope.obj"), r"catalog\[1\]\.mesh: mesh file 'nope.obj' not found"),
     "not an obj": (_set(("catalog", 1, "mesh"), "torus.stl"), r"catalog\[1\]\.mesh: 'torus.stl' is not an .obj file"),
-    "two references": (_set(("catalog", 4, "reference"), True), r"catalog: exactly one object needs reference: true.*catalog\[0\] \(green_cube\), catalog\[4\] \(white_sphere\)"),
-    "unknown condition object": (_set(("conditions", 0, "test_objects", 1), "purple_torus"), r"conditions\[0\]\.test_objects\[1\]: no object 'purple_torus' in the catalog"),
-    "reference as a target": (_set(("conditions", 0, "train_objects", 0), "green_cube"), r"conditions\[0\]\.train_objects\[0\]: 'green_cube' is the reference object"),
-    "duplicate name": (lambda doc: doc.pop("conditions") and _set(("catalog", 3, "name"), "red_capsule")(doc), r"catalog\[3\]\.name: 'red_capsule' is already the name of catalog\[2\]"),
-    "unknown colour": (_set(("catalog", 3, "color"), "magenta"), r"catalog\[3\]\.color: expected RGBA as 4 numbers in \[0, 1\] or one of red"),
+    "two references": (
+        _set(("catalog", 4, "reference"), True),
+        r"catalog: exactly one object needs reference: true.*catalog\[0\] \(green_cube\), catalog\[4\] \(white_sphere\)",
+    ),
+    "unknown condition object": (
+        _set(("conditions", 0, "test_objects", 1), "purple_torus"),
+        r"conditions\[0\]\.test_objects\[1\]: no object 'purple_torus' in the catalog",
+    ),
+    "reference as a target": (
+        _set(("conditions", 0, "train_objects", 0), "green_cube"),
+        r"conditions\[0\]\.train_objects\[0\]: 'green_cube' is the reference object",
+    ),
+    "duplicate name": (
+        lambda doc: doc.pop("conditions") and _set(("catalog", 3, "name"), "red_capsule")(doc),
+        r"catalog\[3\]\.name: 'red_capsule' is already the name of catalog\[2\]",
+    ),
+    "unknown colour": (
+        _set(("catalog", 3, "color"), "magenta"),
+        r"catalog\[3\]\.color: expected RGBA as 4 numbers in \[0, 1\] or one of red",
+    ),
     "colour out of range": (_set(("catalog", 3, "color"), [1.2, 0, 0, 1]), r"catalog\[3\]\.color: expected RGBA"),
     "unquoted version": (_set(("version",), 1.0), r"version: expected a version string such as v1.0"),
-    "misspelt field": (_set(("catalog", 3, "colour"), "red"), r"catalog\[3\]: Additional properties .*'colour' was unexpected"),
-    "mesh on a primitive": (_set(("catalog", 3, "mesh"), "torus.obj"), r"catalog\[3\]\.mesh: mesh is only for shape: mesh"),
-    "too many objects per scene": (_set(("objects_per_scene",), 9), r"objects_per_scene: objects_per_scene=9 must be between 2 and the catalog size 5"),
+    "misspelt field": (
+        _set(("catalog", 3, "colour"), "red"),
+        r"catalog\[3\]: Additional properties .*'colour' was unexpected",
+    ),
+    "mesh on a primitive": (
+        _set(("catalog", 3, "mesh"), "torus.obj"),
+        r"catalog\[3\]\.mesh: mesh is only for shape: mesh",
+    ),
+    "too many objects per scene": (
+        _set(("objects_per_scene",), 9),
+        r"objects_per_scene: objects_per_scene=9 must be between 2 and the catalog size 5",
+    ),
     "small image": (_set(("image_size",), 32), r"image_size: expected a whole number of pixels >= 64"),
 }
 
@@ -143,11 +184,13 @@ def test_shape_aliases_and_missing_files(tmp_path):
 def test_resolve_registers_a_file_once_and_refuses_a_clash(tmp_path):
     a = write_copy(tmp_path / "a", tiny_doc("resolve"))
     entry = resolve_dataset(str(a))
-    assert get_dataset_entry("test/resolve", "v1.0") == entry and f"test/resolve@v1.0" in advae_hub.list_datasets()
+    assert get_dataset_entry("test/resolve", "v1.0") == entry and "test/resolve@v1.0" in advae_hub.list_datasets()
     assert resolve_dataset(str(a)) == entry  # the same recipe again: fine
     assert resolve_dataset("test/resolve") == entry  # and by name
     b = write_copy(tmp_path / "a", tiny_doc("resolve", seed=99), name="other.yaml")  # another file, same mesh
-    with pytest.raises(ValueError, match=r"test/resolve@v1.0 is already registered .*with another recipe \(changed: seed: 17 -> 99"):
+    with pytest.raises(
+        ValueError, match=r"test/resolve@v1.0 is already registered .*with another recipe \(changed: seed: 17 -> 99"
+    ):
         resolve_dataset(str(b))
     with pytest.raises(ValueError, match="not version 'v2.0'"):
         resolve_dataset(str(a), version="v2.0")
@@ -186,7 +229,9 @@ def test_first_render_writes_the_lock_later_ones_verify_and_edits_are_named(tmp_
 
     _edit(path, _set(("catalog", 3, "size"), [0.02, 0.03]))
     for attempt in (lambda: advae_hub.load_dataset(path), lambda: render_dataset(path, progress=False)):
-        with pytest.raises(DatasetFileChanged, match=r"catalog\[3\]\.size \(blue_cone\): \[0.02, 0.025\] -> \[0.02, 0.03\]") as err:
+        with pytest.raises(
+            DatasetFileChanged, match=r"catalog\[3\]\.size \(blue_cone\): \[0.02, 0.025\] -> \[0.02, 0.03\]"
+        ) as err:
             attempt()
         assert f"delete {lock}" in str(err.value) and "bump `version:`" in str(err.value)
         assert err.value.changes == ["catalog[3].size (blue_cone): [0.02, 0.025] -> [0.02, 0.03]"]

@@ -4,9 +4,9 @@ import pytest
 
 import advae_hub
 from advae_hub.cli import main
+from advae_hub.data import schema
 from advae_hub.data.sharded import render_shards
 from advae_hub.data.writer import read_geometry
-from advae_hub.data import schema
 
 from ..helpers import MINI
 

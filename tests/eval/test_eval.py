@@ -7,17 +7,24 @@ import numpy as np
 import pytest
 import torch
 
+from advae_hub.data.splits import PAPER_CONDITIONS, make_split
+from advae_hub.errors import ConfigError
 from advae_hub.eval import features as F
 from advae_hub.eval.evaluate import EvalConfig, evaluate, random_init_group
 from advae_hub.eval.probes import fresh_adversary_error, identity_leakage, knn_relation_probe, variance_explained
-from advae_hub.eval.selection import (FitConfig, RelationSelectionHead, finetuned_selector, fit_frozen_heads, fit_selector,
-                                      frozen_selector, selection_accuracy)
-from advae_hub.data.splits import PAPER_CONDITIONS, make_split
+from advae_hub.eval.selection import (
+    FitConfig,
+    RelationSelectionHead,
+    finetuned_selector,
+    fit_frozen_heads,
+    fit_selector,
+    frozen_selector,
+    selection_accuracy,
+)
 from advae_hub.models import ADVAE, VAE
+from advae_hub.sim.catalog import novel_catalog
 from advae_hub.utils.amp import choose_precision
 from advae_hub.utils.hardware import cpu_kind
-from advae_hub.errors import ConfigError
-from advae_hub.sim.catalog import novel_catalog
 
 NARROW = {"hidden_dims": (8, 8, 16, 16, 16), "latent_dim": 16}
 
@@ -90,7 +97,15 @@ def test_finetuning_trains_a_copy_of_the_encoder(mini, pairs):
     targets, ids = F.scene_targets(pairs, "top")
     sp = make_split(ids, mini.catalog, PAPER_CONDITIONS[0], seed=0, max_train=32)
     crops = lambda r: pairs.pair_crops[torch.as_tensor(r)].float() / 255  # noqa: E731
-    ft, _ = fit_selector(finetuned_selector(model.pair_encoder, 16, 0), crops, targets, sp.train, sp.val, FitConfig(epochs=1, batch_scenes=8), 0)
+    ft, _ = fit_selector(
+        finetuned_selector(model.pair_encoder, 16, 0),
+        crops,
+        targets,
+        sp.train,
+        sp.val,
+        FitConfig(epochs=1, batch_scenes=8),
+        0,
+    )
     assert any(not torch.equal(before[k], v) for k, v in ft.encoder.state_dict().items() if k.endswith("weight"))
     assert all(torch.equal(before[k], v) for k, v in model.pair_encoder.state_dict().items())
 
@@ -128,7 +143,9 @@ def test_knn_probe_and_its_control_task_tell_relation_from_identity():
     ids = rng.integers(1, 5, n)
     relational = np.stack([relation == 2, relation == 0], 1).astype(float) + 0.1 * rng.normal(size=(n, 2))
     memorising = np.concatenate([relational, 3 * np.eye(5)[ids]], 1)  # the relation and the object's identity
-    clean, leaky = (knn_relation_probe(f, relation, axis, seed=0, n_train=400, catalog_id=ids) for f in (relational, memorising))
+    clean, leaky = (
+        knn_relation_probe(f, relation, axis, seed=0, n_train=400, catalog_id=ids) for f in (relational, memorising)
+    )
     for t in ("top_bottom", "left_right"):
         assert clean[t]["accuracy"] > 0.95 and leaky[t]["accuracy"] > 0.95
         # the control label is a function of (object, relation): only identity-carrying features fit it
@@ -158,15 +175,33 @@ def test_mlp_attacker_reads_identity_a_linear_probe_misses():
 def test_evaluate_end_to_end_writes_report(tmp_path, mini):
     torch.manual_seed(0)
     groups = {"vae": [VAE(**NARROW), VAE(**NARROW)], "advae": [ADVAE(**NARROW), ADVAE(**NARROW)]}
-    cfg = EvalConfig(dataset=mini.name, output_dir=str(tmp_path), max_train_scenes=40, max_test_scenes=40,
-                     head=FitConfig(epochs=3), head_seeds=(5, 6), finetune_fit=FitConfig(epochs=1, batch_scenes=16),
-                     finetune_labels=("advae",), comparisons=(("advae", "vae"),), noise_pair=("vae", "advae"),
-                     target_variants=(("advae", "vae"),), knn_train_per_type=100, probe_pairs=200, tsne_arrangements=10,
-                     progress=False)
+    cfg = EvalConfig(
+        dataset=mini.name,
+        output_dir=str(tmp_path),
+        max_train_scenes=40,
+        max_test_scenes=40,
+        head=FitConfig(epochs=3),
+        head_seeds=(5, 6),
+        finetune_fit=FitConfig(epochs=1, batch_scenes=16),
+        finetune_labels=("advae",),
+        comparisons=(("advae", "vae"),),
+        noise_pair=("vae", "advae"),
+        target_variants=(("advae", "vae"),),
+        knn_train_per_type=100,
+        probe_pairs=200,
+        tsne_arrangements=10,
+        progress=False,
+    )
     results = evaluate(groups, cfg, dataset=mini)
     on_disk = json.loads((tmp_path / "results.json").read_text())
     assert on_disk["selection"].keys() == results["selection"].keys()
-    assert set(results["selection"]) == {"displacement/frozen", "vae/frozen", "advae/frozen", "advae/finetuned", "pixels/frozen"}
+    assert set(results["selection"]) == {
+        "displacement/frozen",
+        "vae/frozen",
+        "advae/frozen",
+        "advae/finetuned",
+        "pixels/frozen",
+    }
     row = results["selection"]["advae/frozen"]["1"]
     assert len(row["values"]) == 2 and len(row["head_values"]) == 2 and len(row["head_values"][0]) == 2
     assert row["values"][0] == pytest.approx(np.mean(row["head_values"][0]))  # head seeds averaged per encoder
@@ -177,9 +212,17 @@ def test_evaluate_end_to_end_writes_report(tmp_path, mini):
     assert results["leakage"]["displacement"]["mlp_accuracy"]["mean"] < 0.45  # the floor carries no identity
     assert results["leakage"]["raw_pixels"]["mlp_accuracy"]["mean"] > 0.9  # the ceiling carries all of it
     d = results["paired"]["advae - vae"]["conditions 1-2 (mean)"]
-    want = np.mean([(a1 + a2) / 2 - (b1 + b2) / 2 for a1, a2, b1, b2 in zip(
-        results["selection"]["advae/frozen"]["1"]["values"], results["selection"]["advae/frozen"]["2"]["values"],
-        results["selection"]["vae/frozen"]["1"]["values"], results["selection"]["vae/frozen"]["2"]["values"])])
+    want = np.mean(
+        [
+            (a1 + a2) / 2 - (b1 + b2) / 2
+            for a1, a2, b1, b2 in zip(
+                results["selection"]["advae/frozen"]["1"]["values"],
+                results["selection"]["advae/frozen"]["2"]["values"],
+                results["selection"]["vae/frozen"]["1"]["values"],
+                results["selection"]["vae/frozen"]["2"]["values"],
+            )
+        ]
+    )
     assert d["mean"] == pytest.approx(want) and "inside_noise_floor" in d
     assert {r["met"] for r in results["targets"][0]["rows"]} == {False}  # untrained encoders meet no target
     report = (tmp_path / "report.md").read_text()
@@ -208,19 +251,39 @@ def test_reproduce_chains_train_and_eval(tmp_path, mini, renderer, monkeypatch):
     from ..helpers import tiny_recipe
 
     # Encoders train on a small set of their own and are evaluated on the mini set's other arrangements.
-    train_recipe = dataclasses.replace(tiny_recipe(n_scenes=24, chunk_size=12, seed=77), name="advae-hub/test-reproduce-train")
+    train_recipe = dataclasses.replace(
+        tiny_recipe(n_scenes=24, chunk_size=12, seed=77), name="advae-hub/test-reproduce-train"
+    )
     register_dataset(DatasetEntry(train_recipe, checksum=None), overwrite=True)
     render_dataset(train_recipe.name, renderer=renderer, progress=False)
-    tiny = rp.ReproduceRecipe("tiny", "quick", 1, 2, train_recipe.name,
-                              EvalConfig(dataset=mini.name, max_train_scenes=30, max_test_scenes=30, finetune=False,
-                                         head=FitConfig(epochs=2), head_seeds=(1, 2), knn_train_per_type=100, probe_pairs=100,
-                                         tsne_arrangements=5),
-                              model_overrides=dict(NARROW), train_overrides={"max_steps": 2, "batch_size": 8})
+    tiny = rp.ReproduceRecipe(
+        "tiny",
+        "quick",
+        1,
+        2,
+        train_recipe.name,
+        EvalConfig(
+            dataset=mini.name,
+            max_train_scenes=30,
+            max_test_scenes=30,
+            finetune=False,
+            head=FitConfig(epochs=2),
+            head_seeds=(1, 2),
+            knn_train_per_type=100,
+            probe_pairs=100,
+            tsne_arrangements=5,
+        ),
+        model_overrides=dict(NARROW),
+        train_overrides={"max_steps": 2, "batch_size": 8},
+    )
     monkeypatch.setitem(rp.REPRODUCE_RECIPES, "tiny", tiny)
     results = rp.reproduce("tiny", tmp_path, progress=False)
     assert set(results["meta"]["groups"]) == {*rp.VARIANTS, "pixels"}
     best = ADVAE.from_pretrained(tmp_path / "train" / f"{rp.BEST_VARIANT}-seed1" / "model")
-    assert best.config.independence_weight == rp.IDENTITY_REMOVAL["independence_weight"] and best.config.hidden_dims == NARROW["hidden_dims"]
+    assert (
+        best.config.independence_weight == rp.IDENTITY_REMOVAL["independence_weight"]
+        and best.config.hidden_dims == NARROW["hidden_dims"]
+    )
     assert set(results["paired"]) == {f"{a} - {b}" for a, b in rp.COMPARISONS}
     assert results["noise_floor"]["pair"] == list(rp.NOISE_PAIR)
     report = (tmp_path / "eval" / "report.md").read_text()
@@ -276,16 +339,31 @@ def test_transfer_to_unseen_shapes_frozen_and_adapted(tmp_path, mini, tiny_novel
     from advae_hub.eval.transfer import TransferSet
 
     t = TransferSet.build(tiny_novel, "top", seed=0)
-    assert not set(t.test) & set(t.adapt) and sorted([*t.test, *t.adapt]) == list(range(24))  # adapt never on test scenes
+    assert not set(t.test) & set(t.adapt) and sorted([*t.test, *t.adapt]) == list(
+        range(24)
+    )  # adapt never on test scenes
     torch.manual_seed(0)
     m = ADVAE(**NARROW)
     m.config.recipe = "quick"
     adapted = t.adapted(m, seed=0, epochs=1)
     assert adapted.config.dataset == tiny_novel.name  # fine-tuned, without labels, on the novel set
     assert not torch.equal(adapted.pair_encoder.fc_mu.weight, m.pair_encoder.fc_mu.weight)
-    cfg = EvalConfig(dataset=mini.name, output_dir=str(tmp_path), conditions=(0,), max_train_scenes=60, max_test_scenes=40,
-                     head=FitConfig(epochs=3), head_seeds=(5,), finetune=False, knn_train_per_type=100, probe_pairs=200,
-                     tsne_arrangements=10, transfer_dataset=tiny_novel.name, transfer_adapt_epochs=1, progress=False)
+    cfg = EvalConfig(
+        dataset=mini.name,
+        output_dir=str(tmp_path),
+        conditions=(0,),
+        max_train_scenes=60,
+        max_test_scenes=40,
+        head=FitConfig(epochs=3),
+        head_seeds=(5,),
+        finetune=False,
+        knn_train_per_type=100,
+        probe_pairs=200,
+        tsne_arrangements=10,
+        transfer_dataset=tiny_novel.name,
+        transfer_adapt_epochs=1,
+        progress=False,
+    )
     results = evaluate({"advae": [m]}, cfg, dataset=mini)
     tr = results["transfer"]
     assert set(tr["rows"]) == {"displacement/frozen", "advae/frozen", "advae/adapted", "pixels/frozen"}
@@ -303,14 +381,28 @@ def test_transfer_to_unseen_shapes_frozen_and_adapted(tmp_path, mini, tiny_novel
 @pytest.mark.slow
 def test_unknown_conditions_are_refused_with_the_available_ones(mini, tiny_novel):
     with pytest.raises(ValueError, match=r"conditions \[1\] are not defined .*it has \[0\]"):
-        evaluate({"vae": [VAE(**NARROW)]}, EvalConfig(dataset=tiny_novel.name, conditions=(0, 1), progress=False), dataset=tiny_novel)
+        evaluate(
+            {"vae": [VAE(**NARROW)]},
+            EvalConfig(dataset=tiny_novel.name, conditions=(0, 1), progress=False),
+            dataset=tiny_novel,
+        )
 
 
 @pytest.mark.slow
 def test_no_paper_figures_beside_another_catalog(tmp_path, tiny_novel):
-    cfg = EvalConfig(dataset=tiny_novel.name, output_dir=str(tmp_path), max_train_scenes=30, max_test_scenes=30,
-                     head=FitConfig(epochs=2), head_seeds=(5,), finetune=False, knn_train_per_type=20, probe_pairs=40,
-                     tsne_arrangements=5, progress=False)
+    cfg = EvalConfig(
+        dataset=tiny_novel.name,
+        output_dir=str(tmp_path),
+        max_train_scenes=30,
+        max_test_scenes=30,
+        head=FitConfig(epochs=2),
+        head_seeds=(5,),
+        finetune=False,
+        knn_train_per_type=20,
+        probe_pairs=40,
+        tsne_arrangements=5,
+        progress=False,
+    )
     results = evaluate({"vae": [VAE(**NARROW)]}, cfg, dataset=tiny_novel)
     assert results["meta"]["paper_comparable"] is False and list(results["splits"]) == ["0"]
     report = (tmp_path / "report.md").read_text()
@@ -338,7 +430,11 @@ def test_linear_probes_reach_scikit_learns_optimum_together_or_alone():
     together = linear_probes(x, ids, tr, te)
     for e in range(3):
         alone = linear_probe(x[e], ids, tr, te)
-        sk = make_pipeline(StandardScaler(), LogisticRegression(max_iter=2000)).fit(x[e][tr], ids[tr]).score(x[e][te], ids[te])
+        sk = (
+            make_pipeline(StandardScaler(), LogisticRegression(max_iter=2000))
+            .fit(x[e][tr], ids[tr])
+            .score(x[e][te], ids[te])
+        )
         assert abs(together[e] - alone) <= 1 / len(te) and abs(alone - sk) <= 2 / len(te)
     assert together[0] < together[2]  # the problems really are different ones
 
@@ -357,8 +453,9 @@ def test_batched_attackers_follow_the_trajectory_each_would_follow_alone():
         assert adv[e]["adversary_mse"] == pytest.approx(alone["adversary_mse"], rel=1e-4)
     # different seeds and features give different attackers: a batch that shared weights would not
     assert len({round(a["adversary_mse"], 6) for a in adv}) == 3
-    assert fresh_adversary_error(x[0], objects, tr, te, 4, steps=40, precision="fp32")["adversary_mse"] != pytest.approx(
-        adv[0]["adversary_mse"], rel=1e-4)
+    assert fresh_adversary_error(x[0], objects, tr, te, 4, steps=40, precision="fp32")[
+        "adversary_mse"
+    ] != pytest.approx(adv[0]["adversary_mse"], rel=1e-4)
 
 
 @pytest.mark.parametrize("precision", ["fp32", "bf16"])
@@ -376,8 +473,8 @@ def test_frozen_heads_of_several_feature_sets_train_as_they_would_alone(precisio
     tol = 1e-9 if precision == "fp32" else 1 / 40
     for f in range(2):
         alone = fit_frozen_heads(feats[f], targets, [sp] * 2, [1, 2], cfg)
-        np.testing.assert_allclose(together["test"][2 * f:2 * f + 2], alone["test"], atol=tol)
-        np.testing.assert_allclose(together["val"][2 * f:2 * f + 2], alone["val"], atol=tol)
+        np.testing.assert_allclose(together["test"][2 * f : 2 * f + 2], alone["test"], atol=tol)
+        np.testing.assert_allclose(together["val"][2 * f : 2 * f + 2], alone["val"], atol=tol)
     assert together["test"][:2].min() > 0.9 > 0.5 > together["test"][2:].max()
 
 

@@ -4,8 +4,8 @@ batched frozen heads that make several head seeds per encoder affordable."""
 import numpy as np
 import pytest
 
-from advae_hub.eval.selection import FitConfig, fit_frozen_heads
 from advae_hub.data.splits import SceneSplit
+from advae_hub.eval.selection import FitConfig, fit_frozen_heads
 from advae_hub.eval.stats import bootstrap_ci, noise_floor, paired_difference, summarize, wilson_interval
 
 
@@ -85,8 +85,15 @@ def test_layout_paired_test_counts_layouts_not_rollouts():
 
     rng = np.random.default_rng(1)
     x, y = (rng.random(40) < 0.6).astype(int), (rng.random(40) < 0.4).astype(int)
-    mc = permutation_test((x, y), lambda u, v, axis: np.mean(u - v, axis=axis), permutation_type="samples", vectorized=True,
-                          alternative="greater", n_resamples=20000, random_state=np.random.default_rng(0)).pvalue
+    mc = permutation_test(
+        (x, y),
+        lambda u, v, axis: np.mean(u - v, axis=axis),
+        permutation_type="samples",
+        vectorized=True,
+        alternative="greater",
+        n_resamples=20000,
+        random_state=np.random.default_rng(0),
+    ).pvalue
     assert layout_paired_test(x, y) == pytest.approx(mc, abs=0.01)
 
 

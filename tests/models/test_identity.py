@@ -33,10 +33,16 @@ def _pair_encoder_grad(model, step=10):
     return sum(float(p.grad.abs().sum()) for p in model.pair_encoder.parameters() if p.grad is not None)
 
 
-@pytest.mark.parametrize("options", [{}, {"adv_weight": 0.0, "identity_weight": 1.0},
-                                     {"adv_weight": 0.0, "independence_weight": 1.0},
-                                     {"adv_weight": 0.0, "independence_weight": 1.0, "independence": "xcov"},
-                                     {"adv_weight": 0.0, "identity_weight": 1.0, "identity_loss": "reversal"}])
+@pytest.mark.parametrize(
+    "options",
+    [
+        {},
+        {"adv_weight": 0.0, "identity_weight": 1.0},
+        {"adv_weight": 0.0, "independence_weight": 1.0},
+        {"adv_weight": 0.0, "independence_weight": 1.0, "independence": "xcov"},
+        {"adv_weight": 0.0, "identity_weight": 1.0, "identity_loss": "reversal"},
+    ],
+)
 def test_each_adversarial_term_reaches_the_pair_encoder(options):
     torch.manual_seed(0)
     assert _pair_encoder_grad(ADVAE(**SMALL, **options)) > 0
@@ -112,11 +118,18 @@ def test_dependence_penalties_see_dependence():
 def test_advae_at_lambda_zero_is_dvae_bit_for_bit(tmp_path, mini):
     common = dict(recipe="quick", batch_size=8, max_steps=4, seed=3, progress=False)
     a = train(TrainConfig(model="dvae", model_overrides=SMALL, output_dir=str(tmp_path / "d"), **common), dataset=mini)
-    b = train(TrainConfig(model="advae", model_overrides={**SMALL, "adv_weight": 0.0}, output_dir=str(tmp_path / "a"), **common),
-              dataset=mini)
+    b = train(
+        TrainConfig(
+            model="advae", model_overrides={**SMALL, "adv_weight": 0.0}, output_dir=str(tmp_path / "a"), **common
+        ),
+        dataset=mini,
+    )
     wa, wb = load_file(str(a / "model.safetensors")), load_file(str(b / "model.safetensors"))
     assert all(torch.equal(wa[k], wb[k]) for k in wa)
-    c = train(TrainConfig(model="dvae", model_overrides=SMALL, output_dir=str(tmp_path / "n"), noise_seed=99, **common), dataset=mini)
+    c = train(
+        TrainConfig(model="dvae", model_overrides=SMALL, output_dir=str(tmp_path / "n"), noise_seed=99, **common),
+        dataset=mini,
+    )
     wc = load_file(str(c / "model.safetensors"))
     assert not all(torch.equal(wa[k], wc[k]) for k in wa)  # the noise seed alone changes the run
 
@@ -134,9 +147,18 @@ def test_the_penalty_removes_post_hoc_identity(tmp_path, mini, val):
     half = len(ids) // 2
     leak = {}
     for name, options in (("off", {"adv_weight": 0.0}), ("on", IDENTITY_REMOVAL)):
-        cfg = TrainConfig(model="advae", recipe="quick", batch_size=16, max_steps=120, epochs=100, seed=0,
-                          checkpoint_every=10**6, model_overrides={**SMALL, **options}, output_dir=str(tmp_path / name),
-                          progress=False)
+        cfg = TrainConfig(
+            model="advae",
+            recipe="quick",
+            batch_size=16,
+            max_steps=120,
+            epochs=100,
+            seed=0,
+            checkpoint_every=10**6,
+            model_overrides={**SMALL, **options},
+            output_dir=str(tmp_path / name),
+            progress=False,
+        )
         e = pair_embeddings(ADVAE.from_pretrained(train(cfg, dataset=mini)), pairs)
         leak[name] = identity_leakage(e, ids, None, np.arange(half), np.arange(half, len(ids)), seed=0)
     for attacker in ("knn_accuracy", "mlp_accuracy", "linear_probe_accuracy"):

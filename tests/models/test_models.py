@@ -16,10 +16,13 @@ def test_paper_architecture_sizes():
     m = ADVAE()
     enc = sum(p.numel() for p in m.object_encoder.parameters())
     assert enc == 2_095_104  # 5 convs 3-32-64-128-256-512 + BN, linear to 2 x 128
-    convs = [l for l in m.pair_encoder.features if isinstance(l, torch.nn.Conv2d)]
+    convs = [layer for layer in m.pair_encoder.features if isinstance(layer, torch.nn.Conv2d)]
     assert [(c.in_channels, c.out_channels, c.kernel_size, c.stride, c.padding) for c in convs] == [
-        (3, 32, (3, 3), (2, 2), (1, 1)), (32, 64, (3, 3), (2, 2), (1, 1)), (64, 128, (3, 3), (2, 2), (1, 1)),
-        (128, 256, (3, 3), (2, 2), (1, 1)), (256, 512, (3, 3), (2, 2), (1, 1)),
+        (3, 32, (3, 3), (2, 2), (1, 1)),
+        (32, 64, (3, 3), (2, 2), (1, 1)),
+        (64, 128, (3, 3), (2, 2), (1, 1)),
+        (128, 256, (3, 3), (2, 2), (1, 1)),
+        (256, 512, (3, 3), (2, 2), (1, 1)),
     ]
     assert m.pair_decoder.fc.in_features == 3 * 128  # DVAE-style conditioning on e_i, e_j
     assert VAE().pair_decoder.fc.in_features == 128 and not hasattr(VAE(), "adversary")
@@ -45,19 +48,30 @@ def test_model_card_carries_the_metrics_in_its_model_index(tmp_path):
 
     m = ADVAE(dataset="advae-hub/tabletop-relations-mini", dataset_version="v1.0", recipe="quick", **SMALL).eval()
     figures = dict(REFERENCE_METRICS["advae-tabletop"], final_kld=0.25)
-    m.config.metrics = {**figures, "epochs": 10, "train_precision": "bf16", "train_cpu_kind": "x86-avx512bf16",
-                        "eval_dataset": "advae-hub/tabletop-relations"}
+    m.config.metrics = {
+        **figures,
+        "epochs": 10,
+        "train_precision": "bf16",
+        "train_cpu_kind": "x86-avx512bf16",
+        "eval_dataset": "advae-hub/tabletop-relations",
+    }
     d = m.save_pretrained(tmp_path / "m")
     card = ModelCard.load(d / "README.md")
     results = {r.metric_name: r for r in card.data.eval_results}
     numbers = {k: v for k, v in figures.items() if k != "train_samples_per_s"}  # a throughput is no result
     assert {k: r.metric_value for k, r in results.items()} == numbers
     assert {(r.dataset_type, r.dataset_split) for k, r in results.items() if k.startswith("final_")} == {
-        ("advae-hub/tabletop-relations-mini", "train")}
-    assert {(r.dataset_type, r.dataset_split, r.metric_type) for k, r in results.items() if k.startswith("selection_c")} == {
-        ("advae-hub/tabletop-relations", "test", "accuracy")}
-    assert card.data.model_name.startswith("ADVAE relation encoder") and card.data.datasets == ["advae-hub/tabletop-relations-mini"]
-    assert "| train_cpu_kind | x86-avx512bf16 |" in card.text and "| epochs | 10 |" in card.text  # text entries: the card's text
+        ("advae-hub/tabletop-relations-mini", "train")
+    }
+    assert {
+        (r.dataset_type, r.dataset_split, r.metric_type) for k, r in results.items() if k.startswith("selection_c")
+    } == {("advae-hub/tabletop-relations", "test", "accuracy")}
+    assert card.data.model_name.startswith("ADVAE relation encoder") and card.data.datasets == [
+        "advae-hub/tabletop-relations-mini"
+    ]
+    assert (
+        "| train_cpu_kind | x86-avx512bf16 |" in card.text and "| epochs | 10 |" in card.text
+    )  # text entries: the card's text
     no_eval = ADVAE(**SMALL).eval()
     no_eval.config.metrics = {"selection_c0": 0.9}  # where it was measured is unknown: text only
     assert ModelCard.load(no_eval.save_pretrained(tmp_path / "n") / "README.md").data.eval_results is None
@@ -177,9 +191,17 @@ def test_zoo_name_missing_everywhere_is_built_from_its_recipe(mini, capsys):
     """cache -> Hub -> build, as load_dataset does; the build is the registered recipe's, announced in one line."""
     from advae_hub.models.zoo import ZooEntry, register_zoo_model
 
-    register_zoo_model(ZooEntry(name="test-build-on-miss", config=advae_hub.ADVAEConfig(model_type="dvae", **SMALL), recipe=None,
-                                dataset="advae-hub/tabletop-relations-mini", dataset_version="v1.0",
-                                hub_repo_id="advae-hub/test-build-on-miss"), overwrite=True)
+    register_zoo_model(
+        ZooEntry(
+            name="test-build-on-miss",
+            config=advae_hub.ADVAEConfig(model_type="dvae", **SMALL),
+            recipe=None,
+            dataset="advae-hub/tabletop-relations-mini",
+            dataset_version="v1.0",
+            hub_repo_id="advae-hub/test-build-on-miss",
+        ),
+        overwrite=True,
+    )
     with pytest.raises(PretrainedLoadError, match="never builds"):
         DVAE.from_pretrained("test-build-on-miss", build=False)
     m = DVAE.from_pretrained("test-build-on-miss")
@@ -233,7 +255,10 @@ def test_push_to_hub_uploads_through_huggingface_hub_and_loads_back_from_its_cac
     monkeypatch.setattr(constants, "HF_HUB_OFFLINE", False)
     m = DVAE(**SMALL).eval()
     url = m.push_to_hub("someone/dvae-small", commit_message="first")
-    assert url.endswith(commit) and calls == {"create_repo": "someone/dvae-small", "upload_folder": ("someone/dvae-small", "first")}
+    assert url.endswith(commit) and calls == {
+        "create_repo": "someone/dvae-small",
+        "upload_folder": ("someone/dvae-small", "first"),
+    }
     monkeypatch.setattr(constants, "HF_HUB_OFFLINE", True)
     back = DVAE.from_pretrained("someone/dvae-small", cache_dir=str(cache), local_files_only=True)
     x = torch.rand(2, 3, 64, 64)

@@ -30,7 +30,10 @@ def test_a_shipped_entry_loads_offline_without_building(name, capsys):
     assert zoo.file_sha256(path / "model.safetensors") == entry.weights_sha256  # the reference build, bit for bit
     m = ADVAE.from_pretrained(name, local_files_only=True)
     assert "building" not in capsys.readouterr().out
-    assert m.config.hidden_dims == entry.config.hidden_dims and m.config.independence_weight == entry.config.independence_weight
+    assert (
+        m.config.hidden_dims == entry.config.hidden_dims
+        and m.config.independence_weight == entry.config.independence_weight
+    )
     assert {k: m.config.metrics[k] for k in entry.metrics} == entry.metrics  # its card's figures are the entry's
     assert not zoo.installed_path(name).exists()  # loading installs nothing
 

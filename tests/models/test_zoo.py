@@ -19,8 +19,12 @@ def test_entries_carry_their_training_options():
 
 @pytest.mark.slow
 def test_a_build_reproduces_its_reference_figures(mini, val, tmp_path):
-    path = build_zoo_model("test-advae-tiny", output_dir=tmp_path / "run", progress=False,
-                           measure=lambda m: measure_zoo_metrics("test-advae-tiny", m, progress=False))
+    path = build_zoo_model(
+        "test-advae-tiny",
+        output_dir=tmp_path / "run",
+        progress=False,
+        measure=lambda m: measure_zoo_metrics("test-advae-tiny", m, progress=False),
+    )
     m = ADVAE.from_pretrained(path)
     assert m.config.independence_weight == get_zoo_entry("test-advae-tiny").config.independence_weight
     assert m.config.hidden_dims == (8, 16, 16, 32, 32)
@@ -38,6 +42,9 @@ def test_a_build_reproduces_its_reference_figures(mini, val, tmp_path):
     assert card.data.model_name == "test-advae-tiny"
     indexed = {r.metric_name: r for r in card.data.eval_results}
     assert {k: r.metric_value for k, r in indexed.items()} == {
-        k: v for k, v in got.items() if k.startswith(("selection_c", "final_")) or k in (
-            "knn_identity", "mlp_identity", "linear_identity", "fresh_adversary_over_blind", "relation_probe")}
+        k: v
+        for k, v in got.items()
+        if k.startswith(("selection_c", "final_"))
+        or k in ("knn_identity", "mlp_identity", "linear_identity", "fresh_adversary_over_blind", "relation_probe")
+    }
     assert indexed["selection_c0"].dataset_type == got["eval_dataset"] and indexed["final_vae"].dataset_split == "train"

@@ -46,8 +46,10 @@ def _plugins_installed():
         except importlib.metadata.PackageNotFoundError:
             missing.append(name)
     if missing:
-        pytest.fail(f"plugin distributions {missing} are not installed in {sys.prefix}: run scripts/setup.sh "
-                    "(or pip install -e plugins/<name>)")
+        pytest.fail(
+            f"plugin distributions {missing} are not installed in {sys.prefix}: run scripts/setup.sh "
+            "(or pip install -e plugins/<name>)"
+        )
 
 
 def test_lerobot_discovers_both_plugins_by_distribution_name(tmp_path):
@@ -63,7 +65,9 @@ def test_lerobot_discovers_both_plugins_by_distribution_name(tmp_path):
         "print(json.dumps({'before': before, 'policies': list(PreTrainedConfig.get_known_choices()),\n"
         "                  'envs': list(EnvConfig.get_known_choices()), 'modules': sorted(sys.modules)}))\n"
     )
-    p = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, env=_cli_env(), capture_output=True, text=True, timeout=300)
+    p = subprocess.run(
+        [sys.executable, "-c", code], cwd=tmp_path, env=_cli_env(), capture_output=True, text=True, timeout=300
+    )
     assert p.returncode == 0, p.stderr[-4000:]
     out = json.loads(p.stdout.strip().splitlines()[-1])
     assert out["before"] == []
@@ -121,7 +125,9 @@ def test_gym_env_serves_evaluate_policys_tasks_and_its_success_rule(arm_env):
     for k, a in enumerate(expert):
         obs, reward, terminated, truncated, info = env.step(a.astype(np.float32))
         last = k == len(expert) - 1
-        assert (truncated, terminated, info["is_success"], reward) == ((True, False, True, 1.0) if last else (False, False, False, 0.0))
+        assert (truncated, terminated, info["is_success"], reward) == (
+            (True, False, True, 1.0) if last else (False, False, False, 0.0)
+        )
     assert np.array_equal(env.render(), obs["pixels"]["front"])
 
     # Holding the home pose lifts nothing: a failure. reset() without a seed moves on to the next task.
@@ -142,8 +148,12 @@ def tiny_demos(arm_env, tmp_path_factory):
     """A 2-episode pick dataset in the format of the registered ones."""
     from advae_hub.robot.episodes import get_episode_recipe, record_episodes
 
-    recipe = dataclasses.replace(get_episode_recipe("advae-hub/tabletop-pick-mini", "v1.1"), name="advae-hub/test-pick-tiny",
-                                 n_episodes=2, chunk_size=2)
+    recipe = dataclasses.replace(
+        get_episode_recipe("advae-hub/tabletop-pick-mini", "v1.1"),
+        name="advae-hub/test-pick-tiny",
+        n_episodes=2,
+        chunk_size=2,
+    )
     return recipe, record_episodes(recipe, root=tmp_path_factory.mktemp("demos") / "pick", progress=False, env=arm_env)
 
 
@@ -156,11 +166,29 @@ def lerobot_trained(tiny_demos, tmp_path_factory):
     torch.manual_seed(0)
     encoder = ADVAE(hidden_dims=(8, 8, 16, 16, 16), latent_dim=16).eval().save_pretrained(work / "encoder")
     out = work / "run"
-    p = _run(["lerobot-train", "--policy.type=advae_act", f"--policy.encoder={encoder}", "--policy.dim_model=32",
-              "--policy.dim_feedforward=64", "--policy.n_heads=2", "--policy.device=cpu", "--policy.push_to_hub=false",
-              f"--dataset.repo_id={recipe.name}", f"--dataset.root={root}", "--dataset.video_backend=pyav",
-              "--steps=2", "--batch_size=2", "--save_freq=2", "--log_freq=1", "--num_workers=0",
-              "--wandb.enable=false", f"--output_dir={out}"], cwd=work)
+    p = _run(
+        [
+            "lerobot-train",
+            "--policy.type=advae_act",
+            f"--policy.encoder={encoder}",
+            "--policy.dim_model=32",
+            "--policy.dim_feedforward=64",
+            "--policy.n_heads=2",
+            "--policy.device=cpu",
+            "--policy.push_to_hub=false",
+            f"--dataset.repo_id={recipe.name}",
+            f"--dataset.root={root}",
+            "--dataset.video_backend=pyav",
+            "--steps=2",
+            "--batch_size=2",
+            "--save_freq=2",
+            "--log_freq=1",
+            "--num_workers=0",
+            "--wandb.enable=false",
+            f"--output_dir={out}",
+        ],
+        cwd=work,
+    )
     return out, p.stdout + p.stderr
 
 
@@ -182,7 +210,9 @@ def test_lerobot_train_trains_advae_act_without_discover_packages_path(lerobot_t
 
     recipe, root = tiny_demos
     item = LeRobotDataset(recipe.name, root=root, video_backend="pyav")[0]
-    batch = {k: item[k] for k in ("observation.images.front", "observation.state", "observation.boxes")} | {"task": item["task"]}
+    batch = {k: item[k] for k in ("observation.images.front", "observation.state", "observation.boxes")} | {
+        "task": item["task"]
+    }
     chunk = policy.predict_action_chunk(pre(batch))
     assert chunk.shape == (1, policy.config.chunk_size, 8) and torch.isfinite(chunk).all()
 
@@ -194,9 +224,21 @@ def test_lerobot_eval_measures_the_trained_policy_on_our_tasks(lerobot_trained, 
 
     ckpt = lerobot_trained[0] / "checkpoints" / "last" / "pretrained_model"
     out = tmp_path / "eval"
-    _run(["lerobot-eval", "--env.type=advae_tabletop", "--env.condition=1", "--env.split=seen",
-          f"--env.episode_length={EPISODE_LENGTH}", f"--policy.path={ckpt}", "--eval.n_episodes=2", "--eval.batch_size=1",
-          "--seed=0", f"--output_dir={out}"], cwd=tmp_path)
+    _run(
+        [
+            "lerobot-eval",
+            "--env.type=advae_tabletop",
+            "--env.condition=1",
+            "--env.split=seen",
+            f"--env.episode_length={EPISODE_LENGTH}",
+            f"--policy.path={ckpt}",
+            "--eval.n_episodes=2",
+            "--eval.batch_size=1",
+            "--seed=0",
+            f"--output_dir={out}",
+        ],
+        cwd=tmp_path,
+    )
     info = json.loads((out / "eval_info.json").read_text())
     (task,) = info["per_task"]
     successes = task["metrics"]["successes"]
@@ -209,7 +251,9 @@ def test_lerobot_eval_measures_the_trained_policy_on_our_tasks(lerobot_trained, 
     # Each episode's video starts on its task's layout: nearer to it than to the other task, or to the tasks of
     # the env's default condition and split (what --env.condition/--env.split would give if ignored).
     starts = [arm_env.reset(lay).image.astype(np.float32) for lay, _ in held_out_tasks(arm_env, cfg)]
-    defaults = [arm_env.reset(lay).image.astype(np.float32) for lay, _ in held_out_tasks(arm_env, PolicyEvalConfig(n_layouts=2))]
+    defaults = [
+        arm_env.reset(lay).image.astype(np.float32) for lay, _ in held_out_tasks(arm_env, PolicyEvalConfig(n_layouts=2))
+    ]
     for k, path in enumerate(task["metrics"]["video_paths"]):  # one frame per control step, from the env's camera
         with av.open(path) as video:
             frames = [f.to_ndarray(format="rgb24") for f in video.decode(video=0)]
@@ -221,16 +265,46 @@ def test_lerobot_eval_measures_the_trained_policy_on_our_tasks(lerobot_trained, 
 def test_lerobot_eval_measures_a_stock_lerobot_policy(tiny_demos, tmp_path):
     """Stock ACT (images and joint state) trained by lerobot-train on the recorded demos runs in the env too."""
     recipe, root = tiny_demos
-    _run(["lerobot-train", "--policy.type=act", "--policy.pretrained_backbone_weights=null", "--policy.dim_model=32",
-          "--policy.dim_feedforward=64", "--policy.n_heads=2", "--policy.n_encoder_layers=1", "--policy.n_decoder_layers=1",
-          "--policy.chunk_size=5", "--policy.n_action_steps=5", "--policy.device=cpu", "--policy.push_to_hub=false",
-          f"--dataset.repo_id={recipe.name}", f"--dataset.root={root}", "--dataset.video_backend=pyav", "--steps=2",
-          "--batch_size=2", "--save_freq=2", "--num_workers=0", "--wandb.enable=false", f"--output_dir={tmp_path / 'act'}"],
-         cwd=tmp_path)
+    _run(
+        [
+            "lerobot-train",
+            "--policy.type=act",
+            "--policy.pretrained_backbone_weights=null",
+            "--policy.dim_model=32",
+            "--policy.dim_feedforward=64",
+            "--policy.n_heads=2",
+            "--policy.n_encoder_layers=1",
+            "--policy.n_decoder_layers=1",
+            "--policy.chunk_size=5",
+            "--policy.n_action_steps=5",
+            "--policy.device=cpu",
+            "--policy.push_to_hub=false",
+            f"--dataset.repo_id={recipe.name}",
+            f"--dataset.root={root}",
+            "--dataset.video_backend=pyav",
+            "--steps=2",
+            "--batch_size=2",
+            "--save_freq=2",
+            "--num_workers=0",
+            "--wandb.enable=false",
+            f"--output_dir={tmp_path / 'act'}",
+        ],
+        cwd=tmp_path,
+    )
     ckpt = tmp_path / "act" / "checkpoints" / "last" / "pretrained_model"
     features = json.loads((ckpt / "config.json").read_text())["input_features"]
     assert {"observation.images.front", "observation.state"} <= set(features)
-    _run(["lerobot-eval", "--env.type=advae_tabletop", f"--env.episode_length={EPISODE_LENGTH}", f"--policy.path={ckpt}",
-          "--eval.n_episodes=1", "--eval.batch_size=1", f"--output_dir={tmp_path / 'eval'}"], cwd=tmp_path)
+    _run(
+        [
+            "lerobot-eval",
+            "--env.type=advae_tabletop",
+            f"--env.episode_length={EPISODE_LENGTH}",
+            f"--policy.path={ckpt}",
+            "--eval.n_episodes=1",
+            "--eval.batch_size=1",
+            f"--output_dir={tmp_path / 'eval'}",
+        ],
+        cwd=tmp_path,
+    )
     info = json.loads((tmp_path / "eval" / "eval_info.json").read_text())
     assert info["overall"]["n_episodes"] == 1 and info["overall"]["pc_success"] in (0.0, 100.0)

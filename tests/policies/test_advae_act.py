@@ -29,7 +29,9 @@ def encoder_dir(tmp_path_factory):
 @pytest.fixture(scope="module")
 def trained(pick_mini, encoder_dir, tmp_path_factory):
     cfg = ADVAEACTConfig(encoder=str(encoder_dir), act_sees_images=True, dim_model=32, dim_feedforward=64, n_heads=2)
-    return train_policy(pick_mini, cfg, tmp_path_factory.mktemp("pol") / "advae_act", steps=3, batch_size=4, progress=False)
+    return train_policy(
+        pick_mini, cfg, tmp_path_factory.mktemp("pol") / "advae_act", steps=3, batch_size=4, progress=False
+    )
 
 
 def test_plugin_registers_with_lerobot():
@@ -55,7 +57,10 @@ def test_train_policy_writes_a_model_card(trained, pick_mini, encoder_dir):
     card = ModelCard.load(trained / "README.md")
     assert card.data.library_name == "lerobot" and card.data.datasets == [pick_mini.recipe.name]
     demos = len(pick_mini.successful_episodes())
-    assert f"`{encoder_dir}`" in card.text and f"`{pick_mini.recipe.name}@{pick_mini.recipe.version}`, {demos} demonstrations" in card.text
+    assert (
+        f"`{encoder_dir}`" in card.text
+        and f"`{pick_mini.recipe.name}@{pick_mini.recipe.version}`, {demos} demonstrations" in card.text
+    )
     assert "| training steps | 3 |" in card.text and "| batch size | 4 |" in card.text
     assert "lerobot-eval --env.type=advae_tabletop" in card.text
 
@@ -64,7 +69,9 @@ def test_save_load_round_trip_gives_the_same_actions(trained, pick_mini):
     policy, pre, post = load_policy(trained)
     again, pre2, _ = load_policy(trained)
     item = pick_mini.lerobot[0]
-    batch = {k: item[k] for k in ("observation.images.front", "observation.state", "observation.boxes")} | {"task": item["task"]}
+    batch = {k: item[k] for k in ("observation.images.front", "observation.state", "observation.boxes")} | {
+        "task": item["task"]
+    }
     a = policy.predict_action_chunk(pre(dict(batch)))
     b = again.predict_action_chunk(pre2(dict(batch)))
     assert torch.equal(a, b)
@@ -125,7 +132,10 @@ def test_pixels_only_baseline_is_told_the_relation(pick_mini, tmp_path):
     policy, pre, _ = load_policy(out)
     assert not hasattr(policy, "selection_head") and policy.config.env_state_feature.shape == (4,)
     item = pick_mini.lerobot[0]
-    batch = pre({k: item[k] for k in ("observation.images.front", "observation.state", "observation.boxes")} | {"task": item["task"]})
+    batch = pre(
+        {k: item[k] for k in ("observation.images.front", "observation.state", "observation.boxes")}
+        | {"task": item["task"]}
+    )
     a = policy.predict_action_chunk(batch)
     other = task_string("right" if "left" in item["task"] else "left")
     b = policy.predict_action_chunk(batch | {"task": [other]})
@@ -135,12 +145,17 @@ def test_pixels_only_baseline_is_told_the_relation(pick_mini, tmp_path):
 
 
 def test_relation_policy_without_act_images_has_no_resnet(pick_mini, encoder_dir, tmp_path):
-    cfg = ADVAEACTConfig(encoder=str(encoder_dir), dim_model=32, dim_feedforward=64, n_heads=2)  # ACT without images: the default
+    cfg = ADVAEACTConfig(
+        encoder=str(encoder_dir), dim_model=32, dim_feedforward=64, n_heads=2
+    )  # ACT without images: the default
     out = train_policy(pick_mini, cfg, tmp_path / "noimg", steps=2, batch_size=4, progress=False)
     policy, pre, _ = load_policy(out)
     assert not hasattr(policy.model, "backbone") and policy.config.image_key == "observation.images.front"
     item = pick_mini.lerobot[5]
-    batch = pre({k: item[k] for k in ("observation.images.front", "observation.state", "observation.boxes")} | {"task": item["task"]})
+    batch = pre(
+        {k: item[k] for k in ("observation.images.front", "observation.state", "observation.boxes")}
+        | {"task": item["task"]}
+    )
     assert policy.predict_action_chunk(batch).shape == (1, cfg.chunk_size, 8)
 
 
@@ -181,7 +196,9 @@ def test_finetuned_encoder_recipe_updates_the_encoder(pick_mini, encoder_dir, tr
     out = train_policy(pick_mini, cfg, tmp_path / "ft", steps=2, batch_size=4, progress=False)
     policy, _, _ = load_policy(out)
     start = ADVAE.from_pretrained(encoder_dir).pair_encoder.state_dict()
-    moved = [k for k, v in policy.pair_encoder.state_dict().items() if v.is_floating_point() and not torch.equal(v, start[k])]
+    moved = [
+        k for k, v in policy.pair_encoder.state_dict().items() if v.is_floating_point() and not torch.equal(v, start[k])
+    ]
     assert moved  # fine-tuning moves the encoder's weights ...
     frozen, _, _ = load_policy(trained)
     for k, v in frozen.pair_encoder.state_dict().items():  # ... the frozen default keeps them
@@ -191,7 +208,9 @@ def test_finetuned_encoder_recipe_updates_the_encoder(pick_mini, encoder_dir, tr
 def test_an_object_hidden_by_the_arm_does_not_stop_the_policy(trained, pick_mini):
     policy, pre, _ = load_policy(trained)
     item = pick_mini.lerobot[0]
-    batch = {k: item[k] for k in ("observation.images.front", "observation.state", "observation.boxes")} | {"task": item["task"]}
+    batch = {k: item[k] for k in ("observation.images.front", "observation.state", "observation.boxes")} | {
+        "task": item["task"]
+    }
     boxes = batch["observation.boxes"].clone().view(-1, 4)
     boxes[2] = -1.0  # object 2 has no visible pixel in this frame: the empty-mask marker
     hidden = pre(dict(batch) | {"observation.boxes": boxes.reshape(-1)})
@@ -205,7 +224,9 @@ def test_objects_the_arm_hides_are_masked_out_of_the_selection(trained, pick_min
 
     policy, pre, _ = load_policy(trained)
     item = pick_mini.lerobot[0]
-    batch = {k: item[k] for k in ("observation.images.front", "observation.state", "observation.boxes")} | {"task": item["task"]}
+    batch = {k: item[k] for k in ("observation.images.front", "observation.state", "observation.boxes")} | {
+        "task": item["task"]
+    }
     boxes = batch["observation.boxes"].clone().view(-1, 4)
     boxes[2] = -1.0
     with torch.no_grad():
@@ -233,7 +254,10 @@ def test_policy_cuts_crops_with_its_encoders_preprocessing(pick_mini, tmp_path):
     policy, pre, _ = load_policy(out)
     assert policy.crop == crop and policy.config.encoder_arch["crop"] == crop.to_dict()
     item = pick_mini.lerobot[0]
-    batch = pre({k: item[k] for k in ("observation.images.front", "observation.state", "observation.boxes")} | {"task": item["task"]})
+    batch = pre(
+        {k: item[k] for k in ("observation.images.front", "observation.state", "observation.boxes")}
+        | {"task": item["task"]}
+    )
     seen = []
     handle = policy.pair_encoder.register_forward_pre_hook(lambda m, args: seen.append(args[0].detach().clone()))
     policy.select_object(batch)
@@ -298,7 +322,9 @@ def test_pixels_baseline_backbones(pick_mini, encoder_dir, tmp_path):
     assert norms and all(type(m) is torch.nn.BatchNorm2d for m in norms)
     assert any(float(m.running_var.sub(1).abs().max()) > 0 for m in norms)  # trained: its statistics moved
 
-    enc = ADVAEACTConfig(use_relation_embeddings=False, pixels_backbone="encoder", encoder=str(encoder_dir), **SMALL_ACT)
+    enc = ADVAEACTConfig(
+        use_relation_embeddings=False, pixels_backbone="encoder", encoder=str(encoder_dir), **SMALL_ACT
+    )
     policy, pre, _ = load_policy(train_policy(pick_mini, enc, tmp_path / "enc", steps=2, batch_size=4, progress=False))
     assert isinstance(policy.model.backbone, EncoderFeatureMap)
     zoo = ADVAE.from_pretrained(encoder_dir).pair_encoder.features.state_dict()
@@ -315,7 +341,11 @@ def test_selection_head_is_standardised_on_training_frames(trained, pick_mini):
     d = policy.config.encoder_arch["latent_dim"]
     assert not torch.equal(head.std[:d], torch.ones(d)) and torch.equal(head.std[d:], torch.ones(4))
     # the saved statistics are those of every training frame's visible pairs (fewer than 1024 frames here)
-    frames = [i for i, e in enumerate(pick_mini.lerobot.hf_dataset["episode_index"]) if int(e) in pick_mini.successful_episodes()]
+    frames = [
+        i
+        for i, e in enumerate(pick_mini.lerobot.hf_dataset["episode_index"])
+        if int(e) in pick_mini.successful_episodes()
+    ]
     e, _, visible, _ = policy._pair_features(pre(default_collate([pick_mini.lerobot[i] for i in frames])))
     x = e[visible[:, :1] & visible[:, 1:]]
     assert torch.allclose(head.mean[:d], x.mean(0), atol=1e-5) and torch.allclose(head.std[:d], x.std(0), rtol=1e-4)
@@ -325,20 +355,28 @@ def test_selection_head_is_standardised_on_training_frames(trained, pick_mini):
     policy.selection_calibrated = False
     policy.train()
     chunk = policy.config.chunk_size  # ACT's loss wants action chunks: the frame's action, repeated
-    policy.forward(batch | {"action": batch["action"][:, None].expand(-1, chunk, -1),
-                            "action_is_pad": torch.zeros(len(frames[::4]), chunk, dtype=torch.bool)})
+    policy.forward(
+        batch
+        | {
+            "action": batch["action"][:, None].expand(-1, chunk, -1),
+            "action_is_pad": torch.zeros(len(frames[::4]), chunk, dtype=torch.bool),
+        }
+    )
     assert policy.selection_calibrated and not torch.equal(head.std[:d], torch.ones(d))
 
 
 def test_teacher_forced_act_reads_the_demonstrated_target_in_training_and_the_heads_pick_at_inference(
-        pick_mini, encoder_dir, tmp_path):
+    pick_mini, encoder_dir, tmp_path
+):
     from lerobot.utils.constants import OBS_ENV_STATE
     from torch.utils.data import default_collate
 
     from advae_hub.policies.advae_act.modeling_advae_act import box_features
 
     cfg = ADVAEACTConfig(encoder=str(encoder_dir), act_input="target", act_reads_pair_features=True, **SMALL_ACT)
-    policy, pre, _ = load_policy(train_policy(pick_mini, cfg, tmp_path / "target", steps=2, batch_size=4, progress=False))
+    policy, pre, _ = load_policy(
+        train_policy(pick_mini, cfg, tmp_path / "target", steps=2, batch_size=4, progress=False)
+    )
     batch = pre(default_collate([pick_mini.lerobot[i] for i in (3, 40, 80)]))
     e, boxes, _, size = policy._pair_features(batch)
     feats = torch.cat([e, box_features(boxes[:, 1:], size, policy.config.box_frequencies)], dim=-1)
@@ -375,10 +413,21 @@ def test_teacher_forced_policy_holds_the_oracles_act_bit_for_bit(pick_mini, enco
     # what makes "the relation policy evaluated with selection=oracle" the oracle row: its ACT is the one an
     # oracle policy trains (the head learns beside it and never reaches ACT's weights)
     kw = dict(encoder=str(encoder_dir), **SMALL_ACT)
-    rel = load_policy(train_policy(pick_mini, ADVAEACTConfig(act_input="target", **kw), tmp_path / "rel", steps=3, batch_size=4,
-                                   progress=False))[0].state_dict()
-    oracle = load_policy(train_policy(pick_mini, ADVAEACTConfig(selection="oracle", **kw), tmp_path / "oracle", steps=3,
-                                      batch_size=4, progress=False))[0].state_dict()
+    rel = load_policy(
+        train_policy(
+            pick_mini, ADVAEACTConfig(act_input="target", **kw), tmp_path / "rel", steps=3, batch_size=4, progress=False
+        )
+    )[0].state_dict()
+    oracle = load_policy(
+        train_policy(
+            pick_mini,
+            ADVAEACTConfig(selection="oracle", **kw),
+            tmp_path / "oracle",
+            steps=3,
+            batch_size=4,
+            progress=False,
+        )
+    )[0].state_dict()
     assert set(rel) - set(oracle) == {k for k in rel if k.startswith("selection_head.")}
     assert all(torch.equal(v, rel[k]) for k, v in oracle.items())
 
@@ -402,7 +451,9 @@ def test_box_only_act_reads_the_selected_box_and_not_its_embedding(pick_mini, en
     assert torch.equal(*_actions_before_and_after_another_encoder(policy, batch, pick))
     # an ACT that reads the embedding too: the same change moves its actions
     full = ADVAEACTConfig(encoder=str(encoder_dir), act_reads_pair_features=True, **SMALL_ACT)
-    policy, pre, _ = load_policy(train_policy(pick_mini, full, tmp_path / "full", steps=2, batch_size=4, progress=False))
+    policy, pre, _ = load_policy(
+        train_policy(pick_mini, full, tmp_path / "full", steps=2, batch_size=4, progress=False)
+    )
     policy.eval()
     batch = pre(default_collate([pick_mini.lerobot[i] for i in (3, 40)]))
     pick = policy._relations(batch)[1].argmax(-1)
@@ -415,7 +466,7 @@ def _actions_before_and_after_another_encoder(policy, batch, pick):
     with torch.no_grad():
         for p in policy.pair_encoder.parameters():
             p.mul_(1.5)
-    policy.selection_head.forward = lambda x: torch.nn.functional.one_hot(pick, 4).float()[:, :x.shape[1]]
+    policy.selection_head.forward = lambda x: torch.nn.functional.one_hot(pick, 4).float()[:, : x.shape[1]]
     return base, policy.predict_action_chunk(dict(batch))
 
 

@@ -15,10 +15,14 @@ TINY_ACT = {"dim_model": 32, "dim_feedforward": 64, "n_heads": 2}
 
 def _features() -> dict:
     """The recorded pick datasets' features (``advae_hub.robot.episodes``)."""
-    return {"input_features": {"observation.images.front": PolicyFeature(FeatureType.VISUAL, (3, 128, 128)),
-                               "observation.state": PolicyFeature(FeatureType.STATE, (9,)),
-                               "observation.boxes": PolicyFeature(FeatureType.ENV, (20,))},
-            "output_features": {"action": PolicyFeature(FeatureType.ACTION, (8,))}}
+    return {
+        "input_features": {
+            "observation.images.front": PolicyFeature(FeatureType.VISUAL, (3, 128, 128)),
+            "observation.state": PolicyFeature(FeatureType.STATE, (9,)),
+            "observation.boxes": PolicyFeature(FeatureType.ENV, (20,)),
+        },
+        "output_features": {"action": PolicyFeature(FeatureType.ACTION, (8,))},
+    }
 
 
 @pytest.fixture(scope="module")
@@ -30,12 +34,24 @@ def encoder_dir(tmp_path_factory):
 def test_a_saved_policy_has_a_card_naming_its_encoder(encoder_dir, tmp_path):
     policy = ADVAEACTPolicy(ADVAEACTConfig(encoder=str(encoder_dir), **TINY_ACT, **_features()))
     out = tmp_path / "policy"
-    policy.save_pretrained(out, card_kwargs={"episodes": "advae-hub/tabletop-pick@v1.1", "demos": 76, "frames": 3420,
-                                             "steps": 2000, "batch_size": 8, "seed": 0})
+    policy.save_pretrained(
+        out,
+        card_kwargs={
+            "episodes": "advae-hub/tabletop-pick@v1.1",
+            "demos": 76,
+            "frames": 3420,
+            "steps": 2000,
+            "batch_size": 8,
+            "seed": 0,
+        },
+    )
     card = ModelCard.load(out / "README.md")
     assert card.data.library_name == "lerobot" and card.data.pipeline_tag == "robotics"
     assert "advae_act" in card.data.tags and card.data.datasets == ["advae-hub/tabletop-pick"]
-    assert f"**pair encoder:** `{encoder_dir}` (16-d pair embeddings, convs [8, 8, 16, 16, 16], 64 px crops), frozen" in card.text
+    assert (
+        f"**pair encoder:** `{encoder_dir}` (16-d pair embeddings, convs [8, 8, 16, 16, 16], 64 px crops), frozen"
+        in card.text
+    )
     assert "`advae-hub/tabletop-pick@v1.1`, 76 demonstrations (3420 frames)" in card.text
     assert "| training steps | 2000 |" in card.text and "| batch size | 8 |" in card.text
     assert "lerobot-eval --env.type=advae_tabletop" in card.text and "advae-hub eval-policy --policy" in card.text

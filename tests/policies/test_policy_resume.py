@@ -36,8 +36,23 @@ def cli_cache(pick_mini, tmp_path, monkeypatch):
 
 
 def _args(encoder, out, steps=STEPS):
-    return ["train-policy", "--episodes", "advae-hub/tabletop-pick-mini", "--encoder", str(encoder), "--steps", str(steps),
-            "--batch-size", str(BATCH), "--seed", "1", "--checkpoint-every", str(EVERY), "--output-dir", str(out)]
+    return [
+        "train-policy",
+        "--episodes",
+        "advae-hub/tabletop-pick-mini",
+        "--encoder",
+        str(encoder),
+        "--steps",
+        str(steps),
+        "--batch-size",
+        str(BATCH),
+        "--seed",
+        "1",
+        "--checkpoint-every",
+        str(EVERY),
+        "--output-dir",
+        str(out),
+    ]
 
 
 def _step(path: Path) -> int:
@@ -53,8 +68,12 @@ def test_policy_training_resumes_exactly_after_kill_9(cli_cache, tmp_path, capsy
 
     out = tmp_path / "killed"
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")])}
-    proc = subprocess.Popen([sys.executable, "-m", "advae_hub.cli", *_args(encoder, out)], env=env,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "advae_hub.cli", *_args(encoder, out)],
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+    )
     run = TrainingRun(tmp_path / "killed-training", writer=False)
     deadline = time.time() + 120
     while time.time() < deadline:
@@ -79,7 +98,9 @@ def test_policy_training_resumes_exactly_after_kill_9(cli_cache, tmp_path, capsy
     assert _step(run.latest()) == killed_at
 
     started, real_start = [], TrainingRun.start
-    monkeypatch.setattr(TrainingRun, "start", lambda self, *a, **k: started.append(real_start(self, *a, **k)) or started[-1])
+    monkeypatch.setattr(
+        TrainingRun, "start", lambda self, *a, **k: started.append(real_start(self, *a, **k)) or started[-1]
+    )
     assert main(_args(encoder, out)) == 0
     assert started[0]["step"] == killed_at  # resumed, not retrained from scratch
     a, b = load_file(str(ref / "model.safetensors")), load_file(str(out / "model.safetensors"))

@@ -31,7 +31,9 @@ def test_expert_lifts_exactly_the_instructed_object(pick_mini):
         from advae_hub.sim.layout import sample_layout, scene_rng
 
         layout = sample_layout(recipe.env.scene, scene_rng(recipe.seed, ep))
-        assert int(first["observation.target_index"]) == int(compute_relations(recipe.env.scene, layout).target[RELATIONS.index(relation)])
+        assert int(first["observation.target_index"]) == int(
+            compute_relations(recipe.env.scene, layout).target[RELATIONS.index(relation)]
+        )
         assert torch.equal(first["objects.catalog_id"], torch.as_tensor(layout.object_ids))
 
 
@@ -55,8 +57,10 @@ def test_frames_carry_state_action_and_boxes(pick_mini):
 def test_relation_crops_from_both_kinds_of_episode(pick_mini, arm_env, tmp_path):
     o, p = pick_mini.relation_crops([0, 1])
     assert o.shape == (2, 5, 3, 64, 64) and p.shape == (2, 4, 3, 64, 64)
-    assert 0 <= float(p.min()) and float(p.max()) <= 1 and float(p.std()) > 0.05
-    wander = dataclasses.replace(E.get_episode_recipe("advae-hub/tabletop-undirected"), name="advae-hub/test-wander", n_episodes=1, chunk_size=1)
+    assert float(p.min()) >= 0 and float(p.max()) <= 1 and float(p.std()) > 0.05
+    wander = dataclasses.replace(
+        E.get_episode_recipe("advae-hub/tabletop-undirected"), name="advae-hub/test-wander", n_episodes=1, chunk_size=1
+    )
     path = E.record_episodes(wander, root=tmp_path / "wander", progress=False, env=arm_env)
     ep = E.InteractionEpisodes(wander, path, json.loads((path / E.MANIFEST).read_text()))
     ds = ep.lerobot
@@ -68,7 +72,9 @@ def test_relation_crops_from_both_kinds_of_episode(pick_mini, arm_env, tmp_path)
 
 
 def test_interrupted_recording_resumes_without_redoing_chunks(arm_env, tmp_path, monkeypatch):
-    recipe = dataclasses.replace(E.get_episode_recipe("advae-hub/tabletop-pick-mini"), name="advae-hub/test-resume", n_episodes=2, chunk_size=1)
+    recipe = dataclasses.replace(
+        E.get_episode_recipe("advae-hub/tabletop-pick-mini"), name="advae-hub/test-resume", n_episodes=2, chunk_size=1
+    )
     real = E.run_episode
 
     def crash_on_second(env, r, index):
@@ -118,8 +124,14 @@ def test_recipe_versions_and_condition_demos():
     assert v11.version == "v1.1" and v11.expert.canonical_yaw and not v10.expert.canonical_yaw
     # v1.1 and v1.2 fingerprints predate grasp_height: it stays out of them (their recorded datasets still load)
     for v in ("v1.1", "v1.2"):
-        assert "grasp_height" not in json.loads(E.get_episode_recipe("advae-hub/tabletop-pick-c1", v).fingerprint())["expert"]
-    assert json.loads(E.get_episode_recipe("advae-hub/tabletop-pick-c1", "v1.3").fingerprint())["expert"]["grasp_height"] == 0.006
+        assert (
+            "grasp_height"
+            not in json.loads(E.get_episode_recipe("advae-hub/tabletop-pick-c1", v).fingerprint())["expert"]
+        )
+    assert (
+        json.loads(E.get_episode_recipe("advae-hub/tabletop-pick-c1", "v1.3").fingerprint())["expert"]["grasp_height"]
+        == 0.006
+    )
     # Fields added after v1.0 stay out of its fingerprint, so datasets recorded by earlier releases still load.
     assert {"target_objects", "expert"}.isdisjoint(json.loads(v10.fingerprint()))
     assert "expert" in json.loads(v11.fingerprint())
@@ -133,7 +145,9 @@ def test_condition_demo_targets_are_training_objects(arm_env):
     recipe = E.get_episode_recipe("advae-hub/tabletop-pick-c2")
     names = set()
     for i in range(4):
-        layout, target, actions = E.sample_pick_task(arm_env, recipe.seed, i, RELATIONS[i % 4], recipe.target_ids(), expert=recipe.expert)
+        layout, target, actions = E.sample_pick_task(
+            arm_env, recipe.seed, i, RELATIONS[i % 4], recipe.target_ids(), expert=recipe.expert
+        )
         names.add(recipe.env.scene.catalog.objects[int(layout.object_ids[target])].name)
         assert len(actions) == 36
     assert names <= {"red_cube", "blue_cylinder"}
@@ -146,9 +160,11 @@ def test_missing_episode_files_name_the_file_and_the_record_command(pick_mini, t
     from advae_hub.robot.episodes import load_episodes
 
     name = "advae-hub/tabletop-pick-mini"
-    for rel, match in (("videos/observation.images.front/chunk-000/file-000.mp4", r"is missing \(it holds episodes \[0, 1"),
-                       ("meta/episodes/chunk-000/file-000.parquet", r"is missing: info.json counts 8 episodes"),
-                       ("data/chunk-000/file-000.parquet", r"is missing \(it holds episodes")):
+    for rel, match in (
+        ("videos/observation.images.front/chunk-000/file-000.mp4", r"is missing \(it holds episodes \[0, 1"),
+        ("meta/episodes/chunk-000/file-000.parquet", r"is missing: info.json counts 8 episodes"),
+        ("data/chunk-000/file-000.parquet", r"is missing \(it holds episodes"),
+    ):
         root = tmp_path / rel.split("/")[0]
         shutil.copytree(pick_mini.root, root)
         (root / rel).unlink()
@@ -171,12 +187,22 @@ def test_an_encoder_adapts_to_the_arms_frames_without_labels(pick_mini, tmp_path
     assert len(pairs) == 6 * 4
     o_i, o_j, p_ij = pairs.batch([0, 5])  # frame 0's pair with object 1, frame 1's with object 2
     o, p = pick_mini.relation_crops(frames[:2], CropConfig(size=32))
-    assert torch.allclose(p_ij, torch.stack([p[0, 0], p[1, 1]]), atol=1 / 255) and torch.allclose(o_j[1], o[1, 2], atol=1 / 255)
+    assert torch.allclose(p_ij, torch.stack([p[0, 0], p[1, 1]]), atol=1 / 255) and torch.allclose(
+        o_j[1], o[1, 2], atol=1 / 255
+    )
 
     torch.manual_seed(0)
     base = ADVAE(hidden_dims=(8, 16, 16, 32, 32), latent_dim=16, image_size=32).save_pretrained(tmp_path / "base")
-    cfg = TrainConfig(model="advae", init_from=str(base), episodes=pick_mini.recipe.name, dataset_root=str(pick_mini.root),
-                      batch_size=8, max_steps=3, output_dir=str(tmp_path / "adapted"), progress=False)
+    cfg = TrainConfig(
+        model="advae",
+        init_from=str(base),
+        episodes=pick_mini.recipe.name,
+        dataset_root=str(pick_mini.root),
+        batch_size=8,
+        max_steps=3,
+        output_dir=str(tmp_path / "adapted"),
+        progress=False,
+    )
     with pytest.raises(ConfigError, match="load_episodes"):
         train(cfg)  # the episodes come from the caller: the robot layer sits above the trainer
     adapted = ADVAE.from_pretrained(train(cfg, dataset=pick_mini))

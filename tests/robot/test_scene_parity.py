@@ -25,7 +25,9 @@ def test_off_centre_mesh_sits_alike_in_renderer_and_arm_scenes(tmp_path, rendere
         np.testing.assert_allclose(np.abs(obs.object_poses[k, 3:] @ drawn.get_pose().q), 1.0, atol=1e-4, err_msg=name)
         box = np.array(drawn.find_component_by_type(sapien.render.RenderBodyComponent).compute_global_aabb_tight())
         seen = np.array(physical.find_component_by_type(sapien.render.RenderBodyComponent).compute_global_aabb_tight())
-        hull = np.array(physical.find_component_by_type(sapien.physx.PhysxRigidDynamicComponent).compute_global_aabb_tight())
+        hull = np.array(
+            physical.find_component_by_type(sapien.physx.PhysxRigidDynamicComponent).compute_global_aabb_tight()
+        )
         np.testing.assert_allclose(seen, box, atol=1e-3, err_msg=f"{name}: visual boxes differ")
         np.testing.assert_allclose(hull, box, atol=1e-3, err_msg=f"{name}: collision box is not where it is drawn")
     np.testing.assert_allclose(obs.boxes, shot.boxes, atol=1)  # and the camera sees them at the same pixels
@@ -48,6 +50,8 @@ def test_arm_env_builds_capsule_and_cone_with_collision_where_they_are_drawn(ren
         assert [type(s).__name__ for s in shapes] == [f"PhysxCollisionShape{kinds[spec.shape]}"], name
         np.testing.assert_allclose(obs.object_poses[k, :3], lay.positions[k], atol=1e-3, err_msg=name)
         drawn = np.array(actor.find_component_by_type(sapien.render.RenderBodyComponent).compute_global_aabb_tight())
-        hull = np.array(actor.find_component_by_type(sapien.physx.PhysxRigidDynamicComponent).compute_global_aabb_tight())
+        hull = np.array(
+            actor.find_component_by_type(sapien.physx.PhysxRigidDynamicComponent).compute_global_aabb_tight()
+        )
         np.testing.assert_allclose(hull, drawn, atol=1e-3, err_msg=f"{name}: collision box is not where it is drawn")
     np.testing.assert_allclose(obs.boxes, shot.boxes, atol=1)

@@ -114,9 +114,7 @@ def test_relation_sectors():
 def test_bad_scene_configs_fail_clearly(change, match):
     cat = paper_catalog()
     if change.get("objects_per_scene", 0) > len(cat.objects):
-        extra = tuple(
-            ObjectSpec(f"o{k}", "box", (0.01, 0.01, 0.01), (0.5, 0.5, 0.5, 1.0)) for k in range(12)
-        )
+        extra = tuple(ObjectSpec(f"o{k}", "box", (0.01, 0.01, 0.01), (0.5, 0.5, 0.5, 1.0)) for k in range(12))
         cat = Catalog("big", cat.objects + extra)
     with pytest.raises(ValueError, match=match):
         SceneConfig(catalog=cat, **change).validate()

@@ -21,7 +21,9 @@ def test_the_family_keeps_the_novel_objects_out():
     for o in family:
         h, s, _ = colorsys.rgb_to_hsv(*o.color[:3])
         assert s >= 0.6 - 1e-3, o  # no white or grey
-        assert not any(lo <= 360 * h < hi for lo, hi in EXCLUDED_HUES_DEG.values()), o  # no novel hue, no reference green
+        assert not any(lo <= 360 * h < hi for lo, hi in EXCLUDED_HUES_DEG.values()), (
+            o
+        )  # no novel hue, no reference green
         assert o.shape != "sphere"
         for shape, size in novel:
             assert not (o.shape == shape and all(abs(a - b) <= 0.25 * b for a, b in zip(sorted(o.size), size))), o

@@ -12,7 +12,7 @@ def test_boxes_tightly_enclose_masks(renderer):
         out = renderer.render(lay)
         assert out.image.shape == (cfg.image_size, cfg.image_size, 3) and out.image.dtype == np.uint8
         assert (out.visible_px > 0).all()
-        for k, (mask, box) in enumerate(zip(out.masks, out.boxes)):
+        for mask, box in zip(out.masks, out.boxes):
             rows, cols = np.nonzero(mask)
             assert box.tolist() == [cols.min(), rows.min(), cols.max(), rows.max()]
         # each object's projected centre falls inside its own box (the label geometry matches the render)
@@ -48,8 +48,8 @@ def test_unused_objects_are_out_of_view(renderer):
 
 def test_half_sphere_mesh_is_closed_and_outward():
     lines = half_sphere_obj(rings=6, segments=12).splitlines()
-    v = np.array([[float(x) for x in l.split()[1:]] for l in lines if l.startswith("v ")])
-    f = np.array([[int(x) - 1 for x in l.split()[1:]] for l in lines if l.startswith("f ")])
+    v = np.array([[float(x) for x in line.split()[1:]] for line in lines if line.startswith("v ")])
+    f = np.array([[int(x) - 1 for x in line.split()[1:]] for line in lines if line.startswith("f ")])
     assert v[:, 2].min() == 0 and np.isclose(v[:, 2].max(), 1)  # a dome, not a sphere
     # closed: every edge is shared by exactly two faces, in opposite directions
     edges = {}

@@ -53,8 +53,12 @@ def test_capsule_and_cone_fill_their_half_extents(renderer):
 def _projected_box(cfg, position, half, yaw) -> np.ndarray:
     hx, hy, hz = half
     c, s = np.cos(yaw), np.sin(yaw)
-    corners = [[position[0] + c * x - s * y, position[1] + s * x + c * y, position[2] + z]
-               for x in (-hx, hx) for y in (-hy, hy) for z in (-hz, hz)]
+    corners = [
+        [position[0] + c * x - s * y, position[1] + s * x + c * y, position[2] + z]
+        for x in (-hx, hx)
+        for y in (-hy, hy)
+        for z in (-hz, hz)
+    ]
     uv = cfg.camera.project(np.asarray(corners), cfg.image_size)
     return np.concatenate([uv.min(0), uv.max(0)])
 

@@ -22,27 +22,58 @@ def _run_study(args: list[str]) -> None:
 
 def _report(rollouts):
     picks = [x["selected"] == x["target"] for x in rollouts if x["selected"] is not None]
-    return {"success_rate": sum(x["success"] for x in rollouts) / len(rollouts), "closed_on_target_rate": 0.5,
-            "median_reach_error_m": 0.02, "head_selection_accuracy": sum(picks) / len(picks) if picks else None,
-            "rollouts": rollouts}
+    return {
+        "success_rate": sum(x["success"] for x in rollouts) / len(rollouts),
+        "closed_on_target_rate": 0.5,
+        "median_reach_error_m": 0.02,
+        "head_selection_accuracy": sum(picks) / len(picks) if picks else None,
+        "rollouts": rollouts,
+    }
 
 
 def _rollouts(successes, relation_cycle=("left", "right", "top", "bottom"), selected=None):
-    return [dict(relation=relation_cycle[i % 4], target=1, selected=selected, success=bool(ok), lifted=[1] if ok else [],
-                 reach_error_m=0.01, closed_on=1, objects=NAMES) for i, ok in enumerate(successes)]
+    return [
+        dict(
+            relation=relation_cycle[i % 4],
+            target=1,
+            selected=selected,
+            success=bool(ok),
+            lifted=[1] if ok else [],
+            reach_error_m=0.01,
+            closed_on=1,
+            objects=NAMES,
+        )
+        for i, ok in enumerate(successes)
+    ]
 
 
 def test_study_rows_and_report(study):
     # (relation, target, head's pick, success): two wrong picks, one of them a training object (blue cylinder).
-    relation = [dict(relation=r, target=t, selected=s, success=ok, lifted=[t] if ok else [], reach_error_m=0.01, closed_on=s,
-                     objects=NAMES)
-                for r, t, s, ok in
-                (("left", 3, 2, False), ("right", 1, 1, True), ("top", 3, 1, False), ("bottom", 1, 1, False))]
+    relation = [
+        dict(
+            relation=r,
+            target=t,
+            selected=s,
+            success=ok,
+            lifted=[t] if ok else [],
+            reach_error_m=0.01,
+            closed_on=s,
+            objects=NAMES,
+        )
+        for r, t, s, ok in (("left", 3, 2, False), ("right", 1, 1, True), ("top", 3, 1, False), ("bottom", 1, 1, False))
+    ]
     pixels = [dict(x, selected=None, success=x["relation"] == "top") for x in relation]
-    rows = [study.run_row(1, 0, "relation", "unseen", _report(relation), TRAINING),
-            study.run_row(1, 0, "pixels", "unseen", _report(pixels), TRAINING)]
+    rows = [
+        study.run_row(1, 0, "relation", "unseen", _report(relation), TRAINING),
+        study.run_row(1, 0, "pixels", "unseen", _report(pixels), TRAINING),
+    ]
     rel = rows[0]
-    assert (rel["successes"], rel["n_rollouts"], rel["wrong_picks"], rel["wrong_picks_of_training_objects"]) == (1, 4, 2, 1)
+    assert (rel["successes"], rel["n_rollouts"], rel["wrong_picks"], rel["wrong_picks_of_training_objects"]) == (
+        1,
+        4,
+        2,
+        1,
+    )
     assert rel["outcomes"] == [0, 1, 0, 0]
     # Each wrong pick had red cube, blue cylinder and pink half-sphere to err to: 2 of 3 are training objects.
     assert rel["wrong_pick_chance"] == pytest.approx(4 / 3)
@@ -87,7 +118,17 @@ def test_summary_pairs_by_seed_and_layout_and_corrects_for_every_comparison(stud
     assert [r["p_vs_pixels_holm"] for r in summary] == holm(ps)
     assert get["seen", "relation"]["p_vs_pixels"] is None and get["unseen", "pixels"]["p_vs_pixels"] is None
     for r in summary:  # the fields summary.json promises
-        assert {"condition", "split", "variant", "successes", "rollouts", "layouts", "seeds", "wilson95", "p_vs_pixels"} <= set(r)
+        assert {
+            "condition",
+            "split",
+            "variant",
+            "successes",
+            "rollouts",
+            "layouts",
+            "seeds",
+            "wilson95",
+            "p_vs_pixels",
+        } <= set(r)
     checks = {t: ok for t, ok, _ in study.check_targets(summary)}
     assert checks["condition 1 seen: relation >= 75 %"] is True
     assert checks["condition 1 unseen: relation >= 60 %"] is True  # 62.5 %
@@ -113,7 +154,11 @@ def test_named_pixels_backbones_are_policies_of_their_own(study):
 
 
 def test_embedding_reading_rows_and_validation_layouts(study):
-    assert study.trained_policy("oracle-embedding", "encoder") == ("relation-embedding", "encoder", "relation-embedding")
+    assert study.trained_policy("oracle-embedding", "encoder") == (
+        "relation-embedding",
+        "encoder",
+        "relation-embedding",
+    )
     assert study.variant_config("relation-embedding", "advae-tabletop", False).act_reads_pair_features is True
     assert study.variant_config("relation", "advae-tabletop", False).act_reads_pair_features is False
     study_seeds = {study.layout_seed(s) + 10 * c + k for s in range(5) for c in (0, 1, 2) for k in (0, 1)}
@@ -125,7 +170,9 @@ NARROW = {"hidden_dims": (8, 8, 16, 16, 16), "latent_dim": 16}
 
 
 @pytest.mark.slow
-def test_a_tiny_study_on_ray_matches_the_study_in_this_process(study, ray_cluster, pick_mini, arm_env, tmp_path, monkeypatch):
+def test_a_tiny_study_on_ray_matches_the_study_in_this_process(
+    study, ray_cluster, pick_mini, arm_env, tmp_path, monkeypatch
+):
     import json
 
     import torch
@@ -142,8 +189,28 @@ def test_a_tiny_study_on_ray_matches_the_study_in_this_process(study, ray_cluste
     torch.manual_seed(0)
     encoder = ADVAE(**NARROW).eval().save_pretrained(tmp_path / "encoder")
     # relation and oracle share one policy (one job), pixels is the other job
-    args = ["--conditions", "1", "--seeds", "0", "--variants", "relation", "oracle", "pixels", "--encoder", str(encoder),
-            "--steps", "2", "--batch-size", "4", "--layouts", "2", "--max-steps", "3", "--videos", "0"]
+    args = [
+        "--conditions",
+        "1",
+        "--seeds",
+        "0",
+        "--variants",
+        "relation",
+        "oracle",
+        "pixels",
+        "--encoder",
+        str(encoder),
+        "--steps",
+        "2",
+        "--batch-size",
+        "4",
+        "--layouts",
+        "2",
+        "--max-steps",
+        "3",
+        "--videos",
+        "0",
+    ]
     per_process(study.ARM_ENV, lambda: arm_env)  # jobs in this process roll out in the session's arm scene
     threads = torch.get_num_threads()
     torch.set_num_threads(1)  # as in a worker: results are bit for bit the same at the same threads per job
@@ -153,7 +220,9 @@ def test_a_tiny_study_on_ray_matches_the_study_in_this_process(study, ray_cluste
         torch.set_num_threads(threads)
     _run_study(args + ["--out", str(tmp_path / "ray"), "--executor", "ray"])
     here, ray = (json.loads((tmp_path / d / "results.json").read_text()) for d in ("here", "ray"))
-    assert [(r["variant"], r["split"]) for r in ray] == [(v, s) for v in ("relation", "oracle", "pixels") for s in study.SPLITS]
+    assert [(r["variant"], r["split"]) for r in ray] == [
+        (v, s) for v in ("relation", "oracle", "pixels") for s in study.SPLITS
+    ]
     assert here == ray
     policies = sorted(p.relative_to(tmp_path / "here") for p in (tmp_path / "here").glob("c1/*-s0/model.safetensors"))
     assert [p.parent.name for p in policies] == ["pixels-encoder-s0", "relation-s0"]

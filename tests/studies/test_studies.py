@@ -44,14 +44,52 @@ def test_two_word_commands_split_off_their_arguments():
 def test_policy_study_flags_give_its_config():
     from advae_hub.studies.policy_study import PolicyStudyConfig
 
-    old = ["--conditions", "1", "--seeds", "0", "1", "--variants", "relation", "oracle", "pixels-resnet18-bn",
-           "--encoder", "vae-tabletop", "--demos-version", "v1.3", "--batch-size", "4", "--max-steps", "3",
-           "--no-hold-selection", "--act-images", "--layouts-from", "validation", "--out", "o", "--executor", "ray",
-           "--address", "auto", "--report-only"]
-    want = PolicyStudyConfig(conditions=(1,), seeds=(0, 1), variants=("relation", "oracle", "pixels-resnet18-bn"),
-                             encoder="vae-tabletop", demos_version="v1.3", batch_size=4, max_steps=3, hold_selection=False,
-                             act_images=True, layouts_from="validation", out="o", executor="ray", address="auto",
-                             report_only=True)
+    old = [
+        "--conditions",
+        "1",
+        "--seeds",
+        "0",
+        "1",
+        "--variants",
+        "relation",
+        "oracle",
+        "pixels-resnet18-bn",
+        "--encoder",
+        "vae-tabletop",
+        "--demos-version",
+        "v1.3",
+        "--batch-size",
+        "4",
+        "--max-steps",
+        "3",
+        "--no-hold-selection",
+        "--act-images",
+        "--layouts-from",
+        "validation",
+        "--out",
+        "o",
+        "--executor",
+        "ray",
+        "--address",
+        "auto",
+        "--report-only",
+    ]
+    want = PolicyStudyConfig(
+        conditions=(1,),
+        seeds=(0, 1),
+        variants=("relation", "oracle", "pixels-resnet18-bn"),
+        encoder="vae-tabletop",
+        demos_version="v1.3",
+        batch_size=4,
+        max_steps=3,
+        hold_selection=False,
+        act_images=True,
+        layouts_from="validation",
+        out="o",
+        executor="ray",
+        address="auto",
+        report_only=True,
+    )
     assert parse_config("study policy", old) == want
     assert parse_config("study policy", []) == PolicyStudyConfig()
     assert PolicyStudyConfig().variants == ("relation", "oracle", "pixels") and PolicyStudyConfig().hold_selection
@@ -63,12 +101,15 @@ def test_study_reproduce_is_reproduce():
     assert COMMANDS["study reproduce"].run is COMMANDS["reproduce"].run
 
 
-@pytest.mark.parametrize("args, message", [
-    (["--variants", "relation", "nonesuch"], "unknown variants ['nonesuch']"),
-    (["--conditions", "7"], "conditions must be some of"),
-    (["--pixels-backbone", "vgg"], "pixels_backbone must be one of"),
-    (["--address", "auto"], "pass --executor ray"),
-])
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--variants", "relation", "nonesuch"], "unknown variants ['nonesuch']"),
+        (["--conditions", "7"], "conditions must be some of"),
+        (["--pixels-backbone", "vgg"], "pixels_backbone must be one of"),
+        (["--address", "auto"], "pass --executor ray"),
+    ],
+)
 def test_bad_policy_study_settings_print_one_line(args, message, capsys):
     assert main(["study", "policy", *args]) == 2
     err = capsys.readouterr().err
@@ -78,7 +119,7 @@ def test_bad_policy_study_settings_print_one_line(args, message, capsys):
 def test_a_study_folder_refuses_other_settings(tmp_path):
     from advae_hub.studies.policy_study import STUDY_SETTINGS, _check_settings
 
-    settings = {k: None for k in STUDY_SETTINGS} | {"steps": 6000}
+    settings = dict.fromkeys(STUDY_SETTINGS) | {"steps": 6000}
     _check_settings(tmp_path, settings)  # the first run records them
     _check_settings(tmp_path, settings)  # the same settings resume
     with pytest.raises(ConfigError, match="other settings"):
@@ -96,9 +137,21 @@ def test_the_old_names_still_work():
 
 def test_the_policy_study_script_wraps_the_command():
     env = {**os.environ, "PYTHONPATH": str(REPO), "OMP_NUM_THREADS": "1", "HF_HUB_OFFLINE": "1"}
-    r = subprocess.run([sys.executable, "scripts/policy_study.py", "--help"], capture_output=True, text=True, timeout=300,
-                       env=env, cwd=REPO)
+    r = subprocess.run(
+        [sys.executable, "scripts/policy_study.py", "--help"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env=env,
+        cwd=REPO,
+    )
     assert r.returncode == 0 and "usage: advae-hub study policy" in r.stdout and "--demos_version" in r.stdout, r.stderr
-    r = subprocess.run([sys.executable, "scripts/policy_study.py", "--variants", "nonesuch"], capture_output=True,
-                       text=True, timeout=300, env=env, cwd=REPO)
+    r = subprocess.run(
+        [sys.executable, "scripts/policy_study.py", "--variants", "nonesuch"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env=env,
+        cwd=REPO,
+    )
     assert r.returncode == 2 and "unknown variants" in r.stderr

@@ -40,8 +40,17 @@ def _seen_batches(monkeypatch) -> list:
 @pytest.mark.parametrize("on", [False, True])
 def test_the_trainer_permutes_colours_only_when_the_config_says_so(tmp_path, mini, monkeypatch, on):
     seen = _seen_batches(monkeypatch)
-    cfg = TrainConfig(model="advae", recipe="quick", batch_size=8, epochs=1, max_steps=2, seed=3, progress=False,
-                      model_overrides={**SMALL, "color_permutation": on}, output_dir=str(tmp_path / "run"))
+    cfg = TrainConfig(
+        model="advae",
+        recipe="quick",
+        batch_size=8,
+        epochs=1,
+        max_steps=2,
+        seed=3,
+        progress=False,
+        model_overrides={**SMALL, "color_permutation": on},
+        output_dir=str(tmp_path / "run"),
+    )
     final = train(cfg, dataset=mini)
     assert ADVAE.from_pretrained(final).config.color_permutation is on
     pairs = mini.pairs(ADVAE.from_pretrained(final).transforms(), progress=False)
@@ -53,5 +62,15 @@ def test_the_trainer_permutes_colours_only_when_the_config_says_so(tmp_path, min
         for got, w in zip(batch, want):
             assert torch.equal(got, w)
     if on:  # and the augmentation changed something: some sample's channels were swapped
-        assert any(not torch.equal(b[2], p) for b, p in zip(seen, [pairs.batch(
-            torch.randperm(n, generator=torch.Generator().manual_seed(300009))[s * 8 : (s + 1) * 8])[2] for s in range(2)]))
+        assert any(
+            not torch.equal(b[2], p)
+            for b, p in zip(
+                seen,
+                [
+                    pairs.batch(
+                        torch.randperm(n, generator=torch.Generator().manual_seed(300009))[s * 8 : (s + 1) * 8]
+                    )[2]
+                    for s in range(2)
+                ],
+            )
+        )

@@ -7,19 +7,40 @@ import pytest
 import torch
 
 from advae_hub import ADVAE, DVAE
-from advae_hub.models.modeling_advae import RelationAutoencoder
 from advae_hub.errors import ConfigError
 from advae_hub.models._seeds import NoiseStreams, split_state, stack_state
 from advae_hub.models.configuration_advae import ADVAEConfig
+from advae_hub.models.modeling_advae import RelationAutoencoder
 from advae_hub.train.trainer import TrainConfig, train, train_group
 
 SMALL = {"hidden_dims": [8, 16, 16, 32, 32], "latent_dim": 16, "identity_weight": 1.0, "independence_weight": 1.0}
-LOSSES = ("vae", "rec_objects", "rec_pair", "kld", "adv", "adv_gen", "blind", "identity_gen", "identity_ce", "dependence")
+LOSSES = (
+    "vae",
+    "rec_objects",
+    "rec_pair",
+    "kld",
+    "adv",
+    "adv_gen",
+    "blind",
+    "identity_gen",
+    "identity_ce",
+    "dependence",
+)
 
 
 def _cfg(out, seed, **kw):
-    base = dict(model="advae", recipe="quick", batch_size=8, max_steps=6, seed=seed, checkpoint_every=4, precision="fp32",
-                model_overrides=SMALL, output_dir=str(out), progress=False)
+    base = dict(
+        model="advae",
+        recipe="quick",
+        batch_size=8,
+        max_steps=6,
+        seed=seed,
+        checkpoint_every=4,
+        precision="fp32",
+        model_overrides=SMALL,
+        output_dir=str(out),
+        progress=False,
+    )
     return TrainConfig(**{**base, **kw})
 
 
@@ -62,10 +83,13 @@ def test_each_seed_of_a_group_follows_its_run_alone(grouped_and_alone, mini):
     assert ((_mu_p(grouped[0], crops) - other).norm() / other.norm()).item() > 0.5  # the check can tell seeds apart
 
 
-@pytest.mark.parametrize("options", [
-    {},  # confusion identity loss, HSIC, the adversary on mu_p
-    {"identity_loss": "reversal", "independence": "xcov", "adv_input": "sample", "adv_steps": 2},
-])
+@pytest.mark.parametrize(
+    "options",
+    [
+        {},  # confusion identity loss, HSIC, the adversary on mu_p
+        {"identity_loss": "reversal", "independence": "xcov", "adv_input": "sample", "adv_steps": 2},
+    ],
+)
 def test_group_steps_equal_single_steps_in_float64(options):
     """The group's arithmetic, without float32 rounding: every weight and buffer of every seed after 5 generator
     and adversary steps equals its single run's to 1e-7 (measured about 1e-9)."""
@@ -84,7 +108,10 @@ def test_group_steps_equal_single_steps_in_float64(options):
         group.load_state_dict(stack_state([m.state_dict() for m in alone]))
 
         def opts(m):
-            return {"gen": torch.optim.Adam(m.generator_parameters(), 2e-3), "adv": torch.optim.Adam(m.adversary_parameters(), 2e-3)}
+            return {
+                "gen": torch.optim.Adam(m.generator_parameters(), 2e-3),
+                "adv": torch.optim.Adam(m.adversary_parameters(), 2e-3),
+            }
 
         g = torch.Generator().manual_seed(9)
         data = [[[torch.rand(8, 3, 32, 32, generator=g) for _ in range(3)] for _ in alone] for _ in range(5)]
@@ -120,8 +147,11 @@ def test_group_history_and_checkpoints(grouped_and_alone):
 def test_a_group_resumes_where_it_stopped(grouped_and_alone, mini, tmp_path):
     root, grouped, _ = grouped_and_alone
     cfgs = [_cfg(tmp_path / f"seed{s}", s, noise_seed=1002 if s == 2 else None) for s in (0, 1, 2)]
-    train_group([_cfg(c.output_dir, c.seed, noise_seed=c.noise_seed, max_steps=4) for c in cfgs], dataset=mini,
-                group_dir=tmp_path / "group")  # stops at the step-4 checkpoint, as a killed run would have left it
+    train_group(
+        [_cfg(c.output_dir, c.seed, noise_seed=c.noise_seed, max_steps=4) for c in cfgs],
+        dataset=mini,
+        group_dir=tmp_path / "group",
+    )  # stops at the step-4 checkpoint, as a killed run would have left it
     resumed = train_group(cfgs, dataset=mini, group_dir=tmp_path / "group")
     for a, b in zip(resumed, grouped):
         sa, sb = ADVAE.from_pretrained(a).state_dict(), ADVAE.from_pretrained(b).state_dict()
@@ -129,18 +159,30 @@ def test_a_group_resumes_where_it_stopped(grouped_and_alone, mini, tmp_path):
 
 
 def test_train_with_seeds_writes_one_folder_per_seed(mini, tmp_path):
-    cfg = TrainConfig(model="dvae", recipe="quick", batch_size=8, max_steps=2, seeds=[4, 5], model_overrides={"hidden_dims": [8, 16, 16, 32, 32], "latent_dim": 16},
-                      output_dir=str(tmp_path), progress=False)
+    cfg = TrainConfig(
+        model="dvae",
+        recipe="quick",
+        batch_size=8,
+        max_steps=2,
+        seeds=[4, 5],
+        model_overrides={"hidden_dims": [8, 16, 16, 32, 32], "latent_dim": 16},
+        output_dir=str(tmp_path),
+        progress=False,
+    )
     assert train(cfg, dataset=mini) == tmp_path
     for s in (4, 5):
         assert DVAE.from_pretrained(tmp_path / f"seed-{s}" / "model").config.model_type == "dvae"
     # wiring: seed 5's first step in the group saw its own init, batch and noise
-    alone = train(dataclasses.replace(cfg, seeds=None, seed=5, max_steps=1, output_dir=str(tmp_path / "alone")), dataset=mini)
+    alone = train(
+        dataclasses.replace(cfg, seeds=None, seed=5, max_steps=1, output_dir=str(tmp_path / "alone")), dataset=mini
+    )
     first_alone = json.loads((alone.parent / "history.json").read_text())[0]
     first_grouped = json.loads((tmp_path / "seed-5" / "history.json").read_text())[0]
     for key in ("vae", "rec_objects", "rec_pair", "kld"):
         assert first_grouped[key] == pytest.approx(first_alone[key], rel=1e-2), key  # bf16 (the quick recipe)
-    assert first_grouped["vae"] != pytest.approx(json.loads((tmp_path / "seed-4" / "history.json").read_text())[0]["vae"], rel=1e-2)
+    assert first_grouped["vae"] != pytest.approx(
+        json.loads((tmp_path / "seed-4" / "history.json").read_text())[0]["vae"], rel=1e-2
+    )
 
 
 def test_bad_groups_are_refused(tmp_path):

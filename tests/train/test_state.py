@@ -12,28 +12,40 @@ import numpy as np
 import pytest
 import torch
 
-from advae_hub.utils.io import atomic_dir_write, atomic_write_text
 from advae_hub.train.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from advae_hub.train.state import CheckpointSchedule, ShuffledBatches, TrainingRun, TrainObjects, TrainStateError
+from advae_hub.utils.io import atomic_dir_write, atomic_write_text
 
 REPO = Path(__file__).resolve().parents[2]
 
 
 def _objects(seed: int = 0, channels_last: bool = True) -> TrainObjects:
     torch.manual_seed(seed)
-    model = torch.nn.Sequential(torch.nn.Conv2d(3, 4, 3), torch.nn.BatchNorm2d(4), torch.nn.Dropout(0.3), torch.nn.Flatten(),
-                                torch.nn.Linear(4 * 4 * 4, 2))
+    model = torch.nn.Sequential(
+        torch.nn.Conv2d(3, 4, 3),
+        torch.nn.BatchNorm2d(4),
+        torch.nn.Dropout(0.3),
+        torch.nn.Flatten(),
+        torch.nn.Linear(4 * 4 * 4, 2),
+    )
     if channels_last:
         model = model.to(memory_format=torch.channels_last)
     opt = torch.optim.AdamW(model.parameters(), lr=1e-2, weight_decay=0.1)
-    sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda k: 0.9 ** k)
+    sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda k: 0.9**k)
     sampler = ShuffledBatches(10, 3, torch.Generator().manual_seed(seed))
-    return TrainObjects(modules={"model": model}, optimizers={"opt": opt}, schedulers={"lr": sched},
-                        stateful={"sampler": sampler})
+    return TrainObjects(
+        modules={"model": model}, optimizers={"opt": opt}, schedulers={"lr": sched}, stateful={"sampler": sampler}
+    )
 
 
-def _train(objs: TrainObjects, steps: int, data: torch.Tensor, run: TrainingRun | None = None, start: int = 0,
-           save_at: int | None = None) -> int:
+def _train(
+    objs: TrainObjects,
+    steps: int,
+    data: torch.Tensor,
+    run: TrainingRun | None = None,
+    start: int = 0,
+    save_at: int | None = None,
+) -> int:
     """Steps that draw from every global generator (dropout, random, numpy) and the sampler."""
     model, opt, sched = objs.modules["model"], objs.optimizers["opt"], objs.schedulers["lr"]
     sampler = objs.stateful["sampler"]
@@ -215,8 +227,9 @@ def test_incomplete_or_mismatched_checkpoints_raise(tmp_path):
     objs = _objects()
     save_checkpoint(tmp_path / "c", objs, {"step": 1})
     with pytest.raises(CheckpointError, match="holds optimizers"):
-        load_checkpoint(tmp_path / "c", TrainObjects(modules=objs.modules, schedulers=objs.schedulers,
-                                                     stateful=objs.stateful))
+        load_checkpoint(
+            tmp_path / "c", TrainObjects(modules=objs.modules, schedulers=objs.schedulers, stateful=objs.stateful)
+        )
     other = _objects()
     other.modules["model"] = torch.nn.Linear(2, 2)
     with pytest.raises(CheckpointError, match="module 'model' does not fit"):
@@ -246,8 +259,9 @@ def test_schedule_by_steps_or_time_whichever_comes_first():
 
 
 def test_shuffled_batches_follow_the_dataloader_order_and_resume_mid_epoch():
-    loader = torch.utils.data.DataLoader(list(range(11)), batch_size=3, shuffle=True, drop_last=True,
-                                         generator=torch.Generator().manual_seed(7))
+    loader = torch.utils.data.DataLoader(
+        list(range(11)), batch_size=3, shuffle=True, drop_last=True, generator=torch.Generator().manual_seed(7)
+    )
     expected = [[b.tolist() for b in loader] for _ in range(4)]
     sampler = ShuffledBatches(11, 3, torch.Generator().manual_seed(7))
     got = []

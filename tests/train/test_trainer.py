@@ -12,8 +12,8 @@ import torch
 from safetensors.torch import load_file, save_file
 
 from advae_hub import ADVAE, VAE
-from advae_hub.train.state import TrainingRun, TrainStateError
 from advae_hub.train import trainer
+from advae_hub.train.state import TrainingRun, TrainStateError
 from advae_hub.train.trainer import TrainConfig, train
 from advae_hub.utils.amp import choose_precision
 from advae_hub.utils.hardware import cpu_kind
@@ -23,8 +23,17 @@ SMALL = {"hidden_dims": [8, 16, 16, 32, 32], "latent_dim": 16}
 
 
 def _cfg(out, **kw):
-    base = dict(model="advae", recipe="quick", batch_size=8, epochs=2, seed=3, checkpoint_every=1,
-                model_overrides=SMALL, output_dir=str(out), progress=False)
+    base = dict(
+        model="advae",
+        recipe="quick",
+        batch_size=8,
+        epochs=2,
+        seed=3,
+        checkpoint_every=1,
+        model_overrides=SMALL,
+        output_dir=str(out),
+        progress=False,
+    )
     base.update(kw)
     return TrainConfig(**base)
 
@@ -37,8 +46,20 @@ def _torchrun(script: Path, code: str) -> None:
     script.write_text(code)
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
     res = subprocess.run(
-        [sys.executable, "-m", "torch.distributed.run", "--nproc-per-node", "2", "--master-port", str(port), str(script)],
-        env=env, capture_output=True, text=True, timeout=600,
+        [
+            sys.executable,
+            "-m",
+            "torch.distributed.run",
+            "--nproc-per-node",
+            "2",
+            "--master-port",
+            str(port),
+            str(script),
+        ],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=600,
     )
     assert res.returncode == 0, res.stderr[-3000:]
 
@@ -117,7 +138,9 @@ def test_exact_resume_after_kill_9(tmp_path, mini, monkeypatch):
 def test_checkpoints_follow_the_step_and_time_rules(tmp_path, mini, monkeypatch):
     saved = []
     real = TrainingRun.save
-    monkeypatch.setattr(TrainingRun, "save", lambda self, step, *a, **k: saved.append(step) or real(self, step, *a, **k))
+    monkeypatch.setattr(
+        TrainingRun, "save", lambda self, step, *a, **k: saved.append(step) or real(self, step, *a, **k)
+    )
     train(_cfg(tmp_path / "time", max_steps=3, checkpoint_every=None, checkpoint_every_s=1e-9), dataset=mini)
     assert saved == [1, 2, 3]  # every step ends more than a nanosecond after the last checkpoint
     saved.clear()
@@ -137,7 +160,9 @@ def _save_legacy_checkpoint(path: Path, model, optimizers: dict, schedulers: dic
     import numpy as np
 
     path.mkdir(parents=True)
-    save_file({k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()}, str(path / "model.safetensors"))
+    save_file(
+        {k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()}, str(path / "model.safetensors")
+    )
     tensors, opt_meta = {}, {}
     for name, opt in optimizers.items():
         sd = opt.state_dict()
@@ -151,9 +176,13 @@ def _save_legacy_checkpoint(path: Path, model, optimizers: dict, schedulers: dic
         opt_meta[name] = {"state": state, "param_groups": sd["param_groups"]}
     a, b, c = random.getstate()
     ns = np.random.get_state()
-    meta = {"optimizers": opt_meta, "schedulers": {n: s.state_dict() for n, s in schedulers.items()},
-            "trainer": trainer_state, "python_rng": [a, list(b), c],
-            "numpy_rng": [ns[0], ns[1].tolist(), int(ns[2]), int(ns[3]), float(ns[4])]}
+    meta = {
+        "optimizers": opt_meta,
+        "schedulers": {n: s.state_dict() for n, s in schedulers.items()},
+        "trainer": trainer_state,
+        "python_rng": [a, list(b), c],
+        "numpy_rng": [ns[0], ns[1].tolist(), int(ns[2]), int(ns[3]), float(ns[4])],
+    }
     save_file(tensors, str(path / "optim.safetensors"))
     save_file({"torch": torch.get_rng_state()}, str(path / "rng.safetensors"))
     (path / "state.json").write_text(json.dumps(meta))
@@ -167,8 +196,13 @@ def test_a_checkpoint_of_the_earlier_layout_is_migrated_and_resumed_exactly(tmp_
 
     def save_both(self, step, objects, counters=None):
         if step == 5:  # what advae_hub 0.1 would have left at step 5
-            _save_legacy_checkpoint(out / "checkpoint", objects.modules["model"], objects.optimizers,
-                                    objects.schedulers, {**counters, "history": self.history(), "config": {}})
+            _save_legacy_checkpoint(
+                out / "checkpoint",
+                objects.modules["model"],
+                objects.optimizers,
+                objects.schedulers,
+                {**counters, "history": self.history(), "config": {}},
+            )
         return real(self, step, objects, counters)
 
     monkeypatch.setattr(TrainingRun, "save", save_both)

@@ -14,15 +14,14 @@ any two builds of it compare byte for byte (``tree_digest``).
 
 from __future__ import annotations
 
-import os
-import subprocess
-from contextlib import contextmanager
-
 import argparse
 import hashlib
 import json
+import os
+import subprocess
 import sys
 import time
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -51,8 +50,13 @@ def write_cheap_chunk(chunk: int, out: Path, delay: float = 0.0, after_frame=Non
     ds = LeRobotDataset.create(REPO_ID, 10, FEATURES, root=out, use_videos=False)
     for k in range(FRAMES):
         v = chunk * FRAMES + k
-        ds.add_frame({"observation.state": np.full(4, v, np.float32),
-                      "observation.image": np.full((8, 8, 3), v % 256, np.uint8), "task": "cheap"})
+        ds.add_frame(
+            {
+                "observation.state": np.full(4, v, np.float32),
+                "observation.image": np.full((8, 8, 3), v % 256, np.uint8),
+                "task": "cheap",
+            }
+        )
         time.sleep(delay)
         if after_frame is not None:
             after_frame(k)
@@ -103,6 +107,7 @@ def _wait_for(path: Path, timeout: float = 120.0) -> None:
 def hold(root: Path, chunk: int, ready: Path, release: Path) -> None:
     """Write chunk ``chunk`` of a build at ``root`` as plain files, pausing between two writes until ``release``
     exists (``ready`` says the pause has begun)."""
+
     def write(tmp: Path) -> None:
         tmp.mkdir()
         (tmp / "part-1").write_text("started")
@@ -122,7 +127,9 @@ def small_tmpfs(path: Path, size: str):
     if os.geteuid() != 0:
         pytest.skip("a filesystem that fills up needs a small tmpfs, and mounting one needs root")
     path.mkdir(parents=True, exist_ok=True)
-    r = subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", str(path)], capture_output=True, text=True)
+    r = subprocess.run(
+        ["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", str(path)], capture_output=True, text=True
+    )
     if r.returncode:
         pytest.skip(f"cannot mount a tmpfs at {path}: {r.stderr.strip()}")
     try:
@@ -140,9 +147,15 @@ def worker(*args: str, **popen) -> subprocess.Popen:
     import sys as _sys
 
     env = {**os.environ, "OMP_NUM_THREADS": "1", "HF_HUB_OFFLINE": "1"}
-    return subprocess.Popen([_sys.executable, "-m", "tests.utils.chunked_worker", *map(str, args)], env=env,
-                            cwd=Path(__file__).resolve().parents[2], text=True, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, **popen)
+    return subprocess.Popen(
+        [_sys.executable, "-m", "tests.utils.chunked_worker", *map(str, args)],
+        env=env,
+        cwd=Path(__file__).resolve().parents[2],
+        text=True,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        **popen,
+    )
 
 
 def main(argv=None) -> int:

@@ -14,7 +14,9 @@ AVX512 = f"vendor_id\t: GenuineIntel\nmodel name\t: Intel(R) Xeon(R) CPU @ 2.00G
 AMD = f"vendor_id\t: AuthenticAMD\nmodel name\t: AMD EPYC\nflags\t\t: {BASE}\n"
 
 
-@pytest.mark.parametrize("text, label, native", [(AMX, "intel-amx", True), (AVX512, "intel-avx512", False), (AMD, "amd-avx2", False)])
+@pytest.mark.parametrize(
+    "text, label, native", [(AMX, "intel-amx", True), (AVX512, "intel-avx512", False), (AMD, "amd-avx2", False)]
+)
 def test_cpu_kinds_read_from_cpuinfo(text, label, native):
     kind = kind_from_cpuinfo(text)
     assert (kind.label, kind.native_bf16) == (label, native)

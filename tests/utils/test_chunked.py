@@ -16,7 +16,16 @@ import pytest
 
 from advae_hub.errors import DiskFullError
 
-from .chunked_worker import build_all, cheap_build, hold, resize_tmpfs, small_tmpfs, tree_digest, worker, write_cheap_chunk
+from .chunked_worker import (
+    build_all,
+    cheap_build,
+    hold,
+    resize_tmpfs,
+    small_tmpfs,
+    tree_digest,
+    worker,
+    write_cheap_chunk,
+)
 
 N_CHUNKS = 4
 # The forked writers run only file operations in Python (no library thread pools), which fork leaves usable.
@@ -61,8 +70,12 @@ def test_processes_racing_for_one_root_end_with_the_single_writer_bytes(tmp_path
     folder under the other: both succeed, with the single writer's bytes, and nothing is left behind."""
     root = tmp_path / "cheap"
     go = tmp_path / "go"
-    procs = [worker("build", root, "--chunks", N_CHUNKS, "--patience", 0, "--delay", 0.05, "--go", tmp_path / f"ready-{i}", go)
-             for i in range(2)]
+    procs = [
+        worker(
+            "build", root, "--chunks", N_CHUNKS, "--patience", 0, "--delay", 0.05, "--go", tmp_path / f"ready-{i}", go
+        )
+        for i in range(2)
+    ]
     try:
         for i in range(2):
             _wait_for(tmp_path / f"ready-{i}", procs)
@@ -71,7 +84,7 @@ def test_processes_racing_for_one_root_end_with_the_single_writer_bytes(tmp_path
     finally:
         for p in procs:
             p.kill()
-    for p, (out, err) in zip(procs, results):
+    for p, (_, err) in zip(procs, results):
         assert p.returncode == 0 and "Traceback" not in err, err[-3000:]
     built = [json.loads(out.strip().splitlines()[-1]) for out, _ in results]
     assert sum(len(b) for b in built) > N_CHUNKS  # the writers did overlap on some chunks

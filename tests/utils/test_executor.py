@@ -6,8 +6,14 @@ import sys
 import pytest
 
 from advae_hub.errors import ConfigError
-from advae_hub.utils.executor import (ExecutorConfig, InlineExecutor, LocalExecutor, RayExecutor, make_executor,
-                                      per_process)
+from advae_hub.utils.executor import (
+    ExecutorConfig,
+    InlineExecutor,
+    LocalExecutor,
+    RayExecutor,
+    make_executor,
+    per_process,
+)
 
 
 def _job(x):
@@ -17,9 +23,14 @@ def _job(x):
     if x < 0:
         raise ValueError(f"negative job {x}")
     g = torch.Generator().manual_seed(x)
-    return {"x": x, "draw": torch.randn(64, generator=g).sum().item(), "threads": torch.get_num_threads(),
-            "cache": os.environ.get("ADVAE_HUB_CACHE"), "pid": os.getpid(),
-            "same_object": per_process("test-counter", object) is per_process("test-counter", object)}
+    return {
+        "x": x,
+        "draw": torch.randn(64, generator=g).sum().item(),
+        "threads": torch.get_num_threads(),
+        "cache": os.environ.get("ADVAE_HUB_CACHE"),
+        "pid": os.getpid(),
+        "same_object": per_process("test-counter", object) is per_process("test-counter", object),
+    }
 
 
 def test_make_executor_picks_the_engine():

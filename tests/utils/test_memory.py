@@ -9,7 +9,6 @@ import pytest
 
 from advae_hub.utils import memory
 
-
 # Run in a fresh process: earlier tests of the same process leave large free chunks in glibc's heap, which
 # can serve a 64 MiB request without a new mapping whatever the allocator's settings.
 _MEASURE = """

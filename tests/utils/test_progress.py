@@ -15,8 +15,14 @@ import pytest
 
 from advae_hub.data.registry import DatasetEntry
 from advae_hub.data.writer import render_dataset
-from advae_hub.utils.progress import (LOG_INTERVAL_S, PROGRESS_ENV, VERBOSE_ENV, bars_redraw, quiet_libraries,
-                                      resolve_verbose)
+from advae_hub.utils.progress import (
+    LOG_INTERVAL_S,
+    PROGRESS_ENV,
+    VERBOSE_ENV,
+    bars_redraw,
+    quiet_libraries,
+    resolve_verbose,
+)
 
 from ..helpers import MINI, tiny_recipe
 
@@ -71,8 +77,17 @@ def test_quiet_libraries_restores_every_switch(monkeypatch):
         assert verbose is True and aggregate.tqdm is before[2] and dict(hbars.progress_bar_states) == before[1]
 
 
-@pytest.mark.parametrize("env, arg, want", [(None, None, False), ("1", None, True), ("0", None, False),
-                                            ("1", False, False), (None, True, True), ("true", None, True)])
+@pytest.mark.parametrize(
+    "env, arg, want",
+    [
+        (None, None, False),
+        ("1", None, True),
+        ("0", None, False),
+        ("1", False, False),
+        (None, True, True),
+        ("true", None, True),
+    ],
+)
 def test_verbose_switch(env, arg, want, monkeypatch):
     if env is None:
         monkeypatch.delenv(VERBOSE_ENV, raising=False)
@@ -138,8 +153,9 @@ def test_bars_redraw_on_a_terminal(monkeypatch):
     assert frames >= min(10, elapsed / 0.2) and "\r" in text, (elapsed, text[-500:])  # redrawn in place, often
 
 
-@pytest.mark.parametrize("env, tty, want", [(None, False, False), (None, True, True), ("tty", False, True),
-                                            ("log", True, False)])
+@pytest.mark.parametrize(
+    "env, tty, want", [(None, False, False), (None, True, True), ("tty", False, True), ("log", True, False)]
+)
 def test_progress_switch(env, tty, want, monkeypatch):
     if env is None:
         monkeypatch.delenv(PROGRESS_ENV, raising=False)

@@ -135,12 +135,28 @@ class ADVAEACTConfig(ACTConfig):
 
     def __post_init__(self):
         super().__post_init__()
-        for name, allowed in (("selection", SELECTIONS), ("pair_features", PAIR_FEATURES), ("pixels_backbone", PIXELS_BACKBONES),
-                              ("act_input", ACT_INPUTS)):
+        for name, allowed in (
+            ("selection", SELECTIONS),
+            ("pair_features", PAIR_FEATURES),
+            ("pixels_backbone", PIXELS_BACKBONES),
+            ("act_input", ACT_INPUTS),
+        ):
             if getattr(self, name) not in allowed:
                 raise ConfigError(f"{name} must be one of {allowed}, got {getattr(self, name)!r}")
-        if self.use_relation_embeddings and self.pair_features == "embedding" and not (self.encoder or self.encoder_arch):
-            raise ConfigError("advae_act with pair_features='embedding' needs `encoder` (a zoo name, directory or Hub id); "
-                              "the pixels-only baseline is use_relation_embeddings=false")
-        if not self.use_relation_embeddings and self.pixels_backbone == "encoder" and not (self.encoder or self.encoder_arch):
-            raise ConfigError("pixels_backbone='encoder' needs `encoder` (the zoo encoder whose conv stack reads the frame)")
+        if (
+            self.use_relation_embeddings
+            and self.pair_features == "embedding"
+            and not (self.encoder or self.encoder_arch)
+        ):
+            raise ConfigError(
+                "advae_act with pair_features='embedding' needs `encoder` (a zoo name, directory or Hub id); "
+                "the pixels-only baseline is use_relation_embeddings=false"
+            )
+        if (
+            not self.use_relation_embeddings
+            and self.pixels_backbone == "encoder"
+            and not (self.encoder or self.encoder_arch)
+        ):
+            raise ConfigError(
+                "pixels_backbone='encoder' needs `encoder` (the zoo encoder whose conv stack reads the frame)"
+            )

@@ -17,16 +17,16 @@ from pathlib import Path
 
 import torch
 import torch.nn.functional as F
-from torch import nn
-from torchvision.ops.misc import FrozenBatchNorm2d
 from lerobot.configs.types import FeatureType, PolicyFeature
 from lerobot.policies.act.modeling_act import ACTPolicy
 from lerobot.utils.constants import OBS_ENV_STATE, OBS_STATE
+from torch import nn
+from torchvision.ops.misc import FrozenBatchNorm2d
 
 from ...data.crops import pair_visibility, scene_crops
+from ...errors import ConfigError
 from ...models.configuration_advae import ADVAEConfig
 from ...models.heads import RelationSelectionHead
-from ...errors import ConfigError
 from ...sim.layout import RELATIONS
 from .configuration_advae_act import ADVAEACTConfig
 
@@ -116,10 +116,14 @@ class ADVAEACTPolicy(ACTPolicy):
             env_dim = d * config.act_reads_pair_features + 4 * (1 + 2 * config.box_frequencies)
             config.image_key = config.image_key or next(iter(config.image_features), None)
             if config.image_key is None:
-                raise ConfigError("advae_act with relation embeddings needs a camera image feature (pair crops are cut "
-                                  "from it and boxes are measured in its pixels)")
+                raise ConfigError(
+                    "advae_act with relation embeddings needs a camera image feature (pair crops are cut "
+                    "from it and boxes are measured in its pixels)"
+                )
             if not config.act_sees_images:  # ACT gets no ResNet stream; the image only feeds the pair encoder
-                config.input_features = {k: f for k, f in config.input_features.items() if f.type is not FeatureType.VISUAL}
+                config.input_features = {
+                    k: f for k, f in config.input_features.items() if f.type is not FeatureType.VISUAL
+                }
         elif config.instruct_pixels_only:
             env_dim = len(RELATIONS)
         if not config.use_relation_embeddings and config.pixels_backbone == "encoder":
@@ -140,7 +144,9 @@ class ADVAEACTPolicy(ACTPolicy):
                 _trainable_batchnorm(self.model.backbone)
             elif config.pixels_backbone == "encoder":
                 self.model.backbone = EncoderFeatureMap(encoder.features, trainable=not config.freeze_encoder)
-                self.model.encoder_img_feat_input_proj = nn.Conv2d(config.encoder_arch["hidden_dims"][-1], config.dim_model, 1)
+                self.model.encoder_img_feat_input_proj = nn.Conv2d(
+                    config.encoder_arch["hidden_dims"][-1], config.dim_model, 1
+                )
         self.last_selection: torch.Tensor | None = None  # (B,) head's pick of the latest inference pass
         self.held_selection: torch.Tensor | None = None  # (B,) the episode's pick, with hold_selection
         self.selection_calibrated = False  # a loaded policy carries its head's statistics (from_pretrained sets it)
@@ -155,7 +161,9 @@ class ADVAEACTPolicy(ACTPolicy):
         from lerobot.configs.policies import PreTrainedConfig
 
         # The checkpoint holds the encoder's weights: build it from encoder_arch, do not fetch `encoder`.
-        config = config or PreTrainedConfig.from_pretrained(pretrained_name_or_path, **{k: v for k, v in kwargs.items() if k in ("revision",)})
+        config = config or PreTrainedConfig.from_pretrained(
+            pretrained_name_or_path, **{k: v for k, v in kwargs.items() if k in ("revision",)}
+        )
         config.encoder = None
         saved = Path(pretrained_name_or_path) / "config.json"
         if saved.is_file():  # saved before a field existed: keep the behaviour the policy was trained with
@@ -176,9 +184,16 @@ class ADVAEACTPolicy(ACTPolicy):
         self.generate_model_card(**(card_kwargs or {})).save(save_directory / "README.md")
         return super().save_pretrained(save_directory, card_kwargs=card_kwargs, **kwargs)
 
-    def generate_model_card(self, dataset_repo_id: str | None = None, model_type: str | None = None,
-                            license: str | None = None, tags: list[str] | None = None, cfg=None, dataset_meta=None,
-                            **training):
+    def generate_model_card(
+        self,
+        dataset_repo_id: str | None = None,
+        model_type: str | None = None,
+        license: str | None = None,
+        tags: list[str] | None = None,
+        cfg=None,
+        dataset_meta=None,
+        **training,
+    ):
         """The policy's card (``card.policy_card``). Takes LeRobot's arguments too, so that the card
         ``lerobot-train`` pushes (its ``TrainPipelineConfig`` ``cfg``, the dataset's metadata) is this one."""
         from .card import policy_card
@@ -215,7 +230,12 @@ class ADVAEACTPolicy(ACTPolicy):
                 mu, _ = self.pair_encoder(pairs.flatten(0, 1))
             return mu.view(b, cfg.n_objects - 1, -1), boxes, visible, size
         visible = (boxes >= 0).all(-1)
-        return displacement_features(boxes, size, cfg.box_frequencies) * pair_visibility(visible)[..., None], boxes, visible, size  # hidden: zeros, as crops
+        return (
+            displacement_features(boxes, size, cfg.box_frequencies) * pair_visibility(visible)[..., None],
+            boxes,
+            visible,
+            size,
+        )  # hidden: zeros, as crops
 
     @torch.no_grad()
     def calibrate_selection(self, batches) -> None:
@@ -255,12 +275,16 @@ class ADVAEACTPolicy(ACTPolicy):
             feats = torch.cat([e, feats], dim=-1)
         target = batch.get(cfg.target_feature)
         if cfg.selection == "oracle" and target is None:
-            raise ValueError(f"an oracle advae_act policy reads the instructed object from batch[{cfg.target_feature!r}] "
-                             "(layout index, 1..): the environment must supply it at inference too")
+            raise ValueError(
+                f"an oracle advae_act policy reads the instructed object from batch[{cfg.target_feature!r}] "
+                "(layout index, 1..): the environment must supply it at inference too"
+            )
         energies = None
         if cfg.selection == "head":
             rel = self._instruction(batch, b, e.device)
-            energies = mask_hidden(self.selection_head(torch.cat([e, rel[:, None].expand(-1, e.shape[1], -1)], dim=-1)), visible)
+            energies = mask_hidden(
+                self.selection_head(torch.cat([e, rel[:, None].expand(-1, e.shape[1], -1)], dim=-1)), visible
+            )
         head_pick = energies.detach().argmax(-1) if energies is not None else None
         if cfg.selection == "oracle" or (cfg.act_input == "target" and self.training and target is not None):
             pick = target.reshape(-1).long().to(e.device).sub(1).clamp_min(0)  # the instructed / demonstrated object
@@ -270,7 +294,11 @@ class ADVAEACTPolicy(ACTPolicy):
                 if self.held_selection is None or self.held_selection.shape != pick.shape:
                     self.held_selection = pick
                 pick = head_pick = self.held_selection
-        w = energies.softmax(-1) if energies is not None and cfg.act_input == "soft" else F.one_hot(pick, cfg.n_objects - 1).to(feats.dtype)
+        w = (
+            energies.softmax(-1)
+            if energies is not None and cfg.act_input == "soft"
+            else F.one_hot(pick, cfg.n_objects - 1).to(feats.dtype)
+        )
         self.last_selection = (pick if head_pick is None else head_pick) + 1
         batch[OBS_ENV_STATE] = (w[..., None] * feats).sum(1)
         return batch, energies
@@ -284,7 +312,9 @@ class ADVAEACTPolicy(ACTPolicy):
         """The index (into the layout, 1..) of the object the head (or the oracle) selects for the instruction.
         With ``hold_selection`` it is the episode's first pick until ``reset()``."""
         if not self.config.use_relation_embeddings:
-            raise ValueError("this is a pixels-only advae_act policy (use_relation_embeddings=False): it has no selection head")
+            raise ValueError(
+                "this is a pixels-only advae_act policy (use_relation_embeddings=False): it has no selection head"
+            )
         self._relations(batch)
         return self.last_selection
 
@@ -323,8 +353,12 @@ def _pair_encoder(config: ADVAEACTConfig):
     if config.encoder:
         model = RelationAutoencoder.from_pretrained(config.encoder)
         config.encoder_arch = {k: getattr(model.config, k) for k in ("image_size", "in_channels", "latent_dim")} | {
-            "hidden_dims": list(model.config.hidden_dims), "crop": model.config.crop.to_dict()}
+            "hidden_dims": list(model.config.hidden_dims),
+            "crop": model.config.crop.to_dict(),
+        }
         return model.pair_encoder
     if not config.encoder_arch:
-        raise ConfigError("advae_act needs `encoder` (a zoo name, directory or Hub id) or `encoder_arch` from a saved policy")
+        raise ConfigError(
+            "advae_act needs `encoder` (a zoo name, directory or Hub id) or `encoder_arch` from a saved policy"
+        )
     return Encoder(ADVAEConfig(**config.encoder_arch))
