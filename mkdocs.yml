@@ -70,6 +70,9 @@ nav:
       - Zoo reference build: reports/zoo-reference-build/README.md
       - Evaluation speed: reports/evaluation-speed/README.md
       - Quick encoder on validation scenes: reports/quick-encoder-validation/README.md
+      - Identity and invariance:
+          - Overview: reports/identity-invariance/README.md
+          - 2026-12-21 Validation report: reports/identity-invariance/2026-12-21-validation-report.md
       - Identity selection: reports/identity-selection/README.md
       - New object set end to end: reports/novel-shapes/README.md
       - Expert grasps and episode datasets: reports/expert-grasps/README.md

@@ -1,7 +1,8 @@
 """MkDocs hooks of the docs site (``hooks:`` in mkdocs.yml).
 
 - ``reports/``, ``dataset_cards/`` and ``CHANGELOG.md`` live outside ``docs/`` (so that they read well on their
-  own); they join the site as generated pages under ``reports/``, ``dataset_cards/`` and ``changelog.md``.
+  own); they join the site as generated pages (with the figures and records they link) under ``reports/``,
+  ``dataset_cards/`` and ``changelog.md``.
 - Pages in ``docs/`` link to them as ``../reports/...`` (right when the Markdown is read in the repository);
   those links are rewritten to the pages' place in the site.
 - ``<!-- cli-reference -->`` in a page is replaced by the CLI reference that ``advae_hub.cli_docs`` renders from
@@ -22,7 +23,8 @@ MARKER = "<!-- cli-reference -->"
 
 def on_files(files, config):
     for folder, uri in OUTSIDE.items():
-        for path in sorted((ROOT / folder).rglob("*.md")):
+        # the pages, and the figures and JSON records they link
+        for path in sorted(p for p in (ROOT / folder).rglob("*") if p.suffix in (".md", ".png", ".json")):
             files.append(
                 File.generated(config, f"{uri}/{path.relative_to(ROOT / folder).as_posix()}", abs_src_path=str(path))
             )

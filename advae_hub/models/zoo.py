@@ -82,7 +82,21 @@ _ZOO: VersionedRegistry[ZooEntry] = VersionedRegistry("zoo model")
 # build's own figures are in its config; these are the ones a build should reproduce (tests/models/test_zoo.py
 # checks it for the smoke-test entry).
 REFERENCE_METRICS: dict[str, dict] = {
+    # fp32 (its entry's precision), built on a 2-core AMD EPYC (amd-avx2) while another training shared the cores
+    # (so its samples/s is low); these are the shipped weights' figures
     "advae-tabletop": {
+        "final_vae": 0.0183,
+        "train_samples_per_s": 6.1716,
+        "selection_c0": 0.9608,
+        "selection_c1": 0.9467,
+        "selection_c2": 0.945,
+        "knn_identity": 0.742,
+        "mlp_identity": 0.975,
+        "linear_identity": 0.9185,
+        "fresh_adversary_over_blind": 0.299,
+        "relation_probe": 0.971,
+    },
+    "advae-hsic-tabletop": {
         "final_vae": 0.0494,
         "train_samples_per_s": 81.117,
         "selection_c0": 0.9408,
@@ -177,7 +191,7 @@ TRAINING_FIELDS = (
 )
 
 
-# The identity-removal settings of advae-tabletop beyond the paper's adversary, chosen on validation scenes
+# The identity-removal settings of advae-hsic-tabletop beyond the paper's adversary, chosen on validation scenes
 # (advae-hub/tabletop-relations-val with experiments/select_identity.py; the candidates and their figures are in
 # the README), never on a test split: the HSIC independence penalty between mu_p and e_j, weight 1.
 IDENTITY_REMOVAL = {"independence_weight": 1.0}
@@ -188,9 +202,57 @@ def register_zoo_model(entry: ZooEntry, overwrite: bool = False) -> ZooEntry:
     return _ZOO.register(entry.name, entry.version, entry, overwrite=overwrite)
 
 
+# advae-tabletop, the default: of the candidates compared on validation scenes with 3 seeds each
+# (experiments/select_invariance.py; reports/identity-invariance), the paper-faithful ADVAE selects best; the
+# randomised-object and colour-permutation candidate transfers better to unseen shapes but loses 19 points of
+# selection in conditions 1-2. Trained and measured in fp32 so that a rebuild gives the same encoder on every
+# CPU kind; shipped with the package.
+register_zoo_model(
+    ZooEntry(
+        name="advae-tabletop",
+        config=ADVAEConfig(model_type="advae"),
+        recipe="quick",
+        dataset=_MINI,
+        dataset_version="v1.0",
+        hub_repo_id="advae-hub/advae-tabletop",
+        metrics=REFERENCE_METRICS.get("advae-tabletop", {}),
+        description="The default encoder: ADVAE as in the paper (adversary d_psi on the posterior mean, out-of-sample "
+        "bound), quick recipe in fp32, 10 epochs on the mini dataset",
+        precision="fp32",
+        # shipped: `advae-hub zoo build advae-tabletop && advae-hub zoo ship advae-tabletop` (amd-avx2, 2 threads)
+        weights_sha256="6257916083690d12e77e0c165c7fc9474a1aca4d3430c2b7d6f961687580030d",
+        check_metrics={
+            "eval_dataset": CHECK_DATASET,
+            "selection_c0": 0.9583,
+            "selection_c1": 0.9499,
+            "selection_c2": 0.9355,
+            "knn_identity": 0.6675,
+            "mlp_identity": 0.9388,
+            "linear_identity": 0.8813,
+            "fresh_adversary_over_blind": 0.2923,
+            "relation_probe": 0.975,
+        },
+    )
+)
+# The randomised-object candidate of the same comparison: level with advae-tabletop on selection and k-NN
+# identity 9 points lower on validation scenes (3 seeds; the MLP attacker and transfer within their intervals).
+register_zoo_model(
+    ZooEntry(
+        name="advae-random-tabletop",
+        config=ADVAEConfig(model_type="advae"),
+        recipe="quick",
+        dataset="advae-hub/tabletop-relations-random",
+        dataset_version="v1.0",
+        hub_repo_id="advae-hub/advae-random-tabletop",
+        description="ADVAE as in the paper trained on randomised objects (advae-hub/tabletop-relations-random: four of "
+        "44 objects per scene), quick recipe in fp32 for 600 steps, the budget of 10 epochs on the mini dataset",
+        max_steps=600,
+        precision="fp32",
+    )
+)
 for _name, _config, _desc in (
     (
-        "advae-tabletop",
+        "advae-hsic-tabletop",
         ADVAEConfig(model_type="advae", **IDENTITY_REMOVAL),
         "ADVAE with an HSIC independence penalty between mu_p and e_j beside the paper's adversary d_psi",
     ),

@@ -47,7 +47,7 @@ def test_model_card_carries_the_metrics_in_its_model_index(tmp_path):
     from advae_hub.models.zoo import REFERENCE_METRICS
 
     m = ADVAE(dataset="advae-hub/tabletop-relations-mini", dataset_version="v1.0", recipe="quick", **SMALL).eval()
-    figures = dict(REFERENCE_METRICS["advae-tabletop"], final_kld=0.25)
+    figures = dict(REFERENCE_METRICS["advae-hsic-tabletop"], final_kld=0.25)
     m.config.metrics = {
         **figures,
         "epochs": 10,

@@ -34,7 +34,8 @@ def test_a_shipped_entry_loads_offline_without_building(name, capsys):
         m.config.hidden_dims == entry.config.hidden_dims
         and m.config.independence_weight == entry.config.independence_weight
     )
-    assert {k: m.config.metrics[k] for k in entry.metrics} == entry.metrics  # its card's figures are the entry's
+    for k, v in entry.metrics.items():  # its card's figures are the entry's (which keep 4 decimals)
+        assert m.config.metrics[k] == pytest.approx(v, abs=5e-5), k
     assert not zoo.installed_path(name).exists()  # loading installs nothing
 
 
@@ -80,3 +81,14 @@ def test_shipped_weights_reproduce_their_check_figures(name, val):
         # these, by up to 4.5 points across kinds and thread counts for the smoke-test entry's build
         # (reports/machine-kinds/README.md); 6 points covers it.
         assert got[k] == pytest.approx(entry.check_metrics[k], abs=0.06), k
+
+
+def test_zoo_list_says_which_entries_ship(capsys):
+    from advae_hub.cli import main
+
+    assert main(["zoo", "list"]) == 0
+    lines = {
+        line.split()[0]: line for line in capsys.readouterr().out.splitlines() if line and not line.startswith(" ")
+    }
+    for name in zoo.list_models():
+        assert ("[shipped]" in lines[name]) == (name in SHIPPED), lines[name]
