@@ -365,6 +365,9 @@ def record_episodes(
             "recipe": json.loads(recipe.fingerprint()),
         }
         (merged / MANIFEST).write_text(json.dumps(manifest, indent=2))
+        from .card import episode_card  # here: card.py imports this module
+
+        (merged / "README.md").write_text(episode_card(recipe, rate))
 
     return build.merge(recipe.name, n_chunks, finish, verbose=verbose)
 

@@ -232,3 +232,18 @@ def test_low_grasp_holds_the_dome_that_slips_out_of_a_grasp_at_its_centre(arm_en
     assert lifted["v1.3", 7] and lifted["v1.3", 13]
     assert not (lifted["v1.2", 7] and lifted["v1.2", 13])
     assert all(close_z["v1.2", i] - close_z["v1.3", i] > 0.005 for i in (7, 13))
+
+
+def test_a_recorded_set_carries_its_dataset_card(pick_mini):
+    from huggingface_hub import DatasetCard
+
+    from advae_hub.robot.card import episode_card
+
+    card = DatasetCard.load(pick_mini.root / "README.md")  # the Hub's own parser reads its front matter
+    assert "LeRobot" in card.data.tags and card.data.task_categories == ["robotics"]
+    rate = pick_mini.manifest["expert_success_rate"]
+    assert f"| expert success | {100 * rate:.1f} % of the episodes |" in card.text
+    assert f"| episodes | {pick_mini.recipe.n_episodes} " in card.text and "observation.target_index" in card.text
+    assert (pick_mini.root / "README.md").read_text() == episode_card(pick_mini.recipe, rate)
+    wander = E.get_episode_recipe("advae-hub/tabletop-undirected")
+    assert "expert success | not applicable" in episode_card(wander) and E.UNDIRECTED_TASK in episode_card(wander)
