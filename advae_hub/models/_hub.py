@@ -67,15 +67,11 @@ def resolve_pretrained(
         local = zoo.installed_path(name)
         if _complete(local) and not force_download:
             return local
-        shipped = (
-            None
-            if force_download or revision not in (None, zoo.get_zoo_entry(name).hub_revision)
-            else zoo.shipped_path(name)
-        )
-        if shipped is not None:
-            return shipped
         entry = zoo.get_zoo_entry(name)
         repo_id, rev = entry.hub_repo_id, revision or entry.hub_revision
+        shipped = None if force_download or rev != entry.hub_revision else zoo.shipped_path(name)
+        if shipped is not None:
+            return shipped
     elif p.exists() or name.startswith((".", "/")) or name.count("/") != 1:
         hint = ""
         if "/" not in name:

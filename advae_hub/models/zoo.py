@@ -25,6 +25,7 @@ from ..data.crops import CropConfig
 from ..paths import models_dir
 from ..utils.io import atomic_dir_write
 from ..utils.registry import VersionedRegistry
+from ._hub import CARD_NAME, CONFIG_NAME, WEIGHTS_NAME, _complete
 from .configuration_advae import ADVAEConfig
 
 
@@ -307,17 +308,8 @@ register_zoo_model(
         precision="fp32",
         # shipped: `advae-hub zoo build test-advae-tiny && advae-hub zoo ship test-advae-tiny` (amd-avx2, 2 threads)
         weights_sha256="885771adb55e4314f7a2f590cf70d38eb81c7daa528649bfe6836b1babab57b2",
-        check_metrics={
-            "eval_dataset": CHECK_DATASET,
-            "selection_c0": 0.925,
-            "selection_c1": 0.9202,
-            "selection_c2": 0.8423,
-            "knn_identity": 0.4525,
-            "mlp_identity": 0.5813,
-            "linear_identity": 0.3475,
-            "fresh_adversary_over_blind": 0.748,
-            "relation_probe": 0.8788,
-        },
+        # its eval_dataset is CHECK_DATASET and it measures in fp32: its check figures are its metrics
+        check_metrics={"eval_dataset": CHECK_DATASET, **REFERENCE_METRICS["test-advae-tiny"]},
     )
 )
 
@@ -340,7 +332,7 @@ def installed_path(name: str) -> Path:
 
 
 SHIPPED_WEIGHTS = Path(__file__).with_name("weights")
-_SHIPPED_FILES = ("config.json", "model.safetensors", "README.md")
+_SHIPPED_FILES = (CONFIG_NAME, WEIGHTS_NAME, CARD_NAME)
 
 
 def _repo_folder(repo_id: str) -> Path:
@@ -362,7 +354,7 @@ def shipped_path(name: str) -> Path | None:
         )
     except Exception:  # a partial or foreign folder: not shipped, resolution goes on to the Hub
         return None
-    return path if all((path / f).is_file() for f in _SHIPPED_FILES[:2]) else None
+    return path if _complete(path) else None
 
 
 def shipped_models() -> list[str]:
@@ -370,11 +362,8 @@ def shipped_models() -> list[str]:
 
 
 def file_sha256(path: Path) -> str:
-    h = hashlib.sha256()
     with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
+        return hashlib.file_digest(f, "sha256").hexdigest()
 
 
 def ship(name: str, directory: str | Path) -> Path:
