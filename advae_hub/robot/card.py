@@ -29,6 +29,12 @@ def episode_card(recipe: EpisodeRecipe, expert_success_rate: float | None = None
     expert = ", ".join(f"{k}={v}" for k, v in asdict(recipe.expert).items())
     objects = ", ".join(o.name for o in sc.catalog.objects)
     feats = "\n".join(f"- `{k}` ({v['dtype']}, shape {tuple(v['shape'])})" for k, v in features(recipe).items())
+    left_out = (
+        ", ".join(recipe.excluded_shapes)
+        + " (the shapes of the condition's unseen objects: no episode shows one, so unseen still means unseen)"
+        if recipe.excluded_shapes
+        else "none"
+    )
     size = "n<1K" if recipe.n_episodes < 1000 else "1K<n<10K"
     return f"""---
 license: apache-2.0
@@ -71,6 +77,7 @@ episodes.lerobot  # the plain LeRobotDataset
 | expert | {expert} |
 | expert success | {success} |
 | objects per scene | {n} of the catalog `{sc.catalog.name}` ({objects}) |
+| shapes left out | {left_out} |
 | camera image | {recipe.env.image_size}x{recipe.env.image_size} RGB video |
 
 ## Features

@@ -5,7 +5,9 @@ table, camera and objects come from ``sim.scene``, the builder the renderer uses
 ``TabletopArmEnv.reset(layout)`` places a layout's objects; ``step(action)`` applies an 8-d action (7 arm joint
 targets in radians, then the gripper opening in metres, 0 closed to 0.04 open) for one control period and
 returns an observation: the camera image, the robot state (9 joint positions), each object's pose and its
-exact pixel box from the segmentation picture.
+exact pixel box from the segmentation picture. ``step_ee(action)`` takes a 5-d end-effector action instead (tool
+centre point x, y, z in metres, the top-down tool's yaw in radians, the gripper opening) and reaches it through
+the arm's inverse kinematics.
 """
 
 from __future__ import annotations
@@ -23,6 +25,8 @@ ARM_DOF = 7
 ACTION_DIM = ARM_DOF + 1
 STATE_DIM = ARM_DOF + 2
 GRIPPER_OPEN = 0.04
+EE_DIM = 5  # tool centre point x, y, z (m), top-down yaw (rad), gripper opening (m)
+EE_NAMES = ("tcp_x", "tcp_y", "tcp_z", "tcp_yaw", "gripper")
 
 
 @dataclass(frozen=True)
@@ -140,6 +144,7 @@ class TabletopArmEnv:
             )
         grip = float(np.clip(action[ARM_DOF], 0.0, GRIPPER_OPEN))
         targets = np.concatenate([action[:ARM_DOF], [grip, grip]])
+        self._targets = targets
         for j, t in zip(self.joints, targets):
             j.set_drive_target(float(t))
         for _ in range(self.cfg.sim_hz // self.cfg.control_hz):
@@ -169,6 +174,44 @@ class TabletopArmEnv:
             boxes,
         )
 
+    def tool_target(self, action: np.ndarray) -> np.ndarray:
+        """The end-effector action (``EE_DIM``: x, y, z, yaw, gripper) that a joint action (``ACTION_DIM``) commands:
+        the forward kinematics of its 7 joint targets. A top-down tool's yaw is read from where its fingers' closing
+        axis points; the expert's tool always points down, so position and yaw say everything about its pose."""
+        action = np.asarray(action, dtype=np.float64)
+        q = np.concatenate([action[:ARM_DOF], [action[ARM_DOF]] * 2])
+        self.pinocchio.compute_forward_kinematics(q)
+        pose = self.robot.get_root_pose() * self.pinocchio.get_link_pose(self._tcp_index)
+        rot = _quat_to_matrix(pose.q)
+        yaw = float(np.arctan2(rot[0, 1], -rot[1, 1]))  # top_down(yaw) maps the tool's y axis to (sin, -cos, 0)
+        return np.array([*pose.p, yaw, action[ARM_DOF]], dtype=np.float32)
+
+    def joint_action(self, ee_action: np.ndarray) -> np.ndarray:
+        """The joint action (``ACTION_DIM``) that reaches an end-effector action (``EE_DIM``), solved by inverse
+        kinematics from the current joint targets. Where no exact solution exists (a target out of reach) the
+        solver's closest configuration is used: a policy's slightly-off target moves the arm as near as it can
+        instead of ending the episode."""
+        from .expert import top_down
+
+        ee_action = np.asarray(ee_action, dtype=np.float64)
+        if ee_action.shape != (EE_DIM,) or not np.all(np.isfinite(ee_action)):
+            raise ValueError(f"an end-effector action is {EE_DIM} finite numbers {EE_NAMES}, got {ee_action}")
+        local = self.robot.get_root_pose().inv() * self._sapien.Pose(
+            list(ee_action[:3]), list(top_down(float(ee_action[3])))
+        )
+        q, _, _ = self.pinocchio.compute_inverse_kinematics(
+            self._tcp_index,
+            local,
+            initial_qpos=self._targets,
+            active_qmask=[1] * ARM_DOF + [0, 0],
+            max_iterations=100,
+        )
+        return np.concatenate([np.asarray(q[:ARM_DOF], dtype=np.float64), ee_action[4:5]])
+
+    def step_ee(self, ee_action: np.ndarray) -> ArmObservation:
+        """``step`` with an end-effector action (see ``joint_action``)."""
+        return self.step(self.joint_action(ee_action))
+
     def solve_ik(self, position, quaternion_wxyz, initial_qpos) -> np.ndarray:
         """Arm joint targets (7,) that put the tool centre point at a world pose; raises if unreachable."""
         sapien = self._sapien
@@ -186,6 +229,17 @@ class TabletopArmEnv:
                 f"no inverse-kinematics solution for a tool pose at {np.round(position, 3)} (error {np.linalg.norm(err):.3g})"
             )
         return np.asarray(q[:ARM_DOF], dtype=np.float64)
+
+
+def _quat_to_matrix(q) -> np.ndarray:
+    w, x, y, z = q
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ]
+    )
 
 
 def _pose7(pose) -> np.ndarray:

@@ -30,7 +30,7 @@ from ..sim.layout import RELATIONS, Layout, check_layouts, compute_relations, sa
 from ..utils.chunked import ChunkedBuild
 from ..utils.progress import progress_bar, quiet_libraries
 from ..utils.registry import VersionedRegistry
-from .env import ACTION_DIM, STATE_DIM, ArmEnvConfig, TabletopArmEnv
+from .env import ACTION_DIM, EE_DIM, EE_NAMES, STATE_DIM, ArmEnvConfig, TabletopArmEnv
 from .expert import PickConfig, PickExpert, WanderExpert, lifted_objects, picked_only
 
 MANIFEST = "meta/advae_hub_episodes.json"
@@ -57,6 +57,11 @@ class EpisodeRecipe:
     target_objects: catalog names that may be the instructed object (None: any); a layout whose target is
         another object is redrawn. The condition-1/2 demo sets use the training objects of that condition.
     expert: the pick expert's settings (v1.1 datasets grasp at the canonical yaw).
+    ee_actions: also store each action as the end-effector target it commands (``action.ee``: tool centre point
+        x, y, z, top-down yaw, gripper; ``TabletopArmEnv.tool_target``), for policies that act in Cartesian space
+        or in the frame of the object they pick.
+    excluded_shapes: the shapes the recipe's procedural catalog leaves out, so that a condition's unseen objects
+        stay unseen (shown on the dataset card); empty for the paper's catalog.
     """
 
     name: str
@@ -69,6 +74,8 @@ class EpisodeRecipe:
     env: ArmEnvConfig = field(default_factory=ArmEnvConfig)
     target_objects: tuple[str, ...] | None = None
     expert: PickConfig = field(default_factory=PickConfig)
+    ee_actions: bool = False
+    excluded_shapes: tuple[str, ...] = ()
 
     def validate(self) -> None:
         if self.kind not in KINDS:
@@ -87,7 +94,12 @@ class EpisodeRecipe:
     def fingerprint(self) -> str:
         d = asdict(self)
         # Fields added after the v1.0 datasets are left out while at their defaults, so those stay loadable.
-        for key, default in (("target_objects", None), ("expert", asdict(PickConfig()))):
+        for key, default in (
+            ("target_objects", None),
+            ("expert", asdict(PickConfig())),
+            ("ee_actions", False),
+            ("excluded_shapes", ()),
+        ):
             if d[key] == default:
                 del d[key]
         if d.get("expert", {}).get("grasp_height", 0) is None:  # added with v1.3: older fingerprints lack it
@@ -163,6 +175,38 @@ for _name, _seed, _targets in (
     )
 
 
+# Shape-diverse demonstrations: each episode's objects are drawn from the paper's objects plus a procedural
+# family of primitives and a generated mesh (sim.catalog.SHAPE_FAMILY) that leaves out every shape of the
+# condition's unseen objects; the instructed object is anything but those unseen objects.
+def shape_diverse_recipe(condition: int, n_episodes: int, seed: int, version: str = "v1.0") -> EpisodeRecipe:
+    from ..sim.catalog import excluded_shapes, paper_catalog, shape_family_catalog
+    from ..sim.layout import SceneConfig
+
+    cond = PAPER_CONDITIONS[condition]
+    paper = paper_catalog()
+    unseen = tuple(paper.objects[paper.index(n)] for n in cond.test_objects)
+    exclude = excluded_shapes(unseen)
+    catalog = shape_family_catalog(exclude, name=f"shape-family-c{condition}")
+    targets = tuple(o.name for o in catalog.objects if not o.reference and o.name not in cond.test_objects)
+    return EpisodeRecipe(
+        f"advae-hub/tabletop-pick-c{condition}-shapes",
+        version,
+        "pick",
+        n_episodes,
+        seed,
+        chunk_size=10,
+        env=ArmEnvConfig(scene=SceneConfig(catalog=catalog, objects_per_scene=5, image_size=128)),
+        target_objects=targets,
+        expert=LOW_GRASP_EXPERT,
+        ee_actions=True,
+        excluded_shapes=exclude,
+    )
+
+
+for _condition, _seed in ((1, 53), (2, 59)):
+    register_episodes(shape_diverse_recipe(_condition, 320, _seed))
+
+
 def features(recipe: EpisodeRecipe) -> dict:
     """Boxes and the target index carry the ``observation.`` prefix so LeRobot's policy processors pass them
     through to a policy (they drop other keys); the target index is a training label, absent at run time."""
@@ -177,7 +221,7 @@ def features(recipe: EpisodeRecipe) -> dict:
         "objects.catalog_id": {"dtype": "int64", "shape": (n,), "names": None},
         "observation.target_index": {"dtype": "int64", "shape": (1,), "names": None},
         "episode.success": {"dtype": "int64", "shape": (1,), "names": None},
-    }
+    } | ({"action.ee": {"dtype": "float32", "shape": (EE_DIM,), "names": list(EE_NAMES)}} if recipe.ee_actions else {})
 
 
 def sample_pick_task(
@@ -274,6 +318,9 @@ def run_episode(env: TabletopArmEnv, recipe: EpisodeRecipe, index: int):
     if not frames:  # every push was out of reach: keep one still frame so the episode is not empty
         home = np.asarray(recipe.env.home_qpos, dtype=np.float32)
         frames.append(_frame(obs, np.concatenate([home[:7], home[7:8]]), layout, target, task))
+    if recipe.ee_actions:
+        for f in frames:
+            f["action.ee"] = env.tool_target(f["action"])
     lifted = lifted_objects(env, z0)
     success = picked_only(lifted, target)
     for f in frames:

@@ -35,19 +35,22 @@ def top_down(yaw: float) -> np.ndarray:
 
 
 def grasp_yaw(spec, object_yaw: float, canonical: bool = False) -> float:
-    """Close across the object's narrow horizontal side (boxes); round objects take any yaw, keep 0.
+    """Close across the object's narrow horizontal side (boxes, lying capsules); round objects take any yaw, keep 0.
 
     ``canonical``: of the yaws that grasp the object equally well (a parallel gripper is symmetric under a
     half turn, a square box under a quarter turn too), take the one nearest the home pose's, so the wrist
     turns at most 90 (45 for squares) degrees instead of anywhere in a full turn. A policy then has one
     wrist angle per object pose to imitate instead of a jump of half a turn between near-identical poses.
     """
-    if spec.shape != "box":
+    if spec.shape == "capsule":  # lying along its x axis: close across it, as across a long box
+        yaw = object_yaw
+    elif spec.shape != "box":
         return 0.0
-    yaw = object_yaw if spec.size[0] > spec.size[1] else object_yaw + np.pi / 2  # fingers close along the short side
+    else:
+        yaw = object_yaw if spec.size[0] > spec.size[1] else object_yaw + np.pi / 2  # close along the short side
     if not canonical:
         return yaw
-    period = np.pi / 2 if np.isclose(spec.size[0], spec.size[1]) else np.pi
+    period = np.pi / 2 if spec.shape == "box" and np.isclose(spec.size[0], spec.size[1]) else np.pi
     return float((yaw + period / 2) % period - period / 2)
 
 

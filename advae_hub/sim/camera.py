@@ -52,6 +52,25 @@ class CameraConfig:
         v = c - f * cam[..., 2] / cam[..., 0]
         return np.stack([u, v], axis=-1)
 
+    def unproject_to_plane(self, pixels: np.ndarray, image_size: int, plane_z: float = 0.0) -> np.ndarray:
+        """Pixel coordinates (..., 2) as (column u, row v) to the world points (..., 3) where their camera rays
+        meet the horizontal plane ``z = plane_z``: the inverse of ``project`` for points on that plane. A pixel
+        box's centre on the plane of an object's mid-height is where the object stands, to within the height's
+        spread (the camera looks down at about 50 degrees: 1 cm of height moves the point by about 1 cm)."""
+        uv = np.asarray(pixels, float)
+        f = (image_size / 2) / math.tan(math.radians(self.fovy_deg) / 2)
+        c = image_size / 2
+        # A ray in camera coordinates (fwd, left, up) with fwd = 1, then in world coordinates.
+        ray_cam = np.stack([np.ones(uv.shape[:-1]), (c - uv[..., 0]) / f, (c - uv[..., 1]) / f], axis=-1)
+        ray = ray_cam @ self.rotation().T
+        eye = np.asarray(self.eye, float)
+        if np.any(ray[..., 2] >= 0):
+            raise ValueError(
+                f"a pixel's camera ray does not meet the plane z = {plane_z} (it points at or above the horizon)"
+            )
+        t = (plane_z - eye[2]) / ray[..., 2]
+        return eye + t[..., None] * ray
+
 
 def _mat_to_quat(m: np.ndarray) -> np.ndarray:
     """Rotation matrix to a unit quaternion (w, x, y, z)."""

@@ -14,7 +14,7 @@ from pathlib import Path
 from ..errors import ConfigError, UnknownNameError
 from .meshes import obj_bounds
 
-SHAPES = ("box", "cylinder", "half_sphere", "sphere", "capsule", "cone", "mesh")
+SHAPES = ("box", "cylinder", "half_sphere", "sphere", "capsule", "cone", "frustum", "mesh")
 # How many size values each shape takes, and what they are (metres; mesh: a unitless scale).
 SIZE_FIELDS: dict[str, tuple[str, ...]] = {
     "box": ("half_x", "half_y", "half_z"),
@@ -23,6 +23,7 @@ SIZE_FIELDS: dict[str, tuple[str, ...]] = {
     "sphere": ("radius",),
     "capsule": ("radius", "half_length"),
     "cone": ("radius", "half_height"),
+    "frustum": ("radius", "top_radius", "half_height"),
     "mesh": ("scale",),
 }
 
@@ -40,7 +41,8 @@ class ObjectSpec:
             ``(radius,)``; capsule: ``(radius, half_length)``, lying on the table along the object's x axis
             (SAPIEN's capsule axis; a lying capsule is stable under physics), ``half_length`` the half length
             of its cylindrical middle, so it is ``2 * (half_length + radius)`` long in all; cone:
-            ``(radius, half_height)``, base disk on the table, apex up; mesh: uniform ``(scale,)``, metres
+            ``(radius, half_height)``, base disk on the table, apex up; frustum: a truncated cone, ``(radius,
+            top_radius, half_height)`` with ``top_radius < radius``, the wide base on the table; mesh: uniform ``(scale,)``, metres
             per OBJ file unit.
         color: RGBA in [0, 1].
         shape_class: identity label of the shape used for evaluation splits ("boxy", "round").
@@ -73,6 +75,11 @@ class ObjectSpec:
             )
         if len(self.color) != 4 or any(not 0 <= c <= 1 for c in self.color):
             raise ConfigError(f"object {self.name!r}: color must be RGBA in [0, 1], got {self.color}")
+        if self.shape == "frustum" and not self.size[1] < self.size[0]:
+            raise ConfigError(
+                f"object {self.name!r}: a frustum's top_radius must be smaller than its radius, got {self.size}; "
+                "use a cylinder for equal radii"
+            )
         if self.shape == "mesh":
             if not self.mesh_path or not Path(self.mesh_path).is_file():
                 raise ConfigError(f"object {self.name!r}: mesh_path {self.mesh_path!r} is not a file")
@@ -94,6 +101,8 @@ class ObjectSpec:
             return (s[1] + s[0], s[0], s[0])
         if self.shape == "cone":
             return (s[0], s[0], s[1])
+        if self.shape == "frustum":
+            return (s[0], s[0], s[2])
         lo, hi = obj_bounds(self.mesh_path)  # type: ignore[arg-type]
         return tuple(float((high - low) / 2 * s[0]) for low, high in zip(lo, hi))  # type: ignore[return-value]
 
@@ -248,6 +257,59 @@ def random_catalog(n_random: int = 40, seed: int = 2027) -> Catalog:
             )
         )
     return Catalog(name="random", objects=tuple(objects))
+
+
+# The procedural family of the shape-diverse demonstrations: every primitive, the frustum (a generated mesh)
+# and random sizes and colours. Each shape rules out the family shapes a policy could learn it from, so a
+# condition's unseen objects stay unseen: boxes rule out boxes (the cube and the rectangular prism are both
+# boxes), a half-sphere rules out spheres too (from the front camera the dome is a sphere's top half).
+SHAPE_FAMILY = ("box", "cylinder", "sphere", "half_sphere", "capsule", "cone", "frustum")
+SHAPE_FAMILY_SIZE_RANGES = {
+    **RANDOM_SIZE_RANGES,
+    "sphere": ((0.014, 0.022),),
+    "frustum": ((0.016, 0.026), (0.008, 0.014), (0.012, 0.026)),
+}
+RULES_OUT = {"box": ("box",), "half_sphere": ("half_sphere", "sphere"), "sphere": ("sphere", "half_sphere")}
+
+
+def excluded_shapes(unseen: tuple[ObjectSpec, ...]) -> tuple[str, ...]:
+    """The family shapes a set of held-out objects rules out (``RULES_OUT``; any other shape rules out itself)."""
+    return tuple(sorted({s for o in unseen for s in RULES_OUT.get(o.shape, (o.shape,))}))
+
+
+def shape_family_catalog(
+    exclude: tuple[str, ...] = (), n_family: int = 24, seed: int = 2031, name: str = "shape-family"
+) -> Catalog:
+    """The paper's five objects plus ``n_family`` objects of ``SHAPE_FAMILY`` minus ``exclude``, the shapes taking
+    turns so that each appears about equally often, with random sizes (``SHAPE_FAMILY_SIZE_RANGES``) and
+    saturated colours away from the reference's green. A frustum's top radius is drawn below its base radius."""
+    import colorsys
+
+    import numpy as np
+
+    shapes = [s for s in SHAPE_FAMILY if s not in exclude]
+    if not shapes:
+        raise ConfigError(f"exclude={exclude} leaves no shape of {SHAPE_FAMILY} in the family")
+    rng = np.random.default_rng(seed)
+    objects = list(paper_catalog().objects)
+    lo_hue, hi_hue = EXCLUDED_HUES_DEG["green (reference)"]
+    for k in range(n_family):
+        shape = shapes[k % len(shapes)]
+        size = tuple(round(float(rng.uniform(lo, hi)), 4) for lo, hi in SHAPE_FAMILY_SIZE_RANGES[shape])
+        hue = float(rng.uniform(0, 360 - (hi_hue - lo_hue)))
+        hue = hue if hue < lo_hue else hue + (hi_hue - lo_hue)  # uniform outside the reference's greens
+        rgb = colorsys.hsv_to_rgb(hue / 360, float(rng.uniform(0.6, 0.95)), float(rng.uniform(0.55, 0.95)))
+        objects.append(
+            ObjectSpec(
+                f"{_hue_name(hue)}_{shape}_{len(objects):02d}",
+                shape,
+                size,
+                (*(round(c, 4) for c in rgb), 1.0),
+                "boxy" if shape == "box" else "round",
+                _hue_name(hue),
+            )
+        )
+    return Catalog(name=name, objects=tuple(objects))
 
 
 CATALOGS = {"paper": paper_catalog, "novel": novel_catalog, "random": random_catalog}

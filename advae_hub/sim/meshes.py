@@ -63,6 +63,36 @@ def cone_obj(height: float, segments: int = 48) -> str:
     return "\n".join(lines) + "\n"
 
 
+def frustum_obj(top_radius: float, height: float, segments: int = 48) -> str:
+    """A closed truncated cone: base disk of radius 1 at z = 0, top disk of radius ``top_radius`` (< 1) at z =
+    ``height``, counter-clockwise faces seen from outside; ``segments`` as in ``cone_obj``."""
+    if not (0 < top_radius < 1 and height > 0 and math.isfinite(height)):
+        raise ValueError(f"a frustum needs 0 < top_radius < 1 and a positive height, got {top_radius}, {height}")
+    if segments < 8 or segments % 4:
+        raise ValueError(f"frustum segments must be a multiple of 4 and >= 8, got {segments}")
+    verts: list[tuple[float, float, float]] = []
+    for radius, z in ((1.0, 0.0), (top_radius, height)):
+        for s in range(segments):
+            phi = 2 * math.pi * s / segments
+            verts.append((radius * math.cos(phi), radius * math.sin(phi), z))
+    bottom, top = len(verts), len(verts) + 1
+    verts += [(0.0, 0.0, 0.0), (0.0, 0.0, height)]
+
+    def lo(s: int) -> int:
+        return s % segments
+
+    def hi(s: int) -> int:
+        return segments + s % segments
+
+    faces = []
+    for s in range(segments):
+        faces += [(lo(s), lo(s + 1), hi(s + 1)), (lo(s), hi(s + 1), hi(s))]  # the side, out
+        faces += [(bottom, lo(s + 1), lo(s)), (top, hi(s), hi(s + 1))]  # base down, top up
+    lines = [f"v {x:.6f} {y:.6f} {z:.6f}" for x, y, z in verts]
+    lines += [f"f {a + 1} {b + 1} {c + 1}" for a, b, c in faces]
+    return "\n".join(lines) + "\n"
+
+
 def obj_bounds(path: str | os.PathLike) -> tuple[list[float], list[float]]:
     """Axis-aligned bounding box (min xyz, max xyz) of an OBJ file's vertices, in the file's units."""
     verts = []

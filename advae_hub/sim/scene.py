@@ -16,7 +16,7 @@ from dataclasses import dataclass
 from .camera import CameraConfig
 from .catalog import ObjectSpec
 from .device import RenderDeviceError, configure_vulkan_env, no_device_message
-from .meshes import cached_mesh, cone_obj, half_sphere_obj, obj_bounds
+from .meshes import cached_mesh, cone_obj, frustum_obj, half_sphere_obj, obj_bounds
 
 TABLE_HALF = (0.8, 0.8, 0.02)  # large enough to fill the view behind the objects
 TABLE_CENTER = (0.3, 0.0)  # x, y of the table top's centre; its top is at z = 0
@@ -95,13 +95,18 @@ def add_camera(scene, camera: CameraConfig, image_size: int, shader: str = "mini
 
 
 def mesh_file(spec: ObjectSpec) -> tuple[str, tuple[float, float, float], float]:
-    """The OBJ file of a half-sphere, cone or mesh object, the offset that centres its scaled bounding box on
+    """The OBJ file of a half-sphere, cone, frustum or mesh object, the offset that centres its scaled bounding box on
     the object's origin, and its uniform scale."""
     if spec.shape == "half_sphere":
         path = str(cached_mesh("half_sphere", half_sphere_obj()))
     elif spec.shape == "cone":  # a unit-radius cone of the spec's aspect ratio, scaled by the radius
         radius, half_height = spec.size
         path = str(cached_mesh("cone", cone_obj(round(2 * half_height / radius, 6))))
+    elif spec.shape == "frustum":  # a unit-base-radius frustum of the spec's proportions, scaled by the radius
+        radius, top_radius, half_height = spec.size
+        path = str(
+            cached_mesh("frustum", frustum_obj(round(top_radius / radius, 6), round(2 * half_height / radius, 6)))
+        )
     elif spec.shape == "mesh":
         path = str(spec.mesh_path)
     else:
@@ -140,7 +145,7 @@ def build_object(scene, spec: ObjectSpec, collision: Collision | None = None, dy
         b.add_capsule_visual(radius=s[0], half_length=s[1], material=mat)
         if collision is not None:
             b.add_capsule_collision(radius=s[0], half_length=s[1], **phys)
-    else:  # half_sphere, cone or mesh: the collision shape is the mesh's convex hull
+    else:  # half_sphere, cone, frustum or mesh: the collision shape is the mesh's convex hull
         path, offset, scale = mesh_file(spec)
         pose = sapien.Pose(list(offset))
         b.add_visual_from_file(path, pose=pose, scale=[scale] * 3, material=mat)
