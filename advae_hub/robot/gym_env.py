@@ -9,7 +9,9 @@ recorded episode datasets on the tasks ``advae_hub.policies.evaluation`` uses:
 - Observations carry the recorded datasets' features under LeRobot's env keys: ``pixels/front`` (uint8 HWC)
   becomes ``observation.images.front``, ``agent_pos`` ``observation.state`` (9 joint positions) and
   ``boxes`` ``observation.boxes``; the instruction is the env's ``task_description``. Actions are the
-  datasets' 8 numbers (7 joint targets, gripper opening).
+  datasets' 8 numbers (7 joint targets, gripper opening), or 5 end-effector numbers (tool centre point x, y, z,
+  top-down yaw, gripper opening; ``TabletopArmEnv.step_ee``) from a policy that acts in Cartesian space: the
+  length of the action says which.
 - Success is decided as ``evaluate_policy`` decides it: after ``episode_length`` control steps (no early
   end), the instructed object and no other has risen 5 cm. It is reported as ``info["is_success"]`` on that
   last step, with reward 1.0 for a success and 0.0 otherwise.
@@ -26,7 +28,7 @@ from lerobot.envs.configs import EnvConfig
 from lerobot.utils.constants import ACTION, OBS_IMAGES, OBS_STATE
 
 from ..sim.layout import RELATIONS, SceneConfig
-from .env import ACTION_DIM, ARM_DOF, GRIPPER_OPEN, STATE_DIM, ArmEnvConfig, TabletopArmEnv
+from .env import ACTION_DIM, ARM_DOF, EE_DIM, GRIPPER_OPEN, STATE_DIM, ArmEnvConfig, TabletopArmEnv
 from .episodes import check_held_out, held_out_task, task_string
 from .expert import lifted_objects, picked_only
 
@@ -89,7 +91,8 @@ class TabletopPickEnv(gym.Env):
         return self._observation(), {"is_success": False, "task_index": self.index, "target": self.held_out.target}
 
     def step(self, action):
-        self._obs = self.arm.step(np.asarray(action, dtype=np.float64))
+        action = np.asarray(action, dtype=np.float64)
+        self._obs = self.arm.step_ee(action) if action.shape == (EE_DIM,) else self.arm.step(action)
         self._steps += 1
         truncated = self._steps >= self.episode_length
         success = truncated and picked_only(lifted_objects(self.arm, self._z0), self.held_out.target)
