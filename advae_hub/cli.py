@@ -553,7 +553,7 @@ COMMANDS: dict[str, Command] = {
         renames={"encoder": "policy.encoder", "root": "episodes_root"},
         flags={
             "pixels_only": (
-                "--policy.use_relation_embeddings=false",
+                "--policy.object_selection=none",
                 "--policy.encoder=null",
                 "--policy.act_sees_images=true",
             ),

@@ -22,7 +22,7 @@ import textwrap
 import typing
 from collections.abc import Iterator
 
-# ``Attributes:``, ``Args:``, ``Relation pathway:``, ``Pixels-only baseline (use_relation_embeddings=False):``
+# ``Attributes:``, ``Args:``, ``Relation pathway:``, ``Pixels-only baseline (object_selection none):``
 _SECTION = re.compile(r"^\s*([A-Z][^:]{0,120}):\s*$")
 _ENTRY = re.compile(r"^(?P<names>[A-Za-z_][\w.]*(?:\s*(?:/|,)\s*[A-Za-z_][\w.]*)*)\s*(?:\([^)]*\))?:\s*(?P<text>.*)$")
 

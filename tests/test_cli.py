@@ -230,7 +230,7 @@ def test_legacy_spellings_give_the_same_configs():
         batch_size=16,
         output_dir="outputs/policy-pixels",
         successful_only=False,
-        policy=ADVAEACTConfig(encoder=None, use_relation_embeddings=False, act_sees_images=True),
+        policy=ADVAEACTConfig(encoder=None, object_selection="none", act_sees_images=True),
     )
     ft = parse_config("train-policy", ["--encoder", "vae-tabletop", "--finetune-encoder", "--act-images"])
     assert (ft.policy.encoder, ft.policy.freeze_encoder, ft.policy.act_sees_images) == ("vae-tabletop", False, True)

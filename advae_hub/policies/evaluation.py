@@ -10,6 +10,7 @@ object, which object it closed on, and the relation head's choice; it saves a fe
 from __future__ import annotations
 
 import json
+import warnings
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
@@ -67,7 +68,7 @@ def rollout(policy, pre, post, env, layout, relation: str, max_steps: int = 50) 
     z0 = obs.object_poses[:, 2].copy()
     policy.reset()
     frames, selected, reach, closed_on = [obs.image], None, float("nan"), -1
-    oracle = getattr(policy.config, "selection", "head") == "oracle"  # told the target; every other policy is not
+    oracle = getattr(policy.config, "object_selection", None) == "oracle"  # told the target; no other policy is
     for _ in range(max_steps):
         batch = observation_batch(
             obs,
@@ -102,11 +103,13 @@ class PolicyEvalConfig:
     seed: layout seed (the demo datasets use 31-47; keep evaluation seeds apart from those).
     max_steps: control steps per rollout (the expert needs 36).
     n_videos: rollouts saved as MP4 (and one PNG frame strip of them).
-    selection: evaluate an ``advae_act`` policy with this selection instead of its own: ``oracle`` gives its ACT
-        the instructed object (a teacher-forced policy's ACT was trained on exactly that, so this is its own
-        upper bound: the gap to it is the head's). None: the policy's.
+    object_selection: evaluate an ``advae_act`` policy with this ``object_selection`` instead of its own:
+        ``oracle`` gives its ACT the instructed object (a teacher-forced policy's ACT was trained on exactly that,
+        so this is its own upper bound: the gap to it is the head's), ``head`` lets its head pick. None: the
+        policy's.
     hold_selection: evaluate an ``advae_act`` policy with its head's first pick held for the episode (True) or
         picked again every action chunk (False); None: the policy's own setting.
+    selection: deprecated, replaced by ``object_selection`` (still read, with a FutureWarning).
     """
 
     condition: int = 0
@@ -116,18 +119,34 @@ class PolicyEvalConfig:
     seed: int = 1000
     max_steps: int = 50
     n_videos: int = 2
-    selection: str | None = None
+    object_selection: str | None = None
     hold_selection: bool | None = None
+    selection: str | None = None  # deprecated: read into object_selection, then None
 
     def __post_init__(self):
+        if self.selection is not None:
+            if self.object_selection not in (None, self.selection):
+                raise ConfigError(
+                    f"got object_selection={self.object_selection} and the deprecated selection={self.selection}: "
+                    "give object_selection alone"
+                )
+            warnings.warn(
+                f"PolicyEvalConfig's selection={self.selection} is deprecated: use object_selection={self.selection}",
+                FutureWarning,
+                stacklevel=3,
+            )
+            object.__setattr__(self, "object_selection", self.selection)
+            object.__setattr__(self, "selection", None)
         self.validate()
 
     def validate(self) -> None:
         check_held_out(self.condition, self.split, self.relations)
         if self.n_layouts < 1 or self.max_steps < 1:
             raise ConfigError("n_layouts and max_steps must be >= 1")
-        if self.selection not in (None, "head", "oracle"):
-            raise ConfigError(f"selection must be head, oracle or null (the policy's own), got {self.selection!r}")
+        if self.object_selection not in (None, "head", "oracle"):
+            raise ConfigError(
+                f"object_selection must be head, oracle or null (the policy's own), got {self.object_selection!r}"
+            )
 
 
 @dataclass
@@ -232,12 +251,15 @@ def evaluate_policy(
 
     cfg = cfg or PolicyEvalConfig()
     policy, pre, post = load_policy(path)
-    if cfg.selection is not None:
-        if getattr(policy.config, "selection", None) is None or (
-            cfg.selection == "head" and not hasattr(policy, "selection_head")
+    if cfg.object_selection is not None:
+        if getattr(policy.config, "object_selection", "none") == "none" or (
+            cfg.object_selection == "head" and not hasattr(policy, "selection_head")
         ):
-            raise ConfigError(f"{path} is not an advae_act policy that can select with {cfg.selection!r}")
-        policy.config.selection = cfg.selection
+            raise ConfigError(
+                f"{path} is not an advae_act policy that can select with object_selection={cfg.object_selection!r}"
+                " (a pixels-only policy selects no object; one without a head cannot use `head`)"
+            )
+        policy.config.object_selection = cfg.object_selection
     if cfg.hold_selection is not None:
         if not hasattr(policy, "selection_head"):
             raise ConfigError(f"{path} has no selection head: hold_selection applies to advae_act policies that select")
@@ -252,7 +274,7 @@ def evaluate_policy(
         results.append(rollout(policy, pre, post, env, layout, relation, cfg.max_steps))
     report = {
         "policy": str(path),
-        **asdict(cfg),
+        **{k: v for k, v in asdict(cfg).items() if k != "selection"},  # the deprecated field is None by now
         **summarize_rollouts(results),
         "rollouts": [{k: v for k, v in asdict(r).items() if k != "frames"} for r in results],
     }

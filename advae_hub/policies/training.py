@@ -22,10 +22,11 @@ import torch
 
 from ..errors import ConfigError
 from ..models import PretrainedLoadError
+from ..train.checkpoint import read_checkpoint_meta
 from ..train.state import ShuffledBatches, TrainingRun, TrainObjects
 from ..utils.io import atomic_dir_write
 from ..utils.progress import progress_bar, quiet_libraries
-from .advae_act.configuration_advae_act import ADVAEACTConfig
+from .advae_act.configuration_advae_act import DEPRECATED_FIELDS, OLD_PAIR_FEATURES, ADVAEACTConfig
 
 # Config fields that are filled in while the policy is built or do not change training.
 _UNTRAINED_FIELDS = (
@@ -42,6 +43,25 @@ _UNTRAINED_FIELDS = (
 )
 
 LR_SCHEDULES = ("cosine", "constant")
+
+
+def checkpointed_policy_settings(encoded: dict, run: TrainingRun | None = None) -> dict:
+    """The policy settings a checkpoint records (the draccus encoding of its config, less ``_UNTRAINED_FIELDS``
+    and the deprecated fields). A run whose newest checkpoint was written before ``object_selection`` replaced
+    ``use_relation_embeddings`` and ``selection`` (and ``pair_features`` was renamed ``encoder_embedding`` /
+    ``box_displacement``) resumes in that checkpoint's spelling of the same settings."""
+    policy = {k: v for k, v in encoded.items() if k not in _UNTRAINED_FIELDS and k not in DEPRECATED_FIELDS}
+    ckpt = run.latest() if run is not None else None
+    saved = ((read_checkpoint_meta(ckpt).get("settings") or {}).get("policy") or {}) if ckpt else {}
+    if "use_relation_embeddings" not in saved or "object_selection" not in policy:
+        return policy
+    old = {k: v for k, v in policy.items() if k != "object_selection"}
+    mode = policy["object_selection"]
+    old["use_relation_embeddings"] = mode != "none"
+    # the pixels-only baseline ignored selection: keep whatever the checkpoint says
+    old["selection"] = saved.get("selection", "head") if mode == "none" else mode
+    old["pair_features"] = {v: k for k, v in OLD_PAIR_FEATURES.items()}.get(policy["pair_features"])
+    return old
 
 
 @dataclass
@@ -64,7 +84,7 @@ class TrainPolicyConfig:
     checkpoint_every: steps between checkpoints (one is also written every 300 s).
     progress: progress bar.
     policy: the advae_act policy (``--policy.encoder``, ``--policy.freeze_encoder``, ``--policy.dim_model``...;
-        the pixels-only baseline is ``--policy.use_relation_embeddings=false --policy.encoder=null
+        the pixels-only baseline is ``--policy.object_selection=none --policy.encoder=null
         --policy.act_sees_images=true``).
     """
 
@@ -177,7 +197,7 @@ def train_policy(
     encoded = draccus.encode(config)
     settings = {
         "policy_type": config.type,
-        "policy": {k: v for k, v in encoded.items() if k not in _UNTRAINED_FIELDS},
+        "policy": checkpointed_policy_settings(encoded, run if resume else None),
         "episodes": f"{episodes.recipe.name}@{episodes.recipe.version}",
         "demos": chosen,
         "steps": steps,

@@ -4,19 +4,22 @@ For every condition (1 and 2: the demos pick only the condition's training objec
 seed, trains each policy variant on that condition's demos and rolls it out on held-out layouts whose
 instructed object is a seen or an unseen one:
 
-- ``relation``: ``advae_act`` with the frozen zoo encoder (the relation head picks the object; ACT learns on the
-  demonstrated target's features, ``act_input="target"``);
-- ``oracle``: that same policy evaluated with ``selection="oracle"``: its own ACT given the instructed object
-  (perfect selection: what is left is imitation; it trains nothing of its own);
+- ``relation``: ``advae_act`` with the frozen zoo encoder (``object_selection="head"`` on
+  ``pair_features="encoder_embedding"``: the relation head picks the object; ACT learns on the demonstrated
+  target's features, ``act_input="target"``);
+- ``oracle``: that same policy evaluated with ``object_selection="oracle"``: its own ACT given the instructed
+  object (perfect selection: what is left is imitation; it trains nothing of its own);
 - ``displacement``: the same head and ACT on reference-to-object box displacements instead of pair embeddings
-  (Table 2's upper bound: what the embeddings add beyond the boxes);
+  (``pair_features="box_displacement"``, no encoder; Table 2's upper bound: what the embeddings add beyond the
+  boxes);
 - ``relation-soft``: the relation policy with ACT on the head's softmax mix (``act_input="soft"``);
 - ``relation-embedding`` / ``oracle-embedding``: the relation policy whose ACT also reads the selected object's
   embedding beside its box (``act_reads_pair_features=True``, the default up to v1.2's study), and that policy
   given the instructed object;
-- ``pixels``: ACT on the image, told the relation (``--pixels-backbone``: the baseline every row is tested
-  against); ``pixels-resnet18-bn``, ``pixels-resnet18`` and ``pixels-encoder`` are the same policy on a named
-  image stream, rows of their own beside the baseline (which baseline is the stronger one, on the same layouts);
+- ``pixels``: ACT on the image, told the relation (``object_selection="none"``, ``--pixels-backbone``: the
+  baseline every row is tested against); ``pixels-resnet18-bn``, ``pixels-resnet18`` and ``pixels-encoder`` are
+  the same policy on a named image stream, rows of their own beside the baseline (which baseline is the stronger
+  one, on the same layouts);
 - ``relation-adapted``: the relation policy on the zoo encoder adapted to the arm's camera without labels
   (``advae-hub finetune --episodes advae-hub/tabletop-undirected``: its own losses on the relation crops of the
   undirected episodes, no selection loss), trained once for the study;
@@ -200,20 +203,22 @@ def variant_config(
 ) -> ADVAEACTConfig:
     if variant == "pixels":
         return ADVAEACTConfig(
-            use_relation_embeddings=False,
+            object_selection="none",
             pixels_backbone=pixels_backbone,
             encoder=encoder if pixels_backbone == "encoder" else None,
         )
     if variant == "displacement":
         return ADVAEACTConfig(
             encoder=None,
-            pair_features="displacement",
+            pair_features="box_displacement",
             act_sees_images=act_images,
             act_reads_pair_features=act_reads_pair_features,
             hold_selection=hold_selection,
         )
     if variant.startswith("oracle"):
-        raise ValueError("an oracle row is a relation policy evaluated with selection='oracle': it trains nothing")
+        raise ValueError(
+            "an oracle row is a relation policy evaluated with object_selection='oracle': it trains nothing"
+        )
     return ADVAEACTConfig(
         encoder=encoder,
         act_sees_images=act_images,
@@ -511,7 +516,7 @@ def study_jobs(a, out: Path, encoder_of) -> list[dict]:
                                     seed=layout_seed(seed, a.layouts_from),
                                     max_steps=a.max_steps,
                                     n_videos=a.videos if seed == a.seeds[0] else 0,
-                                    selection="oracle" if variant.startswith("oracle") else None,
+                                    object_selection="oracle" if variant.startswith("oracle") else None,
                                 ),
                             }
                         )

@@ -127,7 +127,7 @@ def test_held_out_tasks_follow_the_condition_split(arm_env):
 
 
 def test_pixels_only_baseline_is_told_the_relation(pick_mini, tmp_path):
-    cfg = ADVAEACTConfig(use_relation_embeddings=False, dim_model=32, dim_feedforward=64, n_heads=2)
+    cfg = ADVAEACTConfig(object_selection="none", dim_model=32, dim_feedforward=64, n_heads=2)
     out = train_policy(pick_mini, cfg, tmp_path / "pixels", steps=2, batch_size=4, progress=False)
     policy, pre, _ = load_policy(out)
     assert not hasattr(policy, "selection_head") and policy.config.env_state_feature.shape == (4,)
@@ -279,7 +279,7 @@ SMALL_ACT = dict(dim_model=32, dim_feedforward=64, n_heads=2)
 
 
 def test_oracle_selects_the_instructed_object_and_is_told_it_in_rollouts(pick_mini, encoder_dir, arm_env, tmp_path):
-    cfg = ADVAEACTConfig(encoder=str(encoder_dir), selection="oracle", **SMALL_ACT)
+    cfg = ADVAEACTConfig(encoder=str(encoder_dir), object_selection="oracle", **SMALL_ACT)
     out = train_policy(pick_mini, cfg, tmp_path / "oracle", steps=2, batch_size=4, progress=False)
     policy, pre, post = load_policy(out)
     assert not hasattr(policy, "selection_head")
@@ -295,7 +295,7 @@ def test_oracle_selects_the_instructed_object_and_is_told_it_in_rollouts(pick_mi
 def test_displacement_row_scores_box_displacements_without_an_encoder(pick_mini, tmp_path):
     from advae_hub.policies.advae_act.modeling_advae_act import displacement_features
 
-    cfg = ADVAEACTConfig(encoder=None, pair_features="displacement", act_reads_pair_features=True, **SMALL_ACT)
+    cfg = ADVAEACTConfig(encoder=None, pair_features="box_displacement", act_reads_pair_features=True, **SMALL_ACT)
     out = train_policy(pick_mini, cfg, tmp_path / "disp", steps=2, batch_size=4, progress=False)
     policy, pre, _ = load_policy(out)
     assert not hasattr(policy, "pair_encoder") and hasattr(policy, "selection_head")
@@ -316,15 +316,13 @@ def test_pixels_baseline_backbones(pick_mini, encoder_dir, tmp_path):
 
     from advae_hub.policies.advae_act.modeling_advae_act import EncoderFeatureMap
 
-    bn = ADVAEACTConfig(use_relation_embeddings=False, pixels_backbone="resnet18-bn", **SMALL_ACT)
+    bn = ADVAEACTConfig(object_selection="none", pixels_backbone="resnet18-bn", **SMALL_ACT)
     policy, _, _ = load_policy(train_policy(pick_mini, bn, tmp_path / "bn", steps=2, batch_size=4, progress=False))
     norms = [m for m in policy.model.backbone.modules() if isinstance(m, (FrozenBatchNorm2d, torch.nn.BatchNorm2d))]
     assert norms and all(type(m) is torch.nn.BatchNorm2d for m in norms)
     assert any(float(m.running_var.sub(1).abs().max()) > 0 for m in norms)  # trained: its statistics moved
 
-    enc = ADVAEACTConfig(
-        use_relation_embeddings=False, pixels_backbone="encoder", encoder=str(encoder_dir), **SMALL_ACT
-    )
+    enc = ADVAEACTConfig(object_selection="none", pixels_backbone="encoder", encoder=str(encoder_dir), **SMALL_ACT)
     policy, pre, _ = load_policy(train_policy(pick_mini, enc, tmp_path / "enc", steps=2, batch_size=4, progress=False))
     assert isinstance(policy.model.backbone, EncoderFeatureMap)
     zoo = ADVAE.from_pretrained(encoder_dir).pair_encoder.features.state_dict()
@@ -391,12 +389,12 @@ def test_teacher_forced_act_reads_the_demonstrated_target_in_training_and_the_he
 
 
 def test_a_relation_policy_evaluated_as_oracle_is_given_the_instructed_object(trained, arm_env, tmp_path):
-    cfg = PolicyEvalConfig(condition=1, split="seen", n_layouts=2, max_steps=2, n_videos=0, selection="oracle")
+    cfg = PolicyEvalConfig(condition=1, split="seen", n_layouts=2, max_steps=2, n_videos=0, object_selection="oracle")
     rep = evaluate_policy(trained, cfg, env=arm_env, progress=False, output_dir=tmp_path, name="oracle")
     assert rep["head_selection_accuracy"] == 1.0 and all(x["selected"] == x["target"] for x in rep["rollouts"])
     assert (tmp_path / "oracle_c1_seen.json").exists()
-    with pytest.raises(ValueError, match="selection must be"):
-        PolicyEvalConfig(selection="random")
+    with pytest.raises(ValueError, match="object_selection must be"):
+        PolicyEvalConfig(object_selection="random")
 
 
 def test_a_policy_saved_before_act_input_existed_keeps_its_soft_mix(trained, tmp_path):
@@ -410,7 +408,7 @@ def test_a_policy_saved_before_act_input_existed_keeps_its_soft_mix(trained, tmp
 
 
 def test_teacher_forced_policy_holds_the_oracles_act_bit_for_bit(pick_mini, encoder_dir, tmp_path):
-    # what makes "the relation policy evaluated with selection=oracle" the oracle row: its ACT is the one an
+    # what makes "the relation policy evaluated with object_selection=oracle" the oracle row: its ACT is the one an
     # oracle policy trains (the head learns beside it and never reaches ACT's weights)
     kw = dict(encoder=str(encoder_dir), **SMALL_ACT)
     rel = load_policy(
@@ -421,7 +419,7 @@ def test_teacher_forced_policy_holds_the_oracles_act_bit_for_bit(pick_mini, enco
     oracle = load_policy(
         train_policy(
             pick_mini,
-            ADVAEACTConfig(selection="oracle", **kw),
+            ADVAEACTConfig(object_selection="oracle", **kw),
             tmp_path / "oracle",
             steps=3,
             batch_size=4,

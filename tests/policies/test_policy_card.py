@@ -61,7 +61,8 @@ def test_a_saved_policy_has_a_card_naming_its_encoder(encoder_dir, tmp_path):
 
 
 def test_the_pixels_only_baseline_says_it_reads_no_encoder(tmp_path):
-    cfg = ADVAEACTConfig(use_relation_embeddings=False, encoder=None, act_sees_images=True, **TINY_ACT, **_features())
+    cfg = ADVAEACTConfig(object_selection="none", encoder=None, act_sees_images=True, **TINY_ACT, **_features())
     ADVAEACTPolicy(cfg).save_pretrained(tmp_path / "pixels")
     text = ModelCard.load(tmp_path / "pixels" / "README.md").text
     assert "pixels-only baseline" in text and "**pair encoder:** none" in text and "not recorded with this save" in text
+    assert "**object selection:** `none` (the pixels-only baseline" in text

@@ -150,7 +150,7 @@ def test_named_pixels_backbones_are_policies_of_their_own(study):
     assert study.trained_policy("displacement", "encoder") == ("displacement", "encoder", "displacement")
     assert set(study.VARIANTS) >= {"pixels-resnet18-bn", "pixels-resnet18", "pixels-encoder"}
     cfg = study.variant_config("pixels", "advae-tabletop", False, "resnet18-bn")
-    assert (cfg.use_relation_embeddings, cfg.pixels_backbone, cfg.encoder) == (False, "resnet18-bn", None)
+    assert (cfg.object_selection, cfg.pixels_backbone, cfg.encoder) == ("none", "resnet18-bn", None)
 
 
 def test_embedding_reading_rows_and_validation_layouts(study):
@@ -164,6 +164,26 @@ def test_embedding_reading_rows_and_validation_layouts(study):
     study_seeds = {study.layout_seed(s) + 10 * c + k for s in range(5) for c in (0, 1, 2) for k in (0, 1)}
     val_seeds = {study.layout_seed(s, "validation") + 10 * c + k for s in range(5) for c in (0, 1, 2) for k in (0, 1)}
     assert len(val_seeds) == 30 and not study_seeds & val_seeds  # settings are never chosen on study layouts
+
+
+@pytest.mark.filterwarnings("error::FutureWarning")  # the study spells every mode with the current names
+def test_variants_are_built_with_the_named_modes(study, tmp_path):
+    modes = {
+        v: (c.object_selection, c.pair_features, c.encoder)
+        for v in ("relation", "displacement", "pixels")
+        for c in [study.variant_config(v, "advae-tabletop", False, "resnet18")]
+    }
+    assert modes == {
+        "relation": ("head", "encoder_embedding", "advae-tabletop"),
+        "displacement": ("head", "box_displacement", None),
+        "pixels": ("none", "encoder_embedding", None),  # pair_features plays no part without the relation pathway
+    }
+    with pytest.raises(ValueError, match="object_selection='oracle'"):
+        study.variant_config("oracle", "advae-tabletop", False)
+    cfg = study.PolicyStudyConfig(conditions=(1,), seeds=(0,), variants=("relation", "oracle", "displacement"))
+    jobs = study.study_jobs(cfg, tmp_path, lambda variant: None if variant == "displacement" else "advae-tabletop")
+    evals = {e["name"]: e["config"].object_selection for j in jobs for e in j["evals"]}
+    assert evals == {"relation-s0": None, "oracle-s0": "oracle", "displacement-s0": None}
 
 
 NARROW = {"hidden_dims": (8, 8, 16, 16, 16), "latent_dim": 16}

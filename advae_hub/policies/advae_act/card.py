@@ -13,7 +13,7 @@ TAGS = ("advae_act", "advae_hub", "lerobot", "robotics", "spatial-relations")
 
 
 def _what(config) -> str:
-    if not config.use_relation_embeddings:
+    if not config.relation_pathway:
         told = (
             " It is told the instructed relation as a one-hot environment state."
             if config.instruct_pixels_only
@@ -31,10 +31,10 @@ def _what(config) -> str:
     pick = {
         "head": "a relation-selection head picks the object the instruction names from",
         "oracle": "the instructed object itself (an oracle: the environment supplies it) stands in for a pick among",
-    }[config.selection]
+    }[config.object_selection]
     features = (
         "the pair embeddings e_ij of the scene's reference-object pairs"
-        if config.pair_features == "embedding"
+        if config.pair_features == "encoder_embedding"
         else "the reference-to-object box displacements (no encoder)"
     )
     return (
@@ -49,9 +49,9 @@ def _what(config) -> str:
 def encoder_line(config) -> str:
     """What the card says of the pair encoder: its name (zoo name, directory or Hub id) and architecture."""
     arch = config.encoder_arch or {}
-    if not config.use_relation_embeddings and config.pixels_backbone != "encoder":
+    if not config.relation_pathway and config.pixels_backbone != "encoder":
         return "none (the pixels-only baseline reads no pair encoder)"
-    if config.use_relation_embeddings and config.pair_features != "embedding":
+    if config.relation_pathway and config.pair_features != "encoder_embedding":
         return "none (the head scores box displacements)"
     name = f"`{config.encoder}`" if config.encoder else "the pair encoder saved in this checkpoint"
     shape = (
@@ -61,6 +61,18 @@ def encoder_line(config) -> str:
     )
     how = "frozen" if config.freeze_encoder else "fine-tuned with the policy"
     return f"{name}{shape}, {how}"
+
+
+def selection_line(config) -> str:
+    """What the card says of the object selection: ``object_selection`` on which ``pair_features``, ACT's input
+    and whether the pick is held."""
+    if not config.relation_pathway:
+        return "`none` (the pixels-only baseline: no relation pathway)"
+    held = "the first pick held for the episode" if config.hold_selection else "a new pick every action chunk"
+    return (
+        f"`{config.object_selection}` on `{config.pair_features}` pair features, ACT input `{config.act_input}`, "
+        + held
+    )
 
 
 def policy_card(
@@ -109,8 +121,7 @@ def policy_card(
 {_what(config)}
 
 - **pair encoder:** {encoder_line(config)}
-- **selection:** `{config.selection}` on `{config.pair_features}` features, ACT input `{config.act_input}`, \
-{"the first pick held for the episode" if config.hold_selection else "a new pick every action chunk"}
+- **object selection:** {selection_line(config)}
 - **demonstrations:** {demo_text}
 - **camera:** {f"`{config.image_key}` (the pair crops are cut from it)" if config.image_key else "read by ACT's image stream"}
 

@@ -2,18 +2,26 @@
 
 from __future__ import annotations
 
+import json
+import warnings
 from dataclasses import dataclass, field
+from pathlib import Path
 
+from huggingface_hub.constants import CONFIG_NAME
 from lerobot.configs.policies import PreTrainedConfig
 from lerobot.configs.types import NormalizationMode
 from lerobot.policies.act.configuration_act import ACTConfig
 
 from ...errors import ConfigError
 
-SELECTIONS = ("head", "oracle")
+OBJECT_SELECTIONS = ("head", "oracle", "none")
 ACT_INPUTS = ("soft", "target")
-PAIR_FEATURES = ("embedding", "displacement")
+PAIR_FEATURES = ("encoder_embedding", "box_displacement")
 PIXELS_BACKBONES = ("resnet18", "resnet18-bn", "encoder")
+# The values pair_features had before it said where its features come from (still read, with a FutureWarning).
+OLD_PAIR_FEATURES = {"embedding": "encoder_embedding", "displacement": "box_displacement"}
+# Fields replaced by object_selection: a config.json or a flag with them still works, with a FutureWarning.
+DEPRECATED_FIELDS = ("use_relation_embeddings", "selection")
 
 
 @PreTrainedConfig.register_subclass("advae_act")
@@ -21,8 +29,20 @@ PIXELS_BACKBONES = ("resnet18", "resnet18-bn", "encoder")
 class ADVAEACTConfig(ACTConfig):
     """ACT with relation embeddings. Defaults are sized to train on CPU and to need no download.
 
-    Relation pathway:
-        use_relation_embeddings: False gives the pixels-only baseline (plain ACT on images and joint state).
+    What ACT acts on:
+        object_selection: who picks the one object of the scene whose features ACT reads: ``head`` (the
+            relation-selection head scores every reference-object pair's ``pair_features`` for the instructed
+            relation), ``oracle`` (no head: the instructed object itself, read from ``target_feature``, which the
+            environment must then supply at inference too; perfect selection, so what is left of the gap is
+            imitation) or ``none`` (the pixels-only baseline: no relation pathway, no pair embeddings and no
+            boxes; plain ACT on the camera image and joint state, see ``instruct_pixels_only`` and
+            ``pixels_backbone``).
+        pair_features: what describes a reference-object pair to the head (and, with ``act_reads_pair_features``,
+            to ACT): ``encoder_embedding`` (the pair encoder's embedding e_ij of the pair's crops) or
+            ``box_displacement`` (the reference-to-object box-centre displacement, Table 2's upper bound: no
+            encoder at all, it shows what the embeddings add beyond the boxes). The old values ``embedding`` and
+            ``displacement`` still read, with a FutureWarning.
+    Relation pathway (object_selection head or oracle):
         encoder: pair encoder to start from (zoo name, directory or Hub id); its pair embeddings of the
             scene's reference-object pairs are scored by the selection head.
         encoder_arch: architecture of that encoder, filled in when the policy is first built so a saved
@@ -34,18 +54,19 @@ class ADVAEACTConfig(ACTConfig):
         selection_weight: weight of the selection cross-entropy in the loss.
         act_input: which object's features ACT reads: ``target`` (teacher forcing, the default: in training the
             demonstrated target's, at inference the head's pick; imitation and selection learn apart, ACT never
-            sees a box blurred between two objects, and the same policy evaluated with ``selection="oracle"`` is
-            its own oracle row) or ``soft`` (the head's softmax-weighted mix of every object's embedding and box,
-            ACT's loss then also trains the head). Chosen on validation layouts (reports/policy-study).
+            sees a box blurred between two objects, and the same policy evaluated with
+            ``object_selection="oracle"`` is its own oracle row) or ``soft`` (the head's softmax-weighted mix of
+            every object's embedding and box, ACT's loss then also trains the head). Chosen on validation layouts
+            (reports/policy-study).
         hold_selection: at inference, keep the object the head picks on an episode's first frame for the rest
             of the episode (boxes come in layout order, so the same object is followed from frame to frame) instead
             of picking again every action chunk: once the arm reaches in it hides objects, the instructed one
             among them, and a new pick then sends the arm to another object. ``reset()`` starts a new episode.
             Chosen on validation layouts (README); a policy saved before it existed keeps picking every chunk.
         act_reads_pair_features: ACT also reads the selected object's pair features (its embedding e_ij, or its
-            displacement) beside its box (True), or the box alone (False, the default: where to grasp is in the
-            box; an object the demos never picked has pair features ACT never saw, its box does not). Chosen on
-            validation layouts (README); a policy saved before it existed reads its pair features.
+            box displacement) beside its box (True), or the box alone (False, the default: where to grasp is in
+            the box; an object the demos never picked has pair features ACT never saw, its box does not). Chosen
+            on validation layouts (README); a policy saved before it existed reads its pair features.
         head_hidden: width of the selection head.
         box_frequencies: the selected object's box (centre and size, as fractions of the image) reaches ACT
             with sin/cos features at this many octaves (0: the 4 raw numbers). Without them the 4 box numbers
@@ -55,20 +76,18 @@ class ADVAEACTConfig(ACTConfig):
             through the pair encoder): 0.7 M ACT weights instead of 11.9 M with the ResNet18; on 2 CPU cores
             ~14 training steps/s of batch 16 against ~2.6.
         image_key: the camera feature the pair crops are cut from; filled in when the policy is first built.
-    Bounds of the relation policy (the same ACT and the same object features; only the choice differs):
-        selection: ``head`` (the relation head picks the object) or ``oracle`` (the instructed object itself,
-            read from ``target_feature``, which the environment must then supply at inference too: perfect
-            selection, so what is left of the gap is imitation).
-        pair_features: what the head scores and ACT reads beside the box: ``embedding`` (the pair encoder's
-            e_ij) or ``displacement`` (the reference-to-object box-centre displacement, Table 2's upper bound;
-            no encoder: it shows what the embeddings add beyond the boxes).
-    Pixels-only baseline (use_relation_embeddings=False):
+    Pixels-only baseline (object_selection none):
         instruct_pixels_only: give the baseline the instruction as a one-hot relation (ACT's environment
             state), so it is told what to pick, as the relation policy is; False gives plain ACT.
         pixels_backbone: ACT's image stream: ``resnet18`` (LeRobot's ResNet18, frozen batch-norm, from random
             initialisation: no ImageNet weights offline), ``resnet18-bn`` (the same with trainable batch-norm),
             or ``encoder`` (the conv stack of ``encoder``'s pair encoder on the whole frame: features pretrained on
             these scenes, no boxes; frozen with ``freeze_encoder``).
+    Deprecated (replaced by object_selection; a saved config.json or a flag with them still works, with a warning):
+        use_relation_embeddings: deprecated, use ``object_selection``: ``false`` is ``object_selection=none`` (the
+            pixels-only baseline), ``true`` the relation pathway (``object_selection`` head or oracle).
+        selection: deprecated, use ``object_selection``: ``head`` or ``oracle`` is ``object_selection`` head or
+            oracle.
     LeRobot's own policy settings (``PreTrainedConfig``, ``ACTConfig``):
         device: where the policy is built, trained and run (``cuda``, ``cuda:0``, ``cpu`` or ``mps``; None, or a
             device that is not there: the best one available).
@@ -85,7 +104,8 @@ class ADVAEACTConfig(ACTConfig):
         optimizer_lr_backbone: learning rate of ACT's own ResNet image stream (``act_sees_images``).
     """
 
-    use_relation_embeddings: bool = True
+    object_selection: str = "head"
+    pair_features: str = "encoder_embedding"
     encoder: str | None = "advae-tabletop"
     encoder_arch: dict | None = None
     freeze_encoder: bool = True
@@ -100,10 +120,11 @@ class ADVAEACTConfig(ACTConfig):
     box_frequencies: int = 6
     act_sees_images: bool = False
     image_key: str | None = None
-    selection: str = "head"
-    pair_features: str = "embedding"
     instruct_pixels_only: bool = True
     pixels_backbone: str = "resnet18"
+    # Deprecated: read into object_selection by __post_init__, then None (a new config.json leaves them out).
+    use_relation_embeddings: bool | None = None
+    selection: str | None = None
 
     # ACT, small and offline by default (ResNet18 from scratch; ImageNet weights would need the network).
     # The scripted demos are deterministic, so no CVAE; pre-norm without dropout at lr 1e-3 (cosine-decayed
@@ -135,8 +156,9 @@ class ADVAEACTConfig(ACTConfig):
 
     def __post_init__(self):
         super().__post_init__()
+        self._read_deprecated()
         for name, allowed in (
-            ("selection", SELECTIONS),
+            ("object_selection", OBJECT_SELECTIONS),
             ("pair_features", PAIR_FEATURES),
             ("pixels_backbone", PIXELS_BACKBONES),
             ("act_input", ACT_INPUTS),
@@ -144,19 +166,79 @@ class ADVAEACTConfig(ACTConfig):
             if getattr(self, name) not in allowed:
                 raise ConfigError(f"{name} must be one of {allowed}, got {getattr(self, name)!r}")
         if (
-            self.use_relation_embeddings
-            and self.pair_features == "embedding"
+            self.relation_pathway
+            and self.pair_features == "encoder_embedding"
             and not (self.encoder or self.encoder_arch)
         ):
             raise ConfigError(
-                "advae_act with pair_features='embedding' needs `encoder` (a zoo name, directory or Hub id); "
-                "the pixels-only baseline is use_relation_embeddings=false"
+                "advae_act with pair_features='encoder_embedding' needs `encoder` (a zoo name, directory or Hub "
+                "id); pair_features='box_displacement' needs none, and the pixels-only baseline is "
+                "object_selection='none'"
             )
-        if (
-            not self.use_relation_embeddings
-            and self.pixels_backbone == "encoder"
-            and not (self.encoder or self.encoder_arch)
-        ):
+        if not self.relation_pathway and self.pixels_backbone == "encoder" and not (self.encoder or self.encoder_arch):
             raise ConfigError(
                 "pixels_backbone='encoder' needs `encoder` (the zoo encoder whose conv stack reads the frame)"
             )
+
+    @property
+    def relation_pathway(self) -> bool:
+        """Whether the policy has the relation pathway (the object ACT acts on, picked by the head or the oracle):
+        every ``object_selection`` but ``none``, the pixels-only baseline."""
+        return self.object_selection != "none"
+
+    def _read_deprecated(self) -> None:
+        """Map the fields and values ``object_selection`` and ``pair_features`` replaced onto them (with a
+        FutureWarning naming the replacement), so that policies saved with them, and their flags, keep working;
+        a deprecated field that contradicts ``object_selection`` is a ConfigError."""
+        if self.pair_features in OLD_PAIR_FEATURES:
+            new = OLD_PAIR_FEATURES[self.pair_features]
+            _deprecated(f"advae_act's pair_features={self.pair_features!r} is deprecated: use pair_features={new!r}")
+            self.pair_features = new
+        old, implied = {}, None
+        if self.selection is not None:
+            if self.selection not in ("head", "oracle"):
+                raise ConfigError(
+                    f"selection (deprecated: use object_selection) must be head or oracle, got {self.selection!r}"
+                )
+            old["selection"] = self.selection
+            # "head" was selection's default, written into every config.json: it says nothing on its own
+            implied = "oracle" if self.selection == "oracle" else None
+        if self.use_relation_embeddings is not None:
+            old["use_relation_embeddings"] = self.use_relation_embeddings
+            if not self.use_relation_embeddings:
+                implied = "none"  # the pixels-only baseline, whatever selection said (it ignored selection)
+        if not old:
+            return
+        given = ", ".join(f"{k}={str(v).lower() if isinstance(v, bool) else v}" for k, v in old.items())
+        if implied is not None and self.object_selection not in ("head", implied):
+            # object_selection is not its default: it was given, and the deprecated fields say otherwise
+            raise ConfigError(
+                f"advae_act got object_selection={self.object_selection} and the deprecated {given}, which means "
+                f"object_selection={implied}: give object_selection alone, without {' or '.join(old)}"
+            )
+        if self.use_relation_embeddings and self.object_selection == "none":
+            raise ConfigError(
+                "advae_act got object_selection=none (the pixels-only baseline) and the deprecated "
+                f"{given} (the relation pathway): give object_selection alone, without {' or '.join(old)}"
+            )
+        if implied is not None:
+            self.object_selection = implied
+        _deprecated(
+            f"advae_act's {given} is deprecated: use object_selection={self.object_selection} "
+            f"(one of {'/'.join(OBJECT_SELECTIONS)}; none is the pixels-only baseline)"
+        )
+        self.use_relation_embeddings = self.selection = None
+
+    def _save_pretrained(self, save_directory: Path) -> None:
+        """LeRobot's config.json, without the deprecated fields (None once read)."""
+        super()._save_pretrained(save_directory)
+        path = Path(save_directory) / CONFIG_NAME
+        saved = json.loads(path.read_text())
+        for name in DEPRECATED_FIELDS:
+            if saved.get(name, 0) is None:
+                del saved[name]
+        path.write_text(json.dumps(saved, indent=4))
+
+
+def _deprecated(message: str) -> None:
+    warnings.warn(message, FutureWarning, stacklevel=5)

@@ -4,10 +4,10 @@ selected object's box (with Fourier features; with ``act_reads_pair_features`` i
 environment state: in training the demonstrated target's (teacher forcing, ``act_input="target"``) or the head's
 softmax mix (``"soft"``), at inference the head's pick (held for the episode, ``hold_selection``) or that mix.
 By default ACT has no image stream of its own. Trained with ACT's loss plus the selection cross-entropy on the
-demonstrated target. ``selection="oracle"`` gives ACT the instructed object, ``pair_features="displacement"``
-puts the head (and, with ``act_reads_pair_features``, ACT) on box displacements. With
-``use_relation_embeddings=False`` it is the pixels-only baseline: ACT on the image (``pixels_backbone``) and
-joint state, with the instructed relation as a one-hot environment state.
+demonstrated target. ``object_selection="oracle"`` gives ACT the instructed object instead of the head's pick,
+``pair_features="box_displacement"`` puts the head (and, with ``act_reads_pair_features``, ACT) on box
+displacements (no encoder). ``object_selection="none"`` is the pixels-only baseline: no relation pathway, ACT on
+the image (``pixels_backbone``) and joint state, with the instructed relation as a one-hot environment state.
 """
 
 from __future__ import annotations
@@ -107,8 +107,8 @@ class ADVAEACTPolicy(ACTPolicy):
 
     def __init__(self, config: ADVAEACTConfig, **kwargs):
         encoder = None
-        if config.use_relation_embeddings:
-            if config.pair_features == "embedding":
+        if config.relation_pathway:
+            if config.pair_features == "encoder_embedding":
                 encoder = _pair_encoder(config)
                 d = encoder.fc_mu.out_features
             else:
@@ -117,7 +117,7 @@ class ADVAEACTPolicy(ACTPolicy):
             config.image_key = config.image_key or next(iter(config.image_features), None)
             if config.image_key is None:
                 raise ConfigError(
-                    "advae_act with relation embeddings needs a camera image feature (pair crops are cut "
+                    "advae_act with a relation pathway needs a camera image feature (pair crops are cut "
                     "from it and boxes are measured in its pixels)"
                 )
             if not config.act_sees_images:  # ACT gets no ResNet stream; the image only feeds the pair encoder
@@ -126,18 +126,18 @@ class ADVAEACTPolicy(ACTPolicy):
                 }
         elif config.instruct_pixels_only:
             env_dim = len(RELATIONS)
-        if not config.use_relation_embeddings and config.pixels_backbone == "encoder":
+        if not config.relation_pathway and config.pixels_backbone == "encoder":
             encoder = _pair_encoder(config)
-        if config.use_relation_embeddings or config.instruct_pixels_only:
+        if config.relation_pathway or config.instruct_pixels_only:
             config.input_features[OBS_ENV_STATE] = PolicyFeature(type=FeatureType.ENV, shape=(env_dim,))
         super().__init__(config, **kwargs)
-        if config.use_relation_embeddings:
+        if config.relation_pathway:
             if encoder is not None:
                 self.pair_encoder = encoder
                 self.crop = ADVAEConfig.from_dict(config.encoder_arch).crop  # the encoder's own preprocessing
                 if config.freeze_encoder:
                     self.pair_encoder.requires_grad_(False)
-            if config.selection == "head":
+            if config.object_selection == "head":
                 self.selection_head = RelationSelectionHead(d + len(RELATIONS), config.head_hidden)
         elif config.image_features:
             if config.pixels_backbone == "resnet18-bn":
@@ -222,7 +222,7 @@ class ADVAEACTPolicy(ACTPolicy):
         images = batch[cfg.image_key]
         b, size = images.shape[0], float(images.shape[-1])
         boxes = batch[cfg.boxes_feature].reshape(b, cfg.n_objects, 4).float()
-        if cfg.pair_features == "embedding":
+        if cfg.pair_features == "encoder_embedding":
             # On the batch's device. An object the arm hides has the box (-1, -1, -1, -1): its pair crop is zero.
             _, pairs, visible = scene_crops(images.float(), boxes, self.crop, allow_hidden=True)
             self.pair_encoder.train(self.training and not cfg.freeze_encoder)
@@ -263,7 +263,7 @@ class ADVAEACTPolicy(ACTPolicy):
         """The batch with ACT's environment state filled in, and the selection energies (None without a head)."""
         cfg = self.config
         batch = dict(batch)
-        if not cfg.use_relation_embeddings:
+        if not cfg.relation_pathway:
             if cfg.instruct_pixels_only:
                 b = batch[OBS_STATE].shape[0]
                 batch[OBS_ENV_STATE] = self._instruction(batch, b, batch[OBS_STATE].device)
@@ -274,19 +274,19 @@ class ADVAEACTPolicy(ACTPolicy):
         if cfg.act_reads_pair_features:
             feats = torch.cat([e, feats], dim=-1)
         target = batch.get(cfg.target_feature)
-        if cfg.selection == "oracle" and target is None:
+        if cfg.object_selection == "oracle" and target is None:
             raise ValueError(
                 f"an oracle advae_act policy reads the instructed object from batch[{cfg.target_feature!r}] "
                 "(layout index, 1..): the environment must supply it at inference too"
             )
         energies = None
-        if cfg.selection == "head":
+        if cfg.object_selection == "head":
             rel = self._instruction(batch, b, e.device)
             energies = mask_hidden(
                 self.selection_head(torch.cat([e, rel[:, None].expand(-1, e.shape[1], -1)], dim=-1)), visible
             )
         head_pick = energies.detach().argmax(-1) if energies is not None else None
-        if cfg.selection == "oracle" or (cfg.act_input == "target" and self.training and target is not None):
+        if cfg.object_selection == "oracle" or (cfg.act_input == "target" and self.training and target is not None):
             pick = target.reshape(-1).long().to(e.device).sub(1).clamp_min(0)  # the instructed / demonstrated object
         else:
             pick = head_pick
@@ -311,9 +311,10 @@ class ADVAEACTPolicy(ACTPolicy):
     def select_object(self, batch) -> torch.Tensor:
         """The index (into the layout, 1..) of the object the head (or the oracle) selects for the instruction.
         With ``hold_selection`` it is the episode's first pick until ``reset()``."""
-        if not self.config.use_relation_embeddings:
+        if not self.config.relation_pathway:
             raise ValueError(
-                "this is a pixels-only advae_act policy (use_relation_embeddings=False): it has no selection head"
+                "this is a pixels-only advae_act policy (object_selection='none'): it has no selection head and "
+                "selects no object"
             )
         self._relations(batch)
         return self.last_selection
