@@ -58,7 +58,7 @@ def observation_batch(obs, task: str, target: int | None = None, target_key: str
 
 def rollout(policy, pre, post, env, layout, relation: str, max_steps: int = 50) -> RolloutResult:
     """Run the policy from the home pose on ``layout`` with the instruction for ``relation``."""
-    from ..robot.env import GRIPPER_OPEN
+    from ..robot.env import EE_DIM, GRIPPER_OPEN
     from ..robot.episodes import task_string
     from ..robot.expert import lifted_objects, picked_only
     from ..sim.layout import compute_relations
@@ -83,7 +83,7 @@ def rollout(policy, pre, post, env, layout, relation: str, max_steps: int = 50) 
         if closed_on < 0 and action[-1] < GRIPPER_OPEN / 2:  # the first command to close the gripper
             d = np.linalg.norm(obs.object_poses[:, :2] - obs.tcp[None, :2], axis=1)
             reach, closed_on = float(d[target]), int(np.argmin(d))
-        obs = env.step(action)
+        obs = env.step_ee(action) if action.shape == (EE_DIM,) else env.step(action)  # end-effector or joints
         frames.append(obs.image)
     lifted = [int(i) for i in lifted_objects(env, z0)]
     names = [env.cfg.scene.catalog.objects[int(i)].name for i in layout.object_ids]

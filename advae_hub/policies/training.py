@@ -170,21 +170,23 @@ def train_policy(
     if lr_schedule not in LR_SCHEDULES:
         raise ConfigError(f"lr_schedule must be one of {LR_SCHEDULES}, got {lr_schedule!r}")
     import draccus
-    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+    from lerobot.datasets.factory import resolve_delta_timestamps
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset, LeRobotDatasetMetadata
     from lerobot.policies.factory import make_policy, make_pre_post_processors
 
-    import advae_hub.policies.advae_act  # noqa: F401  (registers the policy type)
+    import advae_hub.policies.advae_act  # noqa: F401  (registers the policy types)
+    import advae_hub.policies.advae_diffusion  # noqa: F401
 
     torch.manual_seed(seed)
-    fps = episodes.recipe.env.control_hz
     chosen = episodes.successful_episodes() if successful_only else None
     with quiet_libraries(getattr(episodes, "verbose", None)):
+        meta = LeRobotDatasetMetadata(episodes.recipe.name, root=episodes.root)
         ds = LeRobotDataset(
             episodes.recipe.name,
             root=episodes.root,
             video_backend="pyav",
             episodes=chosen,
-            delta_timestamps={"action": [i / fps for i in range(config.chunk_size)]},
+            delta_timestamps=resolve_delta_timestamps(config, meta),  # the policy's action chunk / observation window
         )
     config.device = "cpu" if not torch.cuda.is_available() else config.device or "cuda"
     out = Path(output_dir)
@@ -297,7 +299,8 @@ def load_policy(path: str | Path):
     from lerobot.configs.policies import PreTrainedConfig
     from lerobot.policies.factory import get_policy_class, make_pre_post_processors
 
-    import advae_hub.policies.advae_act  # noqa: F401
+    import advae_hub.policies.advae_act  # noqa: F401  (registers the policy types)
+    import advae_hub.policies.advae_diffusion  # noqa: F401
 
     if not (Path(path) / "config.json").is_file():
         raise PretrainedLoadError(f"{path} is not a policy directory written by train_policy (it has no config.json)")

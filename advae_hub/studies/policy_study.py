@@ -23,7 +23,15 @@ instructed object is a seen or an unseen one:
 - ``relation-adapted``: the relation policy on the zoo encoder adapted to the arm's camera without labels
   (``advae-hub finetune --episodes advae-hub/tabletop-undirected``: its own losses on the relation crops of the
   undirected episodes, no selection loss), trained once for the study;
-- ``relation-ft``: the relation policy with the encoder fine-tuned by the policy's losses.
+- ``relation-ft``: the relation policy with the encoder fine-tuned by the policy's losses;
+- ``relation-ee`` / ``oracle-ee``: the relation policy acting in the selected object's frame
+  (``action_space="object_ee"``: end-effector targets relative to the object's place, reached by inverse
+  kinematics), and that policy given the instructed object;
+- ``relation-dp`` / ``oracle-dp`` / ``relation-dp-ee`` / ``oracle-dp-ee``: the same rows for the Diffusion Policy
+  family (``advae_diffusion``).
+
+``--demo-set shapes`` trains on the shape-diverse demonstrations (a procedural shape family beside the paper's
+objects, without the condition's unseen shapes) instead of the paper-object demos.
 
 Every seed gets its own held-out layouts (layout seed 1000 + 100 * seed; ``--layouts-from validation``: 5000 +
 100 * seed, the layouts settings are chosen on, which no study uses) and every variant of a seed the same ones,
@@ -34,8 +42,11 @@ layouts) of the differences and Wilson intervals of the rates. Per-seed spreads 
 Resumable: finished policies and evaluations are kept and skipped on a rerun; a changed setting that would
 make them disagree is refused. Each (seed, condition, policy) is one job: ``--workers N`` runs N at a time in
 local processes, ``--executor ray [--address ...]`` as Ray tasks (docs/scaling.md); the results are the same.
-Writes ``results.md``, ``results.json`` (every run) and ``summary.json`` (one row per condition, split and
-variant) to ``--out``, and rollout videos of the first seed.
+Writes ``results.md``, ``results.json`` (every run), ``summary.json`` (one row per condition, split and
+variant: family, action space, pooled successes, Wilson interval, layout-paired p against pixels-only, and the
+results per instructed object) and ``rollouts.jsonl`` (one line per rollout: seed, condition, split, variant,
+layout, instructed and picked object, success, reach error) to ``--out``, and rollout videos of the first seed.
+``summary_table`` makes the README's table from ``summary.json``.
 
     advae-hub study policy --conditions 1 2 --seeds 0 1 2 --demos-version v1.3   # the defaults
     .venv/bin/python scripts/policy_study.py --conditions 1 2 --seeds 0 1 2      # the same (a thin wrapper)
@@ -49,6 +60,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import time
+from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -65,6 +77,10 @@ from ..sim.layout import RELATIONS
 from ..utils.executor import check_executor_args
 
 DEMOS = {0: "advae-hub/tabletop-pick", 1: "advae-hub/tabletop-pick-c1", 2: "advae-hub/tabletop-pick-c2"}
+# Shape-diverse demonstrations: the paper's objects and a procedural shape family that leaves out the condition's
+# unseen shapes (robot.episodes.shape_diverse_recipe).
+SHAPE_DEMOS = {1: "advae-hub/tabletop-pick-c1-shapes", 2: "advae-hub/tabletop-pick-c2-shapes"}
+DEMO_SETS = {"paper": DEMOS, "shapes": SHAPE_DEMOS}
 METRICS = ("success_rate", "closed_on_target_rate", "median_reach_error_m", "head_selection_accuracy")
 SPLITS = ("seen", "unseen")
 BASELINE = "pixels"
@@ -78,6 +94,12 @@ VARIANTS = {
     "relation-soft": "advae_act, ACT on the head's soft mix",
     "relation-embedding": "advae_act, ACT reads the selected object's embedding too",
     "oracle-embedding": "oracle of the embedding-reading ACT: given the instructed object",
+    "relation-ee": "advae_act in the selected object's frame (end-effector actions)",
+    "oracle-ee": "oracle of the object-frame ACT: given the instructed object",
+    "relation-dp": "advae_diffusion (Diffusion Policy), frozen zoo encoder",
+    "oracle-dp": "oracle of advae_diffusion: given the instructed object",
+    "relation-dp-ee": "advae_diffusion in the selected object's frame",
+    "oracle-dp-ee": "oracle of the object-frame advae_diffusion",
     "pixels": "pixels only (ACT on the image, told the relation)",
     "pixels-resnet18-bn": "pixels only, LeRobot's ResNet18 with trainable batch-norm",
     "pixels-resnet18": "pixels only, LeRobot's ResNet18 with frozen batch-norm",
@@ -97,9 +119,15 @@ STUDY_SETTINGS = (
     "layouts_from",
     "act_reads_pair_features",
     "hold_selection",
+    "demo_set",
 )
 # What studies from before a setting existed ran with (their settings.json lacks it).
-EARLIER_SETTINGS = {"layouts_from": "study", "act_reads_pair_features": True, "hold_selection": False}
+EARLIER_SETTINGS = {
+    "layouts_from": "study",
+    "act_reads_pair_features": True,
+    "hold_selection": False,
+    "demo_set": "paper",
+}
 ADAPT_EPISODES = "advae-hub/tabletop-undirected"
 
 
@@ -122,6 +150,9 @@ class PolicyStudyConfig:
         encoder: the relation policies' encoder (a zoo name or a model folder).
         pixels_backbone: pixels-only ACT's image stream: resnet18, resnet18-bn or encoder (see
             ``ADVAEACTConfig.pixels_backbone``).
+        demo_set: ``paper`` (the condition's demos over the paper's objects, ``tabletop-pick-cN``) or ``shapes``
+            (``tabletop-pick-cN-shapes``: a procedural shape family beside them that leaves out the condition's
+            unseen shapes; conditions 1 and 2).
         demos_version: version of the condition's demo set (default: the newest, recorded in settings.json;
             the README's 3-seed study used v1.1).
         adapt_epochs: epochs of the relation-adapted variant's encoder adaptation.
@@ -150,6 +181,7 @@ class PolicyStudyConfig:
     variants: tuple[str, ...] = ("relation", "oracle", "pixels")
     encoder: str = "advae-tabletop"
     pixels_backbone: str = "encoder"
+    demo_set: str = "paper"
     demos_version: str | None = None
     adapt_epochs: int = 3
     adapt_lr: float = 5e-4
@@ -170,8 +202,13 @@ class PolicyStudyConfig:
 
     def __post_init__(self):
         self.conditions, self.seeds, self.variants = tuple(self.conditions), tuple(self.seeds), tuple(self.variants)
-        if not self.conditions or any(c not in DEMOS for c in self.conditions):
-            raise ConfigError(f"conditions must be some of {sorted(DEMOS)}, got {list(self.conditions)}")
+        if self.demo_set not in DEMO_SETS:
+            raise ConfigError(f"demo_set must be one of {tuple(DEMO_SETS)}, got {self.demo_set!r}")
+        sets = DEMO_SETS[self.demo_set]
+        if not self.conditions or any(c not in sets for c in self.conditions):
+            raise ConfigError(
+                f"conditions of demo_set {self.demo_set!r} must be some of {sorted(sets)}, got {list(self.conditions)}"
+            )
         if not self.seeds:
             raise ConfigError("seeds needs at least one seed")
         unknown = [v for v in self.variants if v not in VARIANTS]
@@ -219,7 +256,13 @@ def variant_config(
         raise ValueError(
             "an oracle row is a relation policy evaluated with object_selection='oracle': it trains nothing"
         )
+    action_space = "object_ee" if variant.endswith("-ee") else "joint"
+    if variant.startswith("relation-dp"):
+        from ..policies.advae_diffusion import ADVAEDiffusionConfig
+
+        return ADVAEDiffusionConfig(encoder=encoder, action_space=action_space, hold_selection=hold_selection)
     return ADVAEACTConfig(
+        action_space=action_space,
         encoder=encoder,
         act_sees_images=act_images,
         freeze_encoder=variant != "relation-ft",
@@ -227,6 +270,11 @@ def variant_config(
         act_reads_pair_features=act_reads_pair_features or variant == "relation-embedding",
         hold_selection=hold_selection,
     )
+
+
+def variant_family(variant: str) -> tuple[str, str]:
+    """(policy family, action space) of a variant's row: ``act`` or ``diffusion``, ``joint`` or ``object_ee``."""
+    return ("diffusion" if "-dp" in variant else "act"), ("object_ee" if variant.endswith("-ee") else "joint")
 
 
 def trained_policy(variant: str, pixels_backbone: str) -> tuple[str, str, str]:
@@ -280,8 +328,35 @@ def run_row(condition: int, seed: int, variant: str, split: str, report: dict, t
             "wrong_picks_of_training_objects": int(sum(r.objects[r.selected] in training for r in wrong)),
             "wrong_pick_chance": float(np.sum(chance)),
             "per_relation": summarize_rollouts(rolls)["per_relation"],
+            "per_object": {
+                name: [sum(r.success for r in rolls if r.objects[r.target] == name), count]
+                for name, count in sorted(Counter(r.objects[r.target] for r in rolls).items())
+            },
         }
     )
+
+
+def rollout_records(condition: int, seed: int, variant: str, split: str, report: dict) -> list[dict]:
+    """One record per rollout of an evaluation: who was instructed, who was picked, and how it went."""
+    return [
+        {
+            "seed": seed,
+            "condition": condition,
+            "split": split,
+            "variant": variant,
+            "layout_seed": report.get("seed"),
+            "layout": k,
+            "relation": x["relation"],
+            "instructed_object": x["objects"][x["target"]],
+            "picked_object": None if x["selected"] is None else x["objects"][x["selected"]],
+            "lifted_objects": [x["objects"][i] for i in x["lifted"]],
+            "success": bool(x["success"]),
+            "reach_error_m": x["reach_error_m"]
+            if x["reach_error_m"] is not None and np.isfinite(x["reach_error_m"])
+            else None,
+        }
+        for k, x in enumerate(report["rollouts"])
+    ]
 
 
 def _paired(sel: list[dict], base: list[dict]) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
@@ -314,10 +389,18 @@ def summarize_study(rows: list[dict]) -> list[dict]:
         k, n = sum(r["successes"] for r in sel), sum(r["n_rollouts"] for r in sel)
         rates = [r["success_rate"] for r in sel]
         heads = [r["head_selection_accuracy"] for r in sel if r["head_selection_accuracy"] is not None]
+        family, action_space = variant_family(variant)
+        per_object: dict[str, list[int]] = {}
+        for r in sel:
+            for name, (ok, count) in r.get("per_object", {}).items():
+                tally = per_object.setdefault(name, [0, 0])
+                tally[0], tally[1] = tally[0] + ok, tally[1] + count
         row = {
             "condition": c,
             "split": split,
             "variant": variant,
+            "family": family,
+            "action_space": action_space,
             "successes": k,
             "rollouts": n,
             "layouts": n,
@@ -328,6 +411,7 @@ def summarize_study(rows: list[dict]) -> list[dict]:
             "per_seed_std": float(np.std(rates, ddof=1)) if len(rates) > 1 else None,
             "head_accuracy": float(np.mean(heads)) if heads else None,
             "closed_on_target_rate": float(np.mean([r["closed_on_target_rate"] for r in sel])),
+            "per_object": {name: {"successes": a, "rollouts": b} for name, (a, b) in sorted(per_object.items())},
             "p_vs_pixels": None,
             "p_vs_pixels_holm": None,
             "diff_vs_pixels": None,
@@ -482,7 +566,7 @@ def study_jobs(a, out: Path, encoder_of) -> list[dict]:
                         "policy": str(pol),
                         "condition": c,
                         "seed": seed,
-                        "demos": DEMOS[c],
+                        "demos": DEMO_SETS[a.demo_set][c],
                         "demos_version": a.demos_version,
                         "train": None
                         if (pol / "train_history.json").exists()
@@ -568,8 +652,9 @@ def run_jobs(a, out: Path) -> None:
         # in this process only when the jobs run here too: a worker makes its own arm scene
         env = per_process(ARM_ENV, TabletopArmEnv) if ex.kind == "inline" else None
         for c in a.conditions:  # recorded once, before the jobs that read them
+            demos = DEMO_SETS[a.demo_set][c]
             per_process(
-                ("episodes", DEMOS[c], a.demos_version), lambda c=c: load_episodes(DEMOS[c], a.demos_version, env=env)
+                ("episodes", demos, a.demos_version), lambda d=demos: load_episodes(d, a.demos_version, env=env)
             )
         adapted = (
             adapted_encoder(out, a.encoder, a.adapt_epochs, a.adapt_lr, env)
@@ -614,7 +699,7 @@ def run_policy_study(cfg: PolicyStudyConfig) -> str:
     if cfg.demos_version is None and not cfg.report_only:  # record the version "newest" means today, not null
         from ..robot.episodes import get_episode_recipe
 
-        newest = {get_episode_recipe(DEMOS[c]).version for c in cfg.conditions}
+        newest = {get_episode_recipe(DEMO_SETS[cfg.demo_set][c]).version for c in cfg.conditions}
         cfg = dataclasses.replace(cfg, demos_version=newest.pop() if len(newest) == 1 else None)
     settings = {k: getattr(cfg, k) for k in STUDY_SETTINGS}
     if not cfg.report_only:
@@ -624,7 +709,7 @@ def run_policy_study(cfg: PolicyStudyConfig) -> str:
     t0 = time.perf_counter()
     if not cfg.report_only:
         run_jobs(cfg, out)
-    rows = []
+    rows, rollouts = [], []
     for seed in cfg.seeds:  # the rows in the study's order, whichever order the jobs finished in
         for c in cfg.conditions:
             for variant in cfg.variants:
@@ -636,9 +721,12 @@ def run_policy_study(cfg: PolicyStudyConfig) -> str:
                         / f"{evaluated_name(variant, seed, cfg.pixels_backbone)}_c{c}_{split}.json"
                     )
                     if rec.exists():
-                        rows.append(run_row(c, seed, variant, split, json.loads(rec.read_text()), training[c]))
+                        record = json.loads(rec.read_text())
+                        rows.append(run_row(c, seed, variant, split, record, training[c]))
+                        rollouts += rollout_records(c, seed, variant, split, record)
     header = (
-        f"# Policy study ({cfg.steps} steps of batch {cfg.batch_size}, {cfg.layouts} held-out layouts per split and seed, "
+        f"# Policy study ({cfg.demo_set} demos, {cfg.steps} steps of batch {cfg.batch_size}, "
+        f"{cfg.layouts} {cfg.layouts_from} layouts per split and seed, "
         f"encoder {cfg.encoder}, pixels-only backbone {cfg.pixels_backbone}, ACT reads the selected "
         f"{'embedding and box' if cfg.act_reads_pair_features else 'box'}, the head's pick "
         f"{'held for the episode' if cfg.hold_selection else 'made again every chunk'})"
@@ -651,4 +739,23 @@ def run_policy_study(cfg: PolicyStudyConfig) -> str:
     (out / "results.md").write_text(text + "\n")
     (out / "results.json").write_text(json.dumps(rows, indent=1))
     (out / "summary.json").write_text(json.dumps(summarize_study(rows), indent=1))
+    (out / "rollouts.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rollouts))
     return text
+
+
+def summary_table(summary: list[dict]) -> str:
+    """The README's table of a study, made from its ``summary.json`` rows: success per condition, split and
+    variant with its Wilson interval and the Holm-adjusted layout-paired p against pixels-only."""
+    lines = [
+        "| condition | instructed objects | variant | family | actions | seeds | success | 95 % Wilson | p vs pixels (Holm) |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in summary:
+        lo, hi = r["wilson95"]
+        p = "-" if r.get("p_vs_pixels_holm") is None else f"{r['p_vs_pixels_holm']:.2g}"
+        lines.append(
+            f"| {r['condition']} | {r['split']} | {r['variant']} | {r['family']} | {r['action_space']} | "
+            f"{len(r['seeds'])} | {r['successes']} / {r['rollouts']} = {_pct(r['success_rate'])} % | "
+            f"[{_pct(lo)}, {_pct(hi)}] | {p} |"
+        )
+    return "\n".join(lines)

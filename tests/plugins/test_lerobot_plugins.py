@@ -20,7 +20,7 @@ pytestmark = pytest.mark.slow
 
 ROOT = Path(__file__).resolve().parents[2]
 BIN = Path(sys.executable).parent
-PLUGINS = ("lerobot_policy_advae_act", "lerobot_env_advae_tabletop")
+PLUGINS = ("lerobot_policy_advae_act", "lerobot_policy_advae_diffusion", "lerobot_env_advae_tabletop")
 EPISODE_LENGTH = 4  # control steps per lerobot-eval episode
 
 
@@ -71,7 +71,7 @@ def test_lerobot_discovers_both_plugins_by_distribution_name(tmp_path):
     assert p.returncode == 0, p.stderr[-4000:]
     out = json.loads(p.stdout.strip().splitlines()[-1])
     assert out["before"] == []
-    assert "advae_act" in out["policies"] and "advae_tabletop" in out["envs"]
+    assert {"advae_act", "advae_diffusion"} <= set(out["policies"]) and "advae_tabletop" in out["envs"]
     assert set(PLUGINS) <= set(out["modules"])
 
 
@@ -308,3 +308,64 @@ def test_lerobot_eval_measures_a_stock_lerobot_policy(tiny_demos, tmp_path):
     )
     info = json.loads((tmp_path / "eval" / "eval_info.json").read_text())
     assert info["overall"]["n_episodes"] == 1 and info["overall"]["pc_success"] in (0.0, 100.0)
+
+
+def test_the_diffusion_family_trains_and_evaluates_through_lerobots_clis_with_no_extra_flags(
+    tiny_demos, arm_env, tmp_path
+):
+    """`lerobot-train --policy.type=advae_diffusion` then `lerobot-eval --policy.path=...`: the relation head in
+    front of LeRobot's Diffusion Policy, found by its plugin distribution; the outcomes are evaluate_policy's."""
+    from advae_hub.models import ADVAE
+    from advae_hub.policies.evaluation import PolicyEvalConfig, evaluate_policy
+
+    recipe, root = tiny_demos
+    torch.manual_seed(0)
+    encoder = ADVAE(hidden_dims=(8, 8, 16, 16, 16), latent_dim=16).eval().save_pretrained(tmp_path / "encoder")
+    p = _run(
+        [
+            "lerobot-train",
+            "--policy.type=advae_diffusion",
+            f"--policy.encoder={encoder}",
+            "--policy.down_dims=[16,32]",
+            "--policy.horizon=8",
+            "--policy.n_action_steps=4",
+            "--policy.drop_n_last_frames=3",
+            "--policy.device=cpu",
+            "--policy.push_to_hub=false",
+            f"--dataset.repo_id={recipe.name}",
+            f"--dataset.root={root}",
+            "--dataset.video_backend=pyav",
+            "--steps=2",
+            "--batch_size=2",
+            "--save_freq=2",
+            "--log_freq=1",
+            "--num_workers=0",
+            "--wandb.enable=false",
+            f"--output_dir={tmp_path / 'run'}",
+        ],
+        cwd=tmp_path,
+    )
+    assert "selection_loss" in p.stdout + p.stderr  # the head's loss term reached lerobot's training log
+    ckpt = tmp_path / "run" / "checkpoints" / "last" / "pretrained_model"
+    assert json.loads((ckpt / "config.json").read_text())["type"] == "advae_diffusion"
+    out = tmp_path / "eval"
+    _run(
+        [
+            "lerobot-eval",
+            "--env.type=advae_tabletop",
+            "--env.condition=1",
+            "--env.split=seen",
+            f"--env.episode_length={EPISODE_LENGTH}",
+            f"--policy.path={ckpt}",
+            "--eval.n_episodes=2",
+            "--eval.batch_size=1",
+            "--seed=0",
+            f"--output_dir={out}",
+        ],
+        cwd=tmp_path,
+    )
+    (task,) = json.loads((out / "eval_info.json").read_text())["per_task"]
+    assert len(task["metrics"]["successes"]) == 2
+    cfg = PolicyEvalConfig(condition=1, split="seen", n_layouts=2, max_steps=EPISODE_LENGTH, n_videos=0)
+    ours = evaluate_policy(ckpt, cfg, env=arm_env, progress=False)
+    assert len(ours["rollouts"]) == 2 and all(1 <= r["selected"] <= 4 for r in ours["rollouts"])

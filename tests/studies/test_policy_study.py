@@ -128,7 +128,11 @@ def test_summary_pairs_by_seed_and_layout_and_corrects_for_every_comparison(stud
             "seeds",
             "wilson95",
             "p_vs_pixels",
+            "family",
+            "action_space",
+            "per_object",
         } <= set(r)
+        assert sum(v["rollouts"] for v in r["per_object"].values()) == r["rollouts"]
     checks = {t: ok for t, ok, _ in study.check_targets(summary)}
     assert checks["condition 1 seen: relation >= 75 %"] is True
     assert checks["condition 1 unseen: relation >= 60 %"] is True  # 62.5 %
@@ -251,3 +255,43 @@ def test_a_tiny_study_on_ray_matches_the_study_in_this_process(
     mtime = (tmp_path / "ray" / policies[0]).stat().st_mtime_ns
     _run_study(args + ["--out", str(tmp_path / "ray"), "--executor", "ray"])  # finished: trains and rolls out nothing
     assert (tmp_path / "ray" / policies[0]).stat().st_mtime_ns == mtime
+    lines = [json.loads(x) for x in (tmp_path / "ray" / "rollouts.jsonl").read_text().splitlines()]
+    assert len(lines) == sum(r["n_rollouts"] for r in ray)  # one record per rollout, anyone can recompute from
+    for r in ray:
+        mine = [x for x in lines if (x["variant"], x["split"], x["seed"]) == (r["variant"], r["split"], r["seed"])]
+        assert [int(x["success"]) for x in mine] == r["outcomes"]
+
+
+def test_records_per_rollout_and_the_generated_table(study):
+    report = _report(_rollouts([1, 0, 1, 1], selected=2))
+    recs = study.rollout_records(1, 0, "relation-ee", "unseen", report | {"seed": 5000})
+    assert [r["success"] for r in recs] == [True, False, True, True] and recs[1]["lifted_objects"] == []
+    assert {r["instructed_object"] for r in recs} == {"red_cube"} and {r["picked_object"] for r in recs} == {
+        "blue_cylinder"
+    }
+    assert [r["layout"] for r in recs] == [0, 1, 2, 3] and recs[0]["layout_seed"] == 5000
+    rows = [study.run_row(1, 0, v, "unseen", report, TRAINING) for v in ("relation-ee", "relation-dp", "pixels")]
+    summary = study.summarize_study(rows)
+    fam = {r["variant"]: (r["family"], r["action_space"]) for r in summary}
+    assert fam == {
+        "relation-ee": ("act", "object_ee"),
+        "relation-dp": ("diffusion", "joint"),
+        "pixels": ("act", "joint"),
+    }
+    assert summary[0]["per_object"] == {"red_cube": {"successes": 3, "rollouts": 4}}
+    table = study.summary_table(summary)
+    assert table.count("\n") == 1 + len(summary) and "3 / 4 = 75.0 %" in table
+
+
+def test_new_variants_build_their_family_and_action_space(study):
+    from advae_hub.policies.advae_diffusion import ADVAEDiffusionConfig
+
+    ee = study.variant_config("relation-ee", "enc", False)
+    dp = study.variant_config("relation-dp-ee", "enc", False)
+    assert ee.type == "advae_act" and ee.action_space == "object_ee"
+    assert isinstance(dp, ADVAEDiffusionConfig) and dp.action_space == "object_ee" and dp.encoder == "enc"
+    assert study.trained_policy("oracle-dp-ee", "encoder") == ("relation-dp-ee", "encoder", "relation-dp-ee")
+    with pytest.raises(Exception, match="demo_set"):
+        study.PolicyStudyConfig(demo_set="nope")
+    with pytest.raises(Exception, match="conditions of demo_set 'shapes'"):
+        study.PolicyStudyConfig(demo_set="shapes", conditions=(0,))

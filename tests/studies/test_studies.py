@@ -105,7 +105,7 @@ def test_study_reproduce_is_reproduce():
     "args, message",
     [
         (["--variants", "relation", "nonesuch"], "unknown variants ['nonesuch']"),
-        (["--conditions", "7"], "conditions must be some of"),
+        (["--conditions", "7"], "conditions of demo_set 'paper' must be some of"),
         (["--pixels-backbone", "vgg"], "pixels_backbone must be one of"),
         (["--address", "auto"], "pass --executor ray"),
     ],

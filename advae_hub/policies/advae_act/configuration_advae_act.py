@@ -13,6 +13,7 @@ from lerobot.configs.types import NormalizationMode
 from lerobot.policies.act.configuration_act import ACTConfig
 
 from ...errors import ConfigError
+from ..relation_pathway import check_action_space
 
 OBJECT_SELECTIONS = ("head", "oracle", "none")
 ACT_INPUTS = ("soft", "target")
@@ -42,6 +43,14 @@ class ADVAEACTConfig(ACTConfig):
             ``box_displacement`` (the reference-to-object box-centre displacement, Table 2's upper bound: no
             encoder at all, it shows what the embeddings add beyond the boxes). The old values ``embedding`` and
             ``displacement`` still read, with a FutureWarning.
+        action_space: what ACT predicts: ``joint`` (the demonstrations' 7 joint targets and gripper opening) or
+            ``object_ee`` (end-effector targets, x, y and yaw of the top-down tool, its height and the gripper, with
+            x and y relative to the selected object's place on the table, which its box and the calibrated camera
+            give; the joint targets of the demonstrations become end-effector targets by forward kinematics and the
+            environment reaches the predicted ones by inverse kinematics). In the object's frame the grasp is the
+            same motion wherever the object stands, whatever its shape, as in CLIPort and Transporter Networks.
+        object_frame: the robot's kinematic chain and the camera of ``object_ee``, filled in from the arm scene
+            when the policy is first built so a saved policy carries them.
     Relation pathway (object_selection head or oracle):
         encoder: pair encoder to start from (zoo name, directory or Hub id); its pair embeddings of the
             scene's reference-object pairs are scored by the selection head.
@@ -122,6 +131,8 @@ class ADVAEACTConfig(ACTConfig):
     image_key: str | None = None
     instruct_pixels_only: bool = True
     pixels_backbone: str = "resnet18"
+    action_space: str = "joint"
+    object_frame: dict | None = None
     # Deprecated: read into object_selection by __post_init__, then None (a new config.json leaves them out).
     use_relation_embeddings: bool | None = None
     selection: str | None = None
@@ -175,6 +186,9 @@ class ADVAEACTConfig(ACTConfig):
                 "id); pair_features='box_displacement' needs none, and the pixels-only baseline is "
                 "object_selection='none'"
             )
+        check_action_space(self)
+        if self.action_space == "object_ee":  # the policy scales its object-frame actions itself
+            self.normalization_mapping = {**self.normalization_mapping, "ACTION": NormalizationMode.IDENTITY}
         if not self.relation_pathway and self.pixels_backbone == "encoder" and not (self.encoder or self.encoder_arch):
             raise ConfigError(
                 "pixels_backbone='encoder' needs `encoder` (the zoo encoder whose conv stack reads the frame)"
