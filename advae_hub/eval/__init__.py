@@ -5,6 +5,7 @@ from ..models.heads import RelationSelectionHead
 from .evaluate import EvalConfig, evaluate
 from .paper import PAPER_TABLE2, PAPER_TABLE3
 from .selection import FitConfig
+from .stages import EvalContext, Probe, register_probe, registered_probes, unregister_probe
 from .zoo_metrics import measure_zoo_metrics
 
 __all__ = [
@@ -13,10 +14,15 @@ __all__ = [
     "PAPER_TABLE3",
     "Condition",
     "EvalConfig",
+    "EvalContext",
     "FitConfig",
+    "Probe",
     "RelationSelectionHead",
     "SceneSplit",
     "evaluate",
     "make_split",
     "measure_zoo_metrics",
+    "register_probe",
+    "registered_probes",
+    "unregister_probe",
 ]

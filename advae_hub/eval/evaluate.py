@@ -1,7 +1,9 @@
 """The evaluation report: relation selection under the conditions of Table 2, k-NN relation probes (Table 3),
 identity leakage, a linear relation probe and t-SNE (Figure 3), for groups of encoders (one per training seed).
 
-``evaluate(groups, cfg)`` writes ``results.json``, ``report.md`` and PNGs to ``cfg.output_dir``.
+``evaluate(groups, cfg)`` writes ``results.json``, ``report.md`` and PNGs to ``cfg.output_dir``. It runs in
+stages (setup, baselines, a pass over the encoders, batched probes per feature size, per-group aggregation,
+plots) and calls the registered probes at each (``stages``; the built-in ones are in ``probe_kinds``).
 """
 
 from __future__ import annotations
@@ -26,23 +28,10 @@ from ..utils.memory import retained_heap
 from ..utils.progress import progress_bar
 from . import features as F
 from .paper import PAPER_TABLE2, PAPER_TABLE3, paper_key
-from .probes import (
-    AttackerConfig,
-    identity_leakage,
-    identity_leakages,
-    knn_relation_probe,
-    relation_probe,
-    relation_probes,
-)
-from .selection import (
-    FinetuneFitConfig,
-    FitConfig,
-    finetuned_selector,
-    fit_frozen_heads,
-    fit_selector,
-    selection_accuracy,
-)
-from .stats import noise_floor, paired_difference, summarize
+from .probes import AttackerConfig
+from .selection import FinetuneFitConfig, FitConfig
+from .stages import EncoderRun, EvalContext, ProbeBatch, pairs_for, resolve_probes
+from .stats import noise_floor, paired_difference
 
 log = logging.getLogger(__name__)
 
@@ -148,21 +137,6 @@ class EvalRunConfig(EvalConfig):
         return groups
 
 
-@dataclass
-class _EncoderRun:
-    """One encoder's features (pass 1 of ``evaluate``) and the probes fitted on them (pass 2)."""
-
-    label: str
-    seed: int
-    embeddings: np.ndarray  # pair embeddings of the evaluation set, one row per pair
-    novel: np.ndarray | None = None  # ... of the transfer set
-    adapted: tuple | None = None  # (evaluation set, transfer set) embeddings after unsupervised adaptation
-    heads: dict = field(default_factory=dict)  # condition -> test accuracy per head seed
-    transfer: dict = field(default_factory=dict)  # "frozen" / "adapted" -> test accuracy per head seed
-    leakage: dict = field(default_factory=dict)
-    relation_probe: dict = field(default_factory=dict)
-
-
 class _PairSubset:
     """The pairs of some scenes of a ``RelationPairs`` view (for batch-norm calibration on training scenes)."""
 
@@ -213,23 +187,74 @@ def check_disjoint(groups: dict[str, list], ds) -> None:
 
 
 def evaluate(
-    groups: dict[str, list], cfg: EvalConfig, dataset=None, calibration_pairs=None, provenance: dict | None = None
+    groups: dict[str, list],
+    cfg: EvalConfig,
+    dataset=None,
+    calibration_pairs=None,
+    provenance: dict | None = None,
+    probes=None,
 ) -> dict:
     """``groups``: label -> encoders (the k-th of every group trained with seed k; RelationAutoencoder
     instances). A ``pixels`` group (random init, batch-norm calibrated on ``calibration_pairs``, else on the
     evaluation set's training scenes) is added unless given; the Displacement baseline is always added.
     ``provenance`` (how the encoders were made, e.g. by ``reproduce``) is stored as ``meta.provenance`` and
-    shown in the report. Returns the results dict, also written to results.json."""
+    shown in the report. ``probes``: the probes to run, registered names or Probe objects (None: every
+    registered probe, see ``stages.register_probe``). Returns the results dict, also written to results.json."""
     with retained_heap():  # the batched probes allocate the same large tensors at every step
-        return _evaluate(groups, cfg, dataset, calibration_pairs, provenance)
+        return _evaluate(groups, cfg, dataset, calibration_pairs, provenance, resolve_probes(probes))
 
 
-def _evaluate(groups: dict[str, list], cfg: EvalConfig, dataset, calibration_pairs, provenance: dict | None) -> dict:
-    from ..data.loading import load_dataset
+class _StageClock:
+    """Seconds of each stage of ``evaluate`` (``meta.stage_seconds``)."""
 
+    def __init__(self, t_start: float):
+        self.t_start, self.last, self.seconds = t_start, t_start, {}
+
+    def lap(self, stage: str) -> None:
+        now = time.perf_counter()
+        self.seconds[stage], self.last = now - self.last, now
+
+
+def _evaluate(groups, cfg: EvalConfig, dataset, calibration_pairs, provenance: dict | None, probes) -> dict:
     t_start = time.perf_counter()
+    clock = _StageClock(t_start)
     out = Path(cfg.output_dir)
     out.mkdir(parents=True, exist_ok=True)
+    ctx = _setup(groups, cfg, dataset, calibration_pairs, probes)
+    n_jobs = sum(len(g) for g in ctx.groups.values())
+    clock.lap("setup")
+    bar = progress_bar(total=n_jobs + 1, desc="evaluate", unit="encoder", disable=not cfg.progress)
+    for probe in probes:  # Displacement: no encoder, no identity by construction (the floor); raw pixels: the ceiling
+        probe.baseline(ctx)
+    bar.update(1)
+    clock.lap("baselines")
+    runs = _encoder_pass(ctx, probes, bar)
+    bar.close()
+    clock.lap("encoder_features")
+    probe_seconds = _batched_pass(ctx, probes, runs)
+    clock.lap("batched_probes")
+    for label in ctx.groups:
+        mine = [r for r in runs if r.label == label]
+        for probe in probes:
+            probe.collect(ctx, label, mine)
+    clock.lap("knn_probes")  # the per-group aggregation, where the (unbatched) k-NN probes run
+    results = ctx.results
+    _comparisons(results, cfg)
+    comparable = _plots(ctx, probes, out)
+    clock.lap("plots")
+    results["meta"] = _meta(ctx, t_start, n_jobs, clock.seconds, probe_seconds, comparable, provenance)
+    (out / "results.json").write_text(json.dumps(results, indent=1))
+    from .report import write_report
+
+    write_report(results, out / "report.md")
+    return results
+
+
+def _setup(groups, cfg: EvalConfig, dataset, calibration_pairs, probes) -> EvalContext:
+    """The dataset, its conditions and splits, the transfer set, the Pixels group, the probe pairs, and the
+    results skeleton: what every probe reads."""
+    from ..data.loading import load_dataset
+
     ds = dataset or load_dataset(cfg.dataset, cfg.dataset_version, root=cfg.dataset_root, progress=cfg.progress)
     check_disjoint(groups, ds)
     pairs = ds.pairs(progress=cfg.progress)
@@ -243,8 +268,9 @@ def _evaluate(groups: dict[str, list], cfg: EvalConfig, dataset, calibration_pai
             f"conditions {unknown} are not defined for {ds.name}@{ds.version} (catalog {ds.catalog.name!r}); "
             f"it has {sorted(available)}: define them in its dataset file or pass --conditions {' '.join(map(str, sorted(available)))}"
         )
-    splits = {
-        c: make_split(
+
+    def split(c):
+        return make_split(
             target_ids,
             ds.catalog,
             available[c],
@@ -252,59 +278,19 @@ def _evaluate(groups: dict[str, list], cfg: EvalConfig, dataset, calibration_pai
             max_train=cfg.max_train_scenes,
             max_test=cfg.max_test_scenes,
         )
-        for c in conds
-    }
-    transfer = None
+
+    splits = {c: split(c) for c in conds}
+    transfer = source_split = None
     if cfg.transfer_dataset:
         from .transfer import TransferSet
 
         novel = load_dataset(cfg.transfer_dataset, progress=cfg.progress)
         check_disjoint(groups, novel)  # the unseen shapes must be unseen
         transfer = TransferSet.build(novel, cfg.relation, cfg.split_seed, progress=cfg.progress)
-        source_split = (
-            splits[0]
-            if 0 in splits
-            else make_split(
-                target_ids,
-                ds.catalog,
-                available[0],
-                seed=cfg.split_seed,
-                max_train=cfg.max_train_scenes,
-                max_test=cfg.max_test_scenes,
-            )
-        )
+        source_split = splits[0] if 0 in splits else split(0)
     groups = dict(groups)
-
-    def pairs_for(model):
-        """The evaluation pairs cut as the encoder's weights expect (``transforms()``); same rows as ``pairs``.
-        Cheap after the first call per crop setting: the dataset keeps its decoded crops (data.crop_cache)."""
-        crop = model.transforms()
-        return pairs if crop == pairs.crop else ds.pairs(crop, progress=cfg.progress)
-
     if cfg.baselines and not any(paper_key(k) == "pixels" for k in groups):
-        template = next((g[0] for g in groups.values() if g), None)
-        template_pairs = pairs_for(template) if template is not None else pairs
-        if (
-            calibration_pairs is not None
-            and getattr(calibration_pairs, "crop", template_pairs.crop) != template_pairs.crop
-        ):
-            raise ConfigError(
-                f"calibration_pairs are cut as {calibration_pairs.crop} but the encoders expect "
-                f"{template_pairs.crop}: pass dataset.pairs(model.transforms())"
-            )
-        if calibration_pairs is None:  # training scenes of some condition that are no condition's test scenes
-            train_scenes = np.unique(np.concatenate([sp.train for sp in splits.values()]))
-            test_scenes = np.unique(np.concatenate([sp.test for sp in splits.values()]))
-            calib = np.setdiff1d(train_scenes, test_scenes)
-            if len(calib) == 0:
-                raise ConfigError(
-                    "no scene is a training scene without being some condition's test scene, so the "
-                    "random-init baseline cannot be calibrated; pass calibration_pairs= (training crops)"
-                )
-            calibration_pairs = _PairSubset(template_pairs, calib)
-        groups["pixels"] = random_init_group(
-            template_pairs, n_seeds, calibration_pairs, template.config if template else None
-        )
+        groups["pixels"] = _pixels_group(groups, splits, ds, pairs, n_seeds, calibration_pairs, cfg)
     # Pair-level split for probes: pairs of one half of the scenes fit, the other half scores.
     rng = np.random.default_rng(cfg.split_seed)
     scene_perm = rng.permutation(len(targets))
@@ -316,206 +302,116 @@ def _evaluate(groups: dict[str, list], cfg: EvalConfig, dataset, calibration_pai
     lab = {k: np.asarray(v) for k, v in pairs.labels.items()}
     # Leakage probes score only the probe pairs: gather just their object crops (not every crop of the set).
     probe_rows = np.concatenate([probe_fit, probe_test])
-    probe_o_j = pairs.batch(probe_rows)[1]
-    probe_tr, probe_te = np.arange(len(probe_fit)), np.arange(len(probe_fit), len(probe_rows))
-    ids = lab["catalog_id"]
+    ctx = EvalContext(
+        cfg=cfg,
+        dataset=ds,
+        pairs=pairs,
+        groups=groups,
+        n_seeds=n_seeds,
+        targets=targets,
+        target_ids=target_ids,
+        available=available,
+        conds=conds,
+        splits=splits,
+        head_jobs=[(c, h) for c in conds for h in cfg.head_seeds],
+        labels=lab,
+        ids=lab["catalog_id"],
+        probe_fit=probe_fit,
+        probe_test=probe_test,
+        probe_rows=probe_rows,
+        probe_objects=pairs.batch(probe_rows)[1],
+        probe_tr=np.arange(len(probe_fit)),
+        probe_te=np.arange(len(probe_fit), len(probe_rows)),
+        transfer=transfer,
+        source_split=source_split,
+    )
+    for probe in probes:
+        section = probe.section(ctx) if probe.key else None
+        if section is not None:
+            ctx.results.setdefault(probe.key, section)
+    ctx.results["splits"] = {str(c): _split_entry(available[c], sp) for c, sp in splits.items()}
+    ctx.results["runs"] = {}
+    return ctx
 
-    results: dict = {"selection": {}, "knn": {}, "leakage": {}, "relation_probe": {}, "splits": {}, "runs": {}}
-    for c, sp in splits.items():
-        cond = available[c]
-        codes = (
-            cond.codes
-            if cond.codes != ("All", "All") or cond.train_objects is None
-            else (", ".join(cond.train_objects), ", ".join(cond.test_objects or ()))
+
+def _pixels_group(groups, splits, ds, pairs, n_seeds: int, calibration_pairs, cfg: EvalConfig) -> list:
+    """The random-init Pixels encoders, batch-norm calibrated on training scenes that are no test scenes."""
+    template = next((g[0] for g in groups.values() if g), None)
+    template_pairs = pairs_for(ds, pairs, template, cfg.progress) if template is not None else pairs
+    if calibration_pairs is not None and getattr(calibration_pairs, "crop", template_pairs.crop) != template_pairs.crop:
+        raise ConfigError(
+            f"calibration_pairs are cut as {calibration_pairs.crop} but the encoders expect "
+            f"{template_pairs.crop}: pass dataset.pairs(model.transforms())"
         )
-        results["splits"][str(c)] = {
-            **sp.sizes(),
-            "train_objects": codes[0],
-            "test_objects": codes[1],
-            "binomial_se_at_50pct": float(np.sqrt(0.25 / len(sp.test))),
-        }
-    head_jobs = [(c, h) for c in conds for h in cfg.head_seeds]
+    if calibration_pairs is None:  # training scenes of some condition that are no condition's test scenes
+        train_scenes = np.unique(np.concatenate([sp.train for sp in splits.values()]))
+        test_scenes = np.unique(np.concatenate([sp.test for sp in splits.values()]))
+        calib = np.setdiff1d(train_scenes, test_scenes)
+        if len(calib) == 0:
+            raise ConfigError(
+                "no scene is a training scene without being some condition's test scene, so the "
+                "random-init baseline cannot be calibrated; pass calibration_pairs= (training crops)"
+            )
+        calibration_pairs = _PairSubset(template_pairs, calib)
+    return random_init_group(template_pairs, n_seeds, calibration_pairs, template.config if template else None)
 
-    def frozen_runs(es: np.ndarray) -> dict[int, list[float]]:
-        """Test accuracy of every (condition, head seed) head on per-scene features, trained as one batch."""
-        r = fit_frozen_heads(es, targets, [splits[c] for c, _ in head_jobs], [h for _, h in head_jobs], cfg.head)
-        return {c: [float(a) for (cc, _), a in zip(head_jobs, r["test"]) if cc == c] for c in conds}
 
-    def leakage_of(feats: np.ndarray, seed: int, objects=probe_o_j) -> dict:
-        return identity_leakage(
-            feats[probe_rows],
-            ids[probe_rows],
-            objects,
-            probe_tr,
-            probe_te,
-            seed + cfg.attackers.seed,
-            attackers=cfg.attackers,
-        )
+def _split_entry(cond, sp) -> dict:
+    codes = (
+        cond.codes
+        if cond.codes != ("All", "All") or cond.train_objects is None
+        else (", ".join(cond.train_objects), ", ".join(cond.test_objects or ()))
+    )
+    return {
+        **sp.sizes(),
+        "train_objects": codes[0],
+        "test_objects": codes[1],
+        "binomial_se_at_50pct": float(np.sqrt(0.25 / len(sp.test))),
+    }
 
-    n_jobs = sum(len(g) for g in groups.values())
-    stages = {"setup": time.perf_counter() - t_start}
-    t_stage = time.perf_counter()
-    bar = progress_bar(total=n_jobs + 1, desc="evaluate", unit="encoder", disable=not cfg.progress)
-    # Displacement: no encoder, no identity by construction (the leakage floor). Raw pixels: the ceiling.
-    disp_pairs = F.displacement_features(pairs)
-    disp = frozen_runs(F.per_scene(disp_pairs, pairs))
-    results["selection"]["displacement/frozen"] = {str(c): summarize(v) | {"head_values": v} for c, v in disp.items()}
-    pix = F.pixel_features(pairs)
-    results["knn"]["raw_pixels"] = _knn_group([pix] * n_seeds, lab, cfg)
-    results["leakage"]["displacement"] = {k: summarize([v]) for k, v in leakage_of(disp_pairs, 0, None).items()}
-    results["leakage"]["raw_pixels"] = {k: summarize([v]) for k, v in leakage_of(pix, 0, None).items()}
-    for label, feats in (("displacement", disp_pairs), ("raw_pixels", pix)):
-        results["relation_probe"][label] = {
-            k: summarize([v]) for k, v in relation_probe(feats, lab["relation"], ids, probe_fit, probe_test, 0).items()
-        }
-    if transfer is not None:
-        novel_disp = F.per_scene(F.displacement_features(transfer.pairs), transfer.pairs)
-        v = transfer.accuracy(
-            F.per_scene(disp_pairs, pairs), targets, source_split, novel_disp, cfg.head_seeds, cfg.head
-        )
-        results["transfer"] = {
-            "dataset": f"{transfer.dataset.name}@{transfer.dataset.version}",
-            "source_train_scenes": len(source_split.train),
-            "test_scenes": len(transfer.test),
-            "adapt_scenes": len(transfer.adapt),
-            "adapt_epochs": cfg.transfer_adapt_epochs,
-            "binomial_se_at_50pct": float(np.sqrt(0.25 / len(transfer.test))),
-            "rows": {"displacement/frozen": summarize([float(np.mean(v))]) | {"head_values": [v]}},
-        }
-    bar.update(1)
-    stages["baselines"], t_stage = time.perf_counter() - t_stage, time.perf_counter()
 
-    # Pass 1, one encoder at a time: what needs the encoder itself (pair embeddings of the evaluation set and of
-    # the novel set, fine-tuned heads, unsupervised adaptation).
-    runs: list[_EncoderRun] = []
-    tuned = {label: {c: [] for c in conds} for label in groups}
-    for label, models in groups.items():
-        do_adapt = transfer is not None and cfg.transfer_adapt_epochs > 0 and label != "pixels"
-        do_ft = cfg.finetune and (cfg.finetune_labels is None or label in cfg.finetune_labels)
+def _encoder_pass(ctx: EvalContext, probes, bar) -> list[EncoderRun]:
+    """Pass 1, one encoder at a time: its pair embeddings, then what each probe needs the encoder itself for
+    (fine-tuned heads, embeddings of the novel set, unsupervised adaptation)."""
+    runs = []
+    for label, models in ctx.groups.items():
         for seed, model in enumerate(models):
             bar.set_postfix(model=label, seed=seed)
-            pm = pairs_for(model)
-            run = _EncoderRun(label, seed, F.pair_embeddings(model, pm))
-            if do_ft:
-                crops = pm.pair_crops  # (scenes, objects, 3, H, W) uint8 at the encoder's crop size
-                inputs = lambda rows, crops=crops: crops[torch.as_tensor(rows)].float().div_(255.0)  # noqa: E731
-                for c, sp in splits.items():
-                    ft = finetuned_selector(model.pair_encoder, model.config.latent_dim, seed)
-                    ft, _ = fit_selector(ft, inputs, targets, sp.train, sp.val, cfg.finetune_fit, seed)
-                    tuned[label][c].append(selection_accuracy(ft, inputs, targets, sp.test))
-            if transfer is not None:
-                run.novel = F.pair_embeddings(model, transfer.pairs_for(model.transforms()))
-                if do_adapt:
-                    m2 = transfer.adapted(model, seed, cfg.transfer_adapt_epochs)
-                    run.adapted = (
-                        F.pair_embeddings(m2, pm),
-                        F.pair_embeddings(m2, transfer.pairs_for(m2.transforms())),
-                    )
+            pm = ctx.pairs_for(model)
+            run = EncoderRun(label, seed, F.pair_embeddings(model, pm))
+            for probe in probes:
+                probe.encoder(ctx, run, model, pm)
             runs.append(run)
             bar.update(1)
-    bar.close()
-    stages["encoder_features"], t_stage = time.perf_counter() - t_stage, time.perf_counter()
+    return runs
 
-    # Pass 2, every encoder at once: the trained probes of all encoders with one feature size run as one
-    # batched computation each (frozen heads of every condition and head seed, transfer heads, identity
-    # attackers, relation probes), each probe as it would run alone; k-NN probes are cheap and stay per encoder.
+
+def _batched_pass(ctx: EvalContext, probes, runs: list[EncoderRun]) -> dict[str, float]:
+    """Pass 2, every encoder at once: each probe runs the encoders of one feature size as one batched
+    computation (each problem as it would run alone). Returns the seconds of each timed probe, summed over
+    feature sizes."""
     dims = sorted({r.embeddings.shape[1] for r in runs})
+    timed = [p for p in probes if p.timing]
     probe_bar = progress_bar(
-        total=4 * len(dims), desc=f"probes of {len(runs)} encoders", unit="probe", disable=not cfg.progress
+        total=len(timed) * len(dims), desc=f"probes of {len(runs)} encoders", unit="probe", disable=not ctx.cfg.progress
     )
     probe_seconds: dict[str, float] = {}
-    last = [time.perf_counter()]
-
-    def probe_done(name: str) -> None:  # seconds of each kind of probe, summed over feature sizes
-        now = time.perf_counter()
-        probe_seconds[name] = probe_seconds.get(name, 0.0) + now - last[0]
-        last[0] = now
-        probe_bar.update(1)
-
     for dim in dims:
-        batch = [r for r in runs if r.embeddings.shape[1] == dim]
-        probe_bar.set_postfix(probe="selection heads")
-        es = np.stack([F.per_scene(r.embeddings, pairs) for r in batch])
-        jobs = [(k, c, h) for k in range(len(batch)) for c, h in head_jobs]
-        test = fit_frozen_heads(
-            es,
-            targets,
-            [splits[c] for _, c, _ in jobs],
-            [h for _, _, h in jobs],
-            cfg.head,
-            feature_index=[k for k, _, _ in jobs],
-        )["test"]
-        for k, r in enumerate(batch):
-            r.heads = {c: [float(a) for (kk, cc, _), a in zip(jobs, test) if kk == k and cc == c] for c in conds}
-        probe_done("selection_heads")
-        probe_bar.set_postfix(probe="transfer heads")
-        if transfer is not None:
-            novel = [F.per_scene(r.novel, transfer.pairs) for r in batch]
-            for r, acc in zip(
-                batch, transfer.accuracies(list(es), targets, source_split, novel, cfg.head_seeds, cfg.head)
-            ):
-                r.transfer["frozen"] = acc
-            moved = [r for r in batch if r.adapted is not None]
-            if moved:
-                accs = transfer.accuracies(
-                    [F.per_scene(r.adapted[0], pairs) for r in moved],
-                    targets,
-                    source_split,
-                    [F.per_scene(r.adapted[1], transfer.pairs) for r in moved],
-                    cfg.head_seeds,
-                    cfg.head,
-                )
-                for r, acc in zip(moved, accs):
-                    r.transfer["adapted"] = acc
-        probe_done("transfer_heads")
-        probe_bar.set_postfix(probe="identity attackers")
-        seeds = [r.seed for r in batch]
-        leaks = identity_leakages(
-            np.stack([r.embeddings[probe_rows] for r in batch]),
-            ids[probe_rows],
-            probe_o_j,
-            probe_tr,
-            probe_te,
-            [s + cfg.attackers.seed for s in seeds],
-            attackers=cfg.attackers,
-        )
-        probe_done("identity_attackers")
-        probe_bar.set_postfix(probe="relation probes")
-        relps = relation_probes(
-            np.stack([r.embeddings for r in batch]), lab["relation"], ids, probe_fit, probe_test, seeds
-        )
-        probe_done("relation_probes")
-        for r, leak, relp in zip(batch, leaks, relps):
-            r.leakage, r.relation_probe = leak, relp
-
+        batch = ProbeBatch(ctx, dim, [r for r in runs if r.embeddings.shape[1] == dim])
+        for probe in probes:
+            if probe.timing:
+                probe_bar.set_postfix(probe=probe.timing.replace("_", " "))
+            t = time.perf_counter()
+            probe.batched(ctx, batch)
+            if probe.timing:
+                probe_seconds[probe.timing] = probe_seconds.get(probe.timing, 0.0) + time.perf_counter() - t
+                probe_bar.update(1)
     probe_bar.close()
-    stages["batched_probes"], t_stage = time.perf_counter() - t_stage, time.perf_counter()
-    tsne_panels = {}
-    n_tsne = cfg.tsne_arrangements * per
-    for label in groups:
-        mine = [r for r in runs if r.label == label]
-        heads = {c: [r.heads[c] for r in mine] for c in conds}
-        frozen = {c: [float(np.mean(h)) for h in heads[c]] for c in conds}  # head seeds averaged within an encoder
-        results["selection"][f"{label}/frozen"] = {
-            str(c): summarize(v) | {"head_values": heads[c]} for c, v in frozen.items()
-        }
-        if any(tuned[label][c] for c in conds):
-            results["selection"][f"{label}/finetuned"] = {str(c): summarize(v) for c, v in tuned[label].items()}
-        if transfer is not None:
-            for mode in ("frozen", "adapted"):
-                values = [r.transfer[mode] for r in mine if mode in r.transfer]
-                if values:
-                    results["transfer"]["rows"][f"{label}/{mode}"] = summarize([float(np.mean(v)) for v in values]) | {
-                        "head_values": values
-                    }
-        embeds = [r.embeddings for r in mine]
-        results["knn"][label] = _knn_group(embeds, lab, cfg)
-        results["leakage"][label] = {k: summarize([r.leakage[k] for r in mine]) for k in mine[0].leakage}
-        results["relation_probe"][label] = {
-            k: summarize([r.relation_probe[k] for r in mine]) for k in mine[0].relation_probe
-        }
-        tsne_panels[label] = embeds[0][:n_tsne]
-    stages["knn_probes"], t_stage = time.perf_counter() - t_stage, time.perf_counter()
+    return probe_seconds
+
+
+def _comparisons(results: dict, cfg: EvalConfig) -> None:
+    """The noise floor, the paired comparisons and the identity issue's targets."""
     results["noise_floor"] = _noise_floor(results, cfg)
     results["paired"] = {
         f"{a} - {b}": _paired(results, a, b, results["noise_floor"])
@@ -527,12 +423,17 @@ def _evaluate(groups: dict[str, list], cfg: EvalConfig, dataset, calibration_pai
 
         results["targets"] = [t for t in (target_rows(results, *pair) for pair in cfg.target_variants) if t]
 
-    from .plots import plot_leakage_vs_selection, plot_selection, plot_tsne
 
-    plot_tsne(tsne_panels, lab["catalog_id"][:n_tsne], lab["axis"][:n_tsne], ds.catalog, out / "tsne.png")
+def _plots(ctx: EvalContext, probes, out: Path) -> bool:
+    """Each probe's figures, then the selection figures; returns whether the paper's figures are comparable."""
+    from .plots import plot_leakage_vs_selection, plot_selection
+
+    for probe in probes:
+        probe.plot(ctx, out)
+    results, conds = ctx.results, ctx.conds
     rows = {k: {int(c): (v["mean"], v["ci95"]) for c, v in d.items()} for k, d in results["selection"].items()}
     # the paper's figures only beside the paper's objects and conditions
-    comparable = ds.catalog.name == "paper" and all(available[c] == PAPER_CONDITIONS.get(c) for c in conds)
+    comparable = ctx.dataset.catalog.name == "paper" and all(ctx.available[c] == PAPER_CONDITIONS.get(c) for c in conds)
     paper_rows = {
         k: PAPER_TABLE2[(paper_key(k.split("/")[0]), k.split("/")[1])]
         for k in rows
@@ -541,13 +442,17 @@ def _evaluate(groups: dict[str, list], cfg: EvalConfig, dataset, calibration_pai
     plot_selection(rows, paper_rows, out / "selection.png")
     if {1, 2} <= set(conds):
         plot_leakage_vs_selection(results, out / "leakage_vs_selection.png")
-    stages["plots"] = time.perf_counter() - t_stage
-    results["meta"] = {
+    return comparable
+
+
+def _meta(ctx: EvalContext, t_start, n_jobs, stages, probe_seconds, comparable, provenance) -> dict:
+    cfg, ds = ctx.cfg, ctx.dataset
+    return {
         "dataset": f"{ds.name}@{ds.version}",
         "relation": cfg.relation,
-        "n_seeds": n_seeds,
+        "n_seeds": ctx.n_seeds,
         "head_seeds": list(cfg.head_seeds),
-        "groups": {k: len(v) for k, v in groups.items()},
+        "groups": {k: len(v) for k, v in ctx.groups.items()},
         "config": _jsonable(dataclasses.asdict(cfg)),
         "seconds": time.perf_counter() - t_start,
         "seconds_per_encoder": (time.perf_counter() - t_start) / max(n_jobs, 1),
@@ -567,11 +472,6 @@ def _evaluate(groups: dict[str, list], cfg: EvalConfig, dataset, calibration_pai
         "paper_table3": PAPER_TABLE3,
         **({"provenance": provenance} if provenance else {}),
     }
-    (out / "results.json").write_text(json.dumps(results, indent=1))
-    from .report import write_report
-
-    write_report(results, out / "report.md")
-    return results
 
 
 # The quantities a paired comparison and the noise floor are computed for (per-seed values of results.json).
@@ -607,23 +507,6 @@ def _paired(results: dict, a: str, b: str, floor: dict | None) -> dict:
             d["inside_noise_floor"] = bool(abs(d["mean"]) <= d["noise_floor"])
         out[k] = d
     return out
-
-
-def _knn_group(embeds: list[np.ndarray], lab: dict, cfg: EvalConfig) -> dict:
-    runs = [
-        knn_relation_probe(
-            e, lab["relation"], lab["axis"], seed=s, n_train=cfg.knn_train_per_type, catalog_id=lab["catalog_id"]
-        )
-        for s, e in enumerate(embeds)
-    ]
-    return {
-        t: {
-            k: summarize([r[t][k] for r in runs])
-            for k in ("accuracy", "control_accuracy", "selectivity", "majority_rate")
-        }
-        | {"n_test": runs[0][t]["n_test"], "n_train": runs[0][t]["n_train"]}
-        for t in runs[0]
-    }
 
 
 def _jsonable(d):
