@@ -18,9 +18,11 @@ def report() -> tuple[str, bool]:
         "huggingface-hub",
         "sapien",
         "safetensors",
+        "diffusers",
         "lerobot_policy_advae_act",
+        "lerobot_policy_advae_diffusion",
         "lerobot_env_advae_tabletop",
-    ):  # the last two: LeRobot plugins (plugins/)
+    ):  # the last three: LeRobot plugins (plugins/)
         try:
             lines.append(f"{dist} {md.version(dist)}")
         except md.PackageNotFoundError:
