@@ -20,6 +20,7 @@ from advae_hub.cli_docs import cli_reference_markdown, field_help, iter_fields
 REPO = Path(__file__).resolve().parents[1]
 
 
+@pytest.mark.slow  # a full mkdocs build (CI runs it with the slow tier)
 def test_docs_site_builds_strict(tmp_path):
     env = {**os.environ, "NO_MKDOCS_2_WARNING": "1", "HF_HUB_OFFLINE": "1", "OMP_NUM_THREADS": "1"}
     r = subprocess.run(

@@ -211,6 +211,7 @@ def test_an_encoder_adapts_to_the_arms_frames_without_labels(pick_mini, tmp_path
     assert not torch.equal(adapted.pair_encoder.fc_mu.weight, before.pair_encoder.fc_mu.weight)
 
 
+@pytest.mark.slow  # two grasps simulated to the lift
 def test_low_grasp_holds_the_dome_that_slips_out_of_a_grasp_at_its_centre(arm_env):
     # v1.3's expert closes 6 mm above the table (PickConfig.grasp_height); v1.2's at the object centre, where the
     # half-sphere's dome slips out of the fingers on these two layouts (layout seed 9000, apart from every demo set).

@@ -135,6 +135,7 @@ def test_the_old_names_still_work():
     assert old.QUICK_ARCHITECTURE == reproduction.QUICK_ARCHITECTURE
 
 
+@pytest.mark.slow  # a subprocess that imports the whole stack
 def test_the_policy_study_script_wraps_the_command():
     env = {**os.environ, "PYTHONPATH": str(REPO), "OMP_NUM_THREADS": "1", "HF_HUB_OFFLINE": "1"}
     r = subprocess.run(
