@@ -10,6 +10,8 @@
 - Seed groups: ``train_group`` (or ``TrainConfig.seeds``) trains K seeds of one configuration as one batched
   computation (``advae_hub.models._seeds``: grouped convolutions, per-seed batch-norm channels, one noise stream
   per seed), the same loop as one seed; each seed follows the trajectory it follows alone, up to float rounding.
+- ``train_group`` is ``TrainingSession.setup``, ``run`` and ``save``: a custom loop (logging, early stopping) calls
+  the session's ``step()`` itself and gets the same weights step for step.
 - ADVAE alternates: the generator (theta, phi) minimises L_VAE - lambda * min(L_ADV, blind) (plus the
   optional identity-adversary and independence terms, ``RelationAutoencoder.identity_terms``), then the
   adversaries take ``adv_steps`` steps on the detached posterior mean mu_p. ``blind`` is the error of a
@@ -32,7 +34,7 @@ import numpy as np
 import torch
 import torch.distributed as dist
 
-from ..errors import ConfigError
+from ..errors import AdvaeHubError, ConfigError
 from ..models.configuration_advae import ADVAEConfig
 from ..models.modeling_advae import MODEL_CLASSES, NoiseStreams, RelationAutoencoder, group_batches, seed_cat
 from ..utils.amp import PrecisionChoice, autocast, choose_precision
@@ -331,171 +333,368 @@ def train_group(cfgs: list[TrainConfig], dataset=None, scenes=None, group_dir: s
     """Train K configurations that differ only in ``seed``, ``noise_seed`` and ``output_dir`` as one seed group
     (one batched computation; see the module docstring) and return their model directories. The group's
     checkpoints and history go to ``group_dir``; each seed's model, history and plots to its ``output_dir``. One
-    config trains alone (``group_dir`` is its ``output_dir``)."""
-    from ..data.loading import load_dataset
+    config trains alone (``group_dir`` is its ``output_dir``).
 
-    if not cfgs:
-        raise ConfigError("train_group needs at least one config")
-    cfg, k_seeds = cfgs[0], len(cfgs)
-    ref = {f: v for f, v in asdict(cfg).items() if f not in _PER_SEED}
-    for other in cfgs[1:]:
-        diff = sorted(f for f, v in asdict(other).items() if f not in _PER_SEED and ref[f] != v)
-        if diff:
-            raise ConfigError(f"the configs of a seed group may differ only in {_PER_SEED}; these differ in {diff}")
-    if len({c.seed for c in cfgs}) != k_seeds or len({c.output_dir for c in cfgs}) != k_seeds:
-        raise ConfigError(f"a seed group needs distinct seeds and output directories, got {[c.seed for c in cfgs]}")
-    if k_seeds > 1 and group_dir is None:
-        raise ConfigError("a seed group needs group_dir for its checkpoints")
-    rank, world = _dist()
-    recipe = get_recipe(cfg.recipe)
-    epochs = cfg.epochs or recipe.epochs
-    batch_size = cfg.batch_size or recipe.batch_size
-    lr = cfg.lr or recipe.lr
-    if batch_size % world:
-        raise ConfigError(f"batch_size {batch_size} must be divisible by the number of processes {world}")
-    out = Path(cfg.output_dir if group_dir is None else group_dir)
-    ds_name = cfg.dataset or recipe.dataset
-    if cfg.episodes and getattr(dataset, "name", None) != cfg.episodes:
-        raise ConfigError(
-            f"episodes={cfg.episodes!r} trains on an episode dataset the caller loads (the robot layer sits "
-            f"above this one): train(cfg, dataset=advae_hub.robot.episodes.load_episodes({cfg.episodes!r})); "
-            "`advae-hub train` and `advae-hub finetune` do it for --episodes"
+    The same as ``TrainingSession.setup(...)``, then ``run()`` and ``save()``; a custom loop drives the session's
+    ``step()`` itself."""
+    session = TrainingSession.setup(cfgs, dataset=dataset, scenes=scenes, group_dir=group_dir)
+    session.run()
+    return session.save()
+
+
+class TrainingSessionError(AdvaeHubError, RuntimeError):
+    """A training session was asked for a step after its last one, or to save twice or before any step."""
+
+
+@dataclass(eq=False, repr=False)
+class TrainingSession:
+    """One training run (a single config or a seed group), set up and ready to step: the model, its optimizers
+    and schedulers, the pair crops, the checkpointed ``TrainingRun`` and the trainer counters.
+
+    ``TrainingSession.setup(cfgs, ...)`` builds it (and resumes from the newest checkpoint, as ``train_group``
+    does); each ``step()`` trains one batch exactly as one iteration of ``train_group``'s loop does, so N calls to
+    ``step()`` followed by ``save()`` give the weights ``train_group`` gives with ``max_steps=N``. ``run()`` steps
+    until ``done`` behind a progress bar. Sampling noise comes from torch's global generator (one seed) or from
+    ``noise`` (a group): drawing from torch's global generator between steps changes the noise the next step
+    draws. Under torch.distributed, every rank must call ``step()``, ``checkpoint()`` and ``save()`` the same
+    number of times (they contain collectives).
+
+    Attributes:
+        cfgs: the configs of the group (one per seed).
+        recipe: the recipe they train with.
+        epochs / batch_size / steps_per_epoch: the resolved schedule (``batch_size`` is the global batch).
+        rank / world: this process's rank and the number of processes.
+        device: where the model trains.
+        memory_format: the model's and batches' memory format (the recipe's ``channels_last``).
+        precision: the resolved precision (``advae_hub.utils.amp.choose_precision``).
+        model: the model (a stacked ``RelationAutoencoder`` for a group).
+        optimizers / schedulers: ``"gen"`` (and ``"adv"`` for ADVAE).
+        noise: the group's per-seed noise streams (None for one seed).
+        pairs: the pair crops that batches are drawn from.
+        training_run: the checkpoints and loss history under the group's directory.
+        objects: what each checkpoint saves and restores.
+        state: the counters ``epoch``, ``step_in_epoch``, ``global_step`` and ``train_seconds``.
+    """
+
+    cfgs: list[TrainConfig]
+    recipe: TrainRecipe
+    epochs: int
+    batch_size: int
+    steps_per_epoch: int
+    rank: int
+    world: int
+    device: torch.device
+    memory_format: torch.memory_format
+    precision: PrecisionChoice
+    model: RelationAutoencoder
+    optimizers: dict
+    schedulers: dict
+    noise: NoiseStreams | None
+    pairs: object
+    training_run: TrainingRun
+    objects: TrainObjects
+    state: dict
+    _stopped: bool = field(default=False, init=False)
+    _saved: bool = field(default=False, init=False)
+    _perms: list | None = field(default=None, init=False)
+    _perms_epoch: int | None = field(default=None, init=False)
+    _checkpointed_step: int = field(default=0, init=False)
+    _unsaved_seconds: float = field(default=0.0, init=False)
+
+    @classmethod
+    def setup(
+        cls, cfgs: list[TrainConfig], dataset=None, scenes=None, group_dir: str | Path | None = None
+    ) -> "TrainingSession":
+        """Validate the group, load the dataset (unless given) and its pair crops (``scenes``: only those scene
+        indices), build the models (stacked for a group), the optimizers and schedulers, and start the run in
+        ``group_dir`` (default: the single config's ``output_dir``): resumed from its newest checkpoint unless
+        ``resume`` is False. Arguments as ``train_group``'s."""
+        from ..data.loading import load_dataset
+
+        if not cfgs:
+            raise ConfigError("train_group needs at least one config")
+        cfg, k_seeds = cfgs[0], len(cfgs)
+        ref = {f: v for f, v in asdict(cfg).items() if f not in _PER_SEED}
+        for other in cfgs[1:]:
+            diff = sorted(f for f, v in asdict(other).items() if f not in _PER_SEED and ref[f] != v)
+            if diff:
+                raise ConfigError(f"the configs of a seed group may differ only in {_PER_SEED}; these differ in {diff}")
+        if len({c.seed for c in cfgs}) != k_seeds or len({c.output_dir for c in cfgs}) != k_seeds:
+            raise ConfigError(f"a seed group needs distinct seeds and output directories, got {[c.seed for c in cfgs]}")
+        if k_seeds > 1 and group_dir is None:
+            raise ConfigError("a seed group needs group_dir for its checkpoints")
+        rank, world = _dist()
+        recipe = get_recipe(cfg.recipe)
+        epochs = cfg.epochs or recipe.epochs
+        batch_size = cfg.batch_size or recipe.batch_size
+        lr = cfg.lr or recipe.lr
+        if batch_size % world:
+            raise ConfigError(f"batch_size {batch_size} must be divisible by the number of processes {world}")
+        out = Path(cfg.output_dir if group_dir is None else group_dir)
+        ds_name = cfg.dataset or recipe.dataset
+        if cfg.episodes and getattr(dataset, "name", None) != cfg.episodes:
+            raise ConfigError(
+                f"episodes={cfg.episodes!r} trains on an episode dataset the caller loads (the robot layer sits "
+                f"above this one): train(cfg, dataset=advae_hub.robot.episodes.load_episodes({cfg.episodes!r})); "
+                "`advae-hub train` and `advae-hub finetune` do it for --episodes"
+            )
+        dataset = dataset or load_dataset(
+            ds_name, cfg.dataset_version, root=cfg.dataset_root, progress=cfg.progress and rank == 0
         )
-    dataset = dataset or load_dataset(
-        ds_name, cfg.dataset_version, root=cfg.dataset_root, progress=cfg.progress and rank == 0
-    )
-    members = []
-    for c in cfgs:
-        torch.manual_seed(c.seed)
-        members.append(build_model(c, recipe, dataset))
-    model = members[0] if k_seeds == 1 else RelationAutoencoder.stack(members)
-    del members
-    pairs = dataset.pairs(
-        model.transforms(), scenes=scenes, progress=cfg.progress and rank == 0
-    )  # the crops the weights expect
-    n = len(pairs)
-    # The noise stream starts after initialisation, so variants that share modules (DVAE, ADVAE, its lambda=0
-    # control) share their initialisation, data order and noise at the same seed. A group gives each seed the
-    # stream it would draw alone.
-    noise_seeds = [c.noise_stream_seed for c in cfgs]
-    torch.manual_seed(noise_seeds[0])
-    model.config.dataset, model.config.dataset_version, model.config.recipe = dataset.name, dataset.version, recipe.name
-    fmt = torch.channels_last if recipe.channels_last else torch.contiguous_format
-    device = resolve_device(cfg.device)
-    noise = NoiseStreams(noise_seeds, device) if k_seeds > 1 else None
-    precision = choose_precision(cfg.precision or recipe.precision, device)
-    amp_dtype = precision.dtype
-    if rank == 0:
-        log.info("precision %s (%s: %s)", precision.used, precision.requested, precision.reason)
-    model = model.to(device=device, memory_format=fmt).train()
-    opts = {"gen": torch.optim.Adam(model.generator_parameters(), lr=lr)}
-    if model.config.model_type == "advae":
-        opts["adv"] = torch.optim.Adam(model.adversary_parameters(), lr=lr)
-    scheds = {k: torch.optim.lr_scheduler.ExponentialLR(o, gamma=recipe.gamma) for k, o in opts.items()}
-    steps_per_epoch = n // batch_size
-    if steps_per_epoch == 0:
-        raise ConfigError(f"batch_size {batch_size} is larger than the dataset's {n} pairs")
-    run = TrainingRun(out, every_steps=cfg.checkpoint_every, every_s=cfg.checkpoint_every_s, writer=rank == 0)
-    objects = TrainObjects(
-        modules={"model": model},
-        optimizers=opts,
-        schedulers=scheds,
-        device=device,
-        stateful={"noise": noise} if noise is not None else {},
-    )
-    settings = _group_settings(cfgs)
-    settings["dataset_resolved"] = f"{dataset.name}@{dataset.version}"
-    legacy = out / "checkpoint"
-    migrate = k_seeds == 1 and cfg.resume and (legacy / "state.json").exists() and run.latest() is None
-    if world > 1:
-        dist.barrier()  # every rank has decided before rank 0 writes anything
-    if migrate:
-        state = _migrate_legacy_checkpoint(legacy, run, objects, settings, rank, world)
-    else:
-        state = run.start(objects, settings, resume=cfg.resume)
-    if state is None:
-        state = {"epoch": 0, "step_in_epoch": 0, "global_step": 0, "train_seconds": 0.0}
-    elif rank == 0:
-        log.info("resuming from %s at epoch %d step %d", run.latest(), state["epoch"], state["step_in_epoch"])
-    _sync_buffers(model, world)
-    if world > 1:
-        for p in model.parameters():
-            dist.broadcast(p.data, 0)
-    per_rank = batch_size // world
-    total_steps = epochs * steps_per_epoch
-    label = cfg.model if k_seeds == 1 else f"{cfg.model} x{k_seeds} seeds"
-    bar = progress_bar(
-        total=total_steps,
-        initial=state["global_step"],
-        desc=f"train {label}",
-        unit="step",
-        disable=not (cfg.progress and rank == 0),
-    )
-    t0 = time.perf_counter()
-    stopped = False
-    while state["epoch"] < epochs and not stopped:
-        perms = [
-            torch.randperm(n, generator=torch.Generator().manual_seed(c.seed * 100003 + state["epoch"])) for c in cfgs
-        ]
-        for step in range(state["step_in_epoch"], steps_per_epoch):
-            idx = [
-                perm[step * batch_size : (step + 1) * batch_size][rank * per_rank : (rank + 1) * per_rank]
-                for perm in perms
+        members = []
+        for c in cfgs:
+            torch.manual_seed(c.seed)
+            members.append(build_model(c, recipe, dataset))
+        model = members[0] if k_seeds == 1 else RelationAutoencoder.stack(members)
+        del members
+        pairs = dataset.pairs(
+            model.transforms(), scenes=scenes, progress=cfg.progress and rank == 0
+        )  # the crops the weights expect
+        n = len(pairs)
+        # The noise stream starts after initialisation, so variants that share modules (DVAE, ADVAE, its lambda=0
+        # control) share their initialisation, data order and noise at the same seed. A group gives each seed the
+        # stream it would draw alone.
+        noise_seeds = [c.noise_stream_seed for c in cfgs]
+        torch.manual_seed(noise_seeds[0])
+        model.config.dataset, model.config.dataset_version = dataset.name, dataset.version
+        model.config.recipe = recipe.name
+        fmt = torch.channels_last if recipe.channels_last else torch.contiguous_format
+        device = resolve_device(cfg.device)
+        noise = NoiseStreams(noise_seeds, device) if k_seeds > 1 else None
+        precision = choose_precision(cfg.precision or recipe.precision, device)
+        if rank == 0:
+            log.info("precision %s (%s: %s)", precision.used, precision.requested, precision.reason)
+        model = model.to(device=device, memory_format=fmt).train()
+        opts = {"gen": torch.optim.Adam(model.generator_parameters(), lr=lr)}
+        if model.config.model_type == "advae":
+            opts["adv"] = torch.optim.Adam(model.adversary_parameters(), lr=lr)
+        scheds = {k: torch.optim.lr_scheduler.ExponentialLR(o, gamma=recipe.gamma) for k, o in opts.items()}
+        steps_per_epoch = n // batch_size
+        if steps_per_epoch == 0:
+            raise ConfigError(f"batch_size {batch_size} is larger than the dataset's {n} pairs")
+        run = TrainingRun(out, every_steps=cfg.checkpoint_every, every_s=cfg.checkpoint_every_s, writer=rank == 0)
+        objects = TrainObjects(
+            modules={"model": model},
+            optimizers=opts,
+            schedulers=scheds,
+            device=device,
+            stateful={"noise": noise} if noise is not None else {},
+        )
+        settings = _group_settings(cfgs)
+        settings["dataset_resolved"] = f"{dataset.name}@{dataset.version}"
+        legacy = out / "checkpoint"
+        migrate = k_seeds == 1 and cfg.resume and (legacy / "state.json").exists() and run.latest() is None
+        if world > 1:
+            dist.barrier()  # every rank has decided before rank 0 writes anything
+        if migrate:
+            state = _migrate_legacy_checkpoint(legacy, run, objects, settings, rank, world)
+        else:
+            state = run.start(objects, settings, resume=cfg.resume)
+        if state is None:
+            state = {"epoch": 0, "step_in_epoch": 0, "global_step": 0, "train_seconds": 0.0}
+        elif rank == 0:
+            log.info("resuming from %s at epoch %d step %d", run.latest(), state["epoch"], state["step_in_epoch"])
+        _sync_buffers(model, world)
+        if world > 1:
+            for p in model.parameters():
+                dist.broadcast(p.data, 0)
+        session = cls(
+            cfgs=list(cfgs),
+            recipe=recipe,
+            epochs=epochs,
+            batch_size=batch_size,
+            steps_per_epoch=steps_per_epoch,
+            rank=rank,
+            world=world,
+            device=device,
+            memory_format=fmt,
+            precision=precision,
+            model=model,
+            optimizers=opts,
+            schedulers=scheds,
+            noise=noise,
+            pairs=pairs,
+            training_run=run,
+            objects=objects,
+            state=state,
+        )
+        session._checkpointed_step = state["global_step"]  # a fresh run (0) or the checkpoint it resumed
+        return session
+
+    def __repr__(self) -> str:
+        return (
+            f"TrainingSession({self.label!r}, step {self.global_step}/{self.total_steps}, epoch {self.epoch}, "
+            f"done={self.done})"
+        )
+
+    @property
+    def label(self) -> str:
+        """The model type, and the number of seeds of a group."""
+        k = len(self.cfgs)
+        return self.cfgs[0].model if k == 1 else f"{self.cfgs[0].model} x{k} seeds"
+
+    @property
+    def global_step(self) -> int:
+        """Steps trained so far, those of the run this session resumed included."""
+        return self.state["global_step"]
+
+    @property
+    def epoch(self) -> int:
+        """The epoch the next step belongs to (``epochs`` once all are trained)."""
+        return self.state["epoch"]
+
+    @property
+    def total_steps(self) -> int:
+        """``epochs * steps_per_epoch``: the length of the whole schedule, ignoring ``max_steps``."""
+        return self.epochs * self.steps_per_epoch
+
+    @property
+    def done(self) -> bool:
+        """No step is left: every epoch is trained, a step of this session reached ``max_steps``, or the session
+        is saved. ``max_steps`` is checked after each step, so a run resumed at or past it takes one more step."""
+        return self._saved or self._stopped or self.state["epoch"] >= self.epochs
+
+    def _next_batch(self) -> list[torch.Tensor]:
+        """This rank's slice of the next global batch, in the order that epoch ``epoch`` draws from each seed."""
+        state, bs, cfgs = self.state, self.batch_size, self.cfgs
+        if self._perms_epoch != state["epoch"]:
+            n = len(self.pairs)
+            self._perms = [
+                torch.randperm(n, generator=torch.Generator().manual_seed(c.seed * 100003 + state["epoch"]))
+                for c in cfgs
             ]
-            samples = [pairs.batch(i) for i in idx]
-            if model.config.color_permutation:
-                samples = [
-                    permute_colors(t, augmentation_generator(c.seed, state["global_step"]))
-                    for t, c in zip(samples, cfgs)
-                ]
-            tensors = samples[0] if k_seeds == 1 else group_batches(samples)
-            batch = [t.to(device).contiguous(memory_format=fmt) for t in tensors]
-            losses = _gen_step(model, batch, opts, world, amp_dtype, step=state["global_step"], noise=noise)
-            if rank == 0:
-                run.log({"step": state["global_step"], "epoch": state["epoch"], **losses})
-            state["global_step"] += 1
-            state["step_in_epoch"] = step + 1
-            bar.update(1)
-            bar.set_postfix(
-                vae=f"{np.mean(losses['vae']):.4f}",
-                **({"adv": f"{np.mean(losses['adv']):.4f}"} if "adv" in losses else {}),
+            self._perms_epoch = state["epoch"]
+        step, per_rank = state["step_in_epoch"], bs // self.world
+        idx = [
+            perm[step * bs : (step + 1) * bs][self.rank * per_rank : (self.rank + 1) * per_rank] for perm in self._perms
+        ]
+        samples = [self.pairs.batch(i) for i in idx]
+        if self.model.config.color_permutation:
+            samples = [
+                permute_colors(t, augmentation_generator(c.seed, state["global_step"])) for t, c in zip(samples, cfgs)
+            ]
+        tensors = samples[0] if len(cfgs) == 1 else group_batches(samples)
+        return [t.to(self.device).contiguous(memory_format=self.memory_format) for t in tensors]
+
+    def step(self) -> dict:
+        """Train one batch: the generator step (and ADVAE's adversary steps), the loss record in the history, the
+        schedulers' step at an epoch's end, and a checkpoint when one is due. Returns the step's losses (floats;
+        a list with one value per seed for a group). Raises ``TrainingSessionError`` once ``done``."""
+        if self._saved:
+            raise TrainingSessionError("this training session is saved: set up a new one to train further")
+        if self.done:
+            raise TrainingSessionError(
+                f"this training session is done at step {self.global_step} (epoch {self.epoch} of {self.epochs}"
+                + (f", max_steps {self.cfgs[0].max_steps}" if self._stopped else "")
+                + "): save() it, or set up a new one with more epochs or max_steps to train further"
             )
-            last = state["step_in_epoch"] == steps_per_epoch
-            if last:
-                for s in scheds.values():
-                    s.step()
-                state["epoch"] += 1
-                state["step_in_epoch"] = 0
-            if cfg.max_steps is not None and state["global_step"] >= cfg.max_steps:
-                stopped = True
-            due = last or stopped or run.due(state["global_step"])
-            if cfg.checkpoint_every_s is not None:
-                due = _rank0_decides(due, world, device)
-            if due:
-                _sync_buffers(model, world)  # a collective: every rank takes part, rank 0 writes
-                if rank == 0:
-                    state["train_seconds"] += time.perf_counter() - t0
-                    t0 = time.perf_counter()
-                    run.save(state["global_step"], objects, state)
-            if last or stopped:
-                break
-    bar.close()
-    state["train_seconds"] += time.perf_counter() - t0
-    if world > 1:
-        dist.barrier()
-    finals = [Path(c.output_dir) / "model" for c in cfgs]
-    if rank == 0:
-        run.close()
-        group_history = run.history()
-        singles = [model] if k_seeds == 1 else model.split()
-        for k, (c, single, final) in enumerate(zip(cfgs, singles, finals)):
-            hist = (
-                group_history
-                if k_seeds == 1
-                else [{f: v[k] if isinstance(v, list) else v for f, v in r.items()} for r in group_history]
-            )
-            _save_member(c, single, final, hist, steps_per_epoch, state, batch_size, recipe, pairs, precision)
-    return finals
+        t0 = time.perf_counter()
+        state = self.state
+        batch = self._next_batch()
+        losses = _gen_step(
+            self.model,
+            batch,
+            self.optimizers,
+            self.world,
+            self.precision.dtype,
+            step=state["global_step"],
+            noise=self.noise,
+        )
+        if self.rank == 0:
+            self.training_run.log({"step": state["global_step"], "epoch": state["epoch"], **losses})
+        state["global_step"] += 1
+        state["step_in_epoch"] += 1
+        last = state["step_in_epoch"] == self.steps_per_epoch
+        if last:
+            for s in self.schedulers.values():
+                s.step()
+            state["epoch"] += 1
+            state["step_in_epoch"] = 0
+        max_steps = self.cfgs[0].max_steps
+        if max_steps is not None and state["global_step"] >= max_steps:
+            self._stopped = True
+        due = last or self._stopped or self.training_run.due(state["global_step"])
+        if self.cfgs[0].checkpoint_every_s is not None:
+            due = _rank0_decides(due, self.world, self.device)
+        self._unsaved_seconds += time.perf_counter() - t0
+        if due:
+            self.checkpoint()
+        return losses
+
+    def checkpoint(self) -> None:
+        """Write a checkpoint of the current step, from which a later run resumes exactly. Every rank must call
+        it (buffers are synced from rank 0 first); rank 0 writes. ``step()`` calls it when one is due."""
+        t0 = time.perf_counter()
+        _sync_buffers(self.model, self.world)  # a collective: every rank takes part, rank 0 writes
+        if self.rank == 0:
+            self.state["train_seconds"] += self._unsaved_seconds + time.perf_counter() - t0
+            self._unsaved_seconds, t0 = 0.0, time.perf_counter()
+            self.training_run.save(self.state["global_step"], self.objects, self.state)
+        self._unsaved_seconds += time.perf_counter() - t0
+        self._checkpointed_step = self.state["global_step"]
+
+    def run(self) -> None:
+        """Step until ``done``, behind a progress bar (rank 0, with ``progress``)."""
+        cfg = self.cfgs[0]
+        bar = progress_bar(
+            total=self.total_steps,
+            initial=self.global_step,
+            desc=f"train {self.label}",
+            unit="step",
+            disable=not (cfg.progress and self.rank == 0),
+        )
+        try:
+            while not self.done:
+                losses = self.step()
+                bar.update(1)
+                bar.set_postfix(
+                    vae=f"{np.mean(losses['vae']):.4f}",
+                    **({"adv": f"{np.mean(losses['adv']):.4f}"} if "adv" in losses else {}),
+                )
+        finally:
+            bar.close()
+
+    def save(self) -> list[Path]:
+        """Write each seed's model (``output_dir/model``, with its final metrics), history and plots, and return
+        the model directories (on every rank; rank 0 writes). A session saved before it is ``done`` (a custom
+        loop that stops early) first checkpoints its last step, so that the run resumes from there. The model is
+        moved to the CPU in eval mode: the session takes no step after it."""
+        if self._saved:
+            raise TrainingSessionError("this training session is saved already")
+        if self.state["global_step"] == 0:
+            raise TrainingSessionError("this training session has trained no step: there is no model to save")
+        if self.state["global_step"] != self._checkpointed_step:
+            self.checkpoint()
+        self._saved = True
+        self.state["train_seconds"] += self._unsaved_seconds
+        self._unsaved_seconds = 0.0
+        if self.world > 1:
+            dist.barrier()
+        cfgs, k_seeds = self.cfgs, len(self.cfgs)
+        finals = [Path(c.output_dir) / "model" for c in cfgs]
+        if self.rank == 0:
+            self.training_run.close()
+            group_history = self.training_run.history()
+            singles = [self.model] if k_seeds == 1 else self.model.split()
+            for k, (c, single, final) in enumerate(zip(cfgs, singles, finals)):
+                hist = (
+                    group_history
+                    if k_seeds == 1
+                    else [{f: v[k] if isinstance(v, list) else v for f, v in r.items()} for r in group_history]
+                )
+                _save_member(
+                    c,
+                    single,
+                    final,
+                    hist,
+                    self.steps_per_epoch,
+                    self.state,
+                    self.batch_size,
+                    self.recipe,
+                    self.pairs,
+                    self.precision,
+                )
+        return finals
 
 
 def _save_member(
