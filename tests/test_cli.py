@@ -309,7 +309,7 @@ def test_config_path_loads_a_yaml_and_the_command_line_overrides_it(tmp_path):
 
 def test_user_errors_print_one_line_and_exit_2(tmp_path, capsys):
     cases = {
-        ("train", "--precision=fp16"): "precision must be auto, fp32, bf16",
+        ("train", "--precision=fp16"): "precision must be 'auto', 'fp32' or 'bf16'",
         ("train", "--lr=abc"): "Couldn't parse 'abc' into a float",
         ("train", "--recipe", "slow"): "unknown recipe 'slow'",
         ("eval", "--models", "x", "--transfer_adapt_epochs=-1"): "transfer_adapt_epochs must be >= 0",

@@ -37,7 +37,7 @@ import torch.distributed as dist
 from ..errors import AdvaeHubError, ConfigError
 from ..models.configuration_advae import ADVAEConfig
 from ..models.modeling_advae import MODEL_CLASSES, NoiseStreams, RelationAutoencoder, group_batches, seed_cat
-from ..utils.amp import PrecisionChoice, autocast, choose_precision
+from ..utils.amp import PrecisionChoice, autocast, check_precision, choose_precision
 from ..utils.hardware import cpu_kind
 from ..utils.progress import progress_bar
 from .augment import augmentation_generator, permute_colors
@@ -115,8 +115,8 @@ class TrainConfig:
         if self.model not in MODEL_CLASSES:
             raise ConfigError(f"model must be one of {sorted(MODEL_CLASSES)}, got {self.model!r}")
         get_recipe(self.recipe)  # an unknown recipe -> UnknownNameError listing the recipes
-        if self.precision not in (None, "auto", "fp32", "bf16"):
-            raise ConfigError(f"precision must be auto, fp32, bf16 or null (the recipe's), got {self.precision!r}")
+        if self.precision is not None:  # None: the recipe's
+            check_precision(self.precision)
         if not re.fullmatch(r"auto|cpu|mps|cuda(:\d+)?", self.device):
             raise ConfigError(f"device must be auto, cpu, mps, cuda or cuda:N, got {self.device!r}")
         for name in ("epochs", "batch_size", "max_steps"):
