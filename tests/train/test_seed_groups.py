@@ -87,7 +87,10 @@ def test_each_seed_of_a_group_follows_its_run_alone(grouped_and_alone, mini):
     "options",
     [
         {},  # confusion identity loss, HSIC, the adversary on mu_p
-        {"identity_loss": "reversal", "independence": "xcov", "adv_input": "sample", "adv_steps": 2},
+        pytest.param(  # the other losses and adversary settings: the slow tier
+            {"identity_loss": "reversal", "independence": "xcov", "adv_input": "sample", "adv_steps": 2},
+            marks=pytest.mark.slow,
+        ),
     ],
 )
 def test_group_steps_equal_single_steps_in_float64(options):
