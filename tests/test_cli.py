@@ -307,6 +307,7 @@ def test_config_path_loads_a_yaml_and_the_command_line_overrides_it(tmp_path):
 # --- errors ---------------------------------------------------------------------------------------------
 
 
+@pytest.mark.slow  # many CLI runs
 def test_user_errors_print_one_line_and_exit_2(tmp_path, capsys):
     cases = {
         ("train", "--precision=fp16"): "precision must be 'auto', 'fp32' or 'bf16'",

@@ -205,6 +205,7 @@ def _edit(path: Path, change) -> None:
     path.write_text(yaml.safe_dump(doc, sort_keys=False))
 
 
+@pytest.mark.slow  # renders a dataset file three times
 def test_first_render_writes_the_lock_later_ones_verify_and_edits_are_named(tmp_path):
     path = write_copy(tmp_path, tiny_doc("pinned"))
     lock = lock_path(path)

@@ -54,6 +54,7 @@ def test_frames_carry_state_action_and_boxes(pick_mini):
     assert ((boxes[:, 2] >= boxes[:, 0]) & (boxes[:, 3] >= boxes[:, 1])).all()
 
 
+@pytest.mark.slow  # records an undirected set
 def test_relation_crops_from_both_kinds_of_episode(pick_mini, arm_env, tmp_path):
     o, p = pick_mini.relation_crops([0, 1])
     assert o.shape == (2, 5, 3, 64, 64) and p.shape == (2, 4, 3, 64, 64)
@@ -71,6 +72,7 @@ def test_relation_crops_from_both_kinds_of_episode(pick_mini, arm_env, tmp_path)
     assert p.shape == (1, 4, 3, 64, 64)
 
 
+@pytest.mark.slow  # records two chunks twice
 def test_interrupted_recording_resumes_without_redoing_chunks(arm_env, tmp_path, monkeypatch):
     recipe = dataclasses.replace(
         E.get_episode_recipe("advae-hub/tabletop-pick-mini"), name="advae-hub/test-resume", n_episodes=2, chunk_size=1

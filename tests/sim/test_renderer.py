@@ -62,6 +62,7 @@ def test_half_sphere_mesh_is_closed_and_outward():
     assert vol == pytest.approx(2 / 3 * np.pi, rel=0.1)
 
 
+@pytest.mark.slow  # a subprocess without Vulkan
 def test_missing_vulkan_gives_the_install_message(tmp_path):
     import subprocess
     import sys

@@ -190,6 +190,7 @@ def test_other_settings_are_refused_and_no_resume_starts_over(tmp_path):
     assert fresh.latest() is None and fresh.history() == []
 
 
+@pytest.mark.slow  # a killed subprocess
 def test_a_checkpoint_killed_while_being_written_is_never_resumed(tmp_path):
     """A real kill -9 inside the write of step 2: step 1 stays the newest complete checkpoint."""
     code = f"""

@@ -47,6 +47,7 @@ print(json.dumps(out))
 """
 
 
+@pytest.mark.slow  # large allocations
 def test_retained_heap_keeps_large_tensors_off_mmap_and_restores_the_defaults():
     env = {k: v for k, v in os.environ.items() if k not in memory._TUNING_ENV}
     r = subprocess.run([sys.executable, "-c", _MEASURE], capture_output=True, text=True, env=env, timeout=120)

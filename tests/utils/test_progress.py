@@ -38,6 +38,7 @@ def _render_and_load(root, renderer) -> None:
     assert len(ds.lerobot) == 4  # LeRobot reads the parquet files (datasets' "Generating train split")
 
 
+@pytest.mark.slow  # renders twice
 def test_library_bars_are_hidden_by_default_and_shown_when_verbose(tmp_path, renderer, capfd, monkeypatch):
     monkeypatch.delenv(VERBOSE_ENV, raising=False)
     _render_and_load(tmp_path / "quiet", renderer)
