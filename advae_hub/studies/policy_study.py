@@ -759,3 +759,20 @@ def summary_table(summary: list[dict]) -> str:
             f"[{_pct(lo)}, {_pct(hi)}] | {p} |"
         )
     return "\n".join(lines)
+
+
+def per_object_table(summary: list[dict]) -> str:
+    """Success per instructed object (successes / rollouts, all seeds pooled) of each row of ``summary.json``:
+    which objects what is left of the gap comes from."""
+    names = sorted({n for r in summary for n in r.get("per_object", {})})
+    lines = [
+        "| condition | instructed objects | variant | " + " | ".join(names) + " |",
+        "|---|---|---|" + "---|" * len(names),
+    ]
+    for r in summary:
+        cells = []
+        for n in names:
+            v = r.get("per_object", {}).get(n)
+            cells.append("-" if v is None else f"{v['successes']} / {v['rollouts']}")
+        lines.append(f"| {r['condition']} | {r['split']} | {r['variant']} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
