@@ -154,6 +154,30 @@ class RelationPathwayMixin:
         self._reset_relation_state()
         self.selection_calibrated = False  # a loaded policy carries its head's statistics (from_pretrained sets it)
 
+    def reset(self):
+        super().reset()
+        self._reset_relation_state()
+
+    @classmethod
+    def from_pretrained(cls, pretrained_name_or_path, *args, config=None, **kwargs):
+        policy = super().from_pretrained(
+            pretrained_name_or_path, *args, config=cls._saved_config(pretrained_name_or_path, config, kwargs), **kwargs
+        )
+        policy.selection_calibrated = True  # the checkpoint carries the head's statistics
+        return policy
+
+    @classmethod
+    def _saved_config(cls, pretrained_name_or_path, config, kwargs):
+        """The saved policy's config, with ``encoder`` dropped: the checkpoint holds the encoder's weights, so it is
+        built from ``encoder_arch`` and not fetched."""
+        from lerobot.configs.policies import PreTrainedConfig
+
+        config = config or PreTrainedConfig.from_pretrained(
+            pretrained_name_or_path, **{k: v for k, v in kwargs.items() if k in ("revision",)}
+        )
+        config.encoder = None
+        return config
+
     def _reset_relation_state(self) -> None:
         self.last_selection: torch.Tensor | None = None  # (B,) head's pick of the latest inference pass
         self.held_selection: torch.Tensor | None = None  # (B,) the episode's pick, with hold_selection

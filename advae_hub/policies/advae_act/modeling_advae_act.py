@@ -102,28 +102,16 @@ class ADVAEACTPolicy(RelationPathwayMixin, ACTPolicy):
             self._reset_relation_state()
             self.selection_calibrated = False
 
-    def reset(self):
-        super().reset()
-        self._reset_relation_state()
-
     @classmethod
-    def from_pretrained(cls, pretrained_name_or_path, *args, config=None, **kwargs):
-        from lerobot.configs.policies import PreTrainedConfig
-
-        # The checkpoint holds the encoder's weights: build it from encoder_arch, do not fetch `encoder`.
-        config = config or PreTrainedConfig.from_pretrained(
-            pretrained_name_or_path, **{k: v for k, v in kwargs.items() if k in ("revision",)}
-        )
-        config.encoder = None
+    def _saved_config(cls, pretrained_name_or_path, config, kwargs):
+        config = super()._saved_config(pretrained_name_or_path, config, kwargs)
         saved = Path(pretrained_name_or_path) / "config.json"
         if saved.is_file():  # saved before a field existed: keep the behaviour the policy was trained with
             fields = json.loads(saved.read_text())
             for name, value in SAVED_BEFORE.items():
                 if name not in fields:
                     setattr(config, name, value)
-        policy = super().from_pretrained(pretrained_name_or_path, *args, config=config, **kwargs)
-        policy.selection_calibrated = True
-        return policy
+        return config
 
     def save_pretrained(self, save_directory, *, card_kwargs: dict | None = None, **kwargs):
         """LeRobot's save (config.json, model.safetensors; ``push_to_hub`` as LeRobot's) plus README.md, the

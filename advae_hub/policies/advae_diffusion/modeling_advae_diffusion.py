@@ -29,23 +29,6 @@ class ADVAEDiffusionPolicy(RelationPathwayMixin, DiffusionPolicy):
         super().__init__(config, **kwargs)
         self._setup_relation_pathway(config, encoder)
 
-    def reset(self):
-        super().reset()
-        self._reset_relation_state()
-
-    @classmethod
-    def from_pretrained(cls, pretrained_name_or_path, *args, config=None, **kwargs):
-        from lerobot.configs.policies import PreTrainedConfig
-
-        # The checkpoint holds the encoder's weights: build it from encoder_arch, do not fetch `encoder`.
-        config = config or PreTrainedConfig.from_pretrained(
-            pretrained_name_or_path, **{k: v for k, v in kwargs.items() if k in ("revision",)}
-        )
-        config.encoder = None
-        policy = super().from_pretrained(pretrained_name_or_path, *args, config=config, **kwargs)
-        policy.selection_calibrated = True
-        return policy
-
     def _windows(self, batch) -> tuple[int, int] | None:
         """(batch, frames) of a batch of observation windows (images (B, T, C, H, W)); None for single frames."""
         images = batch[self.config.image_key]
