@@ -10,6 +10,11 @@ differences against the paper-faithful ADVAE and their intervals. The report is 
 
     python experiments/select_invariance.py --seeds 0 1 2 --output-dir outputs/select-invariance
     python experiments/select_invariance.py --only advae-paper advae-random --seeds 0 1 2
+    python experiments/select_invariance.py --only advae-random advae-random-inv1 advae-random-inv10 \
+        --baseline advae-random
+
+The ``-inv`` candidates add the counterfactual invariance term (``invariance_weight``) between each pair and the
+same pair in ``advae-hub/tabletop-relations-random-recolor`` (the randomised set's arrangements in other colours).
 """
 
 from __future__ import annotations
@@ -28,13 +33,16 @@ from advae_hub.train.trainer import TrainConfig, train_group
 
 MINI = "advae-hub/tabletop-relations-mini"
 RANDOM = "advae-hub/tabletop-relations-random"
-# name -> (training dataset, ADVAEConfig overrides)
+RECOLOR = "advae-hub/tabletop-relations-random-recolor"  # RANDOM's arrangements in other colours
+# name -> (training dataset, ADVAEConfig overrides, counterfactual render of the training dataset)
 CANDIDATES = {
-    "advae-paper": (MINI, {}),
-    "advae-hsic": (MINI, {"independence_weight": 1.0}),
-    "advae-color": (MINI, {"color_permutation": True}),
-    "advae-random": (RANDOM, {}),
-    "advae-random-color": (RANDOM, {"color_permutation": True}),
+    "advae-paper": (MINI, {}, None),
+    "advae-hsic": (MINI, {"independence_weight": 1.0}, None),
+    "advae-color": (MINI, {"color_permutation": True}, None),
+    "advae-random": (RANDOM, {}, None),
+    "advae-random-color": (RANDOM, {"color_permutation": True}, None),
+    "advae-random-inv1": (RANDOM, {"invariance_weight": 1.0}, RECOLOR),
+    "advae-random-inv10": (RANDOM, {"invariance_weight": 10.0}, RECOLOR),
 }
 
 
@@ -47,17 +55,20 @@ def main() -> None:
         "--precision", default="fp32", help="training and probe arithmetic (fp32: the same on every CPU kind)"
     )
     p.add_argument("--output-dir", default="outputs/select-invariance")
+    p.add_argument("--train-only", action="store_true", help="train the candidates and stop (evaluate in a later run)")
+    p.add_argument("--baseline", default="advae-paper", help="the candidate every other is compared with, seed-paired")
     args = p.parse_args()
     cands = {k: v for k, v in CANDIDATES.items() if not args.only or k in args.only}
     out = Path(args.output_dir)
     groups, timings = {}, {}
-    for name, (dataset, overrides) in cands.items():
+    for name, (dataset, overrides, counterfactual) in cands.items():
         ds = load_dataset(dataset)
         cfgs = [
             TrainConfig(
                 model="advae",
                 recipe="quick",
                 dataset=ds.name,
+                counterfactual=counterfactual,
                 output_dir=str(out / "train" / f"{name}-seed{s}"),
                 seed=s,
                 epochs=100,
@@ -75,6 +86,8 @@ def main() -> None:
         timings[name] = round(time.perf_counter() - t0, 1)
         print(f"{name}: trained {len(cfgs)} seeds in {timings[name]} s", flush=True)
         groups[name] = [RelationAutoencoder.from_pretrained(f) for f in finals]
+    if args.train_only:
+        return
     names = list(groups)
     cfg = EvalConfig(
         dataset="advae-hub/tabletop-relations-val",
@@ -83,7 +96,7 @@ def main() -> None:
         finetune=False,
         baselines=False,
         progress=False,
-        comparisons=tuple((n, "advae-paper") for n in names if n != "advae-paper" and "advae-paper" in groups),
+        comparisons=tuple((n, args.baseline) for n in names if n != args.baseline and args.baseline in groups),
         head=FitConfig(precision=args.precision),
         attackers=AttackerConfig(precision=args.precision),
     )

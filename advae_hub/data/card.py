@@ -36,6 +36,15 @@ def dataset_card(entry: DatasetEntry) -> str:
             f"novel object's size in every dimension, hues (degrees) {hues}, and white and greys (saturation "
             ">= 0.6)."
         )
+    if sc.recolor_seed is not None:
+        draw += (
+            "\n\n**A counterfactual render.** Every arrangement is the one of the same index in the recipe without "
+            f"`recolor_seed` (the same objects, poses, boxes and masks, so the same geometry checksum), rendered "
+            "again with each object but the reference in another colour, drawn per scene from the stream "
+            f"(recolor_seed={sc.recolor_seed}, scene index) outside the hues kept out of the randomised family: "
+            "pair i of both datasets shows the same relation between objects of other looks. The colour column "
+            "above is the catalog's, which this dataset does not show."
+        )
     return f"""---
 license: apache-2.0
 task_categories:

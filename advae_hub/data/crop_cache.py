@@ -20,18 +20,22 @@ import torch
 
 from ..paths import crops_dir
 from ..utils.io import atomic_dir_write, remove_stale
+from .writer import MANIFEST
 
 _MEMORY: dict[str, tuple[torch.Tensor, torch.Tensor, np.ndarray]] = {}
 _FILES = ("objects.npy", "pairs.npy", "scenes.npy")
 
 
 def image_fingerprint(root: Path) -> str:
-    """Names and sizes of a dataset's stored frames (parquet and video files): a re-render or a download with
-    other pixels but the same pinned geometry gets other crops."""
+    """Names and sizes of a dataset's stored frames (parquet and video files) and its manifest's bytes: a re-render,
+    a download or a counterfactual render (``SceneConfig.recolor_seed``) with other pixels but the same pinned
+    geometry gets other crops."""
     files = sorted(p for sub in ("data", "videos") for p in (Path(root) / sub).rglob("*") if p.is_file())
-    return hashlib.sha256("".join(f"{p.relative_to(root)}:{p.stat().st_size};" for p in files).encode()).hexdigest()[
-        :12
-    ]
+    h = hashlib.sha256("".join(f"{p.relative_to(root)}:{p.stat().st_size};" for p in files).encode())
+    manifest = Path(root) / MANIFEST
+    if manifest.is_file():
+        h.update(manifest.read_bytes())
+    return h.hexdigest()[:12]
 
 
 def cache_key(checksum: str, crop, images: str = "") -> str:

@@ -71,6 +71,8 @@ class DatasetRecipe:
         d["scene"]["catalog"]["objects"] = [dataclasses.asdict(o) for o in self.scene.catalog.objects]
         if self.conditions is None:  # the built-in recipes' fingerprints predate the field
             del d["conditions"]
+        if self.scene.recolor_seed is None:  # as do those of recipes without a counterfactual render
+            del d["scene"]["recolor_seed"]
         return d
 
 
@@ -167,14 +169,31 @@ _BUILTIN = [
         "Randomised objects: 960 arrangements of the green cube and four objects drawn per scene from 44 (the "
         "paper's four and 40 procedural ones), none of the novel set's shapes or colours",
     ),
+    (
+        "advae-hub/tabletop-relations-random-recolor",
+        "random",
+        960,
+        2027,
+        80,
+        "tabletop-relations-random-recolor.md",
+        "Counterfactual of advae-hub/tabletop-relations-random: its 960 arrangements, object for object and pose for "
+        "pose, with every object but the reference in other colours, for appearance-invariance training",
+    ),
 ]
 # Objects per scene, reference included, where a scene draws from a larger catalog (default: the whole catalog).
-_OBJECTS_PER_SCENE = {"advae-hub/tabletop-relations-random": 5}
+_OBJECTS_PER_SCENE = {"advae-hub/tabletop-relations-random": 5, "advae-hub/tabletop-relations-random-recolor": 5}
+# The counterfactual renders: the seed of their colours (``SceneConfig.recolor_seed``), and the dataset they re-render.
+_RECOLOR_SEED = {"advae-hub/tabletop-relations-random-recolor": 1}
+COUNTERFACTUAL_OF = {"advae-hub/tabletop-relations-random-recolor": "advae-hub/tabletop-relations-random"}
 
 
 def _builtin() -> None:
     for name, catalog, n, seed, chunk, card, desc in _BUILTIN:
-        scene = SceneConfig(catalog=get_catalog(catalog), objects_per_scene=_OBJECTS_PER_SCENE.get(name))
+        scene = SceneConfig(
+            catalog=get_catalog(catalog),
+            objects_per_scene=_OBJECTS_PER_SCENE.get(name),
+            recolor_seed=_RECOLOR_SEED.get(name),
+        )
         recipe = DatasetRecipe(
             name=name, version="v1.0", scene=scene, n_scenes=n, seed=seed, chunk_size=chunk, description=desc
         )
@@ -189,6 +208,8 @@ PINNED: dict[str, str | None] = {
     "advae-hub/tabletop-relations-val@v1.0": "414f0be83f48a42dd2bcf7078c83fca1dd82fd4b495e83ea4da65e561e24983d",
     "advae-hub/tabletop-relations-train@v1.0": "2c5dbe5ece430a987474d701e418b8265e2738135ae10947899976c704ccdb24",
     "advae-hub/tabletop-relations-random@v1.0": "0c602b1c3f8e21efacaac32f5560328015df2ad1da1028ea1e8a95e13337b59c",
+    # the same geometry as the dataset it re-renders in other colours
+    "advae-hub/tabletop-relations-random-recolor@v1.0": "0c602b1c3f8e21efacaac32f5560328015df2ad1da1028ea1e8a95e13337b59c",
 }
 
 _builtin()

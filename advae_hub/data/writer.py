@@ -21,6 +21,7 @@ import numpy as np
 
 from ..errors import AdvaeHubError, ConfigError
 from ..paths import datasets_dir
+from ..sim.catalog import counterfactual_colors
 from ..sim.layout import Layout, check_layouts, compute_relations, sample_layout, scene_rng
 from ..sim.renderer import RenderedScene, SceneRenderer
 from ..utils.chunked import ChunkedBuild
@@ -83,16 +84,29 @@ class Scene:
 MIN_VISIBLE_PX = 40
 
 
+def scene_colors(recipe: DatasetRecipe, index: int):
+    """The colours scene ``index`` is rendered in: None (the catalog's), or for a counterfactual recipe the
+    reference's own colour and ``counterfactual_colors`` for the others."""
+    scene = recipe.scene
+    if scene.recolor_seed is None:
+        return None
+    ref = scene.catalog.objects[scene.catalog.reference_index].color
+    return (ref, *counterfactual_colors(scene.recolor_seed, index, scene.n_objects - 1))
+
+
 def generate_scene(recipe: DatasetRecipe, index: int, renderer: SceneRenderer, first: Layout | None = None) -> Scene:
     """Scene ``index`` of a recipe. A layout in which some object is (nearly) hidden behind another is
     redrawn from the next attempt's stream, so the result stays a pure function of (recipe, index).
-    ``first``: the layout of attempt 0 when already sampled (``check_layouts``)."""
+    ``first``: the layout of attempt 0 when already sampled (``check_layouts``). A counterfactual recipe
+    (``SceneConfig.recolor_seed``) renders the same layout in its scene's other colours: the masks, and so the
+    attempt kept, are those of the recipe without it."""
+    colors = scene_colors(recipe, index)
     for attempt in range(100):
         if attempt == 0 and first is not None:
             layout = first
         else:
             layout = sample_layout(recipe.scene, scene_rng(recipe.seed, index, attempt))
-        rendered = renderer.render(layout)
+        rendered = renderer.render(layout, colors)
         if rendered.visible_px.min() >= MIN_VISIBLE_PX:
             return Scene(index, attempt, layout, rendered)
     raise RuntimeError(f"scene {index}: every attempt left an object hidden; spread the objects further apart")

@@ -57,8 +57,14 @@ class ADVAEConfig:
         color_permutation: train on crops whose RGB channels are permuted, one random permutation per sample
             applied alike to o_i, o_j and p_ij, so that an object's colour varies between scenes while every
             scene stays consistent: nothing rewards keeping a fixed colour in e_ij.
+    Counterfactual invariance (any model type; the trainer then needs ``TrainConfig.counterfactual``):
+        invariance_weight: weight of an invariance term between the pair embedding mu_p of each training pair and
+            that of the same pair in a counterfactual render (the same arrangement with the other objects in
+            other colours): their mean squared distance over the batch variance of mu_p, scale-free so that
+            shrinking the codes does not pay. Two pairs with one relation and two looks; no label is used.
     Provenance (filled by training, written into the model card):
-        dataset, dataset_version, recipe, metrics.
+        dataset, dataset_version, recipe, metrics; counterfactual_dataset (``name@version``, with
+        ``invariance_weight``).
     """
 
     model_type: str = "advae"
@@ -82,9 +88,11 @@ class ADVAEConfig:
     independence_weight: float = 0.0
     independence: str = "hsic"
     color_permutation: bool = False
+    invariance_weight: float = 0.0
     dataset: str | None = None
     dataset_version: str | None = None
     recipe: str | None = None
+    counterfactual_dataset: str | None = None
     metrics: dict = field(default_factory=dict)
 
     def __post_init__(self):
@@ -117,6 +125,8 @@ class ADVAEConfig:
                 raise ConfigError(f"{name} must be one of {allowed}, got {getattr(self, name)!r}")
         if self.adv_steps < 1 or self.adv_warmup_steps < 0 or self.adv_ramp_steps < 0:
             raise ConfigError("adv_steps must be >= 1 and adv_warmup_steps, adv_ramp_steps >= 0")
+        if self.invariance_weight < 0:
+            raise ConfigError(f"invariance_weight must be >= 0, got {self.invariance_weight}")
         if self.identity_clusters < 2:
             raise ConfigError("identity_clusters must be >= 2")
         if not 0.0 <= self.blind_momentum < 1.0:

@@ -231,6 +231,18 @@ class RelationAutoencoder(nn.Module, HubMixin):
             "vae": rec_o + rec_p + w * kl_o + w_p * kl_p,
         }
 
+    def invariance_loss(self, out: dict, counterfactual_pairs: torch.Tensor) -> torch.Tensor:
+        """The counterfactual invariance term (``ADVAEConfig.invariance_weight``) of a forward pass ``out``: the
+        mean squared distance between mu_p and the pair encoder's mean on ``counterfactual_pairs`` (the same pairs
+        rendered in other colours), over the variance of mu_p across the batch (one value per seed in a group).
+        0 when the codes ignore the colours; about 2 for codes unrelated between the two renders."""
+        k = self.seeds
+        mu, mu_cf = full_precision(out["mu_p"]), full_precision(self.pair_encoder(counterfactual_pairs)[0])
+        spread = seed_view(mu, k).var(dim=0).mean(dim=-1)  # (K,): each seed's code variance over the batch
+        dist = seed_view((mu - mu_cf).pow(2), k).mean(dim=(0, 2))
+        ratio = dist / spread.clamp_min(1e-8)
+        return ratio[0] if k == 1 else ratio
+
     def adversary_input(self, out: dict) -> torch.Tensor:
         """The pair embedding the adversaries see (mu_p unless ``adv_input='sample'``)."""
         return out["mu_p"] if self.config.adv_input == "mean" else out["z_p"]

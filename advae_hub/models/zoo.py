@@ -186,6 +186,7 @@ TRAINING_FIELDS = (
     "independence_weight",
     "independence",
     "color_permutation",
+    "invariance_weight",
     "hidden_dims",
     "latent_dim",
     "crop",

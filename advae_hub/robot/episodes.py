@@ -104,6 +104,8 @@ class EpisodeRecipe:
                 del d[key]
         if d.get("expert", {}).get("grasp_height", 0) is None:  # added with v1.3: older fingerprints lack it
             del d["expert"]["grasp_height"]
+        if d["env"]["scene"].get("recolor_seed", 0) is None:  # a relation-dataset option episodes leave off
+            del d["env"]["scene"]["recolor_seed"]
         return json.dumps(d, sort_keys=True, default=str)
 
 

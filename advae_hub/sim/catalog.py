@@ -259,6 +259,25 @@ def random_catalog(n_random: int = 40, seed: int = 2027) -> Catalog:
     return Catalog(name="random", objects=tuple(objects))
 
 
+def counterfactual_colors(seed: int, index: int, n: int) -> tuple[tuple[float, float, float, float], ...]:
+    """The colours of scene ``index``'s counterfactual render: ``n`` RGBA colours drawn, as the randomised family's
+    are, outside ``EXCLUDED_HUES_DEG`` (never the reference's green nor a novel colour), from the stream
+    (``seed``, ``index``), so any scene's counterfactual can be rendered again alone."""
+    import colorsys
+
+    import numpy as np
+
+    rng = np.random.default_rng([seed, index])
+    colors = []
+    while len(colors) < n:
+        hue = float(rng.uniform(0, 360))
+        if any(lo <= hue < hi for lo, hi in EXCLUDED_HUES_DEG.values()):
+            continue
+        rgb = colorsys.hsv_to_rgb(hue / 360, float(rng.uniform(0.6, 0.95)), float(rng.uniform(0.55, 0.95)))
+        colors.append((*(round(c, 4) for c in rgb), 1.0))
+    return tuple(colors)
+
+
 # The procedural family of the shape-diverse demonstrations: every primitive, the frustum (a generated mesh)
 # and random sizes and colours. Each shape rules out the family shapes a policy could learn it from, so a
 # condition's unseen objects stay unseen: boxes rule out boxes (the cube and the rectangular prism are both

@@ -39,6 +39,10 @@ class SceneConfig:
         camera: the fixed camera.
         image_size: square image side in pixels (>= 64, the crop size).
         view_margin_px: every object's projected bounding box stays this far inside the image.
+    Counterfactual render:
+        recolor_seed: render every object but the reference in other colours, drawn per scene from the stream
+            (recolor_seed, scene index) by ``catalog.counterfactual_colors``; shapes, poses and so every box
+            and mask stay those of the same config without it. None renders the catalog's colours.
     """
 
     catalog: Catalog = field(default_factory=paper_catalog)
@@ -52,6 +56,7 @@ class SceneConfig:
     camera: CameraConfig = field(default_factory=CameraConfig)
     image_size: int = 256
     view_margin_px: float = 2.0
+    recolor_seed: int | None = None
 
     @property
     def n_objects(self) -> int:
@@ -94,6 +99,8 @@ class SceneConfig:
             raise ConfigError(f"image_size={self.image_size} is under 64, the crop size of the paper; use >= 64")
         if self.max_attempts < 1:
             raise ConfigError("max_attempts must be >= 1")
+        if self.recolor_seed is not None and (not isinstance(self.recolor_seed, int) or self.recolor_seed < 0):
+            raise ConfigError(f"recolor_seed must be a non-negative integer or None, got {self.recolor_seed!r}")
 
 
 @dataclass(frozen=True)

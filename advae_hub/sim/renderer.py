@@ -60,13 +60,18 @@ class SceneRenderer:
             a.set_pose(sapien.Pose(_PARK))
         self.camera = add_camera(self.scene, cfg.camera, cfg.image_size, shader=shader)
         self._ids = np.array([a.per_scene_id for a in self.actors], dtype=np.int64)
+        self._materials = [_materials(a, sapien) for a in self.actors]
+        self._recolored: set[int] = set()
 
-    def render(self, layout: Layout) -> RenderedScene:
+    def render(self, layout: Layout, colors=None) -> RenderedScene:
+        """``colors``: one RGBA per object of the layout, in its order, that this render shows instead of the
+        catalog's (a counterfactual render; the next render without them shows the catalog's again)."""
         sapien = self._sapien
         used = {int(i) for i in layout.object_ids}
         quats = layout.quaternions()
         for k, oid in enumerate(layout.object_ids):
             self.actors[oid].set_pose(sapien.Pose(list(layout.positions[k]), list(quats[k])))
+        self._set_colors(layout, colors)
         for oid, a in enumerate(self.actors):
             if oid not in used:
                 a.set_pose(sapien.Pose(_PARK))
@@ -85,6 +90,33 @@ class SceneRenderer:
         masks = seg[None, :, :] == ids[:, None, None]
         boxes, visible = mask_boxes(masks)
         return RenderedScene(image=image, masks=masks, boxes=boxes, visible_px=visible)
+
+    def _set_colors(self, layout: Layout, colors) -> None:
+        objects = self.cfg.catalog.objects
+        for oid in self._recolored:  # undo the last counterfactual render
+            for m in self._materials[oid]:
+                m.set_base_color(list(objects[oid].color))
+        self._recolored = set()
+        if colors is None:
+            return
+        if len(colors) != len(layout.object_ids):
+            raise ValueError(
+                f"colors needs one RGBA per object of the layout ({len(layout.object_ids)}), got {len(colors)}"
+            )
+        for oid, color in zip(layout.object_ids, colors):
+            for m in self._materials[int(oid)]:
+                m.set_base_color(list(color))
+            self._recolored.add(int(oid))
+
+
+def _materials(actor, sapien) -> list:
+    """The render materials of an actor's visual shapes (a mesh file's parts each have their own)."""
+    body = actor.find_component_by_type(sapien.render.RenderBodyComponent)
+    out = []
+    for shape in body.render_shapes:
+        parts = getattr(shape, "parts", None) or [shape]
+        out += [part.material for part in parts]
+    return out
 
 
 def mask_boxes(masks: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

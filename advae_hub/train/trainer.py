@@ -81,6 +81,9 @@ class TrainConfig:
             settings, except epochs, max_steps, checkpointing, device and progress); False deletes it and the
             history and starts over. A checkpoint of the earlier layout (``out/checkpoint``) is moved to the
             current one and resumed exactly.
+        counterfactual: the counterfactual render of ``dataset`` (``name`` or ``name@version``; the same geometry
+            in other colours, e.g. ``advae-hub/tabletop-relations-random-recolor``) whose pair crops the invariance
+            term (``ADVAEConfig.invariance_weight``, through ``model_overrides``) compares with each batch's.
         init_from: start from pretrained weights (a directory, Hub id or zoo name) to fine-tune.
         model_overrides: architecture fields (e.g. ``{"hidden_dims": [8, 16, 32, 32, 32]}`` for tests).
         precision: override the recipe's ``auto`` / ``fp32`` / ``bf16`` (``advae_hub.utils.amp.choose_precision``).
@@ -104,6 +107,7 @@ class TrainConfig:
     max_steps: int | None = None
     checkpoint_every: int | None = 50
     checkpoint_every_s: float | None = 300.0
+    counterfactual: str | None = None
     init_from: str | None = None
     model_overrides: dict = field(default_factory=dict)
     precision: str | None = None
@@ -216,6 +220,40 @@ def _sync_buffers(model, world: int) -> None:
         dist.broadcast(b, 0)
 
 
+def _counterfactual_pairs(cfg: TrainConfig, model, dataset, scenes, progress: bool):
+    """The pair crops of ``cfg.counterfactual`` that the invariance term compares with ``dataset``'s, pair for pair
+    (None without the term); refuses a counterfactual whose geometry is not the dataset's."""
+    from ..data.loading import load_dataset
+    from ..data.schema import GEOMETRY_KEYS
+
+    weight = model.config.invariance_weight
+    if not weight and not cfg.counterfactual:
+        return None
+    if not cfg.counterfactual:
+        raise ConfigError(
+            f"invariance_weight={weight} compares each pair with its counterfactual render: pass counterfactual="
+            "the re-render of the training set in other colours (e.g. --counterfactual "
+            "advae-hub/tabletop-relations-random-recolor for advae-hub/tabletop-relations-random), or set "
+            "invariance_weight to 0"
+        )
+    if not weight:
+        raise ConfigError(
+            f"counterfactual={cfg.counterfactual!r} is read by the invariance term only: set invariance_weight > 0 "
+            "(--model_overrides '{\"invariance_weight\": 1.0}') or drop counterfactual"
+        )
+    cf = load_dataset(cfg.counterfactual, root=None, progress=progress)
+    base, other = dataset.geometry(), cf.geometry()
+    differ = [k for k in GEOMETRY_KEYS if k in base and not np.array_equal(base[k], other.get(k))]
+    if differ:
+        raise ConfigError(
+            f"{cf.name}@{cf.version} is no counterfactual render of {dataset.name}@{dataset.version}: their "
+            f"{', '.join(differ)} differ. A counterfactual is the same recipe with SceneConfig.recolor_seed set "
+            "(the same arrangements in other colours)"
+        )
+    model.config.counterfactual_dataset = f"{cf.name}@{cf.version}"
+    return cf.pairs(model.transforms(), scenes=scenes, progress=progress)
+
+
 def build_model(cfg: TrainConfig, recipe: TrainRecipe, dataset) -> RelationAutoencoder:
     if cfg.init_from:
         model = MODEL_CLASSES[cfg.model].from_pretrained(cfg.init_from).train()
@@ -240,7 +278,7 @@ def _value(v: torch.Tensor):
 
 
 def _gen_step(model, batch, opts, world, amp_dtype=None, step: int = 0, noise: NoiseStreams | None = None):
-    o_i, o_j, p_ij = batch
+    o_i, o_j, p_ij, *counterfactual = batch  # the counterfactual render's pair crops, with invariance_weight
     advae = model.config.model_type == "advae"
     # Adversary weights are frozen for the generator step; their outputs still carry gradients to e_ij, and
     # reusing the forward pass's adv_recon saves a decoder pass per step.
@@ -250,6 +288,9 @@ def _gen_step(model, batch, opts, world, amp_dtype=None, step: int = 0, noise: N
         out = model(o_i, o_j, p_ij, noise=noise)
         losses = model.vae_loss(out, o_i, o_j, p_ij)
         total = losses["vae"]
+        if counterfactual:
+            losses["invariance"] = model.invariance_loss(out, counterfactual[0])
+            total = total + model.config.invariance_weight * losses["invariance"]
         labels = None
         if advae:
             terms = model.identity_terms(out, step)
@@ -321,6 +362,8 @@ _PER_SEED = ("seed", "noise_seed", "output_dir")  # what the configs of one grou
 def _group_settings(cfgs: list[TrainConfig]) -> dict:
     """What must not change between an interrupted run and its resumption; a group adds its seeds."""
     settings = {k: v for k, v in asdict(cfgs[0]).items() if k not in _RESUMABLE_CHANGES}
+    if settings["counterfactual"] is None:  # checkpoints written before the field lack it
+        del settings["counterfactual"]
     if len(cfgs) > 1:
         for k in ("seed", "noise_seed"):
             settings.pop(k)
@@ -371,6 +414,7 @@ class TrainingSession:
         optimizers / schedulers: ``"gen"`` (and ``"adv"`` for ADVAE).
         noise: the group's per-seed noise streams (None for one seed).
         pairs: the pair crops that batches are drawn from.
+        counterfactual_pairs: the same pairs' crops in the counterfactual render (None without the invariance term).
         training_run: the checkpoints and loss history under the group's directory.
         objects: what each checkpoint saves and restores.
         state: the counters ``epoch``, ``step_in_epoch``, ``global_step`` and ``train_seconds``.
@@ -391,6 +435,7 @@ class TrainingSession:
     schedulers: dict
     noise: NoiseStreams | None
     pairs: object
+    counterfactual_pairs: object
     training_run: TrainingRun
     objects: TrainObjects
     state: dict
@@ -450,6 +495,7 @@ class TrainingSession:
         pairs = dataset.pairs(
             model.transforms(), scenes=scenes, progress=cfg.progress and rank == 0
         )  # the crops the weights expect
+        counterfactual_pairs = _counterfactual_pairs(cfg, model, dataset, scenes, cfg.progress and rank == 0)
         n = len(pairs)
         # The noise stream starts after initialisation, so variants that share modules (DVAE, ADVAE, its lambda=0
         # control) share their initialisation, data order and noise at the same seed. A group gives each seed the
@@ -514,6 +560,7 @@ class TrainingSession:
             schedulers=scheds,
             noise=noise,
             pairs=pairs,
+            counterfactual_pairs=counterfactual_pairs,
             training_run=run,
             objects=objects,
             state=state,
@@ -569,7 +616,9 @@ class TrainingSession:
             perm[step * bs : (step + 1) * bs][self.rank * per_rank : (self.rank + 1) * per_rank] for perm in self._perms
         ]
         samples = [self.pairs.batch(i) for i in idx]
-        if self.model.config.color_permutation:
+        if self.counterfactual_pairs is not None:  # the same pairs' crops in the counterfactual render
+            samples = [(*t, self.counterfactual_pairs.batch(i)[2]) for t, i in zip(samples, idx)]
+        if self.model.config.color_permutation:  # one permutation per sample, alike in all its crops
             samples = [
                 permute_colors(t, augmentation_generator(c.seed, state["global_step"])) for t, c in zip(samples, cfgs)
             ]
