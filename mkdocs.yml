@@ -65,7 +65,9 @@ nav:
   - Python API: api.md
   - Reports:
       - Overview: reports/README.md
-      - Reproduction: reports/reproduction/README.md
+      - Reproduction:
+          - Overview: reports/reproduction/README.md
+          - 2026-12-22 On amd-avx2: reports/reproduction/2026-12-22-amd-avx2/report.md
       - Machine kinds and precision: reports/machine-kinds/README.md
       - Zoo reference build: reports/zoo-reference-build/README.md
       - Evaluation speed: reports/evaluation-speed/README.md

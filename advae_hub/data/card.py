@@ -9,6 +9,25 @@ from .registry import DatasetEntry
 from .schema import GEOMETRY_KEYS, IMAGE_KEY
 
 
+def front_matter(repo_id: str, n_rows: int, tags: tuple[str, ...]) -> str:
+    """The YAML front matter of a LeRobot dataset's card on the Hub: licence, task, tags after ``LeRobot`` and
+    ``advae_hub``, the parquet files, the name and the size class of ``n_rows``."""
+    tag_lines = "\n".join(f"- {t}" for t in ("LeRobot", "advae_hub", *tags))
+    return f"""---
+license: apache-2.0
+task_categories:
+- robotics
+tags:
+{tag_lines}
+configs:
+- config_name: default
+  data_files: data/*/*.parquet
+pretty_name: {repo_id.split("/")[-1]}
+size_categories:
+- {"1K<n<10K" if n_rows >= 1000 else "n<1K"}
+---"""
+
+
 def dataset_card(entry: DatasetEntry) -> str:
     r = entry.recipe
     sc = r.scene
@@ -45,22 +64,7 @@ def dataset_card(entry: DatasetEntry) -> str:
             "pair i of both datasets shows the same relation between objects of other looks. The colour column "
             "above is the catalog's, which this dataset does not show."
         )
-    return f"""---
-license: apache-2.0
-task_categories:
-- robotics
-tags:
-- LeRobot
-- advae_hub
-- spatial-relations
-- sapien
-configs:
-- config_name: default
-  data_files: data/*/*.parquet
-pretty_name: {r.name.split("/")[-1]}
-size_categories:
-- {"1K<n<10K" if r.n_scenes >= 1000 else "n<1K"}
----
+    return f"""{front_matter(r.name, r.n_scenes, ("spatial-relations", "sapien"))}
 
 # {r.name} ({r.version})
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from dataclasses import asdict
 
+from ..data.card import front_matter
 from .episodes import UNDIRECTED_TASK, EpisodeRecipe, features, task_string
 
 
@@ -35,23 +36,7 @@ def episode_card(recipe: EpisodeRecipe, expert_success_rate: float | None = None
         if recipe.excluded_shapes
         else "none"
     )
-    size = "n<1K" if recipe.n_episodes < 1000 else "1K<n<10K"
-    return f"""---
-license: apache-2.0
-task_categories:
-- robotics
-tags:
-- LeRobot
-- advae_hub
-- sapien
-- imitation-learning
-configs:
-- config_name: default
-  data_files: data/*/*.parquet
-pretty_name: {recipe.name.split("/")[-1]}
-size_categories:
-- {size}
----
+    return f"""{front_matter(recipe.name, recipe.n_episodes, ("sapien", "imitation-learning"))}
 
 # {recipe.name} ({recipe.version})
 
