@@ -99,4 +99,5 @@ nav:
       - tabletop-relations-val: dataset_cards/tabletop-relations-val.md
       - tabletop-relations-train: dataset_cards/tabletop-relations-train.md
       - tabletop-relations-random: dataset_cards/tabletop-relations-random.md
+      - tabletop-relations-random-recolor: dataset_cards/tabletop-relations-random-recolor.md
   - Changelog: changelog.md

@@ -82,7 +82,9 @@ def main() -> None:
         t0 = time.perf_counter()
         finals = [Path(c.output_dir) / "model" for c in cfgs]
         if not all((f / "config.json").exists() for f in finals):
-            finals = train_group(cfgs, dataset=ds, group_dir=out / "train" / f"{name}-group-{'-'.join(map(str, args.seeds))}")
+            finals = train_group(
+                cfgs, dataset=ds, group_dir=out / "train" / f"{name}-group-{'-'.join(map(str, args.seeds))}"
+            )
         timings[name] = round(time.perf_counter() - t0, 1)
         print(f"{name}: trained {len(cfgs)} seeds in {timings[name]} s", flush=True)
         groups[name] = [RelationAutoencoder.from_pretrained(f) for f in finals]

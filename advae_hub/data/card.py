@@ -79,7 +79,8 @@ overlaps, all fully in view of a fixed front-and-above camera.
 ```python
 import advae_hub
 
-ds = advae_hub.load_dataset("{r.name}", version="{r.version}")  # cache, Hub, or rendered locally
+# from the cache, the Hub, or rendered locally
+ds = advae_hub.load_dataset("{r.name}", version="{r.version}")
 pairs = ds.pairs()  # torch Dataset of (o_i, o_j, p_ij, labels), 64x64 crops
 ds.lerobot  # the plain LeRobotDataset
 ```
