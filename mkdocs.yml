@@ -75,6 +75,8 @@ nav:
       - Identity and invariance:
           - Overview: reports/identity-invariance/README.md
           - 2026-12-21 Validation report: reports/identity-invariance/2026-12-21-validation-report.md
+          - 2026-12-22 Counterfactual invariance, validation: reports/identity-invariance/2026-12-22-validation/report.md
+          - 2026-12-22 Counterfactual invariance, test split: reports/identity-invariance/2026-12-22-test/report.md
       - Identity selection: reports/identity-selection/README.md
       - New object set end to end: reports/novel-shapes/README.md
       - Expert grasps and episode datasets: reports/expert-grasps/README.md

@@ -38,6 +38,8 @@ class ZooEntry:
         config: architecture and training options; ``config.crop`` is the preprocessing the weights expect.
         recipe: training recipe (``quick`` / ``paper``), None for the untrained random-init baseline.
         dataset, dataset_version: what it is trained on.
+        counterfactual: the counterfactual render of ``dataset`` that the invariance term reads
+            (``config.invariance_weight``; ``TrainConfig.counterfactual``).
         hub_repo_id, hub_revision: where the reference build is published.
         metrics: the reference build's figures (measured by ``advae-hub zoo build``).
         epochs, max_steps: overrides of the recipe's length (None: the recipe's).
@@ -62,6 +64,7 @@ class ZooEntry:
     epochs: int | None = None
     max_steps: int | None = None
     eval_dataset: str = "advae-hub/tabletop-relations"
+    counterfactual: str | None = None
     version: str = "v1.0"
     precision: str = "auto"
     weights_sha256: str = ""
@@ -248,6 +251,25 @@ register_zoo_model(
         hub_repo_id="advae-hub/advae-random-tabletop",
         description="ADVAE as in the paper trained on randomised objects (advae-hub/tabletop-relations-random: four of "
         "44 objects per scene), quick recipe in fp32 for 600 steps, the budget of 10 epochs on the mini dataset",
+        max_steps=600,
+        precision="fp32",
+    )
+)
+# The counterfactual-invariance candidate: randomised objects plus the invariance term (weight 10) between each pair and
+# its counterfactual render in other colours. On validation scenes (3 seeds) level with the randomised-object ADVAE on
+# selection, 47 points lower MLP identity and the best transfer; on the test split (5 seeds) within the noise floor of
+# the paper-faithful ADVAE's selection (reports/identity-invariance). Built on first use; not shipped yet.
+register_zoo_model(
+    ZooEntry(
+        name="advae-invariant-tabletop",
+        config=ADVAEConfig(model_type="advae", invariance_weight=10.0),
+        recipe="quick",
+        dataset="advae-hub/tabletop-relations-random",
+        dataset_version="v1.0",
+        counterfactual="advae-hub/tabletop-relations-random-recolor",
+        hub_repo_id="advae-hub/advae-invariant-tabletop",
+        description="ADVAE on randomised objects with the counterfactual invariance term (weight 10) against "
+        "advae-hub/tabletop-relations-random-recolor, quick recipe in fp32 for 600 steps",
         max_steps=600,
         precision="fp32",
     )

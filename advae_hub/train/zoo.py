@@ -72,7 +72,13 @@ def build_zoo_model(
         out = Path(output_dir) if output_dir else models_dir() / ".runs" / name
         overrides = {f: getattr(entry.config, f) for f in zoo.TRAINING_FIELDS}
         overrides["crop"] = entry.config.crop.to_dict()
-        fields = {"epochs": entry.epochs, "max_steps": entry.max_steps, "precision": entry.precision, **train_overrides}
+        fields = {
+            "epochs": entry.epochs,
+            "max_steps": entry.max_steps,
+            "precision": entry.precision,
+            "counterfactual": entry.counterfactual,
+            **train_overrides,
+        }
         cfg = TrainConfig(
             model=entry.config.model_type,
             recipe=entry.recipe,
