@@ -46,6 +46,20 @@ CANDIDATES = {
 }
 
 
+def print_rows(res: dict, names) -> None:
+    """One line per group of an evaluation's results: selection per condition, MLP and k-NN identity, transfer."""
+    for n in names:
+        sel = res["selection"][f"{n}/frozen"]
+        leak = res["leakage"][n]
+        tr = res.get("transfer", {}).get("rows", {}).get(f"{n}/frozen")
+        print(
+            f"{n:>20}: selection "
+            + " / ".join(f"{100 * sel[c]['mean']:.1f}" for c in sel)
+            + f"  MLP identity {100 * leak['mlp_accuracy']['mean']:.1f}  k-NN {100 * leak['knn_accuracy']['mean']:.1f}"
+            + (f"  transfer {100 * tr['mean']:.1f}" if tr else "")
+        )
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--only", nargs="*", default=None, help="run only these candidates")
@@ -123,16 +137,7 @@ def main() -> None:
         + " / ".join(f"{100 * v['mean']:.1f}" for v in res["selection"]["displacement/frozen"].values())
         + f"  MLP identity {100 * res['leakage']['displacement']['mlp_accuracy']['mean']:.1f}  transfer {100 * disp:.1f}"
     )
-    for n in names:
-        sel = res["selection"][f"{n}/frozen"]
-        leak = res["leakage"][n]
-        tr = res.get("transfer", {}).get("rows", {}).get(f"{n}/frozen")
-        print(
-            f"{n:>20}: selection "
-            + " / ".join(f"{100 * sel[c]['mean']:.1f}" for c in sel)
-            + f"  MLP identity {100 * leak['mlp_accuracy']['mean']:.1f}  k-NN {100 * leak['knn_accuracy']['mean']:.1f}"
-            + (f"  transfer {100 * tr['mean']:.1f}" if tr else "")
-        )
+    print_rows(res, names)
     (out / "select.json").write_text(json.dumps({"args": vars(args), "train_seconds": timings}, indent=1))
 
 

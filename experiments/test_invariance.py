@@ -16,6 +16,8 @@ import dataclasses
 import time
 from pathlib import Path
 
+from select_invariance import print_rows  # the script's folder is on sys.path
+
 from advae_hub.eval.evaluate import evaluate
 from advae_hub.models.modeling_advae import RelationAutoencoder
 from advae_hub.studies.reproduction import REPRODUCE_RECIPES
@@ -59,16 +61,7 @@ def main() -> None:
         },
     )
     print(f"evaluated {sum(len(g) for g in groups.values())} encoders in {time.perf_counter() - t0:.0f} s")
-    for n in groups:
-        sel = res["selection"][f"{n}/frozen"]
-        leak = res["leakage"][n]
-        tr = res.get("transfer", {}).get("rows", {}).get(f"{n}/frozen")
-        print(
-            f"{n:>20}: selection "
-            + " / ".join(f"{100 * sel[c]['mean']:.1f}" for c in sel)
-            + f"  MLP identity {100 * leak['mlp_accuracy']['mean']:.1f}  k-NN {100 * leak['knn_accuracy']['mean']:.1f}"
-            + (f"  transfer {100 * tr['mean']:.1f}" if tr else "")
-        )
+    print_rows(res, groups)
 
 
 if __name__ == "__main__":
