@@ -307,6 +307,11 @@ class TabletopRelations:
         return RelationPairs(self, crop, scenes, progress)
 
 
+def _unit(crops: torch.Tensor) -> torch.Tensor:
+    """uint8 crops as float32 in [0, 1]."""
+    return crops.to(torch.float32).div_(255.0)
+
+
 class PairCrops(Dataset):
     """One item per (image, non-reference object) of uint8 crops: o_i the reference crop, o_j the object crop,
     p_ij the pair crop (float32 CHW in [0, 1] when read); ``labels`` are per-item arrays (evaluation only)."""
@@ -340,12 +345,19 @@ class PairCrops(Dataset):
 
     def batch(self, indices) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """(o_i, o_j, p_ij) in [0, 1] for many pair indices at once, gathered without per-item Python work."""
+        s, j = self._scene_and_slot(indices)
+        return _unit(self.objects[s, 0]), _unit(self.objects[s, j + 1]), _unit(self.pair_crops[s, j])
+
+    def pair_batch(self, indices) -> torch.Tensor:
+        """p_ij alone, as ``batch(indices)[2]``, without gathering the object crops."""
+        s, j = self._scene_and_slot(indices)
+        return _unit(self.pair_crops[s, j])
+
+    def _scene_and_slot(self, indices) -> tuple[torch.Tensor, torch.Tensor]:
         k = torch.as_tensor(indices, dtype=torch.long)
         if len(k) and (int(k.min()) < 0 or int(k.max()) >= len(self)):
             raise IndexError(f"pair indices must lie in [0, {len(self)})")
-        s, j = k // self.n_pairs_per_scene, k % self.n_pairs_per_scene
-        f = lambda t: t.to(torch.float32).div_(255.0)  # noqa: E731
-        return f(self.objects[s, 0]), f(self.objects[s, j + 1]), f(self.pair_crops[s, j])
+        return k // self.n_pairs_per_scene, k % self.n_pairs_per_scene
 
 
 class RelationPairs(PairCrops):

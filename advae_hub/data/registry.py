@@ -182,9 +182,8 @@ _BUILTIN = [
 ]
 # Objects per scene, reference included, where a scene draws from a larger catalog (default: the whole catalog).
 _OBJECTS_PER_SCENE = {"advae-hub/tabletop-relations-random": 5, "advae-hub/tabletop-relations-random-recolor": 5}
-# The counterfactual renders: the seed of their colours (``SceneConfig.recolor_seed``), and the dataset they re-render.
+# The counterfactual renders (the same recipe as the dataset they re-render) and the seed of their colours.
 _RECOLOR_SEED = {"advae-hub/tabletop-relations-random-recolor": 1}
-COUNTERFACTUAL_OF = {"advae-hub/tabletop-relations-random-recolor": "advae-hub/tabletop-relations-random"}
 
 
 def _builtin() -> None:

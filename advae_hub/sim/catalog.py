@@ -7,6 +7,7 @@ OBJ meshes (``advae_hub.data.dataset_file`` reads them from a YAML file).
 
 from __future__ import annotations
 
+import colorsys
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -221,6 +222,16 @@ def _hue_name(hue: float) -> str:
     return next(name for edge, name in _HUE_NAMES if hue < edge)
 
 
+def _excluded_hue(hue: float) -> bool:
+    return any(lo <= hue < hi for lo, hi in EXCLUDED_HUES_DEG.values())
+
+
+def _saturated_rgba(rng, hue: float) -> tuple[float, float, float, float]:
+    """A saturated colour of ``hue`` (degrees): saturation and value drawn from ``rng``, RGB rounded to 4 digits."""
+    rgb = colorsys.hsv_to_rgb(hue / 360, float(rng.uniform(0.6, 0.95)), float(rng.uniform(0.55, 0.95)))
+    return (*(round(c, 4) for c in rgb), 1.0)
+
+
 def _near(size: tuple[float, ...], other: tuple[float, ...], rel: float = 0.25) -> bool:
     return len(size) == len(other) and all(abs(a - b) <= rel * b for a, b in zip(sorted(size), sorted(other)))
 
@@ -229,8 +240,6 @@ def random_catalog(n_random: int = 40, seed: int = 2027) -> Catalog:
     """The paper's five objects plus ``n_random`` objects drawn from a procedural family (``RANDOM_SHAPES``
     with random sizes and saturated colours outside ``EXCLUDED_HUES_DEG``), for a training set whose scenes
     each draw their objects from the catalog: an object's identity is then no constant of the data."""
-    import colorsys
-
     import numpy as np
 
     rng = np.random.default_rng(seed)
@@ -242,16 +251,16 @@ def random_catalog(n_random: int = 40, seed: int = 2027) -> Catalog:
         if any(o.shape == shape and _near(size, o.size) for o in novel):
             continue
         hue = float(rng.uniform(0, 360))
-        if any(lo <= hue < hi for lo, hi in EXCLUDED_HUES_DEG.values()):
+        if _excluded_hue(hue):
             continue
-        rgb = colorsys.hsv_to_rgb(hue / 360, float(rng.uniform(0.6, 0.95)), float(rng.uniform(0.55, 0.95)))
+        color = _saturated_rgba(rng, hue)
         name = f"{_hue_name(hue)}_{shape}_{len(objects):02d}"
         objects.append(
             ObjectSpec(
                 name,
                 shape,
                 size,
-                (*(round(c, 4) for c in rgb), 1.0),
+                color,
                 "boxy" if shape == "box" else "round",
                 _hue_name(hue),
             )
@@ -263,18 +272,14 @@ def counterfactual_colors(seed: int, index: int, n: int) -> tuple[tuple[float, f
     """The colours of scene ``index``'s counterfactual render: ``n`` RGBA colours drawn, as the randomised family's
     are, outside ``EXCLUDED_HUES_DEG`` (never the reference's green nor a novel colour), from the stream
     (``seed``, ``index``), so any scene's counterfactual can be rendered again alone."""
-    import colorsys
-
     import numpy as np
 
     rng = np.random.default_rng([seed, index])
     colors = []
     while len(colors) < n:
         hue = float(rng.uniform(0, 360))
-        if any(lo <= hue < hi for lo, hi in EXCLUDED_HUES_DEG.values()):
-            continue
-        rgb = colorsys.hsv_to_rgb(hue / 360, float(rng.uniform(0.6, 0.95)), float(rng.uniform(0.55, 0.95)))
-        colors.append((*(round(c, 4) for c in rgb), 1.0))
+        if not _excluded_hue(hue):
+            colors.append(_saturated_rgba(rng, hue))
     return tuple(colors)
 
 
@@ -302,8 +307,6 @@ def shape_family_catalog(
     """The paper's five objects plus ``n_family`` objects of ``SHAPE_FAMILY`` minus ``exclude``, the shapes taking
     turns so that each appears about equally often, with random sizes (``SHAPE_FAMILY_SIZE_RANGES``) and
     saturated colours away from the reference's green. A frustum's top radius is drawn below its base radius."""
-    import colorsys
-
     import numpy as np
 
     shapes = [s for s in SHAPE_FAMILY if s not in exclude]
@@ -317,13 +320,12 @@ def shape_family_catalog(
         size = tuple(round(float(rng.uniform(lo, hi)), 4) for lo, hi in SHAPE_FAMILY_SIZE_RANGES[shape])
         hue = float(rng.uniform(0, 360 - (hi_hue - lo_hue)))
         hue = hue if hue < lo_hue else hue + (hi_hue - lo_hue)  # uniform outside the reference's greens
-        rgb = colorsys.hsv_to_rgb(hue / 360, float(rng.uniform(0.6, 0.95)), float(rng.uniform(0.55, 0.95)))
         objects.append(
             ObjectSpec(
                 f"{_hue_name(hue)}_{shape}_{len(objects):02d}",
                 shape,
                 size,
-                (*(round(c, 4) for c in rgb), 1.0),
+                _saturated_rgba(rng, hue),
                 "boxy" if shape == "box" else "round",
                 _hue_name(hue),
             )

@@ -617,7 +617,7 @@ class TrainingSession:
         ]
         samples = [self.pairs.batch(i) for i in idx]
         if self.counterfactual_pairs is not None:  # the same pairs' crops in the counterfactual render
-            samples = [(*t, self.counterfactual_pairs.batch(i)[2]) for t, i in zip(samples, idx)]
+            samples = [(*t, self.counterfactual_pairs.pair_batch(i)) for t, i in zip(samples, idx)]
         if self.model.config.color_permutation:  # one permutation per sample, alike in all its crops
             samples = [
                 permute_colors(t, augmentation_generator(c.seed, state["global_step"])) for t, c in zip(samples, cfgs)
