@@ -102,4 +102,5 @@ nav:
       - tabletop-relations-train: dataset_cards/tabletop-relations-train.md
       - tabletop-relations-random: dataset_cards/tabletop-relations-random.md
       - tabletop-relations-random-recolor: dataset_cards/tabletop-relations-random-recolor.md
+      - tabletop-relations-meshes: dataset_cards/tabletop-relations-meshes.md
   - Changelog: changelog.md

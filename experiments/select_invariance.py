@@ -4,7 +4,7 @@ Each candidate is an ADVAE training setting (a training dataset and ``ADVAEConfi
 quick recipe at an equal budget of optimiser steps (``--max-steps``, 600: the quick recipe's 10 epochs on the
 mini set), all its seeds as one seed group. Every candidate is then measured by the library's evaluation
 (``advae_hub.eval.evaluate``) on ``advae-hub/tabletop-relations-val`` (400 arrangements disjoint from every
-training and test set), with transfer rows on ``advae-hub/tabletop-relations-novel``: frozen selection in
+training and test set), with transfer rows on ``advae-hub/tabletop-relations-novel`` and ``-meshes``: frozen selection in
 conditions 0-2, identity attackers (k-NN, MLP) on the pair embeddings, transfer to unseen shapes, seed-paired
 differences against the paper-faithful ADVAE and their intervals. The report is written to OUT/eval.
 
@@ -43,20 +43,28 @@ CANDIDATES = {
     "advae-random-color": (RANDOM, {"color_permutation": True}, None),
     "advae-random-inv1": (RANDOM, {"invariance_weight": 1.0}, RECOLOR),
     "advae-random-inv10": (RANDOM, {"invariance_weight": 10.0}, RECOLOR),
+    "advae-random-inv30": (RANDOM, {"invariance_weight": 30.0}, RECOLOR),
 }
 
 
 def print_rows(res: dict, names) -> None:
-    """One line per group of an evaluation's results: selection per condition, MLP and k-NN identity, transfer."""
+    """One line per group of an evaluation's results: selection per condition, MLP and k-NN identity, transfer to
+    each held-out set."""
     for n in names:
         sel = res["selection"][f"{n}/frozen"]
         leak = res["leakage"][n]
-        tr = res.get("transfer", {}).get("rows", {}).get(f"{n}/frozen")
+        transfer = {
+            k.split("/")[1].removeprefix("tabletop-relations-"): t["rows"] for k, t in res.get("transfer", {}).items()
+        }
         print(
             f"{n:>20}: selection "
             + " / ".join(f"{100 * sel[c]['mean']:.1f}" for c in sel)
             + f"  MLP identity {100 * leak['mlp_accuracy']['mean']:.1f}  k-NN {100 * leak['knn_accuracy']['mean']:.1f}"
-            + (f"  transfer {100 * tr['mean']:.1f}" if tr else "")
+            + "".join(
+                f"  transfer {k} {100 * r[f'{n}/frozen']['mean']:.1f}"
+                for k, r in transfer.items()
+                if f"{n}/frozen" in r
+            )
         )
 
 
@@ -107,7 +115,7 @@ def main() -> None:
     names = list(groups)
     cfg = EvalConfig(
         dataset="advae-hub/tabletop-relations-val",
-        transfer_dataset="advae-hub/tabletop-relations-novel",
+        transfer_datasets=("advae-hub/tabletop-relations-novel", "advae-hub/tabletop-relations-meshes"),
         output_dir=str(out / "eval"),
         finetune=False,
         baselines=False,
@@ -131,11 +139,11 @@ def main() -> None:
         },
     )
     print(f"evaluated {sum(len(g) for g in groups.values())} encoders in {time.perf_counter() - t0:.0f} s")
-    disp = res["transfer"]["rows"]["displacement/frozen"]["mean"]
     print(
         f"{'displacement':>20}: selection "
         + " / ".join(f"{100 * v['mean']:.1f}" for v in res["selection"]["displacement/frozen"].values())
-        + f"  MLP identity {100 * res['leakage']['displacement']['mlp_accuracy']['mean']:.1f}  transfer {100 * disp:.1f}"
+        + f"  MLP identity {100 * res['leakage']['displacement']['mlp_accuracy']['mean']:.1f}  transfer "
+        + " / ".join(f"{100 * t['rows']['displacement/frozen']['mean']:.1f}" for t in res["transfer"].values())
     )
     print_rows(res, names)
     (out / "select.json").write_text(json.dumps({"args": vars(args), "train_seconds": timings}, indent=1))

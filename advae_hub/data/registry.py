@@ -104,12 +104,38 @@ def register_dataset(entry: DatasetEntry, overwrite: bool = False) -> DatasetEnt
 
 def list_datasets() -> list[str]:
     """Registered dataset names as ``name@version``, newest version last per name."""
+    _register_builtin_files()
     return _REGISTRY.keys()
 
 
 def get_dataset_entry(name: str, version: str | None = None) -> DatasetEntry:
     """``name`` or ``name@version``; the newest version (``packaging.version`` order) when none is given."""
+    _register_builtin_files()
     return _REGISTRY.get(name, version)
+
+
+# Built-in datasets described by a dataset file shipped in the package (under data/files, with the meshes they
+# name): name -> (file, card). Their pins are the lock files beside them.
+BUILTIN_FILES = {
+    "advae-hub/tabletop-relations-meshes": ("tabletop-relations-meshes.yaml", "tabletop-relations-meshes.md"),
+}
+_builtin_files_registered = False
+
+
+def _register_builtin_files() -> None:
+    """Register ``BUILTIN_FILES`` on the first lookup: reading a file needs ``dataset_file``, which imports this
+    module, so it cannot happen at import."""
+    global _builtin_files_registered
+    if _builtin_files_registered:
+        return
+    _builtin_files_registered = True
+    from pathlib import Path
+
+    from .dataset_file import load_dataset_file
+
+    for file, card in BUILTIN_FILES.values():
+        entry = load_dataset_file(Path(__file__).with_name("files") / file)
+        register_dataset(dataclasses.replace(entry, card=card))
 
 
 # name, catalog, arrangements, seed, chunk size, card, description

@@ -46,10 +46,11 @@ class EvalConfig:
     relation: the target relation of relation selection ("top" as in the paper).
     conditions: Table 2 conditions to run (None: the dataset's own, see ``dataset_conditions``: its dataset
         file's, else the paper's 0-2 on the paper's catalog, else condition 0).
-    transfer_dataset: a dataset of unseen shapes (e.g. ``advae-hub/tabletop-relations-novel``): heads trained on
-        this dataset's condition-0 training scenes are tested on half of its scenes (None: no transfer rows).
-    transfer_adapt_epochs: also fine-tune each trained encoder without labels on the other half for this many
-        epochs before the transfer heads (0: frozen rows only).
+    transfer_datasets: datasets of unseen shapes (e.g. ``advae-hub/tabletop-relations-novel`` and
+        ``advae-hub/tabletop-relations-meshes``), each with its own transfer rows: heads trained on this dataset's
+        condition-0 training scenes are tested on half of its scenes (empty: no transfer rows).
+    transfer_adapt_epochs: also fine-tune each trained encoder without labels on the other half of each transfer
+        set for this many epochs before its transfer heads (0: frozen rows only).
     head_seeds: seeds of the frozen selection heads, the same for every encoder and drawn independently of
         the encoder seeds; an encoder's figure is the mean over its heads.
     comparisons: (a, b) group labels compared seed by seed (same seed = same init and data order).
@@ -75,7 +76,7 @@ class EvalConfig:
     output_dir: str = "outputs/eval"
     relation: str = "top"
     conditions: tuple[int, ...] | None = None
-    transfer_dataset: str | None = None
+    transfer_datasets: tuple[str, ...] = ()
     transfer_adapt_epochs: int = 0
     head_seeds: tuple[int, ...] = (1001, 1002, 1003)
     comparisons: tuple[tuple[str, str], ...] = ()
@@ -104,6 +105,13 @@ class EvalConfig:
             )
         if self.transfer_adapt_epochs < 0:
             raise ConfigError("transfer_adapt_epochs must be >= 0")
+        if isinstance(self.transfer_datasets, str):
+            raise ConfigError(
+                f"transfer_datasets is a tuple of dataset names, got the string {self.transfer_datasets!r}: "
+                f"pass ({self.transfer_datasets!r},)"
+            )
+        if len(set(self.transfer_datasets)) < len(self.transfer_datasets):
+            raise ConfigError(f"transfer_datasets names a dataset twice: {list(self.transfer_datasets)}")
         if not self.head_seeds:
             raise ConfigError("head_seeds needs at least one seed")
 
@@ -280,13 +288,14 @@ def _setup(groups, cfg: EvalConfig, dataset, calibration_pairs, probes) -> EvalC
         )
 
     splits = {c: split(c) for c in conds}
-    transfer = source_split = None
-    if cfg.transfer_dataset:
+    transfers, source_split = [], None
+    if cfg.transfer_datasets:
         from .transfer import TransferSet
 
-        novel = load_dataset(cfg.transfer_dataset, progress=cfg.progress)
-        check_disjoint(groups, novel)  # the unseen shapes must be unseen
-        transfer = TransferSet.build(novel, cfg.relation, cfg.split_seed, progress=cfg.progress)
+        for spec in cfg.transfer_datasets:
+            novel = load_dataset(spec, progress=cfg.progress)
+            check_disjoint(groups, novel)  # the unseen shapes must be unseen
+            transfers.append(TransferSet.build(novel, cfg.relation, cfg.split_seed, progress=cfg.progress))
         source_split = splits[0] if 0 in splits else split(0)
     groups = dict(groups)
     if cfg.baselines and not any(paper_key(k) == "pixels" for k in groups):
@@ -322,7 +331,7 @@ def _setup(groups, cfg: EvalConfig, dataset, calibration_pairs, probes) -> EvalC
         probe_objects=pairs.batch(probe_rows)[1],
         probe_tr=np.arange(len(probe_fit)),
         probe_te=np.arange(len(probe_fit), len(probe_rows)),
-        transfer=transfer,
+        transfers=transfers,
         source_split=source_split,
     )
     for probe in probes:

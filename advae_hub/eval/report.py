@@ -65,34 +65,33 @@ def _paper(v: float | None) -> str:
 SMALL_SPLIT_SE = 0.05  # a test split whose binomial s.e. at 50 % exceeds this is flagged as too small
 
 
-def _transfer_section(results: dict) -> list[str]:
-    t = results.get("transfer")
-    if not t:
-        return []
-    lines = [
-        f"## Transfer to unseen shapes: heads trained on this set, tested on {t['dataset']}, in %",
-        "",
-        f"Frozen heads (the same head seeds) trained on {t['source_train_scenes']} condition-0 training scenes of "
-        f"the evaluation set and tested on {t['test_scenes']} scenes of {t['dataset']} (shapes and colours no "
-        f"encoder or head has seen; binomial s.e. {100 * t['binomial_se_at_50pct']:.1f} points at 50 %). "
-        + (
-            f"Adapted: each encoder first fine-tuned without labels (its own VAE objective) for {t['adapt_epochs']} "
-            f"epochs on the other {t['adapt_scenes']} scenes of that set. "
-            if t["adapt_epochs"]
-            else ""
-        )
-        + "Displacement (box geometry only) is the upper bound.",
-        "",
-        "| Features | frozen encoder | adapted encoder |",
-        "|---|---|---|",
-    ]
-    rows = t["rows"]
-    labels = list(dict.fromkeys(k.split("/")[0] for k in rows))
-    for label in labels:
-        lines.append(
-            f"| {display(label)} | {_pct(rows.get(f'{label}/frozen'))} | {_pct(rows.get(f'{label}/adapted'))} |"
-        )
-    return lines + [""]
+def _transfer_sections(results: dict) -> list[str]:
+    lines = []
+    for t in (results.get("transfer") or {}).values():
+        lines += [
+            f"## Transfer to unseen shapes: heads trained on this set, tested on {t['dataset']}, in %",
+            "",
+            f"Frozen heads (the same head seeds) trained on {t['source_train_scenes']} condition-0 training scenes "
+            f"of the evaluation set and tested on {t['test_scenes']} scenes of {t['dataset']} (shapes and colours no "
+            f"encoder or head has seen; binomial s.e. {100 * t['binomial_se_at_50pct']:.1f} points at 50 %). "
+            + (
+                f"Adapted: each encoder first fine-tuned without labels (its own VAE objective) for "
+                f"{t['adapt_epochs']} epochs on the other {t['adapt_scenes']} scenes of that set. "
+                if t["adapt_epochs"]
+                else ""
+            )
+            + "Displacement (box geometry only) is the upper bound.",
+            "",
+            "| Features | frozen encoder | adapted encoder |",
+            "|---|---|---|",
+        ]
+        rows = t["rows"]
+        for label in dict.fromkeys(k.split("/")[0] for k in rows):
+            lines.append(
+                f"| {display(label)} | {_pct(rows.get(f'{label}/frozen'))} | {_pct(rows.get(f'{label}/adapted'))} |"
+            )
+        lines.append("")
+    return lines
 
 
 def write_report(results: dict, path: Path) -> Path:
@@ -165,7 +164,7 @@ def write_report(results: dict, path: Path) -> Path:
             "render more arrangements for them.",
             "",
         ]
-    lines += _transfer_section(results)
+    lines += _transfer_sections(results)
     lines += _paired_section(results)
     lines += _targets_section(results)
     knn0 = next(iter(results["knn"].values()))

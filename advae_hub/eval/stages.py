@@ -54,8 +54,8 @@ class EvalContext:
         probe_fit / probe_test: pair rows that fit and score the leakage and relation probes (other scenes).
         probe_rows / probe_objects / probe_tr / probe_te: the two concatenated, the object crops of those rows,
             and the fitting / scoring positions in them.
-        transfer / source_split: the TransferSet of unseen shapes and the condition-0 split its heads train on
-            (None without ``cfg.transfer_dataset``).
+        transfers / source_split: the TransferSets of unseen shapes (one per ``cfg.transfer_datasets``) and the
+            condition-0 split their heads train on (None without transfer sets).
         results: the results dict being built (``results[probe.key]`` is the probe's section).
         artifacts: what probes hand to later stages that is not a result (e.g. t-SNE panels).
     """
@@ -79,7 +79,7 @@ class EvalContext:
     probe_objects: object
     probe_tr: np.ndarray
     probe_te: np.ndarray
-    transfer: object | None = None
+    transfers: list = field(default_factory=list)
     source_split: object | None = None
     results: dict = field(default_factory=dict)
     artifacts: dict = field(default_factory=dict)

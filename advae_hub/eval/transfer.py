@@ -1,6 +1,6 @@
 """Transfer to unseen shapes: relation-selection heads trained on scenes of the evaluation set's catalog are
-tested on scenes of another catalog (``advae-hub/tabletop-relations-novel``: shapes and colours no encoder or
-head has seen), with the encoder frozen as trained, and after unsupervised fine-tuning (the VAE objective, no
+tested on scenes of another catalog (``advae-hub/tabletop-relations-novel`` and ``-meshes``: shapes and colours no
+encoder or head has seen), with the encoder frozen as trained, and after unsupervised fine-tuning (the VAE objective, no
 labels) on the novel set's *other* scenes. Displacement (box geometry, no pixels) is the upper bound."""
 
 from __future__ import annotations
@@ -33,6 +33,11 @@ class TransferSet:
         perm = np.random.default_rng(seed).permutation(len(targets))
         half = len(perm) // 2
         return cls(dataset, pairs, targets, np.sort(perm[half:]), np.sort(perm[:half]))
+
+    @property
+    def key(self) -> str:
+        """``name@version`` of the held-out set: its key in ``results["transfer"]``."""
+        return f"{self.dataset.name}@{self.dataset.version}"
 
     def pairs_for(self, crop) -> object:
         """The novel set's pairs cut as ``crop`` says (an encoder's ``transforms()``); the default crop's are ``pairs``."""

@@ -86,9 +86,22 @@ _ZOO: VersionedRegistry[ZooEntry] = VersionedRegistry("zoo model")
 # build's own figures are in its config; these are the ones a build should reproduce (tests/models/test_zoo.py
 # checks it for the smoke-test entry).
 REFERENCE_METRICS: dict[str, dict] = {
+    # fp32 (its entry's precision), built alone on a 2-core AMD EPYC (amd-avx2), 2 threads; the shipped weights' figures
+    "advae-tabletop": {
+        "final_vae": 0.0209,
+        "train_samples_per_s": 34.5887,
+        "selection_c0": 0.9442,
+        "selection_c1": 0.9433,
+        "selection_c2": 0.9506,
+        "knn_identity": 0.32,
+        "mlp_identity": 0.5235,
+        "linear_identity": 0.4105,
+        "fresh_adversary_over_blind": 0.9655,
+        "relation_probe": 0.9765,
+    },
     # fp32 (its entry's precision), built on a 2-core AMD EPYC (amd-avx2) while another training shared the cores
     # (so its samples/s is low); these are the shipped weights' figures
-    "advae-tabletop": {
+    "advae-paper-tabletop": {
         "final_vae": 0.0183,
         "train_samples_per_s": 6.1716,
         "selection_c0": 0.9608,
@@ -111,18 +124,6 @@ REFERENCE_METRICS: dict[str, dict] = {
         "linear_identity": 0.695,
         "fresh_adversary_over_blind": 0.4701,
         "relation_probe": 0.9605,
-    },
-    "advae-paper-tabletop": {
-        "final_vae": 0.0191,
-        "train_samples_per_s": 81.4701,
-        "selection_c0": 0.9683,
-        "selection_c1": 0.9467,
-        "selection_c2": 0.9433,
-        "knn_identity": 0.6855,
-        "mlp_identity": 0.941,
-        "linear_identity": 0.8295,
-        "fresh_adversary_over_blind": 0.3942,
-        "relation_probe": 0.9735,
     },
     "dvae-tabletop": {
         "final_vae": 0.0192,
@@ -208,23 +209,54 @@ def register_zoo_model(entry: ZooEntry, overwrite: bool = False) -> ZooEntry:
 
 
 # advae-tabletop, the default: of the candidates compared on validation scenes with 3 seeds each
-# (experiments/select_invariance.py; reports/identity-invariance), the paper-faithful ADVAE selects best; the
-# randomised-object and colour-permutation candidate transfers better to unseen shapes but loses 19 points of
-# selection in conditions 1-2. Trained and measured in fp32 so that a rebuild gives the same encoder on every
-# CPU kind; shipped with the package.
+# (experiments/select_invariance.py; reports/identity-invariance), randomised objects plus the counterfactual
+# invariance term (weight 10) between each pair and its render in other colours removes most identity (MLP attacker
+# 40 against 87 without the term) and transfers best to unseen shapes, level on selection; on the test split (5 seeds)
+# its selection is within the noise floor of the paper-faithful ADVAE. Trained and measured in fp32 so that a rebuild
+# gives the same encoder on every CPU kind; shipped with the package.
 register_zoo_model(
     ZooEntry(
         name="advae-tabletop",
+        config=ADVAEConfig(model_type="advae", invariance_weight=10.0),
+        recipe="quick",
+        dataset="advae-hub/tabletop-relations-random",
+        dataset_version="v1.0",
+        counterfactual="advae-hub/tabletop-relations-random-recolor",
+        hub_repo_id="advae-hub/advae-tabletop",
+        metrics=REFERENCE_METRICS.get("advae-tabletop", {}),
+        description="The default encoder: ADVAE on randomised objects with the counterfactual invariance term "
+        "(weight 10) against advae-hub/tabletop-relations-random-recolor, quick recipe in fp32 for 600 steps",
+        max_steps=600,
+        precision="fp32",
+        # shipped: `advae-hub zoo build advae-tabletop && advae-hub zoo ship advae-tabletop` (amd-avx2, 2 threads)
+        weights_sha256="5f7acfc3eea191c2b27d51f9f7bfbdf6f6eaa1d03aa1bad7fa6b97d56774621a",
+        check_metrics={
+            "eval_dataset": CHECK_DATASET,
+            "selection_c0": 0.9625,
+            "selection_c1": 0.9484,
+            "selection_c2": 0.9122,
+            "knn_identity": 0.275,
+            "mlp_identity": 0.385,
+            "linear_identity": 0.3562,
+            "fresh_adversary_over_blind": 1.1154,
+            "relation_probe": 0.9688,
+        },
+    )
+)
+# The paper-faithful ADVAE, as the paper trains it (five fixed objects), in fp32; shipped with the package.
+register_zoo_model(
+    ZooEntry(
+        name="advae-paper-tabletop",
         config=ADVAEConfig(model_type="advae"),
         recipe="quick",
         dataset=_MINI,
         dataset_version="v1.0",
-        hub_repo_id="advae-hub/advae-tabletop",
-        metrics=REFERENCE_METRICS.get("advae-tabletop", {}),
-        description="The default encoder: ADVAE as in the paper (adversary d_psi on the posterior mean, out-of-sample "
-        "bound), quick recipe in fp32, 10 epochs on the mini dataset",
+        hub_repo_id="advae-hub/advae-paper-tabletop",
+        metrics=REFERENCE_METRICS.get("advae-paper-tabletop", {}),
+        description="ADVAE as in the paper: the adversary d_psi regenerates (o_i, o_j) from e_ij (posterior mean, "
+        "out-of-sample bound), quick recipe in fp32, 10 epochs on the mini dataset",
         precision="fp32",
-        # shipped: `advae-hub zoo build advae-tabletop && advae-hub zoo ship advae-tabletop` (amd-avx2, 2 threads)
+        # shipped: `advae-hub zoo build advae-paper-tabletop && advae-hub zoo ship advae-paper-tabletop` (amd-avx2)
         weights_sha256="6257916083690d12e77e0c165c7fc9474a1aca4d3430c2b7d6f961687580030d",
         check_metrics={
             "eval_dataset": CHECK_DATASET,
@@ -239,8 +271,7 @@ register_zoo_model(
         },
     )
 )
-# The randomised-object candidate of the same comparison: level with advae-tabletop on selection and k-NN
-# identity 9 points lower on validation scenes (3 seeds; the MLP attacker and transfer within their intervals).
+# The randomised-object candidate of the same comparison, without the invariance term.
 register_zoo_model(
     ZooEntry(
         name="advae-random-tabletop",
@@ -255,35 +286,11 @@ register_zoo_model(
         precision="fp32",
     )
 )
-# The counterfactual-invariance candidate: randomised objects plus the invariance term (weight 10) between each pair and
-# its counterfactual render in other colours. On validation scenes (3 seeds) level with the randomised-object ADVAE on
-# selection, 47 points lower MLP identity and the best transfer; on the test split (5 seeds) within the noise floor of
-# the paper-faithful ADVAE's selection (reports/identity-invariance). Built on first use; not shipped yet.
-register_zoo_model(
-    ZooEntry(
-        name="advae-invariant-tabletop",
-        config=ADVAEConfig(model_type="advae", invariance_weight=10.0),
-        recipe="quick",
-        dataset="advae-hub/tabletop-relations-random",
-        dataset_version="v1.0",
-        counterfactual="advae-hub/tabletop-relations-random-recolor",
-        hub_repo_id="advae-hub/advae-invariant-tabletop",
-        description="ADVAE on randomised objects with the counterfactual invariance term (weight 10) against "
-        "advae-hub/tabletop-relations-random-recolor, quick recipe in fp32 for 600 steps",
-        max_steps=600,
-        precision="fp32",
-    )
-)
 for _name, _config, _desc in (
     (
         "advae-hsic-tabletop",
         ADVAEConfig(model_type="advae", **IDENTITY_REMOVAL),
         "ADVAE with an HSIC independence penalty between mu_p and e_j beside the paper's adversary d_psi",
-    ),
-    (
-        "advae-paper-tabletop",
-        ADVAEConfig(model_type="advae"),
-        "ADVAE as in the paper: the adversary d_psi regenerates (o_i, o_j) from e_ij (posterior mean, out-of-sample bound)",
     ),
     ("dvae-tabletop", ADVAEConfig(model_type="dvae"), "DVAE: pair generator conditioned on the object embeddings"),
     ("vae-tabletop", ADVAEConfig(model_type="vae"), "VAE: independent object and pair autoencoders"),

@@ -82,7 +82,10 @@ QUICK_EPOCHS = 10
 # channels. It trains about 4.5x more samples per second on a CPU thread, which is what fits 25 encoders of
 # 10 epochs into the 20-minute budget; the README compares it with the full-size encoder on validation scenes.
 QUICK_ARCHITECTURE = {"image_size": 32, "hidden_dims": (16, 32, 64, 128, 256)}
-NOVEL = "advae-hub/tabletop-relations-novel"  # unseen shapes and colours: the transfer rows beside Table 2
+# Unseen shapes and colours, the transfer rows beside Table 2: primitives (NOVEL) and OBJ meshes of a dataset file
+# shipped in the package (MESHES).
+NOVEL = "advae-hub/tabletop-relations-novel"
+MESHES = "advae-hub/tabletop-relations-meshes"
 REPRODUCE_RECIPES = {
     "quick": ReproduceRecipe(
         "quick",
@@ -91,7 +94,11 @@ REPRODUCE_RECIPES = {
         5,
         "advae-hub/tabletop-relations-mini",
         EvalConfig(
-            max_train_scenes=300, max_test_scenes=600, finetune=False, transfer_dataset=NOVEL, transfer_adapt_epochs=0
+            max_train_scenes=300,
+            max_test_scenes=600,
+            finetune=False,
+            transfer_datasets=(NOVEL, MESHES),
+            transfer_adapt_epochs=0,
         ),
         model_overrides=QUICK_ARCHITECTURE,
     ),
@@ -105,7 +112,7 @@ REPRODUCE_RECIPES = {
             max_train_scenes=None,
             max_test_scenes=None,
             finetune_fit=FitConfig(epochs=20, batch_scenes=16),
-            transfer_dataset=NOVEL,
+            transfer_datasets=(NOVEL, MESHES),
             transfer_adapt_epochs=10,
         ),
     ),
@@ -143,15 +150,15 @@ def reproduce(
     r = _recipe(recipe)
     out = Path(output_dir)
     t0 = time.perf_counter()
-    transfer_dataset = eval_overrides.get("transfer_dataset", r.eval.transfer_dataset)
-    novel = f" and {transfer_dataset} (unseen shapes)" if transfer_dataset else ""
+    transfer_datasets = eval_overrides.get("transfer_datasets", r.eval.transfer_datasets)
+    novel = f" and {', '.join(transfer_datasets)} (unseen shapes)" if transfer_datasets else ""
     _stage(f"[1/3] datasets: {r.train_dataset} (training), {r.eval.dataset} (evaluation){novel}")
     train_ds = load_dataset(r.train_dataset, progress=progress)
     eval_ds = load_dataset(r.eval.dataset, r.eval.dataset_version, progress=progress)
     crop = ADVAEConfig(**r.model_overrides).crop  # every variant shares the recipe's architecture and crops
     # Render and cut every crop the evaluation reads here (cached per process and on disk), so that the
     # evaluation's time is the evaluation's: its labels and baselines read the default crops, the encoders theirs.
-    held_out = [eval_ds] + ([load_dataset(transfer_dataset, progress=progress)] if transfer_dataset else [])
+    held_out = [eval_ds] + [load_dataset(spec, progress=progress) for spec in transfer_datasets]
     for ds in held_out:
         for c in [CropConfig()] + ([crop] if crop != CropConfig() else []):
             ds.pairs(c, progress=progress)

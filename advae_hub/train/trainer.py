@@ -566,6 +566,8 @@ class TrainingSession:
             state=state,
         )
         session._checkpointed_step = state["global_step"]  # a fresh run (0) or the checkpoint it resumed
+        # a run resumed at its max_steps (a build or study rerun after training ended) is done: it takes no step
+        session._stopped = cfgs[0].max_steps is not None and state["global_step"] >= cfgs[0].max_steps
         return session
 
     def __repr__(self) -> str:
@@ -598,7 +600,7 @@ class TrainingSession:
     @property
     def done(self) -> bool:
         """No step is left: every epoch is trained, a step of this session reached ``max_steps``, or the session
-        is saved. ``max_steps`` is checked after each step, so a run resumed at or past it takes one more step."""
+        is saved. A run resumed at or past ``max_steps`` is done before its first step."""
         return self._saved or self._stopped or self.state["epoch"] >= self.epochs
 
     def _next_batch(self) -> list[torch.Tensor]:
@@ -685,8 +687,8 @@ class TrainingSession:
     def run(self) -> None:
         """Step until ``done``, behind a progress bar (rank 0, with ``progress``)."""
         cfg = self.cfgs[0]
-        bar = progress_bar(
-            total=self.total_steps,
+        bar = progress_bar(  # a max_steps run ends early: its bar (and its time estimate) ends there too
+            total=min(self.total_steps, cfg.max_steps) if cfg.max_steps is not None else self.total_steps,
             initial=self.global_step,
             desc=f"train {self.label}",
             unit="step",

@@ -1,3 +1,4 @@
+import colorsys
 from pathlib import Path
 
 import pytest
@@ -33,3 +34,17 @@ def test_register_user_dataset():
     assert "advae-hub/test-tiny@v1.0" in advae_hub.list_datasets()
     with pytest.raises(ValueError, match="already registered"):
         register_dataset(e)
+
+
+def test_the_mesh_transfer_set_is_a_pinned_dataset_file_of_held_out_shapes_and_colours():
+    from advae_hub.sim.catalog import RANDOM_SHAPES, _excluded_hue
+
+    e = get_dataset_entry("advae-hub/tabletop-relations-meshes@v1.0")
+    assert e.source.endswith("tabletop-relations-meshes.yaml") and e.pinned_in.endswith(".lock.json")
+    assert len(e.checksum) == 64 and e.card == "tabletop-relations-meshes.md"
+    others = [o for o in e.recipe.scene.catalog.objects if not o.reference]
+    assert len(others) == 4 and all(o.shape == "mesh" and Path(o.mesh_path).is_file() for o in others)
+    assert not {o.shape for o in others} & set(RANDOM_SHAPES)
+    for o in others:  # the randomised training family draws none of these colours
+        h, s, _ = colorsys.rgb_to_hsv(*o.color[:3])
+        assert s < 0.6 or _excluded_hue(360 * h), o.name

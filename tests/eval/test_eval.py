@@ -335,7 +335,7 @@ def tiny_novel(mini):
 
 
 @pytest.mark.slow
-def test_transfer_to_unseen_shapes_frozen_and_adapted(tmp_path, mini, tiny_novel):
+def test_transfer_to_unseen_shapes_frozen_and_adapted(tmp_path, mini, tiny_novel, tiny_meshes):
     from advae_hub.eval.transfer import TransferSet
 
     t = TransferSet.build(tiny_novel, "top", seed=0)
@@ -360,22 +360,45 @@ def test_transfer_to_unseen_shapes_frozen_and_adapted(tmp_path, mini, tiny_novel
         knn_train_per_type=100,
         probe_pairs=200,
         tsne_arrangements=10,
-        transfer_dataset=tiny_novel.name,
+        transfer_datasets=(tiny_novel.name, tiny_meshes.name),
         transfer_adapt_epochs=1,
         progress=False,
     )
     results = evaluate({"advae": [m]}, cfg, dataset=mini)
-    tr = results["transfer"]
-    assert set(tr["rows"]) == {"displacement/frozen", "advae/frozen", "advae/adapted", "pixels/frozen"}
-    assert tr["test_scenes"] == 12 and tr["adapt_scenes"] == 12 and tr["dataset"] == f"{tiny_novel.name}@v1.0"
-    # box geometry transfers to any shape: far above the 25 % of a guess among four objects
-    assert tr["rows"]["displacement/frozen"]["mean"] > 0.5
+    keys = [f"{tiny_novel.name}@v1.0", f"{tiny_meshes.name}@v1.0"]
+    assert list(results["transfer"]) == keys  # one section per held-out set, in the config's order
     report = (tmp_path / "report.md").read_text()
-    section = report.split("## Transfer to unseen shapes")[1].split("## ")[0]
-    rows = [line for line in section.splitlines() if line.startswith("| ") and "---" not in line][1:]
-    assert [r.split(" | ")[0] for r in rows] == ["| Displacement", "| ADVAE", "| Pixels"]
-    assert rows[2].endswith("| - |")  # the untrained baseline is not adapted
+    sections = report.split("## Transfer to unseen shapes")[1:]
+    assert len(sections) == 2
+    for key, section in zip(keys, sections):
+        tr = results["transfer"][key]
+        assert set(tr["rows"]) == {"displacement/frozen", "advae/frozen", "advae/adapted", "pixels/frozen"}
+        assert tr["test_scenes"] == 12 and tr["adapt_scenes"] == 12 and tr["dataset"] == key
+        # box geometry transfers to any shape: far above the 25 % of a guess among four objects
+        assert tr["rows"]["displacement/frozen"]["mean"] > 0.5
+        assert f"tested on {key}" in section.splitlines()[0]
+        rows = [line for line in section.split("## ")[0].splitlines() if line.startswith("| ") and "---" not in line]
+        assert [r.split(" | ")[0] for r in rows[1:]] == ["| Displacement", "| ADVAE", "| Pixels"]
+        assert rows[3].endswith("| - |")  # the untrained baseline is not adapted
+    # the two sets are scored apart: their frozen rows differ
+    assert results["transfer"][keys[0]]["rows"]["advae/frozen"] != results["transfer"][keys[1]]["rows"]["advae/frozen"]
     assert "Too small for a reliable figure" in report  # 12 novel test scenes, flagged
+
+
+@pytest.fixture(scope="module")
+def tiny_meshes(mini):
+    """24 arrangements of the built-in mesh transfer set's catalog (OBJ meshes in held-out colours)."""
+    import dataclasses
+
+    from advae_hub import load_dataset
+    from advae_hub.data.registry import DatasetEntry, get_dataset_entry, register_dataset
+    from advae_hub.data.writer import render_dataset
+
+    base = get_dataset_entry("advae-hub/tabletop-relations-meshes").recipe
+    recipe = dataclasses.replace(base, name="advae-hub/test-meshes-tiny", n_scenes=24, chunk_size=12, seed=5)
+    register_dataset(DatasetEntry(recipe, checksum=None), overwrite=True)
+    render_dataset(recipe.name, progress=False)
+    return load_dataset(recipe.name)
 
 
 @pytest.mark.slow
@@ -487,3 +510,10 @@ def test_probe_settings_reject_bad_values():
         AttackerConfig(precision="int8")
     with pytest.raises(ConfigError, match=">= 1"):
         AttackerConfig(fresh_steps=0)
+
+
+def test_transfer_datasets_reject_a_bare_string_and_repeats():
+    with pytest.raises(ConfigError, match=r"pass \('advae-hub/tabletop-relations-novel',\)"):
+        EvalConfig(transfer_datasets="advae-hub/tabletop-relations-novel")
+    with pytest.raises(ConfigError, match="twice"):
+        EvalConfig(transfer_datasets=("advae-hub/tabletop-relations-novel",) * 2)

@@ -15,8 +15,8 @@ from advae_hub.models._hub import resolve_pretrained
 SHIPPED = zoo.shipped_models()
 
 
-def test_the_default_encoder_and_the_smoke_test_entry_ship():
-    assert {"advae-tabletop", "test-advae-tiny"} <= set(SHIPPED)
+def test_the_default_encoder_the_paper_faithful_one_and_the_smoke_test_entry_ship():
+    assert {"advae-tabletop", "advae-paper-tabletop", "test-advae-tiny"} <= set(SHIPPED)
     for name in zoo.list_models():  # an entry with a digest ships its weights, and only such an entry
         assert (name in SHIPPED) == bool(zoo.get_zoo_entry(name).weights_sha256), name
 

@@ -13,11 +13,14 @@ from advae_hub.train.zoo import build_zoo_model
 def test_entries_carry_their_training_options():
     e = get_zoo_entry("advae-hsic-tabletop")
     assert e.config.independence_weight > 0 and e.config.model_type == "advae"
-    assert get_zoo_entry("advae-paper-tabletop").config.independence_weight == 0
-    default = get_zoo_entry("advae-tabletop")  # the default: the paper-faithful ADVAE, trained in fp32
-    assert (
-        default.config.model_type == "advae" and default.config.independence_weight == 0 and default.precision == "fp32"
-    )
+    paper = get_zoo_entry("advae-paper-tabletop")  # the paper-faithful ADVAE keeps a name of its own
+    assert paper.config.independence_weight == paper.config.invariance_weight == 0 and paper.counterfactual is None
+    # the default: randomised objects and the counterfactual invariance term, trained in fp32
+    default = get_zoo_entry("advae-tabletop")
+    assert default.config.model_type == "advae" and default.config.independence_weight == 0
+    assert default.config.invariance_weight > 0 and default.precision == "fp32"
+    assert default.dataset == "advae-hub/tabletop-relations-random"
+    assert default.counterfactual == "advae-hub/tabletop-relations-random-recolor"
     assert "test-advae-tiny" in list_models()
 
 

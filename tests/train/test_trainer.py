@@ -79,6 +79,12 @@ def test_training_logs_losses_and_saves_a_hub_checkpoint(tmp_path, mini):
     auto = choose_precision("auto")
     assert (m.config.metrics["train_precision"], m.config.metrics["train_precision_reason"]) == (auto.used, auto.reason)
     assert m.config.metrics["train_cpu_kind"] == cpu_kind().label
+    # a rerun of the finished run (a zoo build rerun after its evaluation failed) resumes at max_steps and takes
+    # no further step: the same history and the same weights
+    weights = (final / "model.safetensors").read_bytes()
+    again = train(_cfg(tmp_path / "run", max_steps=12), dataset=mini)
+    assert len(json.loads((tmp_path / "run" / "history.json").read_text())) == 12
+    assert (again / "model.safetensors").read_bytes() == weights
 
 
 def _spy_on_start(monkeypatch) -> list:
