@@ -318,20 +318,24 @@ def test_conditions_come_from_the_dataset():
         dataset_conditions(novel_catalog(), (Condition(4, ("red_cube",), ("white_cube",)),))
 
 
-@pytest.fixture(scope="module")
-def tiny_novel(mini):
-    """24 arrangements of the novel catalog (unseen shapes and colours)."""
+def _tiny_copy(base: str, name: str):
+    """24 arrangements of a registered dataset's catalog, rendered under ``name``."""
     import dataclasses
 
     from advae_hub import load_dataset
     from advae_hub.data.registry import DatasetEntry, get_dataset_entry, register_dataset
     from advae_hub.data.writer import render_dataset
 
-    base = get_dataset_entry("advae-hub/tabletop-relations-novel").recipe
-    recipe = dataclasses.replace(base, name="advae-hub/test-novel-tiny", n_scenes=24, chunk_size=12, seed=5)
+    recipe = dataclasses.replace(get_dataset_entry(base).recipe, name=name, n_scenes=24, chunk_size=12, seed=5)
     register_dataset(DatasetEntry(recipe, checksum=None), overwrite=True)
     render_dataset(recipe.name, progress=False)
     return load_dataset(recipe.name)
+
+
+@pytest.fixture(scope="module")
+def tiny_novel(mini):
+    """24 arrangements of the novel catalog (unseen shapes and colours)."""
+    return _tiny_copy("advae-hub/tabletop-relations-novel", "advae-hub/test-novel-tiny")
 
 
 @pytest.mark.slow
@@ -388,17 +392,7 @@ def test_transfer_to_unseen_shapes_frozen_and_adapted(tmp_path, mini, tiny_novel
 @pytest.fixture(scope="module")
 def tiny_meshes(mini):
     """24 arrangements of the built-in mesh transfer set's catalog (OBJ meshes in held-out colours)."""
-    import dataclasses
-
-    from advae_hub import load_dataset
-    from advae_hub.data.registry import DatasetEntry, get_dataset_entry, register_dataset
-    from advae_hub.data.writer import render_dataset
-
-    base = get_dataset_entry("advae-hub/tabletop-relations-meshes").recipe
-    recipe = dataclasses.replace(base, name="advae-hub/test-meshes-tiny", n_scenes=24, chunk_size=12, seed=5)
-    register_dataset(DatasetEntry(recipe, checksum=None), overwrite=True)
-    render_dataset(recipe.name, progress=False)
-    return load_dataset(recipe.name)
+    return _tiny_copy("advae-hub/tabletop-relations-meshes", "advae-hub/test-meshes-tiny")
 
 
 @pytest.mark.slow
