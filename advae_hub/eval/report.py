@@ -80,7 +80,7 @@ def _transfer_sections(results: dict) -> list[str]:
                 if t["adapt_epochs"]
                 else ""
             )
-            + "Displacement (box geometry only) is the upper bound.",
+            + "Displacement (box geometry only, no pixels) is the geometric reference.",
             "",
             "| Features | frozen encoder | adapted encoder |",
             "|---|---|---|",

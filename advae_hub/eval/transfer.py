@@ -1,7 +1,7 @@
 """Transfer to unseen shapes: relation-selection heads trained on scenes of the evaluation set's catalog are
 tested on scenes of another catalog (``advae-hub/tabletop-relations-novel`` and ``-meshes``: shapes and colours no
 encoder or head has seen), with the encoder frozen as trained, and after unsupervised fine-tuning (the VAE objective, no
-labels) on the novel set's *other* scenes. Displacement (box geometry, no pixels) is the upper bound."""
+labels) on the novel set's *other* scenes. Displacement (box geometry, no pixels) is the geometric reference."""
 
 from __future__ import annotations
 
