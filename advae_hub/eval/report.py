@@ -18,6 +18,7 @@ _DISPLAY = {
     "raw_pixels": "Raw pixels (16x16)",
     "dvae-noise": "DVAE, other noise seed (noise floor)",
     "advae-hsic": "ADVAE + HSIC penalty",
+    "advae-invariant": "ADVAE, invariant (random objects + counterfactual)",
     "advae-id": "ADVAE + identity adversary",
 }
 

@@ -201,6 +201,11 @@ TRAINING_FIELDS = (
 # (advae-hub/tabletop-relations-val with experiments/select_identity.py; the candidates and their figures are in
 # the README), never on a test split: the HSIC independence penalty between mu_p and e_j, weight 1.
 IDENTITY_REMOVAL = {"independence_weight": 1.0}
+# The default encoder's appearance invariance: randomised objects (RANDOM_OBJECTS) and the invariance term between
+# each pair and the same pair in RANDOM_OBJECTS_RECOLORED (its arrangements with the other objects in other colours).
+APPEARANCE_INVARIANCE = {"invariance_weight": 10.0}
+RANDOM_OBJECTS = "advae-hub/tabletop-relations-random"
+RANDOM_OBJECTS_RECOLORED = "advae-hub/tabletop-relations-random-recolor"
 
 
 def register_zoo_model(entry: ZooEntry, overwrite: bool = False) -> ZooEntry:
@@ -217,11 +222,11 @@ def register_zoo_model(entry: ZooEntry, overwrite: bool = False) -> ZooEntry:
 register_zoo_model(
     ZooEntry(
         name="advae-tabletop",
-        config=ADVAEConfig(model_type="advae", invariance_weight=10.0),
+        config=ADVAEConfig(model_type="advae", **APPEARANCE_INVARIANCE),
         recipe="quick",
-        dataset="advae-hub/tabletop-relations-random",
+        dataset=RANDOM_OBJECTS,
         dataset_version="v1.0",
-        counterfactual="advae-hub/tabletop-relations-random-recolor",
+        counterfactual=RANDOM_OBJECTS_RECOLORED,
         hub_repo_id="advae-hub/advae-tabletop",
         metrics=REFERENCE_METRICS.get("advae-tabletop", {}),
         description="The default encoder: ADVAE on randomised objects with the counterfactual invariance term "

@@ -28,28 +28,51 @@ class Variant:
         overrides: ADVAEConfig fields.
         noise_seed_offset: added to the encoder seed to give the sampling-noise seed; a variant that differs
             from another only here measures the noise floor.
+        dataset: its own training set instead of the recipe's (None: the recipe's). It trains the recipe's
+            epochs, stopped at the optimiser steps the recipe takes on its own set, so every variant of a
+            recipe sees the same number of samples.
+        counterfactual: the counterfactual render of ``dataset`` that the invariance term reads
+            (``TrainConfig.counterfactual``).
     """
 
     model: str
     overrides: dict = field(default_factory=dict)
     noise_seed_offset: int = 0
+    dataset: str | None = None
+    counterfactual: str | None = None
 
 
-from ..models.zoo import IDENTITY_REMOVAL  # noqa: E402  (beside the variants it configures)
+from ..models.zoo import (  # noqa: E402  (beside the variants they configure)
+    APPEARANCE_INVARIANCE,
+    IDENTITY_REMOVAL,
+    RANDOM_OBJECTS,
+    RANDOM_OBJECTS_RECOLORED,
+)
 
 # Encoder variants, label -> Variant. The lambda=0 control of every ADVAE variant is DVAE: the adversaries
 # never touch the generator at lambda=0 and the noise stream starts after initialisation, so ADVAE with
 # lambda=0 trains bit for bit the same encoder as DVAE (a test checks it).
+# "advae-invariant" is the zoo's default encoder (advae-tabletop): ADVAE on randomised objects with the counterfactual
+# invariance term; "advae-hsic" the earlier identity-removal variant (the paper recipe only).
 VARIANTS: dict[str, Variant] = {
     "vae": Variant("vae"),
     "dvae": Variant("dvae"),
     "advae": Variant("advae"),
+    "advae-invariant": Variant(
+        "advae", APPEARANCE_INVARIANCE, dataset=RANDOM_OBJECTS, counterfactual=RANDOM_OBJECTS_RECOLORED
+    ),
     "advae-hsic": Variant("advae", IDENTITY_REMOVAL),
     "dvae-noise": Variant("dvae", noise_seed_offset=1000),
 }
-COMPARISONS = (("advae", "dvae"), ("advae-hsic", "dvae"), ("advae-hsic", "advae"))
+COMPARISONS = (
+    ("advae", "dvae"),
+    ("advae-invariant", "dvae"),
+    ("advae-invariant", "advae"),
+    ("advae-hsic", "dvae"),
+    ("advae-hsic", "advae"),
+)
 NOISE_PAIR = ("dvae", "dvae-noise")
-BEST_VARIANT, BEST_CONTROL = "advae-hsic", "dvae"
+BEST_VARIANT, BEST_CONTROL = "advae-invariant", "dvae"
 
 
 @dataclass(frozen=True)
@@ -101,6 +124,8 @@ REPRODUCE_RECIPES = {
             transfer_adapt_epochs=0,
         ),
         model_overrides=QUICK_ARCHITECTURE,
+        # the HSIC variant (superseded by advae-invariant as the zoo's default) is left out to stay in the budget
+        variants=("vae", "dvae", "advae", "advae-invariant", "dvae-noise"),
     ),
     "paper": ReproduceRecipe(
         "paper",
@@ -154,8 +179,10 @@ def reproduce(
     novel = f" and {', '.join(transfer_datasets)} (unseen shapes)" if transfer_datasets else ""
     _stage(f"[1/3] datasets: {r.train_dataset} (training), {r.eval.dataset} (evaluation){novel}")
     train_ds = load_dataset(r.train_dataset, progress=progress)
-    eval_ds = load_dataset(r.eval.dataset, r.eval.dataset_version, progress=progress)
     crop = ADVAEConfig(**r.model_overrides).crop  # every variant shares the recipe's architecture and crops
+    for spec in _variant_datasets(r):  # the training sets of variants with their own (crops cut once, here)
+        load_dataset(spec, progress=progress).pairs(crop, progress=progress)
+    eval_ds = load_dataset(r.eval.dataset, r.eval.dataset_version, progress=progress)
     # Render and cut every crop the evaluation reads here (cached per process and on disk), so that the
     # evaluation's time is the evaluation's: its labels and baselines read the default crops, the encoders theirs.
     held_out = [eval_ds] + [load_dataset(spec, progress=progress) for spec in transfer_datasets]
@@ -248,22 +275,25 @@ def train_encoders(
     crop = ADVAEConfig(**r.model_overrides).crop  # every variant shares the recipe's architecture and crops
     train_ds.pairs(crop, progress=progress)  # decode once: every run (and worker) reads the crop cache
     runs = [(label, seed) for seed in range(r.seeds) for label in r.variants]
+    recipe_steps = _recipe_steps(r, len(train_ds.pairs(crop, progress=False)))
     configs = {}
     for label, seed in runs:
         v = VARIANTS[label]
         run_dir = _run_dir(out, label, seed)
+        budget = {} if v.dataset is None else {"max_steps": recipe_steps}  # a set of its own: the recipe's steps
         configs[(label, seed)] = TrainConfig(
             model=v.model,
             recipe=r.train_recipe,
-            dataset=train_ds.name,
-            dataset_version=train_ds.version,
+            dataset=v.dataset or train_ds.name,
+            dataset_version=None if v.dataset else train_ds.version,
+            counterfactual=v.counterfactual,
             output_dir=str(run_dir),
             seed=seed,
             noise_seed=seed + v.noise_seed_offset,
             epochs=r.train_epochs,
             model_overrides={**r.model_overrides, **v.overrides},
             progress=progress,
-            **r.train_overrides,
+            **(r.train_overrides | budget),
         )
     todo = [
         k for k in runs if not (Path(configs[k].output_dir) / "model" / "config.json").exists()
@@ -291,7 +321,8 @@ def train_encoders(
             f"{pool.describe()}"
         )
         try:
-            _train_parallel(jobs, pool, progress, train_ds.entry)
+            entries = [train_ds.entry] + [load_dataset(spec, progress=False).entry for spec in _variant_datasets(r)]
+            _train_parallel(jobs, pool, progress, entries)
         finally:
             if pool is not executor:  # made here: release its workers (a caller's executor stays the caller's)
                 pool.close()
@@ -302,8 +333,27 @@ def train_encoders(
                 f"[2/3] training {k}/{len(jobs)}: {Path(cfgs[0].output_dir).name.rsplit('-seed', 1)[0]}, seed{'s' if len(cfgs) > 1 else ''} "
                 f"{seeds} ({r.train_recipe} recipe)"
             )
-            train_group(cfgs, dataset=train_ds, group_dir=group_dir)
+            own_set = cfgs[0].dataset == train_ds.name
+            train_group(cfgs, dataset=train_ds if own_set else None, group_dir=group_dir)
     return {k: Path(configs[k].output_dir) / "model" for k in runs}
+
+
+def _variant_datasets(r: ReproduceRecipe) -> list[str]:
+    """The training sets (and counterfactual renders) of the recipe's variants that bring their own."""
+    specs = [s for label in r.variants for s in (VARIANTS[label].dataset, VARIANTS[label].counterfactual) if s]
+    return list(dict.fromkeys(specs))
+
+
+def _recipe_steps(r: ReproduceRecipe, n_pairs: int) -> int:
+    """The optimiser steps of the recipe on its own training set (``n_pairs`` pairs): the budget of a variant
+    that trains on another set (``r.train_overrides["max_steps"]`` caps it, as it caps every run)."""
+    from ..train.recipes import get_recipe
+
+    tr = get_recipe(r.train_recipe)
+    batch = r.train_overrides.get("batch_size") or tr.batch_size
+    steps = (r.train_epochs or tr.epochs) * max(1, n_pairs // batch)
+    cap = r.train_overrides.get("max_steps")
+    return steps if cap is None else min(steps, cap)
 
 
 def _run_dir(out: Path, label: str, seed: int) -> Path:
@@ -368,25 +418,26 @@ def _use_seed_groups(seed_groups: bool | None) -> bool:
     return torch.cuda.is_available() if seed_groups is None else seed_groups
 
 
-def _train_one(job: tuple[list, str | None], entry) -> list[str]:
+def _train_one(job: tuple[list, str | None], entries: list) -> list[str]:
     """One job of ``_train_parallel`` in a worker (its torch threads set by the executor): a seed, or a seed
     group, trained (or resumed) into its folders."""
     from ..data.registry import get_dataset_entry, register_dataset
     from ..train.trainer import train_group
 
-    try:
-        get_dataset_entry(entry.name, entry.version)
-    except KeyError:  # a dataset registered at run time in the parent (a user catalog)
-        register_dataset(entry)
+    for entry in entries:
+        try:
+            get_dataset_entry(entry.name, entry.version)
+        except KeyError:  # a dataset registered at run time in the parent (a user catalog)
+            register_dataset(entry)
     cfgs, group_dir = job
     return [str(p) for p in train_group([dataclasses.replace(c, progress=False) for c in cfgs], group_dir=group_dir)]
 
 
-def _train_parallel(jobs: list, executor: Executor, progress: bool, entry) -> None:
+def _train_parallel(jobs: list, executor: Executor, progress: bool, entries: list) -> None:
     import functools
 
     executor.run(
-        functools.partial(_train_one, entry=entry),
+        functools.partial(_train_one, entries=entries),
         jobs,
         desc="train encoders",
         unit="encoder",

@@ -245,7 +245,7 @@ def test_reproduce_chains_train_and_eval(tmp_path, mini, renderer, monkeypatch):
 
     from advae_hub import load_dataset
     from advae_hub import reproduce as rp
-    from advae_hub.data.registry import DatasetEntry, register_dataset
+    from advae_hub.data.registry import DatasetEntry, get_dataset_entry, register_dataset
     from advae_hub.data.writer import render_dataset
 
     from ..helpers import tiny_recipe
@@ -256,6 +256,18 @@ def test_reproduce_chains_train_and_eval(tmp_path, mini, renderer, monkeypatch):
     )
     register_dataset(DatasetEntry(train_recipe, checksum=None), overwrite=True)
     render_dataset(train_recipe.name, renderer=renderer, progress=False)
+    # The invariant variant trains on a set of its own: 12 randomised arrangements and their counterfactual render.
+    own = dataclasses.replace(
+        get_dataset_entry(rp.RANDOM_OBJECTS).recipe, name="advae-hub/test-reproduce-random", n_scenes=12, chunk_size=12
+    )
+    own_cf = dataclasses.replace(
+        own, name="advae-hub/test-reproduce-random-recolor", scene=dataclasses.replace(own.scene, recolor_seed=1)
+    )
+    for r in (own, own_cf):
+        register_dataset(DatasetEntry(r, checksum=None), overwrite=True)
+        render_dataset(r.name, progress=False)  # its own renderer: another catalog than the mini set's
+    invariant = dataclasses.replace(rp.VARIANTS[rp.BEST_VARIANT], dataset=own.name, counterfactual=own_cf.name)
+    monkeypatch.setitem(rp.VARIANTS, rp.BEST_VARIANT, invariant)
     tiny = rp.ReproduceRecipe(
         "tiny",
         "quick",
@@ -281,9 +293,12 @@ def test_reproduce_chains_train_and_eval(tmp_path, mini, renderer, monkeypatch):
     assert set(results["meta"]["groups"]) == {*rp.VARIANTS, "pixels"}
     best = ADVAE.from_pretrained(tmp_path / "train" / f"{rp.BEST_VARIANT}-seed1" / "model")
     assert (
-        best.config.independence_weight == rp.IDENTITY_REMOVAL["independence_weight"]
+        best.config.invariance_weight == rp.APPEARANCE_INVARIANCE["invariance_weight"]
         and best.config.hidden_dims == NARROW["hidden_dims"]
     )
+    # on its own set and counterfactual, for the recipe's steps (the other variants' budget, here max_steps)
+    assert (best.config.dataset, best.config.counterfactual_dataset) == (own.name, f"{own_cf.name}@{own_cf.version}")
+    assert len(json.loads((tmp_path / "train" / f"{rp.BEST_VARIANT}-seed1" / "history.json").read_text())) == 2
     assert set(results["paired"]) == {f"{a} - {b}" for a, b in rp.COMPARISONS}
     assert results["noise_floor"]["pair"] == list(rp.NOISE_PAIR)
     report = (tmp_path / "eval" / "report.md").read_text()
