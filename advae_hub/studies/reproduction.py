@@ -178,16 +178,26 @@ def reproduce(
     transfer_datasets = eval_overrides.get("transfer_datasets", r.eval.transfer_datasets)
     novel = f" and {', '.join(transfer_datasets)} (unseen shapes)" if transfer_datasets else ""
     _stage(f"[1/3] datasets: {r.train_dataset} (training), {r.eval.dataset} (evaluation){novel}")
-    train_ds = load_dataset(r.train_dataset, progress=progress)
     crop = ADVAEConfig(**r.model_overrides).crop  # every variant shares the recipe's architecture and crops
-    for spec in _variant_datasets(r):  # the training sets of variants with their own (crops cut once, here)
-        load_dataset(spec, progress=progress).pairs(crop, progress=progress)
+    # The evaluation's labels and baselines read the default crops, the encoders theirs.
+    held_out_crops = (CropConfig(),) + ((crop,) if crop != CropConfig() else ())
+    # Every dataset the run reads is rendered and its crops cut (cached on disk) here, so that the evaluation's
+    # time is the evaluation's; each dataset is a job of the executor, side by side.
+    _prepare_datasets(
+        [(r.train_dataset, None, (crop,))]
+        + [(spec, None, (crop,)) for spec in _variant_datasets(r)]
+        + [(r.eval.dataset, r.eval.dataset_version, held_out_crops)]
+        + [(spec, None, held_out_crops) for spec in transfer_datasets],
+        executor,
+        workers,
+        address,
+        progress,
+    )
+    train_ds = load_dataset(r.train_dataset, progress=progress)
     eval_ds = load_dataset(r.eval.dataset, r.eval.dataset_version, progress=progress)
-    # Render and cut every crop the evaluation reads here (cached per process and on disk), so that the
-    # evaluation's time is the evaluation's: its labels and baselines read the default crops, the encoders theirs.
     held_out = [eval_ds] + [load_dataset(spec, progress=progress) for spec in transfer_datasets]
-    for ds in held_out:
-        for c in [CropConfig()] + ([crop] if crop != CropConfig() else []):
+    for ds in held_out:  # read back from the crop cache, once per process
+        for c in held_out_crops:
             ds.pairs(c, progress=progress)
     t_datasets = time.perf_counter() - t0
     t_train = time.perf_counter()
@@ -338,6 +348,61 @@ def train_encoders(
     return {k: Path(configs[k].output_dir) / "model" for k in runs}
 
 
+def _prepare_datasets(jobs: list, executor: str | Executor, workers: int | None, address: str | None, progress: bool):
+    """Render (or fetch) every ``(name, version, crops)`` of ``jobs`` and cut its crops into the crop cache, each
+    dataset a job of the executor (the trainings' executor), the largest first."""
+    import functools
+
+    from ..data.registry import get_dataset_entry
+
+    def entry(name, version):
+        try:
+            return get_dataset_entry(name, version)
+        except KeyError:  # a dataset file's path, not a registered name
+            return None
+
+    entries = [e for e in (entry(n, v) for n, v, _ in jobs) if e is not None]
+    scenes = [e.recipe.n_scenes if (e := entry(n, v)) is not None else 0 for n, v, _ in jobs]
+    order = sorted(range(len(jobs)), key=lambda i: -scenes[i])
+    pool = _train_executor(executor, workers, address)
+    try:
+        pool.run(
+            functools.partial(_prepare_dataset, entries=entries, progress=progress and pool.kind == "inline"),
+            [jobs[i] for i in order],
+            desc="datasets",
+            unit="scene",
+            progress=progress and pool.kind != "inline",
+            weights=[max(1, scenes[i]) for i in order],
+            label=lambda job: job[0].split("/")[-1],
+        )
+    finally:
+        if pool is not executor:
+            pool.close()
+
+
+def _prepare_dataset(job: tuple, entries: list, progress: bool = False) -> None:
+    """One job of ``_prepare_datasets`` in a worker: a dataset loaded (rendered when no copy is found) and its
+    crops cut into the crop cache."""
+    from ..data.loading import load_dataset
+
+    _register(entries)
+    name, version, crops = job
+    ds = load_dataset(name, version, progress=progress)
+    for c in crops:
+        ds.pairs(c, progress=progress)
+
+
+def _register(entries: list) -> None:
+    """Register in this process the datasets that the caller registered at run time (a user catalog)."""
+    from ..data.registry import get_dataset_entry, register_dataset
+
+    for entry in entries:
+        try:
+            get_dataset_entry(entry.name, entry.version)
+        except KeyError:
+            register_dataset(entry)
+
+
 def _variant_datasets(r: ReproduceRecipe) -> list[str]:
     """The training sets (and counterfactual renders) of the recipe's variants that bring their own."""
     specs = [s for label in r.variants for s in (VARIANTS[label].dataset, VARIANTS[label].counterfactual) if s]
@@ -421,14 +486,9 @@ def _use_seed_groups(seed_groups: bool | None) -> bool:
 def _train_one(job: tuple[list, str | None], entries: list) -> list[str]:
     """One job of ``_train_parallel`` in a worker (its torch threads set by the executor): a seed, or a seed
     group, trained (or resumed) into its folders."""
-    from ..data.registry import get_dataset_entry, register_dataset
     from ..train.trainer import train_group
 
-    for entry in entries:
-        try:
-            get_dataset_entry(entry.name, entry.version)
-        except KeyError:  # a dataset registered at run time in the parent (a user catalog)
-            register_dataset(entry)
+    _register(entries)
     cfgs, group_dir = job
     return [str(p) for p in train_group([dataclasses.replace(c, progress=False) for c in cfgs], group_dir=group_dir)]
 
