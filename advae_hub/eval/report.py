@@ -326,6 +326,10 @@ def target_rows(results: dict, variant: str, control: str) -> dict | None:
     add("fresh adversary / blind >= 0.7", _ratio(fa), fa["mean"] >= TARGETS["fresh_adversary"])
     rp = results["relation_probe"][variant]["accuracy"]
     add("linear relation probe >= 95 %", rp, rp["mean"] >= TARGETS["relation_probe"])
+    for key, t in (results.get("transfer") or {}).items():  # unseen shapes: box geometry alone is the reference
+        mine, ref = t["rows"].get(f"{variant}/frozen"), t["rows"].get("displacement/frozen")
+        if mine is not None and ref is not None:
+            add(f"transfer to {key} >= displacement ({100 * ref['mean']:.1f} %)", mine, mine["mean"] >= ref["mean"])
     d = (results.get("paired") or {}).get(f"{variant} - {control}", {}).get("conditions 1-2 (mean)")
     if d is not None:
         measured = f"{100 * d['mean']:+.1f} [{100 * d['ci95'][0]:+.1f}, {100 * d['ci95'][1]:+.1f}] points"
