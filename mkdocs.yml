@@ -68,6 +68,7 @@ nav:
       - Reproduction:
           - Overview: reports/reproduction/README.md
           - 2026-12-22 On amd-avx2: reports/reproduction/2026-12-22-amd-avx2/report.md
+          - 2026-12-22 On amd-avx2, invariant ADVAE: reports/reproduction/2026-12-22-amd-avx2-invariant/report.md
       - Machine kinds and precision: reports/machine-kinds/README.md
       - Zoo reference build: reports/zoo-reference-build/README.md
       - Evaluation speed: reports/evaluation-speed/README.md
