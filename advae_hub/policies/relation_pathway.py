@@ -10,18 +10,18 @@ cross-entropy on the demonstrated target. The modules stay attributes of the pol
 ``selection_head``), so saved weights keep their names. ``advae_act`` (ACT) and ``advae_diffusion`` (Diffusion
 Policy) are built this way.
 
-The config fields it reads (both policies' configs have them): ``object_selection``, ``pair_features``,
-``encoder`` / ``encoder_arch`` / ``freeze_encoder``, ``boxes_feature``, ``target_feature``, ``n_objects``,
-``selection_weight``, ``hold_selection``, ``head_hidden``, ``box_frequencies``, ``image_key``, ``action_space``,
-and ACT's ``act_input`` / ``act_reads_pair_features`` where present (a policy without them is teacher-forced on
-the demonstrated target and reads the box alone).
+The config fields it reads are ``RelationPathwayConfig``'s, which both policies' configs mix in, and ACT's
+``act_input`` / ``act_reads_pair_features`` where present (a policy without them is teacher-forced on the
+demonstrated target and reads the box alone).
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import torch
 import torch.nn.functional as F
-from lerobot.configs.types import FeatureType, PolicyFeature
+from lerobot.configs.types import FeatureType, NormalizationMode, PolicyFeature
 from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_STATE
 
 from ..data.crops import pair_visibility, scene_crops
@@ -31,7 +31,80 @@ from ..models.heads import RelationSelectionHead
 from ..sim.layout import RELATIONS
 
 ACTION_SPACES = ("joint", "object_ee")
+OBJECT_SELECTIONS = ("head", "oracle", "none")
+PAIR_FEATURES = ("encoder_embedding", "box_displacement")
 EE_ACTION_DIM = 5  # end-effector target: x, y, z, top-down yaw, gripper (robot.env.EE_DIM)
+
+
+@dataclass
+class RelationPathwayConfig:
+    """The relation pathway's settings, one set for every policy that takes the pathway: mixed in before the
+    LeRobot config class (``class ADVAEDiffusionConfig(RelationPathwayConfig, DiffusionConfig)``), whose
+    ``__post_init__`` calls ``check_relation_pathway``.
+
+    Relation pathway:
+        object_selection: who picks the object whose features the policy reads: ``head`` (the relation head scores
+            the pair features for the instructed relation), ``oracle`` (the instructed object, from
+            ``target_feature``) or, where the policy has a pixels-only baseline, ``none``.
+        pair_features: ``encoder_embedding`` (the pair encoder's e_ij) or ``box_displacement`` (box-centre
+            displacements, no encoder), what the head scores.
+        action_space: ``joint`` (7 joint targets and the gripper) or ``object_ee`` (end-effector targets relative to
+            the selected object, reached by inverse kinematics).
+        object_frame: the robot chain and camera of ``object_ee``, filled in when the policy is first built.
+        encoder: pair encoder to start from (zoo name, directory or Hub id).
+        encoder_arch: that encoder's architecture, filled in when the policy is first built.
+        freeze_encoder: keep the encoder's weights fixed (True) or fine-tune them with the policy.
+        boxes_feature / target_feature: per-frame object boxes (pixels, reference first) and the instructed
+            object's index (a training label; the oracle's input).
+        n_objects: objects per scene, reference included.
+        selection_weight: weight of the selection cross-entropy in the loss.
+        hold_selection: keep the episode's first pick for the rest of the episode.
+        head_hidden: width of the selection head.
+        box_frequencies: octaves of the selected object's box's Fourier features.
+        image_key: the camera feature the pair crops are cut from; filled in when the policy is first built.
+    """
+
+    object_selection: str = "head"
+    pair_features: str = "encoder_embedding"
+    action_space: str = "joint"
+    object_frame: dict | None = None
+    encoder: str | None = "advae-tabletop"
+    encoder_arch: dict | None = None
+    freeze_encoder: bool = True
+    boxes_feature: str = "observation.boxes"
+    target_feature: str = "observation.target_index"
+    n_objects: int = 5
+    selection_weight: float = 1.0
+    hold_selection: bool = True
+    head_hidden: int = 128
+    box_frequencies: int = 6
+    image_key: str | None = None
+
+    @property
+    def relation_pathway(self) -> bool:
+        """Whether the policy has the relation pathway: every ``object_selection`` but ``none`` (the pixels-only
+        baseline of a policy that has one)."""
+        return self.object_selection != "none"
+
+    def check_relation_pathway(self, selections: tuple[str, ...] = OBJECT_SELECTIONS) -> None:
+        """Refuse settings the pathway cannot run (``selections``: the ``object_selection`` values the policy
+        takes), and keep an object-frame policy's actions unnormalised (it scales them itself)."""
+        for name, allowed in (("object_selection", selections), ("pair_features", PAIR_FEATURES)):
+            if getattr(self, name) not in allowed:
+                raise ConfigError(f"{self.type}'s {name} must be one of {allowed}, got {getattr(self, name)!r}")
+        if (
+            self.relation_pathway
+            and self.pair_features == "encoder_embedding"
+            and not (self.encoder or self.encoder_arch)
+        ):
+            baseline = ", and the pixels-only baseline is object_selection='none'" if "none" in selections else ""
+            raise ConfigError(
+                f"{self.type} with pair_features='encoder_embedding' needs `encoder` (a zoo name, directory or Hub "
+                f"id); pair_features='box_displacement' needs none{baseline}"
+            )
+        check_action_space(self)
+        if self.action_space == "object_ee":
+            self.normalization_mapping = {**self.normalization_mapping, "ACTION": NormalizationMode.IDENTITY}
 
 
 def relation_of_task(task: str) -> int:

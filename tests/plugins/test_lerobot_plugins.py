@@ -37,6 +37,54 @@ def _run(args: list[str], cwd: Path, timeout: int = 600) -> subprocess.Completed
     return p
 
 
+def _train(policy_flags: list[str], demos, out: Path, cwd: Path) -> subprocess.CompletedProcess:
+    """``lerobot-train`` of the policy ``policy_flags`` describe, 2 steps of batch 2 on CPU on the recorded
+    ``demos`` (recipe, root), checkpointed at its last step into ``out``."""
+    recipe, root = demos
+    return _run(
+        [
+            "lerobot-train",
+            *policy_flags,
+            "--policy.device=cpu",
+            "--policy.push_to_hub=false",
+            f"--dataset.repo_id={recipe.name}",
+            f"--dataset.root={root}",
+            "--dataset.video_backend=pyav",
+            "--steps=2",
+            "--batch_size=2",
+            "--save_freq=2",
+            "--log_freq=1",
+            "--num_workers=0",
+            "--wandb.enable=false",
+            f"--output_dir={out}",
+        ],
+        cwd=cwd,
+    )
+
+
+def _evaluate(ckpt: Path, out: Path, cwd: Path, n_episodes: int, env_flags: tuple[str, ...] = ()) -> dict:
+    """``lerobot-eval`` of the policy saved at ``ckpt`` in the advae_tabletop env (``env_flags`` beside the
+    episode length); its ``eval_info.json``."""
+    _run(
+        [
+            "lerobot-eval",
+            "--env.type=advae_tabletop",
+            *env_flags,
+            f"--env.episode_length={EPISODE_LENGTH}",
+            f"--policy.path={ckpt}",
+            f"--eval.n_episodes={n_episodes}",
+            "--eval.batch_size=1",
+            "--seed=0",
+            f"--output_dir={out}",
+        ],
+        cwd=cwd,
+    )
+    return json.loads((out / "eval_info.json").read_text())
+
+
+SEEN_C1 = ("--env.condition=1", "--env.split=seen")
+
+
 @pytest.fixture(scope="module", autouse=True)
 def _plugins_installed():
     missing = []
@@ -161,34 +209,12 @@ def tiny_demos(arm_env, tmp_path_factory):
 def lerobot_trained(tiny_demos, tmp_path_factory):
     from advae_hub.models import ADVAE
 
-    recipe, root = tiny_demos
     work = tmp_path_factory.mktemp("lerobot_train")
     torch.manual_seed(0)
     encoder = ADVAE(hidden_dims=(8, 8, 16, 16, 16), latent_dim=16).eval().save_pretrained(work / "encoder")
     out = work / "run"
-    p = _run(
-        [
-            "lerobot-train",
-            "--policy.type=advae_act",
-            f"--policy.encoder={encoder}",
-            "--policy.dim_model=32",
-            "--policy.dim_feedforward=64",
-            "--policy.n_heads=2",
-            "--policy.device=cpu",
-            "--policy.push_to_hub=false",
-            f"--dataset.repo_id={recipe.name}",
-            f"--dataset.root={root}",
-            "--dataset.video_backend=pyav",
-            "--steps=2",
-            "--batch_size=2",
-            "--save_freq=2",
-            "--log_freq=1",
-            "--num_workers=0",
-            "--wandb.enable=false",
-            f"--output_dir={out}",
-        ],
-        cwd=work,
-    )
+    flags = ["--policy.type=advae_act", f"--policy.encoder={encoder}", "--policy.dim_model=32"]
+    p = _train(flags + ["--policy.dim_feedforward=64", "--policy.n_heads=2"], tiny_demos, out, cwd=work)
     return out, p.stdout + p.stderr
 
 
@@ -223,23 +249,7 @@ def test_lerobot_eval_measures_the_trained_policy_on_our_tasks(lerobot_trained, 
     from advae_hub.policies.evaluation import PolicyEvalConfig, evaluate_policy, held_out_tasks
 
     ckpt = lerobot_trained[0] / "checkpoints" / "last" / "pretrained_model"
-    out = tmp_path / "eval"
-    _run(
-        [
-            "lerobot-eval",
-            "--env.type=advae_tabletop",
-            "--env.condition=1",
-            "--env.split=seen",
-            f"--env.episode_length={EPISODE_LENGTH}",
-            f"--policy.path={ckpt}",
-            "--eval.n_episodes=2",
-            "--eval.batch_size=1",
-            "--seed=0",
-            f"--output_dir={out}",
-        ],
-        cwd=tmp_path,
-    )
-    info = json.loads((out / "eval_info.json").read_text())
+    info = _evaluate(ckpt, tmp_path / "eval", tmp_path, n_episodes=2, env_flags=SEEN_C1)
     (task,) = info["per_task"]
     successes = task["metrics"]["successes"]
     assert task["task_group"] == "advae_tabletop" and info["overall"]["n_episodes"] == 2 and len(successes) == 2
@@ -264,49 +274,14 @@ def test_lerobot_eval_measures_the_trained_policy_on_our_tasks(lerobot_trained, 
 
 def test_lerobot_eval_measures_a_stock_lerobot_policy(tiny_demos, tmp_path):
     """Stock ACT (images and joint state) trained by lerobot-train on the recorded demos runs in the env too."""
-    recipe, root = tiny_demos
-    _run(
-        [
-            "lerobot-train",
-            "--policy.type=act",
-            "--policy.pretrained_backbone_weights=null",
-            "--policy.dim_model=32",
-            "--policy.dim_feedforward=64",
-            "--policy.n_heads=2",
-            "--policy.n_encoder_layers=1",
-            "--policy.n_decoder_layers=1",
-            "--policy.chunk_size=5",
-            "--policy.n_action_steps=5",
-            "--policy.device=cpu",
-            "--policy.push_to_hub=false",
-            f"--dataset.repo_id={recipe.name}",
-            f"--dataset.root={root}",
-            "--dataset.video_backend=pyav",
-            "--steps=2",
-            "--batch_size=2",
-            "--save_freq=2",
-            "--num_workers=0",
-            "--wandb.enable=false",
-            f"--output_dir={tmp_path / 'act'}",
-        ],
-        cwd=tmp_path,
-    )
+    flags = ["--policy.type=act", "--policy.pretrained_backbone_weights=null", "--policy.dim_model=32"]
+    flags += ["--policy.dim_feedforward=64", "--policy.n_heads=2", "--policy.n_encoder_layers=1"]
+    flags += ["--policy.n_decoder_layers=1", "--policy.chunk_size=5", "--policy.n_action_steps=5"]
+    _train(flags, tiny_demos, tmp_path / "act", cwd=tmp_path)
     ckpt = tmp_path / "act" / "checkpoints" / "last" / "pretrained_model"
     features = json.loads((ckpt / "config.json").read_text())["input_features"]
     assert {"observation.images.front", "observation.state"} <= set(features)
-    _run(
-        [
-            "lerobot-eval",
-            "--env.type=advae_tabletop",
-            f"--env.episode_length={EPISODE_LENGTH}",
-            f"--policy.path={ckpt}",
-            "--eval.n_episodes=1",
-            "--eval.batch_size=1",
-            f"--output_dir={tmp_path / 'eval'}",
-        ],
-        cwd=tmp_path,
-    )
-    info = json.loads((tmp_path / "eval" / "eval_info.json").read_text())
+    info = _evaluate(ckpt, tmp_path / "eval", tmp_path, n_episodes=1)
     assert info["overall"]["n_episodes"] == 1 and info["overall"]["pc_success"] in (0.0, 100.0)
 
 
@@ -318,53 +293,15 @@ def test_the_diffusion_family_trains_and_evaluates_through_lerobots_clis_with_no
     from advae_hub.models import ADVAE
     from advae_hub.policies.evaluation import PolicyEvalConfig, evaluate_policy
 
-    recipe, root = tiny_demos
     torch.manual_seed(0)
     encoder = ADVAE(hidden_dims=(8, 8, 16, 16, 16), latent_dim=16).eval().save_pretrained(tmp_path / "encoder")
-    p = _run(
-        [
-            "lerobot-train",
-            "--policy.type=advae_diffusion",
-            f"--policy.encoder={encoder}",
-            "--policy.down_dims=[16,32]",
-            "--policy.horizon=8",
-            "--policy.n_action_steps=4",
-            "--policy.drop_n_last_frames=3",
-            "--policy.device=cpu",
-            "--policy.push_to_hub=false",
-            f"--dataset.repo_id={recipe.name}",
-            f"--dataset.root={root}",
-            "--dataset.video_backend=pyav",
-            "--steps=2",
-            "--batch_size=2",
-            "--save_freq=2",
-            "--log_freq=1",
-            "--num_workers=0",
-            "--wandb.enable=false",
-            f"--output_dir={tmp_path / 'run'}",
-        ],
-        cwd=tmp_path,
-    )
+    flags = ["--policy.type=advae_diffusion", f"--policy.encoder={encoder}", "--policy.down_dims=[16,32]"]
+    flags += ["--policy.horizon=8", "--policy.n_action_steps=4", "--policy.drop_n_last_frames=3"]
+    p = _train(flags, tiny_demos, tmp_path / "run", cwd=tmp_path)
     assert "selection_loss" in p.stdout + p.stderr  # the head's loss term reached lerobot's training log
     ckpt = tmp_path / "run" / "checkpoints" / "last" / "pretrained_model"
     assert json.loads((ckpt / "config.json").read_text())["type"] == "advae_diffusion"
-    out = tmp_path / "eval"
-    _run(
-        [
-            "lerobot-eval",
-            "--env.type=advae_tabletop",
-            "--env.condition=1",
-            "--env.split=seen",
-            f"--env.episode_length={EPISODE_LENGTH}",
-            f"--policy.path={ckpt}",
-            "--eval.n_episodes=2",
-            "--eval.batch_size=1",
-            "--seed=0",
-            f"--output_dir={out}",
-        ],
-        cwd=tmp_path,
-    )
-    (task,) = json.loads((out / "eval_info.json").read_text())["per_task"]
+    (task,) = _evaluate(ckpt, tmp_path / "eval", tmp_path, n_episodes=2, env_flags=SEEN_C1)["per_task"]
     assert len(task["metrics"]["successes"]) == 2
     cfg = PolicyEvalConfig(condition=1, split="seen", n_layouts=2, max_steps=EPISODE_LENGTH, n_videos=0)
     ours = evaluate_policy(ckpt, cfg, env=arm_env, progress=False)

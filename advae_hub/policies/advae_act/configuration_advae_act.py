@@ -13,11 +13,9 @@ from lerobot.configs.types import NormalizationMode
 from lerobot.policies.act.configuration_act import ACTConfig
 
 from ...errors import ConfigError
-from ..relation_pathway import check_action_space
+from ..relation_pathway import OBJECT_SELECTIONS, PAIR_FEATURES, RelationPathwayConfig  # noqa: F401  (importable here)
 
-OBJECT_SELECTIONS = ("head", "oracle", "none")
 ACT_INPUTS = ("soft", "target")
-PAIR_FEATURES = ("encoder_embedding", "box_displacement")
 PIXELS_BACKBONES = ("resnet18", "resnet18-bn", "encoder")
 # The values pair_features had before it said where its features come from (still read, with a FutureWarning).
 OLD_PAIR_FEATURES = {"embedding": "encoder_embedding", "displacement": "box_displacement"}
@@ -27,7 +25,7 @@ DEPRECATED_FIELDS = ("use_relation_embeddings", "selection")
 
 @PreTrainedConfig.register_subclass("advae_act")
 @dataclass
-class ADVAEACTConfig(ACTConfig):
+class ADVAEACTConfig(RelationPathwayConfig, ACTConfig):
     """ACT with relation embeddings. Defaults are sized to train on CPU and to need no download.
 
     What ACT acts on:
@@ -113,26 +111,12 @@ class ADVAEACTConfig(ACTConfig):
         optimizer_lr_backbone: learning rate of ACT's own ResNet image stream (``act_sees_images``).
     """
 
-    object_selection: str = "head"
-    pair_features: str = "encoder_embedding"
-    encoder: str | None = "advae-tabletop"
-    encoder_arch: dict | None = None
-    freeze_encoder: bool = True
-    boxes_feature: str = "observation.boxes"
-    target_feature: str = "observation.target_index"
-    n_objects: int = 5
-    selection_weight: float = 1.0
+    # The relation pathway's fields are RelationPathwayConfig's (documented above in ACT's terms).
     act_input: str = "target"
     act_reads_pair_features: bool = False
-    hold_selection: bool = True
-    head_hidden: int = 128
-    box_frequencies: int = 6
     act_sees_images: bool = False
-    image_key: str | None = None
     instruct_pixels_only: bool = True
     pixels_backbone: str = "resnet18"
-    action_space: str = "joint"
-    object_frame: dict | None = None
     # Deprecated: read into object_selection by __post_init__, then None (a new config.json leaves them out).
     use_relation_embeddings: bool | None = None
     selection: str | None = None
@@ -168,37 +152,14 @@ class ADVAEACTConfig(ACTConfig):
     def __post_init__(self):
         super().__post_init__()
         self._read_deprecated()
-        for name, allowed in (
-            ("object_selection", OBJECT_SELECTIONS),
-            ("pair_features", PAIR_FEATURES),
-            ("pixels_backbone", PIXELS_BACKBONES),
-            ("act_input", ACT_INPUTS),
-        ):
+        for name, allowed in (("pixels_backbone", PIXELS_BACKBONES), ("act_input", ACT_INPUTS)):
             if getattr(self, name) not in allowed:
                 raise ConfigError(f"{name} must be one of {allowed}, got {getattr(self, name)!r}")
-        if (
-            self.relation_pathway
-            and self.pair_features == "encoder_embedding"
-            and not (self.encoder or self.encoder_arch)
-        ):
-            raise ConfigError(
-                "advae_act with pair_features='encoder_embedding' needs `encoder` (a zoo name, directory or Hub "
-                "id); pair_features='box_displacement' needs none, and the pixels-only baseline is "
-                "object_selection='none'"
-            )
-        check_action_space(self)
-        if self.action_space == "object_ee":  # the policy scales its object-frame actions itself
-            self.normalization_mapping = {**self.normalization_mapping, "ACTION": NormalizationMode.IDENTITY}
+        self.check_relation_pathway(OBJECT_SELECTIONS)
         if not self.relation_pathway and self.pixels_backbone == "encoder" and not (self.encoder or self.encoder_arch):
             raise ConfigError(
                 "pixels_backbone='encoder' needs `encoder` (the zoo encoder whose conv stack reads the frame)"
             )
-
-    @property
-    def relation_pathway(self) -> bool:
-        """Whether the policy has the relation pathway (the object ACT acts on, picked by the head or the oracle):
-        every ``object_selection`` but ``none``, the pixels-only baseline."""
-        return self.object_selection != "none"
 
     def _read_deprecated(self) -> None:
         """Map the fields and values ``object_selection`` and ``pair_features`` replaced onto them (with a
