@@ -25,6 +25,7 @@ from ..sim.catalog import counterfactual_colors
 from ..sim.layout import Layout, check_layouts, compute_relations, sample_layout, scene_rng
 from ..sim.renderer import RenderedScene, SceneRenderer
 from ..utils.chunked import ChunkedBuild
+from ..utils.lerobot_io import fast_lerobot_writes
 from ..utils.progress import progress_bar, quiet_libraries
 from . import schema
 from .registry import SCHEMA_VERSION, DatasetRecipe, get_dataset_entry
@@ -124,7 +125,8 @@ def _write_chunk(
         bar.update(1)
     # One episode per chunk: LeRobot's save_episode costs ~0.1 s, 8x a scene's rendering, so one episode per
     # arrangement would dominate. Frames are independent arrangements; `scene.index` identifies each.
-    ds.save_episode()
+    with fast_lerobot_writes():
+        ds.save_episode()
     ds.finalize()
 
 

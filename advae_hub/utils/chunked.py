@@ -35,6 +35,7 @@ from tqdm.auto import tqdm
 
 from ..errors import DiskFullError
 from .io import atomic_dir_write, atomic_write, free_bytes, is_disk_full, is_stale, remove_stale, tree_bytes
+from .lerobot_io import fast_lerobot_writes
 from .progress import quiet_libraries
 
 log = logging.getLogger(__name__)
@@ -198,7 +199,7 @@ class ChunkedBuild:
         else:
 
             def write(merged: Path) -> None:
-                with quiet_libraries(verbose):
+                with quiet_libraries(verbose), fast_lerobot_writes():
                     aggregate_datasets(
                         repo_ids=[repo_id] * n_chunks,
                         aggr_repo_id=repo_id,
