@@ -308,10 +308,6 @@ def train_encoders(
     todo = [
         k for k in runs if not (Path(configs[k].output_dir) / "model" / "config.json").exists()
     ]  # atomic: present = done
-    # Longest first, so that no worker is left with a long run at the end while the others idle: the
-    # adversarial variants take ~1.4x the steps' time of VAE and DVAE (their adversaries' passes), one with a
-    # counterfactual set a little more. The order changes no run: each is a function of its own config.
-    todo.sort(key=lambda k: _relative_cost(VARIANTS[k[0]]), reverse=True)
     for k in set(runs) - set(todo):
         _check_architecture(Path(configs[k].output_dir) / "model", r.model_overrides | VARIANTS[k[0]].overrides)
     grouped = _use_seed_groups(seed_groups) and r.seeds > 1
@@ -423,12 +419,6 @@ def _recipe_steps(r: ReproduceRecipe, n_pairs: int) -> int:
     steps = (r.train_epochs or tr.epochs) * max(1, n_pairs // batch)
     cap = r.train_overrides.get("max_steps")
     return steps if cap is None else min(steps, cap)
-
-
-def _relative_cost(v: Variant) -> tuple[bool, bool]:
-    """A sort key that orders variants by their training time (measured on amd-avx2, quick recipe: ADVAE with
-    the counterfactual set 71 s, ADVAE 68 s, DVAE 50 s, VAE 47 s per encoder)."""
-    return (v.model == "advae", v.counterfactual is not None)
 
 
 def _run_dir(out: Path, label: str, seed: int) -> Path:
