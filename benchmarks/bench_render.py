@@ -1,5 +1,6 @@
 """Benchmark: scene -> render -> boxes -> crops, SAPIEN (ours) vs PyBullet's TinyRenderer (what PandaGym
-uses), on the same layouts in the same run; then peak memory of a full dataset render at two sizes.
+uses), on the same layouts in the same run; then peak memory of a full dataset render at two sizes, and a
+dataset write with LeRobot's own helpers against ``advae_hub.utils.lerobot_io``'s, side by side.
 
     .venv/bin/pip install -e ".[bench]"   # pybullet
     .venv/bin/python benchmarks/bench_render.py [--scenes 300] [--sizes 200 800]
@@ -109,10 +110,39 @@ print(json.dumps({{"scenes": {n_scenes}, "seconds": dt, "peak_rss_mb": resource.
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
+def _dataset_write(n_scenes: int, lerobot_helpers: bool) -> float:
+    """Seconds to write a rendered dataset of the mini recipe's chunks (render -> LeRobot chunks -> aggregate ->
+    verify) in a fresh process, after its first frame; ``lerobot_helpers``: with LeRobot's own ``embed_images`` and
+    ``load_episodes`` instead of ``advae_hub.utils.lerobot_io``'s."""
+    off = (
+        "import contextlib, advae_hub.data.writer as w, advae_hub.utils.chunked as c\n"
+        "w.fast_lerobot_writes = c.fast_lerobot_writes = contextlib.nullcontext\n"
+        if lerobot_helpers
+        else ""
+    )
+    code = f"""{off}
+import dataclasses, tempfile, time
+from advae_hub.data.registry import get_dataset_entry
+from advae_hub.data.writer import render_dataset
+from advae_hub.sim.layout import sample_layout, scene_rng
+from advae_hub.sim.renderer import SceneRenderer
+r = dataclasses.replace(get_dataset_entry("advae-hub/tabletop-relations-mini").recipe, name="bench/write", n_scenes={n_scenes})
+renderer = SceneRenderer(r.scene)
+renderer.render(sample_layout(r.scene, scene_rng(0, 0)))  # the first frame compiles the pipelines
+with tempfile.TemporaryDirectory() as d:
+    t = time.perf_counter(); render_dataset(r, root=d + "/ds", progress=False, renderer=renderer); dt = time.perf_counter() - t
+print(dt)
+"""
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    return float(out.stdout.strip().splitlines()[-1])
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--scenes", type=int, default=300)
     ap.add_argument("--sizes", type=int, nargs=2, default=[200, 800])
+    ap.add_argument("--write-scenes", type=int, default=240, help="scenes of the dataset-write comparison")
+    ap.add_argument("--repeats", type=int, default=2, help="runs of each side of the dataset-write comparison")
     args = ap.parse_args()
     cfg = get_dataset_entry("advae-hub/tabletop-relations").recipe.scene
     layouts = [sample_layout(cfg, scene_rng(0, i)) for i in range(args.scenes)]
@@ -142,8 +172,18 @@ def main() -> None:
         print(f"  {r['scenes']:5d} scenes: {r['seconds']:6.1f} s, peak RSS {r['peak_rss_mb']:7.1f} MB")
     mem_ratio = rows[1]["peak_rss_mb"] / rows[0]["peak_rss_mb"]
     print(f"  peak memory ratio {rows[1]['scenes']}/{rows[0]['scenes']} scenes: {mem_ratio:.2f} (flat = 1.0)")
+    n = args.write_scenes
+    print(f"dataset write, {n} scenes in chunks of 40, fresh process each, alternating, best of {args.repeats}:")
+    times = {True: [], False: []}
+    for _ in range(args.repeats):
+        for lerobot_helpers in (True, False):
+            times[lerobot_helpers].append(_dataset_write(n, lerobot_helpers))
+    t_lerobot, t_fast = min(times[True]), min(times[False])
+    print(f"  LeRobot's embed_images / load_episodes: {t_lerobot:6.1f} s  ({1000 * t_lerobot / n:.1f} ms/scene)")
+    print(f"  advae_hub.utils.lerobot_io:             {t_fast:6.1f} s  ({1000 * t_fast / n:.1f} ms/scene)")
     print(f"RATIO render_vs_tinyrenderer {t_pyb / t_ours:.3f} target 3")
     print(f"RATIO render_peak_memory_growth {mem_ratio:.3f} target 1")
+    print(f"RATIO dataset_write_vs_lerobot_helpers {t_lerobot / t_fast:.3f} target 1")
 
 
 if __name__ == "__main__":
