@@ -35,7 +35,7 @@ from tqdm.auto import tqdm
 
 from ..errors import DiskFullError
 from .io import atomic_dir_write, atomic_write, free_bytes, is_disk_full, is_stale, remove_stale, tree_bytes
-from .lerobot_io import fast_lerobot_writes
+from .lerobot_io import fast_lerobot_writes, stats_in_feature_order
 from .progress import quiet_libraries
 
 log = logging.getLogger(__name__)
@@ -206,6 +206,7 @@ class ChunkedBuild:
                         roots=[chunks[c] for c in range(n_chunks)],
                         aggr_root=merged,
                     )
+                    stats_in_feature_order(merged)
                     finish(merged)
 
             try:

@@ -11,7 +11,8 @@ Two of LeRobot's helpers spend most of what writing a chunk and merging chunks c
   ``datasets``' parquet builder, then drops the ``stats/`` columns. Reading only the other columns with pyarrow
   gives the same table.
 
-``fast_lerobot_writes`` swaps both in for a block. The datasets it writes hold the same rows, bit for bit, and
+``fast_lerobot_writes`` swaps both in for a block. ``stats_in_feature_order`` makes a merged dataset's
+``meta/stats.json`` the same file from one process to the next. The datasets it writes hold the same rows, bit for bit, and
 the same metadata files; the data files' schema metadata differs only in ``datasets``' fingerprint of the
 transform (``tests/data/test_lerobot_io.py`` compares a render made with and without it).
 """
@@ -79,3 +80,22 @@ def fast_lerobot_writes() -> Iterator[None]:
     finally:
         for module, helper, original in reversed(patched):
             setattr(module, helper, original)
+
+
+def stats_in_feature_order(root: Path) -> None:
+    """Rewrite ``root/meta/stats.json`` with its features in ``meta/info.json``'s order. LeRobot's
+    ``aggregate_stats`` collects the features in a set, so a merged dataset lists them in an order that changes
+    from process to process (Python's per-process string hashing): the same render gave files that differ.
+    The values are left as they are, and the file is written by LeRobot's own ``write_json``."""
+    import json
+
+    from lerobot.datasets.io_utils import INFO_PATH, STATS_PATH
+    from lerobot.utils.io_utils import write_json
+
+    path = Path(root) / STATS_PATH
+    if not path.exists():
+        return
+    stats = json.loads(path.read_text())
+    order = list(json.loads((Path(root) / INFO_PATH).read_text())["features"])
+    ordered = {k: stats[k] for k in order if k in stats} | {k: stats[k] for k in sorted(stats) if k not in order}
+    write_json(ordered, path)

@@ -1,11 +1,19 @@
-"""The faster LeRobot helpers that dataset writes use give LeRobot's own results, and are in effect in a block only."""
+"""The faster LeRobot helpers that dataset writes use give LeRobot's own results and are in effect in a block only;
+a merged dataset's stats file is the same from one process to the next."""
+
+import json
 
 import datasets
 import numpy as np
 from PIL import Image
 
 from advae_hub.utils import lerobot_io
-from advae_hub.utils.lerobot_io import embed_images_batched, fast_lerobot_writes, load_episodes_columns
+from advae_hub.utils.lerobot_io import (
+    embed_images_batched,
+    fast_lerobot_writes,
+    load_episodes_columns,
+    stats_in_feature_order,
+)
 
 
 def _table(ds: datasets.Dataset):
@@ -66,3 +74,20 @@ def test_the_fast_helpers_are_in_effect_inside_the_block_only():
         io_utils.load_episodes,
         dataset_metadata.load_episodes,
     ) == before
+
+
+def test_a_merged_dataset_lists_its_stats_in_the_features_order(mini):
+    # LeRobot gathers them in a set: without the rewrite the order follows this process's string hashing
+    info = json.loads((mini.root / "meta" / "info.json").read_text())
+    stats = json.loads((mini.root / "meta" / "stats.json").read_text())
+    assert len(stats) > 10 and list(stats) == [k for k in info["features"] if k in stats]
+
+
+def test_the_stats_rewrite_keeps_every_value(tmp_path):
+    (tmp_path / "meta").mkdir()
+    (tmp_path / "meta" / "info.json").write_text(json.dumps({"features": {"b": {}, "a": {}, "c": {}}}))
+    stats = {"c": {"mean": [0.5]}, "extra": {"max": [2]}, "a": {"min": [1.0, 2.0]}, "b": {"std": [0.1]}}
+    (tmp_path / "meta" / "stats.json").write_text(json.dumps(stats))
+    stats_in_feature_order(tmp_path)
+    again = json.loads((tmp_path / "meta" / "stats.json").read_text())
+    assert list(again) == ["b", "a", "c", "extra"] and again == stats
