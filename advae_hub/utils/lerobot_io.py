@@ -11,18 +11,20 @@ Two of LeRobot's helpers spend most of what writing a chunk and merging chunks c
   ``datasets``' parquet builder, then drops the ``stats/`` columns. Reading only the other columns with pyarrow
   gives the same table.
 
-``fast_lerobot_writes`` swaps both in for a block. ``stats_in_feature_order`` makes a merged dataset's
-``meta/stats.json`` the same file from one process to the next. The datasets it writes hold the same rows, bit for bit, and
-the same metadata files; the data files' schema metadata differs only in ``datasets``' fingerprint of the
-transform (``tests/data/test_lerobot_io.py`` compares a render made with and without it).
+``fast_lerobot_writes`` swaps both in for a block. The datasets written inside it hold the same rows, bit for
+bit, and the same metadata files; the data files' schema metadata differs only in ``datasets``' fingerprint of
+the transform (``tests/utils/test_lerobot_io.py`` checks both helpers against LeRobot's own).
+``stats_in_feature_order`` makes a merged dataset's ``meta/stats.json`` the same file from one process to the next.
 """
 
 from __future__ import annotations
 
 import importlib
 from collections.abc import Iterator
-from contextlib import contextmanager
+from contextlib import ExitStack, contextmanager
 from pathlib import Path
+
+from .progress import patch_attribute
 
 # The LeRobot modules that call each helper by a name of their own (``from .io_utils import ...``).
 _CALLERS = {
@@ -68,18 +70,13 @@ def fast_lerobot_writes() -> Iterator[None]:
     """Inside the block, LeRobot's dataset writes (``save_episode``, ``aggregate_datasets``) use
     ``embed_images_batched`` and ``load_episodes_columns``; outside it, LeRobot is as it was. Imports LeRobot's
     dataset modules."""
-    patched = []
-    try:
+    with ExitStack() as stack:
         for helper, modules in _CALLERS.items():
             for name in modules:
                 module = importlib.import_module(name)
                 if hasattr(module, helper):
-                    patched.append((module, helper, getattr(module, helper)))
-                    setattr(module, helper, _FAST[helper])
+                    patch_attribute(stack, module, helper, _FAST[helper])
         yield
-    finally:
-        for module, helper, original in reversed(patched):
-            setattr(module, helper, original)
 
 
 def stats_in_feature_order(root: Path) -> None:

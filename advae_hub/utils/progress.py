@@ -42,7 +42,8 @@ def resolve_verbose(verbose: bool | None) -> bool:
     return verbose_from_env() if verbose is None else bool(verbose)
 
 
-def _patch(stack: ExitStack, obj, attr: str, value) -> None:
+def patch_attribute(stack: ExitStack, obj, attr: str, value) -> None:
+    """Set ``obj.attr`` to ``value`` until ``stack`` closes, then put the old value back."""
     old = getattr(obj, attr)
     setattr(obj, attr, value)
     stack.callback(setattr, obj, attr, old)
@@ -58,7 +59,7 @@ def _quiet_datasets(stack: ExitStack) -> None:
         return
     if getattr(config, "HF_DATASETS_DISABLE_PROGRESS_BARS", None) is False:
         return
-    _patch(stack, bars, "are_progress_bars_disabled", lambda: True)
+    patch_attribute(stack, bars, "are_progress_bars_disabled", lambda: True)
 
 
 def _quiet_hub(stack: ExitStack) -> None:
@@ -95,9 +96,9 @@ def _quiet_lerobot(stack: ExitStack) -> None:
             continue
         current = getattr(module, "tqdm", None)
         if current is tqdm_module:
-            _patch(stack, module, "tqdm", quiet_module)
+            patch_attribute(stack, module, "tqdm", quiet_module)
         elif isinstance(current, type) and issubclass(current, tqdm_module.tqdm):
-            _patch(stack, module, "tqdm", QuietTqdm)
+            patch_attribute(stack, module, "tqdm", QuietTqdm)
 
 
 @contextmanager
