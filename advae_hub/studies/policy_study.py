@@ -430,25 +430,43 @@ def summarize_study(rows: list[dict]) -> list[dict]:
     return out
 
 
+SEEN_GOAL, UNSEEN_GOAL, UNSEEN_RATIO_GOAL, ORACLE_UNSEEN_GOAL = 0.90, 0.80, 0.9, 0.85  # the policy issue's targets
+
+
 def check_targets(summary: list[dict]) -> list[tuple[str, bool | None, str]]:
     """The issue's targets for the frozen-encoder relation policy: (target, met (None: not measured), evidence)."""
     get = {(r["condition"], r["split"], r["variant"]): r for r in summary}
+
+    def rate(row) -> str:
+        lo, hi = row["wilson95"]
+        return f"{100 * row['success_rate']:.1f} % [{100 * lo:.1f}, {100 * hi:.1f}]"
+
     checks = []
     for c in sorted({r["condition"] for r in summary if r["condition"] in (1, 2)}):
         seen, unseen = get.get((c, "seen", "relation")), get.get((c, "unseen", "relation"))
-        for row, goal in ((seen, 0.75), (unseen, 0.60)):
+        oracle = get.get((c, "unseen", "oracle"))
+        for row, goal, what in (
+            (seen, SEEN_GOAL, "relation"),
+            (unseen, UNSEEN_GOAL, "relation"),
+            (oracle, ORACLE_UNSEEN_GOAL, "oracle"),
+        ):
             if row:
-                lo, hi = row["wilson95"]
                 checks.append(
                     (
-                        f"condition {c} {row['split']}: relation >= {100 * goal:.0f} %",
+                        f"condition {c} {row['split']}: {what} >= {100 * goal:.0f} %",
                         row["success_rate"] >= goal,
-                        f"{100 * row['success_rate']:.1f} % [{100 * lo:.1f}, {100 * hi:.1f}]",
+                        rate(row),
                     )
                 )
         if seen and unseen:
             ratio = unseen["success_rate"] / seen["success_rate"] if seen["success_rate"] else float("nan")
-            checks.append((f"condition {c}: unseen >= 0.8 x seen", bool(ratio >= 0.8), f"ratio {ratio:.2f}"))
+            checks.append(
+                (
+                    f"condition {c}: unseen >= {UNSEEN_RATIO_GOAL} x seen",
+                    bool(ratio >= UNSEEN_RATIO_GOAL),
+                    f"ratio {ratio:.2f}",
+                )
+            )
         if unseen and unseen["p_vs_pixels_holm"] is not None:
             checks.append(
                 (

@@ -134,9 +134,10 @@ def test_summary_pairs_by_seed_and_layout_and_corrects_for_every_comparison(stud
         } <= set(r)
         assert sum(v["rollouts"] for v in r["per_object"].values()) == r["rollouts"]
     checks = {t: ok for t, ok, _ in study.check_targets(summary)}
-    assert checks["condition 1 seen: relation >= 75 %"] is True
-    assert checks["condition 1 unseen: relation >= 60 %"] is True  # 62.5 %
-    assert checks["condition 1: unseen >= 0.8 x seen"] is False  # 0.625 / 1.0
+    assert checks["condition 1 seen: relation >= 90 %"] is True  # 16 / 16
+    assert checks["condition 1 unseen: relation >= 80 %"] is False  # 62.5 %
+    assert checks["condition 1 unseen: oracle >= 85 %"] is True  # 48 / 48
+    assert checks["condition 1: unseen >= 0.9 x seen"] is False  # 0.625 / 1.0
     assert "condition 1 unseen: relation beats pixels-only, layout-paired p < 0.01 (Holm)" in checks
 
 
