@@ -90,6 +90,8 @@ nav:
           - 2026-12-15 v1.3: reports/policy-study/2026-12-15-v1.3.md
           - 2026-12-21 Validation, action space: reports/policy-study/2026-12-21-validation-action-space/README.md
           - 2026-12-21 Validation, the study's output: reports/policy-study/2026-12-21-validation-action-space/results.md
+          - 2026-12-23 v1.4: reports/policy-study/2026-12-23-v1.4/README.md
+          - 2026-12-23 v1.4, the study's output: reports/policy-study/2026-12-23-v1.4/results.md
       - Benchmarks:
           - Overview: reports/benchmarks/README.md
           - Rendering: reports/benchmarks/rendering.md

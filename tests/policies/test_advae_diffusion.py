@@ -50,6 +50,14 @@ def test_diffusion_plugin_registers_and_trains_with_both_losses(diffusion):
     assert all(np.isfinite(h["loss"]) for h in history)
 
 
+def test_the_optimiser_trains_the_selection_head_and_not_the_frozen_encoder(diffusion):
+    policy, _, _ = load_policy(diffusion)
+    trained = {id(p) for p in policy.get_optim_params()}
+    assert {id(p) for p in policy.selection_head.parameters()} <= trained
+    assert {id(p) for p in policy.diffusion.parameters()} <= trained
+    assert not trained & {id(p) for p in policy.pair_encoder.parameters()}
+
+
 def test_diffusion_save_load_gives_the_same_actions_and_no_image_stream(diffusion, pick_mini):
     policy, pre, _ = load_policy(diffusion)
     again, _, _ = load_policy(diffusion)

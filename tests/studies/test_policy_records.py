@@ -1,5 +1,6 @@
 """The committed policy-study records: every report folder with a summary.json shows the tables made from it
-(``summary_table``, ``per_object_table``), and its rollouts.jsonl recomputes every row's counts."""
+(``summary_table``, ``per_object_table``), its rollouts.jsonl recomputes every row's counts, and the study's
+README shows the newest folder's table."""
 
 import json
 from collections import Counter
@@ -24,6 +25,13 @@ def test_the_report_shows_the_tables_of_its_records_and_the_rollouts_recompute_t
     for row in summary:
         key = (row["condition"], row["split"], row["variant"])
         assert (k[key], n[key]) == (row["successes"], row["rollouts"])
+
+
+def test_the_study_readme_shows_the_newest_records_table():
+    newest = RECORDS[-1]  # the folders are named by date
+    summary = json.loads((newest / "summary.json").read_text())
+    text = (REPORTS / "README.md").read_text()
+    assert f"]({newest.name}/README.md)" in text and summary_table(summary) in text
 
 
 def test_there_are_records():

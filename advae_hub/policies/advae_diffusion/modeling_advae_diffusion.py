@@ -29,6 +29,11 @@ class ADVAEDiffusionPolicy(RelationPathwayMixin, DiffusionPolicy):
         super().__init__(config, **kwargs)
         self._setup_relation_pathway(config, encoder)
 
+    def get_optim_params(self):
+        # Diffusion Policy hands the optimiser `self.diffusion`'s parameters only; the relation pathway's selection
+        # head (and an unfrozen pair encoder) sits beside it and must train too.
+        return [p for p in self.parameters() if p.requires_grad]
+
     def _windows(self, batch) -> tuple[int, int] | None:
         """(batch, frames) of a batch of observation windows (images (B, T, C, H, W)); None for single frames."""
         images = batch[self.config.image_key]
