@@ -12,6 +12,9 @@ instructed object is a seen or an unseen one:
 - ``displacement``: the same head and ACT on reference-to-object box displacements instead of pair embeddings
   (``pair_features="box_displacement"``, no encoder; Table 2's upper bound: what the embeddings add beyond the
   boxes);
+- ``relation-retrained``: the relation policy trained again with another training seed (``seed +
+  RETRAIN_SEED_OFFSET``) and rolled out on the same layouts: the seed-level noise floor that every difference
+  between rows is read against (the summary pairs it with ``relation`` layout by layout);
 - ``relation-soft``: the relation policy with ACT on the head's softmax mix (``act_input="soft"``);
 - ``relation-embedding`` / ``oracle-embedding``: the relation policy whose ACT also reads the selected object's
   embedding beside its box (``act_reads_pair_features=True``, the default up to v1.2's study), and that policy
@@ -84,11 +87,13 @@ DEMO_SETS = {"paper": DEMOS, "shapes": SHAPE_DEMOS}
 METRICS = ("success_rate", "closed_on_target_rate", "median_reach_error_m", "head_selection_accuracy")
 SPLITS = ("seen", "unseen")
 BASELINE = "pixels"
+NOISE_FLOOR = "relation-retrained"
 
 VARIANTS = {
     "relation": "advae_act, frozen zoo encoder",
     "oracle": "oracle: the relation policy's ACT given the instructed object",
     "displacement": "head and ACT on box displacements",
+    "relation-retrained": "advae_act, frozen zoo encoder, retrained with another training seed (noise floor)",
     "relation-adapted": "advae_act, encoder adapted to the arm's frames (no labels)",
     "relation-ft": "advae_act, encoder fine-tuned with the policy",
     "relation-soft": "advae_act, ACT on the head's soft mix",
@@ -132,6 +137,8 @@ ADAPT_EPISODES = "advae-hub/tabletop-undirected"
 
 
 LAYOUT_BASES = {"study": 1000, "validation": 5000}
+# relation-retrained trains with seed + this (clear of every study seed) and rolls out on seed's own layouts
+RETRAIN_SEED_OFFSET = 1000
 PIXELS_BACKBONES = ("resnet18", "resnet18-bn", "encoder")
 
 
@@ -289,7 +296,15 @@ def trained_policy(variant: str, pixels_backbone: str) -> tuple[str, str, str]:
     if variant == "pixels" or variant.startswith("pixels-"):
         backbone = pixels_backbone if variant == "pixels" else variant.removeprefix("pixels-")
         return "pixels", backbone, f"pixels-{backbone}"
+    if variant == "relation-retrained":
+        return "relation", pixels_backbone, variant
     return variant, pixels_backbone, variant
+
+
+def training_seed(variant: str, seed: int) -> int:
+    """The seed a variant's policy trains with: the study seed, or ``seed + RETRAIN_SEED_OFFSET`` for the
+    noise-floor row (its layouts stay those of ``seed``)."""
+    return seed + RETRAIN_SEED_OFFSET if variant == "relation-retrained" else seed
 
 
 def adapted_encoder(out: Path, encoder: str, epochs: int, lr: float, env=None) -> str:
@@ -416,14 +431,26 @@ def summarize_study(rows: list[dict]) -> list[dict]:
             "p_vs_pixels_holm": None,
             "diff_vs_pixels": None,
             "diff_ci95": None,
+            "diff_vs_relation": None,
+            "diff_vs_relation_ci95": None,
+            "p_vs_relation_two_sided": None,
         }
         base = [r for r in rows if (r["condition"], r["split"], r["variant"]) == (c, split, BASELINE)]
-        paired = _paired(sel, base) if variant != BASELINE and base else None
+        # the noise-floor row is read against relation, and stays out of the family Holm corrects
+        paired = _paired(sel, base) if variant not in (BASELINE, NOISE_FLOOR) and base else None
         if paired is not None:
             a, b, seeds = paired
             row["diff_vs_pixels"] = float(np.mean(a - b))
             row["diff_ci95"] = list(cluster_bootstrap_difference(a, b, seeds))
             row["p_vs_pixels"] = layout_paired_test(a, b)
+        if variant == NOISE_FLOOR:  # the same policy retrained: how far two trainings differ on the same layouts
+            relation = [r for r in rows if (r["condition"], r["split"], r["variant"]) == (c, split, "relation")]
+            paired = _paired(sel, relation) if relation else None
+            if paired is not None:
+                a, b, seeds = paired
+                row["diff_vs_relation"] = float(np.mean(a - b))
+                row["diff_vs_relation_ci95"] = list(cluster_bootstrap_difference(a, b, seeds))
+                row["p_vs_relation_two_sided"] = min(1.0, 2 * min(layout_paired_test(a, b), layout_paired_test(b, a)))
         out.append(row)
     for row, p in zip(out, holm([r["p_vs_pixels"] for r in out])):
         row["p_vs_pixels_holm"] = p
@@ -511,6 +538,29 @@ def report(rows: list[dict], header: str) -> str:
             f"[{_pct(r['wilson95'][0])}, {_pct(r['wilson95'][1])}] | {_pct(r['per_seed_std'])} | "
             f"{_pct(r['head_accuracy'])} | {_pct(r['closed_on_target_rate'])} | {diff} | {p} | {ph} |"
         )
+    floor = [r for r in summary if r["diff_vs_relation"] is not None]
+    if floor:
+        lines += [
+            "",
+            "Seed-level noise floor: the relation policy retrained with another training seed, rolled out on the "
+            "same layouts (mean per-layout difference, 95 % cluster-bootstrap interval, two-sided exact paired p, "
+            "not Holm-adjusted): a difference between rows smaller than this is not a finding.",
+            "",
+            "| condition | instructed objects | seeds | retrained | relation | difference (points) | p (two-sided) |",
+            "|---|---|---|---|---|---|---|",
+        ]
+        for r in floor:
+            rel = next(
+                x
+                for x in summary
+                if (x["condition"], x["split"], x["variant"]) == (r["condition"], r["split"], "relation")
+            )
+            lo, hi = r["diff_vs_relation_ci95"]
+            lines.append(
+                f"| {r['condition']} | {r['split']} | {len(r['seeds'])} | {_pct(r['success_rate'])} % | "
+                f"{_pct(rel['success_rate'])} % | {100 * r['diff_vs_relation']:+.1f} [{100 * lo:+.1f}, {100 * hi:+.1f}] | "
+                f"{r['p_vs_relation_two_sided']:.2g} |"
+            )
     checks = check_targets(summary)
     if checks:
         lines += ["", "Targets (frozen-encoder relation policy):", "", "| target | met | measured |", "|---|---|---|"]
@@ -584,6 +634,7 @@ def study_jobs(a, out: Path, encoder_of) -> list[dict]:
                         "policy": str(pol),
                         "condition": c,
                         "seed": seed,
+                        "train_seed": training_seed(variant, seed),
                         "demos": DEMO_SETS[a.demo_set][c],
                         "demos_version": a.demos_version,
                         "train": None
@@ -645,7 +696,7 @@ def policy_job(job: dict) -> None:
             pol,
             steps=job["train"]["steps"],
             batch_size=job["train"]["batch_size"],
-            seed=job["seed"],
+            seed=job["train_seed"],
             progress=job["progress"],
         )
         print(f"trained {pol} in {time.perf_counter() - t:.0f} s", flush=True)

@@ -1,7 +1,10 @@
 """The policy study's bookkeeping (advae_hub.studies.policy_study, ``advae-hub study policy``): pooled counts,
 per-relation cells, wrong-pick bias, and a tiny study end to end."""
 
+from pathlib import Path
+
 import pytest
+from scipy.stats import binomtest
 
 from advae_hub.cli import main
 from advae_hub.studies import policy_study
@@ -296,3 +299,34 @@ def test_new_variants_build_their_family_and_action_space(study):
         study.PolicyStudyConfig(demo_set="nope")
     with pytest.raises(Exception, match="conditions of demo_set 'shapes'"):
         study.PolicyStudyConfig(demo_set="shapes", conditions=(0,))
+
+
+def test_the_noise_floor_retrains_the_relation_policy_with_another_seed_on_the_same_layouts(study, tmp_path):
+    cfg = study.PolicyStudyConfig(conditions=(1,), seeds=(0, 1), variants=("relation", "relation-retrained"))
+    jobs = {Path(j["policy"]).name: j for j in study.study_jobs(cfg, tmp_path, lambda variant: "advae-tabletop")}
+    for seed in (0, 1):
+        relation, retrained = jobs[f"relation-s{seed}"], jobs[f"relation-retrained-s{seed}"]
+        # the same policy, trained with another seed ...
+        assert relation["train_seed"] == seed and retrained["train_seed"] == seed + study.RETRAIN_SEED_OFFSET
+        assert retrained["train"]["config"] == relation["train"]["config"]
+        # ... and rolled out on the same layouts
+        assert [e["config"] for e in retrained["evals"]] == [e["config"] for e in relation["evals"]]
+
+    rows = []
+    for seed in (0, 1, 2):
+        rel = [i < 10 for i in range(16)]
+        again = [2 <= i < 10 or i == 12 for i in range(16)]  # loses layouts 0-1, wins layout 12
+        rows.append(study.run_row(1, seed, "relation", "unseen", _report(_rollouts(rel, selected=1)), TRAINING))
+        rows.append(
+            study.run_row(1, seed, "relation-retrained", "unseen", _report(_rollouts(again, selected=1)), TRAINING)
+        )
+        rows.append(study.run_row(1, seed, "pixels", "unseen", _report(_rollouts([False] * 16)), TRAINING))
+    summary = study.summarize_study(rows)
+    floor = next(r for r in summary if r["variant"] == "relation-retrained")
+    assert floor["diff_vs_relation"] == pytest.approx(-1 / 16)
+    lo, hi = floor["diff_vs_relation_ci95"]
+    assert lo <= floor["diff_vs_relation"] <= hi
+    assert floor["p_vs_relation_two_sided"] == pytest.approx(2 * binomtest(6, 9, alternative="greater").pvalue)
+    assert floor["p_vs_pixels"] is None  # outside the family of comparisons against the baseline
+    assert sum(r["p_vs_pixels"] is not None for r in summary) == 1
+    assert "Seed-level noise floor" in study.report(rows, "# study")
