@@ -104,6 +104,8 @@ class EpisodeRecipe:
                 del d[key]
         if d.get("expert", {}).get("grasp_height", 0) is None:  # added with v1.3: older fingerprints lack it
             del d["expert"]["grasp_height"]
+        if d.get("expert", {}).get("hold_steps", 1) == 0:  # added with the shapes v1.1 sets: older ones lack it
+            del d["expert"]["hold_steps"]
         if d["env"]["scene"].get("recolor_seed", 0) is None:  # a relation-dataset option episodes leave off
             del d["env"]["scene"]["recolor_seed"]
         return json.dumps(d, sort_keys=True, default=str)
@@ -180,7 +182,9 @@ for _name, _seed, _targets in (
 # Shape-diverse demonstrations: each episode's objects are drawn from the paper's objects plus a procedural
 # family of primitives and a generated mesh (sim.catalog.SHAPE_FAMILY) that leaves out every shape of the
 # condition's unseen objects; the instructed object is anything but those unseen objects.
-def shape_diverse_recipe(condition: int, n_episodes: int, seed: int, version: str = "v1.0") -> EpisodeRecipe:
+def shape_diverse_recipe(
+    condition: int, n_episodes: int, seed: int, version: str = "v1.0", expert: PickConfig = LOW_GRASP_EXPERT
+) -> EpisodeRecipe:
     from ..sim.catalog import excluded_shapes, paper_catalog, shape_family_catalog
     from ..sim.layout import SceneConfig
 
@@ -199,14 +203,18 @@ def shape_diverse_recipe(condition: int, n_episodes: int, seed: int, version: st
         chunk_size=10,
         env=ArmEnvConfig(scene=SceneConfig(catalog=catalog, objects_per_scene=5, image_size=128)),
         target_objects=targets,
-        expert=LOW_GRASP_EXPERT,
+        expert=expert,
         ee_actions=True,
         excluded_shapes=exclude,
     )
 
 
+# v1.1: the layouts and instructions of v1.0, the expert then holding the lifted object for 14 steps, so the
+# demonstrations last as long as the study's rollouts (50 steps) and show what to do once the object is up.
+HOLDING_EXPERT = PickConfig(canonical_yaw=True, grasp_height=0.006, hold_steps=14)
 for _condition, _seed in ((1, 53), (2, 59)):
     register_episodes(shape_diverse_recipe(_condition, 320, _seed))
+    register_episodes(shape_diverse_recipe(_condition, 320, _seed, "v1.1", HOLDING_EXPERT))
 
 
 def features(recipe: EpisodeRecipe) -> dict:

@@ -65,6 +65,10 @@ class PickConfig:
         with the grasp 1.2 cm off), at 6 mm above the table 16 / 16 for every object, also 1.2 cm off (README).
         One height for every object also makes the grasp the same motion whatever the object: a policy only
         has to read where it is. The v1.3 episode datasets use 0.006.
+    hold_steps: after the lift, hold the object still with the gripper closed for this many steps. A policy
+        rolled out for longer than the demonstrations has never seen what to do once the object is up: without
+        a hold it drifts and opens the gripper (reports/policy-study). 14 makes a pick 50 steps long, the
+        policy study's rollout length.
     """
 
     approach_height: float = 0.10
@@ -76,6 +80,7 @@ class PickConfig:
     lift_steps: int = 10
     canonical_yaw: bool = False
     grasp_height: float | None = None
+    hold_steps: int = 0
 
 
 class PickExpert:
@@ -102,6 +107,7 @@ class PickExpert:
         yield from _segment(above, grasp, GRIPPER_OPEN, c.descend_steps)
         yield from _segment(grasp, grasp, 0.0, c.close_steps)
         yield from _segment(grasp, lift, 0.0, c.lift_steps)
+        yield from _segment(lift, lift, 0.0, c.hold_steps)
 
 
 class WanderExpert:

@@ -250,3 +250,26 @@ def test_a_recorded_set_carries_its_dataset_card(pick_mini):
     assert (pick_mini.root / "README.md").read_text() == episode_card(pick_mini.recipe, rate)
     wander = E.get_episode_recipe("advae-hub/tabletop-undirected")
     assert "expert success | not applicable" in episode_card(wander) and E.UNDIRECTED_TASK in episode_card(wander)
+
+
+def test_the_holding_expert_keeps_the_object_up_as_long_as_a_study_rollout(arm_env):
+    # shapes v1.1: v1.0's expert, then 14 steps holding the lifted object, so the demos last as long as the study's
+    # rollouts and show what to do once the object is up (without, the policy drifted and let go after step 36)
+    from advae_hub.robot.expert import lifted_objects
+    from advae_hub.studies.policy_study import PolicyStudyConfig
+
+    v10, v11 = (E.get_episode_recipe("advae-hub/tabletop-pick-c1-shapes", v) for v in ("v1.0", "v1.1"))
+    assert (v10.seed, v10.n_episodes, v10.excluded_shapes) == (v11.seed, v11.n_episodes, v11.excluded_shapes)
+    assert v11.expert == dataclasses.replace(v10.expert, hold_steps=14)
+    assert "hold_steps" not in json.loads(v10.fingerprint())["expert"]  # the recorded v1.0 sets still load
+    expert = E.get_episode_recipe("advae-hub/tabletop-pick-c1", "v1.3").expert
+    layout, target, short = E.sample_pick_task(arm_env, 9000, 3, "left", None, expert=expert)
+    _, _, held = E.sample_pick_task(arm_env, 9000, 3, "left", None, expert=v11.expert)
+    assert len(short) == 36 and len(held) == 50 == PolicyStudyConfig().max_steps
+    np.testing.assert_array_equal(np.stack(held[:36]), np.stack(short))
+    np.testing.assert_array_equal(np.stack(held[36:]), np.stack([short[-1]] * 14))  # still, the gripper closed
+    arm_env.reset(layout)
+    z0 = arm_env.observe().object_poses[:, 2].copy()
+    for a in held:
+        arm_env.step(a)
+    assert list(lifted_objects(arm_env, z0)) == [target]
