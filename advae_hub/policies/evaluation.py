@@ -29,7 +29,9 @@ class RolloutResult:
     """One closed-loop episode. ``reach_error_m``: horizontal distance from the tool centre to the instructed
     object when the policy first commands the gripper closed (NaN if it never does); ``closed_on``: the layout
     index of the object nearest the tool at that moment (-1 if never closed); ``selected``: the relation
-    head's pick (None without a head); ``objects``: the catalog name of each layout index."""
+    head's pick (None without a head); ``objects``: the catalog name of each layout index; ``lifted_during``:
+    the objects that were up (as ``lifted`` counts it) at some step, so a failure that lifted the instructed
+    object and let it go shows as such (None in records from before it was kept)."""
 
     success: bool
     target: int
@@ -40,6 +42,7 @@ class RolloutResult:
     relation: str
     objects: list[str]
     frames: list[np.ndarray] = field(repr=False)
+    lifted_during: list[int] | None = None
 
 
 def observation_batch(obs, task: str, target: int | None = None, target_key: str = "observation.target_index") -> dict:
@@ -60,7 +63,7 @@ def rollout(policy, pre, post, env, layout, relation: str, max_steps: int = 50) 
     """Run the policy from the home pose on ``layout`` with the instruction for ``relation``."""
     from ..robot.env import EE_DIM, GRIPPER_OPEN
     from ..robot.episodes import task_string
-    from ..robot.expert import lifted_objects, picked_only
+    from ..robot.expert import LIFT_RISE, lifted_objects, picked_only
     from ..sim.layout import compute_relations
 
     target = int(compute_relations(env.cfg.scene, layout).target[RELATIONS.index(relation)])
@@ -68,6 +71,7 @@ def rollout(policy, pre, post, env, layout, relation: str, max_steps: int = 50) 
     z0 = obs.object_poses[:, 2].copy()
     policy.reset()
     frames, selected, reach, closed_on = [obs.image], None, float("nan"), -1
+    peak = np.zeros_like(z0)  # each object's highest rise so far
     oracle = getattr(policy.config, "object_selection", None) == "oracle"  # told the target; no other policy is
     for _ in range(max_steps):
         batch = observation_batch(
@@ -85,10 +89,12 @@ def rollout(policy, pre, post, env, layout, relation: str, max_steps: int = 50) 
             reach, closed_on = float(d[target]), int(np.argmin(d))
         obs = env.step_ee(action) if action.shape == (EE_DIM,) else env.step(action)  # end-effector or joints
         frames.append(obs.image)
+        peak = np.maximum(peak, obs.object_poses[:, 2] - z0)
     lifted = [int(i) for i in lifted_objects(env, z0)]
     names = [env.cfg.scene.catalog.objects[int(i)].name for i in layout.object_ids]
+    during = [int(i) for i in np.flatnonzero(peak >= LIFT_RISE)]
     return RolloutResult(
-        picked_only(lifted, target), target, lifted, reach, closed_on, selected, relation, names, frames
+        picked_only(lifted, target), target, lifted, reach, closed_on, selected, relation, names, frames, during
     )
 
 
@@ -217,6 +223,12 @@ def summarize_rollouts(results: list[RolloutResult], by_relation: bool = True) -
     closed = rate([r.closed_on >= 0 for r in results])
     reach = [r.reach_error_m for r in results if np.isfinite(r.reach_error_m)]
     picks = [r.selected == r.target for r in results if r.selected is not None]
+    # failures whose instructed object was up at some step and down at the end (unknown in older records)
+    dropped = [
+        not r.success and r.target in r.lifted_during and r.target not in r.lifted
+        for r in results
+        if r.lifted_during is not None
+    ]
     summary = {
         "n_rollouts": n,
         "success_rate": success,
@@ -225,6 +237,7 @@ def summarize_rollouts(results: list[RolloutResult], by_relation: bool = True) -
         "closed_rate": closed,
         "median_reach_error_m": float(np.median(reach)) if reach else None,
         "head_selection_accuracy": float(np.mean(picks)) if picks else None,
+        "lifted_then_dropped_rate": float(np.mean(dropped)) if dropped else None,
     }
     if by_relation:
         summary["per_relation"] = {

@@ -144,7 +144,10 @@ def _segment(a: np.ndarray, b: np.ndarray, grip: float, steps: int) -> Iterator[
         yield np.concatenate([(1 - t) * a + t * b, [grip]]).astype(np.float32)
 
 
-def lifted_objects(env: TabletopArmEnv, start_z: np.ndarray, min_rise: float = 0.05) -> np.ndarray:
+LIFT_RISE = 0.05  # m above its start: an object this high is lifted
+
+
+def lifted_objects(env: TabletopArmEnv, start_z: np.ndarray, min_rise: float = LIFT_RISE) -> np.ndarray:
     """Indices (into the layout) of objects now at least ``min_rise`` above where they started."""
     z = env.observe().object_poses[:, 2]
     return np.flatnonzero(z - start_z >= min_rise)

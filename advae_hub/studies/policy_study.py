@@ -365,6 +365,10 @@ def rollout_records(condition: int, seed: int, variant: str, split: str, report:
             "instructed_object": x["objects"][x["target"]],
             "picked_object": None if x["selected"] is None else x["objects"][x["selected"]],
             "lifted_objects": [x["objects"][i] for i in x["lifted"]],
+            # up at some step (None in records from before it was kept): lifted_objects less these were dropped
+            "lifted_during_rollout": None
+            if x.get("lifted_during") is None
+            else [x["objects"][i] for i in x["lifted_during"]],
             "success": bool(x["success"]),
             "reach_error_m": x["reach_error_m"]
             if x["reach_error_m"] is not None and np.isfinite(x["reach_error_m"])
