@@ -339,6 +339,10 @@ def run_row(condition: int, seed: int, variant: str, split: str, report: dict, t
             "n_rollouts": len(rolls),
             "outcomes": [int(r.success) for r in rolls],
             "layout_seed": report.get("seed"),
+            # failures that had the instructed object up at some step (None: records from before it was kept)
+            "lifted_then_dropped": None
+            if any(r.lifted_during is None for r in rolls)
+            else int(sum(not r.success and r.target in r.lifted_during and r.target not in r.lifted for r in rolls)),
             "wrong_picks": len(wrong),
             "wrong_picks_of_training_objects": int(sum(r.objects[r.selected] in training for r in wrong)),
             "wrong_pick_chance": float(np.sum(chance)),
@@ -430,6 +434,9 @@ def summarize_study(rows: list[dict]) -> list[dict]:
             "per_seed_std": float(np.std(rates, ddof=1)) if len(rates) > 1 else None,
             "head_accuracy": float(np.mean(heads)) if heads else None,
             "closed_on_target_rate": float(np.mean([r["closed_on_target_rate"] for r in sel])),
+            "lifted_then_dropped": None
+            if any(r.get("lifted_then_dropped") is None for r in sel)
+            else sum(r["lifted_then_dropped"] for r in sel),
             "per_object": {name: {"successes": a, "rollouts": b} for name, (a, b) in sorted(per_object.items())},
             "p_vs_pixels": None,
             "p_vs_pixels_holm": None,

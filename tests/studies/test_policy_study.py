@@ -330,3 +330,13 @@ def test_the_noise_floor_retrains_the_relation_policy_with_another_seed_on_the_s
     assert floor["p_vs_pixels"] is None  # outside the family of comparisons against the baseline
     assert sum(r["p_vs_pixels"] is not None for r in summary) == 1
     assert "Seed-level noise floor" in study.report(rows, "# study")
+    assert floor["lifted_then_dropped"] is None  # records without lifted_during: unknown, not zero
+
+
+def test_the_summary_counts_failures_that_lifted_the_object_and_let_it_go(study):
+    rolls = _rollouts([True, False, False, False], selected=1)
+    for x, during in zip(rolls, ([1], [1], [], [2])):
+        x["lifted_during"] = during  # rollout 1 had the instructed object up and lost it; 2 never; 3 lifted another
+    row = study.run_row(1, 0, "relation", "seen", _report(rolls), TRAINING)
+    assert row["lifted_then_dropped"] == 1
+    assert study.summarize_study([row])[0]["lifted_then_dropped"] == 1
