@@ -94,6 +94,8 @@ nav:
           - 2026-12-23 v1.4, the study's output: reports/policy-study/2026-12-23-v1.4/results.md
           - 2026-12-24 Validation, holding demos: reports/policy-study/2026-12-24-holding-demos-validation/README.md
           - 2026-12-24 Validation, holding demos, the study's output: reports/policy-study/2026-12-24-holding-demos-validation/results.md
+          - 2026-12-24 v1.5: reports/policy-study/2026-12-24-v1.5/README.md
+          - 2026-12-24 v1.5, the study's output: reports/policy-study/2026-12-24-v1.5/results.md
       - Benchmarks:
           - Overview: reports/benchmarks/README.md
           - Rendering: reports/benchmarks/rendering.md
