@@ -113,6 +113,12 @@ def layout_paired_test(a, b) -> float:
     return float(stats.binomtest(wins, wins + losses, 0.5, alternative="greater").pvalue)
 
 
+def layout_paired_test_two_sided(a, b) -> float:
+    """Two-sided p of the same exact paired test: twice the smaller one-sided ``layout_paired_test``, at most 1
+    (for a difference read either way, such as two trainings of one policy)."""
+    return min(1.0, 2 * min(layout_paired_test(a, b), layout_paired_test(b, a)))
+
+
 def cluster_bootstrap_difference(
     a, b, clusters, seed: int = 0, n_resamples: int = N_RESAMPLES, confidence: float = 0.95
 ) -> tuple[float, float]:

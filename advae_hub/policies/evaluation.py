@@ -44,6 +44,13 @@ class RolloutResult:
     frames: list[np.ndarray] = field(repr=False)
     lifted_during: list[int] | None = None
 
+    @property
+    def dropped_target(self) -> bool | None:
+        """The instructed object was up at some step and is down at the end (None: ``lifted_during`` unknown)."""
+        if self.lifted_during is None:
+            return None
+        return not self.success and self.target in self.lifted_during and self.target not in self.lifted
+
 
 def observation_batch(obs, task: str, target: int | None = None, target_key: str = "observation.target_index") -> dict:
     """One arm-env observation as the unbatched LeRobot frame the policy's preprocessor expects; ``target``
@@ -224,11 +231,7 @@ def summarize_rollouts(results: list[RolloutResult], by_relation: bool = True) -
     reach = [r.reach_error_m for r in results if np.isfinite(r.reach_error_m)]
     picks = [r.selected == r.target for r in results if r.selected is not None]
     # failures whose instructed object was up at some step and down at the end (unknown in older records)
-    dropped = [
-        not r.success and r.target in r.lifted_during and r.target not in r.lifted
-        for r in results
-        if r.lifted_during is not None
-    ]
+    dropped = [r.dropped_target for r in results if r.dropped_target is not None]
     summary = {
         "n_rollouts": n,
         "success_rate": success,

@@ -71,7 +71,13 @@ import numpy as np
 
 from ..data.splits import PAPER_CONDITIONS
 from ..errors import ConfigError
-from ..eval.stats import cluster_bootstrap_difference, holm, layout_paired_test, wilson_interval
+from ..eval.stats import (
+    cluster_bootstrap_difference,
+    holm,
+    layout_paired_test,
+    layout_paired_test_two_sided,
+    wilson_interval,
+)
 from ..policies.advae_act import ADVAEACTConfig
 from ..policies.evaluation import PolicyEvalConfig, RolloutResult, evaluate_policy, summarize_rollouts
 from ..policies.training import train_policy
@@ -296,7 +302,7 @@ def trained_policy(variant: str, pixels_backbone: str) -> tuple[str, str, str]:
     if variant == "pixels" or variant.startswith("pixels-"):
         backbone = pixels_backbone if variant == "pixels" else variant.removeprefix("pixels-")
         return "pixels", backbone, f"pixels-{backbone}"
-    if variant == "relation-retrained":
+    if variant == NOISE_FLOOR:
         return "relation", pixels_backbone, variant
     return variant, pixels_backbone, variant
 
@@ -304,7 +310,7 @@ def trained_policy(variant: str, pixels_backbone: str) -> tuple[str, str, str]:
 def training_seed(variant: str, seed: int) -> int:
     """The seed a variant's policy trains with: the study seed, or ``seed + RETRAIN_SEED_OFFSET`` for the
     noise-floor row (its layouts stay those of ``seed``)."""
-    return seed + RETRAIN_SEED_OFFSET if variant == "relation-retrained" else seed
+    return seed + RETRAIN_SEED_OFFSET if variant == NOISE_FLOOR else seed
 
 
 def adapted_encoder(out: Path, encoder: str, epochs: int, lr: float, env=None) -> str:
@@ -341,8 +347,8 @@ def run_row(condition: int, seed: int, variant: str, split: str, report: dict, t
             "layout_seed": report.get("seed"),
             # failures that had the instructed object up at some step (None: records from before it was kept)
             "lifted_then_dropped": None
-            if any(r.lifted_during is None for r in rolls)
-            else int(sum(not r.success and r.target in r.lifted_during and r.target not in r.lifted for r in rolls)),
+            if any(r.dropped_target is None for r in rolls)
+            else int(sum(r.dropped_target for r in rolls)),
             "wrong_picks": len(wrong),
             "wrong_picks_of_training_objects": int(sum(r.objects[r.selected] in training for r in wrong)),
             "wrong_pick_chance": float(np.sum(chance)),
@@ -461,7 +467,7 @@ def summarize_study(rows: list[dict]) -> list[dict]:
                 a, b, seeds = paired
                 row["diff_vs_relation"] = float(np.mean(a - b))
                 row["diff_vs_relation_ci95"] = list(cluster_bootstrap_difference(a, b, seeds))
-                row["p_vs_relation_two_sided"] = min(1.0, 2 * min(layout_paired_test(a, b), layout_paired_test(b, a)))
+                row["p_vs_relation_two_sided"] = layout_paired_test_two_sided(a, b)
         out.append(row)
     for row, p in zip(out, holm([r["p_vs_pixels"] for r in out])):
         row["p_vs_pixels_holm"] = p

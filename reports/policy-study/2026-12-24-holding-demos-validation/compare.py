@@ -4,8 +4,8 @@
     python compare.py NEW/rollouts.jsonl OLD/rollouts.jsonl relation oracle
 
 Prints per condition, split and variant: both rates, the mean per-layout difference with its 95 % cluster-
-bootstrap interval (seeds, then layouts) and the two-sided exact paired p (twice the smaller one-sided
-``layout_paired_test``), as ``advae_hub.eval.stats`` computes them."""
+bootstrap interval (seeds, then layouts) and the two-sided exact paired p (``layout_paired_test_two_sided``), as
+``advae_hub.eval.stats`` computes them."""
 
 import json
 import sys
@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from advae_hub.eval.stats import cluster_bootstrap_difference, layout_paired_test
+from advae_hub.eval.stats import cluster_bootstrap_difference, layout_paired_test_two_sided
 
 
 def load(path):
@@ -37,7 +37,7 @@ for variant in sys.argv[3:]:
         b = np.array([old[k] for k in keys])
         seeds = np.array([k[3] for k in keys])
         lo, hi = cluster_bootstrap_difference(a, b, seeds)
-        p = min(1.0, 2 * min(layout_paired_test(a, b), layout_paired_test(b, a)))
+        p = layout_paired_test_two_sided(a, b)
         print(
             f"| {c} | {split} | {variant} | {sorted(set(seeds.tolist()))} | {a.sum()} / {len(a)} = {100 * a.mean():.1f} % | "
             f"{b.sum()} / {len(b)} = {100 * b.mean():.1f} % | {100 * (a - b).mean():+.1f} [{100 * lo:+.1f}, {100 * hi:+.1f}] | {p:.2g} |"
