@@ -80,6 +80,7 @@ from ..eval.stats import (
 )
 from ..policies.advae_act import ADVAEACTConfig
 from ..policies.evaluation import PolicyEvalConfig, RolloutResult, evaluate_policy, summarize_rollouts
+from ..policies.selection_fit import HEAD_FIT_FILE, SelectionFitConfig, refit_selection_head
 from ..policies.training import train_policy
 from ..sim.catalog import paper_catalog
 from ..sim.layout import RELATIONS
@@ -94,12 +95,17 @@ METRICS = ("success_rate", "closed_on_target_rate", "median_reach_error_m", "hea
 SPLITS = ("seen", "unseen")
 BASELINE = "pixels"
 NOISE_FLOOR = "relation-retrained"
+# the relation policy with its selection head refitted on its demos' frames and labelled scenes of their objects
+# (policies.selection_fit); ACT is the relation policy's own, so the row comes from that policy's job
+HEAD_SCENES = "relation-scenes"
+PAIRED_WITH_RELATION = (NOISE_FLOOR, HEAD_SCENES)  # rows read against the relation policy on the same layouts
 
 VARIANTS = {
     "relation": "advae_act, frozen zoo encoder",
     "oracle": "oracle: the relation policy's ACT given the instructed object",
     "displacement": "head and ACT on box displacements",
     "relation-retrained": "advae_act, frozen zoo encoder, retrained with another training seed (noise floor)",
+    "relation-scenes": "advae_act, frozen zoo encoder, its head refitted on labelled arm-camera scenes too",
     "relation-adapted": "advae_act, encoder adapted to the arm's frames (no labels)",
     "relation-ft": "advae_act, encoder fine-tuned with the policy",
     "relation-soft": "advae_act, ACT on the head's soft mix",
@@ -131,6 +137,7 @@ STUDY_SETTINGS = (
     "act_reads_pair_features",
     "hold_selection",
     "demo_set",
+    "head_scenes",
 )
 # What studies from before a setting existed ran with (their settings.json lacks it).
 EARLIER_SETTINGS = {
@@ -138,6 +145,7 @@ EARLIER_SETTINGS = {
     "act_reads_pair_features": True,
     "hold_selection": False,
     "demo_set": "paper",
+    "head_scenes": 1500,
 }
 ADAPT_EPISODES = "advae-hub/tabletop-undirected"
 
@@ -170,6 +178,8 @@ class PolicyStudyConfig:
             the README's 3-seed study used v1.1).
         adapt_epochs: epochs of the relation-adapted variant's encoder adaptation.
         adapt_lr: learning rate of that adaptation.
+        head_scenes: labelled arm-camera scenes of the demos' objects that ``relation-scenes`` refits the relation
+            policy's head on, beside the demos' frames (``policies.selection_fit``).
         act_images: the relation policy's ACT also gets the image (slower).
         act_reads_pair_features: relation policies' ACT also reads the selected object's embedding (the
             studies up to v1.2).
@@ -198,6 +208,7 @@ class PolicyStudyConfig:
     demos_version: str | None = None
     adapt_epochs: int = 3
     adapt_lr: float = 5e-4
+    head_scenes: int = 1500
     act_images: bool = False
     act_reads_pair_features: bool = False
     hold_selection: bool = True
@@ -234,6 +245,8 @@ class PolicyStudyConfig:
         for name in ("steps", "batch_size", "layouts", "max_steps"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.head_scenes < 0:
+            raise ConfigError(f"head_scenes must be >= 0, got {self.head_scenes}")
         check_executor_args(self.executor, self.workers, self.address)
 
 
@@ -294,7 +307,7 @@ def trained_policy(variant: str, pixels_backbone: str) -> tuple[str, str, str]:
     """The policy a variant's row rolls out: (the variant it is trained as, its pixels backbone, its folder name).
 
     An oracle row reuses its relation policy (``oracle``: ``relation``'s, ``oracle-embedding``:
-    ``relation-embedding``'s); ``pixels`` is the study's baseline on ``pixels_backbone``;
+    ``relation-embedding``'s), and so does ``relation-scenes`` (rolled out with its head refitted); ``pixels`` is the study's baseline on ``pixels_backbone``;
     ``pixels-BACKBONE`` the same policy on a named image stream (the baseline's own folder when it names it)."""
     if variant.startswith("oracle"):
         relation = "relation" + variant.removeprefix("oracle")
@@ -304,6 +317,8 @@ def trained_policy(variant: str, pixels_backbone: str) -> tuple[str, str, str]:
         return "pixels", backbone, f"pixels-{backbone}"
     if variant == NOISE_FLOOR:
         return "relation", pixels_backbone, variant
+    if variant == HEAD_SCENES:
+        return "relation", pixels_backbone, "relation"
     return variant, pixels_backbone, variant
 
 
@@ -460,7 +475,8 @@ def summarize_study(rows: list[dict]) -> list[dict]:
             row["diff_vs_pixels"] = float(np.mean(a - b))
             row["diff_ci95"] = list(cluster_bootstrap_difference(a, b, seeds))
             row["p_vs_pixels"] = layout_paired_test(a, b)
-        if variant == NOISE_FLOOR:  # the same policy retrained: how far two trainings differ on the same layouts
+        # the same policy retrained (how far two trainings differ on the same layouts), or its head refitted
+        if variant in PAIRED_WITH_RELATION:
             relation = [r for r in rows if (r["condition"], r["split"], r["variant"]) == (c, split, "relation")]
             paired = _paired(sel, relation) if relation else None
             if paired is not None:
@@ -477,8 +493,9 @@ def summarize_study(rows: list[dict]) -> list[dict]:
 SEEN_GOAL, UNSEEN_GOAL, UNSEEN_RATIO_GOAL, ORACLE_UNSEEN_GOAL = 0.90, 0.80, 0.9, 0.85  # the policy issue's targets
 
 
-def check_targets(summary: list[dict]) -> list[tuple[str, bool | None, str]]:
-    """The issue's targets for the frozen-encoder relation policy: (target, met (None: not measured), evidence)."""
+def check_targets(summary: list[dict], policy: str = "relation") -> list[tuple[str, bool | None, str]]:
+    """The issue's targets for a frozen-encoder relation policy (``relation`` or ``relation-scenes``): (target,
+    met (None: not measured), evidence)."""
     get = {(r["condition"], r["split"], r["variant"]): r for r in summary}
 
     def rate(row) -> str:
@@ -487,11 +504,11 @@ def check_targets(summary: list[dict]) -> list[tuple[str, bool | None, str]]:
 
     checks = []
     for c in sorted({r["condition"] for r in summary if r["condition"] in (1, 2)}):
-        seen, unseen = get.get((c, "seen", "relation")), get.get((c, "unseen", "relation"))
+        seen, unseen = get.get((c, "seen", policy)), get.get((c, "unseen", policy))
         oracle = get.get((c, "unseen", "oracle"))
         for row, goal, what in (
-            (seen, SEEN_GOAL, "relation"),
-            (unseen, UNSEEN_GOAL, "relation"),
+            (seen, SEEN_GOAL, policy),
+            (unseen, UNSEEN_GOAL, policy),
             (oracle, ORACLE_UNSEEN_GOAL, "oracle"),
         ):
             if row:
@@ -514,7 +531,7 @@ def check_targets(summary: list[dict]) -> list[tuple[str, bool | None, str]]:
         if unseen and unseen["p_vs_pixels_holm"] is not None:
             checks.append(
                 (
-                    f"condition {c} unseen: relation beats pixels-only, layout-paired p < 0.01 (Holm)",
+                    f"condition {c} unseen: {policy} beats pixels-only, layout-paired p < 0.01 (Holm)",
                     unseen["p_vs_pixels_holm"] < 0.01,
                     f"p = {unseen['p_vs_pixels_holm']:.2g}",
                 )
@@ -559,12 +576,14 @@ def report(rows: list[dict], header: str) -> str:
     if floor:
         lines += [
             "",
-            "Seed-level noise floor: the relation policy retrained with another training seed, rolled out on the "
-            "same layouts (mean per-layout difference, 95 % cluster-bootstrap interval, two-sided exact paired p, "
-            "not Holm-adjusted): a difference between rows smaller than this is not a finding.",
+            "Against the relation policy on the same layouts (mean per-layout difference, 95 % cluster-bootstrap "
+            "interval, two-sided exact paired p, not Holm-adjusted). The seed-level noise floor is the relation "
+            "policy retrained with another training seed: a difference between rows smaller than it is not a "
+            "finding.",
             "",
-            "| condition | instructed objects | seeds | retrained | relation | difference (points) | p (two-sided) |",
-            "|---|---|---|---|---|---|---|",
+            "| condition | instructed objects | policy | seeds | success | relation | difference (points) | "
+            "p (two-sided) |",
+            "|---|---|---|---|---|---|---|---|",
         ]
         for r in floor:
             rel = next(
@@ -574,14 +593,16 @@ def report(rows: list[dict], header: str) -> str:
             )
             lo, hi = r["diff_vs_relation_ci95"]
             lines.append(
-                f"| {r['condition']} | {r['split']} | {len(r['seeds'])} | {_pct(r['success_rate'])} % | "
+                f"| {r['condition']} | {r['split']} | {VARIANTS[r['variant']]} | {len(r['seeds'])} | "
+                f"{_pct(r['success_rate'])} % | "
                 f"{_pct(rel['success_rate'])} % | {100 * r['diff_vs_relation']:+.1f} [{100 * lo:+.1f}, {100 * hi:+.1f}] | "
                 f"{r['p_vs_relation_two_sided']:.2g} |"
             )
-    checks = check_targets(summary)
-    if checks:
-        lines += ["", "Targets (frozen-encoder relation policy):", "", "| target | met | measured |", "|---|---|---|"]
-        lines += [f"| {t} | {'yes' if ok else 'no'} | {ev} |" for t, ok, ev in checks]
+    for policy in ("relation", HEAD_SCENES):
+        checks = check_targets(summary, policy) if any(r["variant"] == policy for r in summary) else []
+        if checks:
+            lines += ["", f"Targets ({VARIANTS[policy]}):", "", "| target | met | measured |", "|---|---|---|"]
+            lines += [f"| {t} | {'yes' if ok else 'no'} | {ev} |" for t, ok, ev in checks]
     lines += [
         "",
         "Per instructed relation (success % / head picked the instructed object %, mean over seeds), and the "
@@ -629,7 +650,7 @@ def evaluated_name(variant: str, seed: int, pixels_backbone: str) -> str:
     """The name a variant's evaluation records carry: an oracle row its own, every other row its policy's folder."""
     return (
         f"{variant}-s{seed}"
-        if variant.startswith("oracle")
+        if variant.startswith("oracle") or variant == HEAD_SCENES
         else f"{trained_policy(variant, pixels_backbone)[2]}-s{seed}"
     )
 
@@ -679,6 +700,9 @@ def study_jobs(a, out: Path, encoder_of) -> list[dict]:
                             {
                                 "record": str(rec),
                                 "name": evaluated,
+                                # the policy it rolls out: the job's, or (relation-scenes) its copy with the head refitted
+                                "refitted": str(out / f"c{c}" / evaluated) if variant == HEAD_SCENES else None,
+                                "head_fit": SelectionFitConfig(scenes=a.head_scenes),
                                 "config": PolicyEvalConfig(
                                     condition=c,
                                     split=split,
@@ -720,8 +744,24 @@ def policy_job(job: dict) -> None:
     for e in job["evals"]:
         rec = Path(e["record"])
         if not rec.exists():
+            target = pol
+            if e.get("refitted"):
+                target = Path(e["refitted"])
+                if not (target / HEAD_FIT_FILE).exists():
+                    demos = per_process(
+                        ("episodes", job["demos"], job["demos_version"]),
+                        lambda: load_episodes(job["demos"], job["demos_version"], env=env),
+                    )
+                    scene_env = per_process(
+                        ("selection-scenes-env", job["demos"]), lambda: TabletopArmEnv(demos.recipe.env)
+                    )
+                    t = time.perf_counter()
+                    refit_selection_head(pol, target, demos, e["head_fit"], env=scene_env)
+                    print(f"refitted the head of {pol} as {target} in {time.perf_counter() - t:.0f} s", flush=True)
             t = time.perf_counter()
-            evaluate_policy(pol, e["config"], env=env, output_dir=rec.parent, name=e["name"], progress=job["progress"])
+            evaluate_policy(
+                target, e["config"], env=env, output_dir=rec.parent, name=e["name"], progress=job["progress"]
+            )
             print(f"evaluated {rec.name} in {time.perf_counter() - t:.0f} s", flush=True)
 
 

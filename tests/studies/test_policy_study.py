@@ -329,7 +329,7 @@ def test_the_noise_floor_retrains_the_relation_policy_with_another_seed_on_the_s
     assert floor["p_vs_relation_two_sided"] == pytest.approx(2 * binomtest(6, 9, alternative="greater").pvalue)
     assert floor["p_vs_pixels"] is None  # outside the family of comparisons against the baseline
     assert sum(r["p_vs_pixels"] is not None for r in summary) == 1
-    assert "Seed-level noise floor" in study.report(rows, "# study")
+    assert "seed-level noise floor" in study.report(rows, "# study")
     assert floor["lifted_then_dropped"] is None  # records without lifted_during: unknown, not zero
 
 
@@ -340,3 +340,42 @@ def test_the_summary_counts_failures_that_lifted_the_object_and_let_it_go(study)
     row = study.run_row(1, 0, "relation", "seen", _report(rolls), TRAINING)
     assert row["lifted_then_dropped"] == 1
     assert study.summarize_study([row])[0]["lifted_then_dropped"] == 1
+
+
+@pytest.mark.slow
+def test_relation_scenes_rolls_out_the_relation_policy_with_its_head_refitted(
+    study, pick_mini, arm_env, tmp_path, monkeypatch
+):
+    import json
+
+    import torch
+
+    from advae_hub.models import ADVAE
+    from advae_hub.policies.selection_fit import HEAD_FIT_FILE
+    from advae_hub.utils.executor import per_process
+
+    monkeypatch.setitem(study.DEMOS, 1, pick_mini.recipe.name)
+    cfg = study.PolicyStudyConfig(conditions=(1,), seeds=(0,), variants=("relation", "relation-scenes"), head_scenes=8)
+    jobs = study.study_jobs(cfg, tmp_path, lambda variant: "advae-tabletop")
+    assert [Path(j["policy"]).name for j in jobs] == ["relation-s0"]  # one trained policy, two rows
+    refits = [e for e in jobs[0]["evals"] if e["refitted"]]
+    assert [e["name"] for e in refits] == ["relation-scenes-s0"] * 2
+    assert {e["head_fit"].scenes for e in refits} == {8}
+
+    torch.manual_seed(0)
+    encoder = ADVAE(**NARROW).eval().save_pretrained(tmp_path / "encoder")
+    per_process(study.ARM_ENV, lambda: arm_env)
+    out = tmp_path / "study"
+    args = ["--conditions", "1", "--seeds", "0", "--variants", "relation", "relation-scenes", "--encoder"]
+    _run_study(
+        args
+        + [str(encoder), "--steps", "2", "--batch-size", "4", "--layouts", "2", "--max-steps", "2", "--videos", "0"]
+        + ["--head-scenes", "8", "--out", str(out)]
+    )
+    refit = out / "c1" / "relation-scenes-s0"
+    assert json.loads((refit / HEAD_FIT_FILE).read_text())["from"] == str(out / "c1" / "relation-s0")
+    record = json.loads((out / "c1" / "eval" / "relation-scenes-s0_c1_seen.json").read_text())
+    assert record["policy"] == str(refit)
+    summary = json.loads((out / "summary.json").read_text())
+    row = next(r for r in summary if (r["variant"], r["split"]) == ("relation-scenes", "seen"))
+    assert row["diff_vs_relation"] is not None  # read against the policy it came from, on the same layouts
