@@ -753,7 +753,7 @@ def policy_job(job: dict) -> None:
                         lambda: load_episodes(job["demos"], job["demos_version"], env=env),
                     )
                     scene_env = per_process(
-                        ("selection-scenes-env", job["demos"]), lambda: TabletopArmEnv(demos.recipe.env)
+                        ("selection-scenes-env", job["demos"]), lambda d=demos: TabletopArmEnv(d.recipe.env)
                     )
                     t = time.perf_counter()
                     refit_selection_head(pol, target, demos, e["head_fit"], env=scene_env)
