@@ -458,6 +458,21 @@ def cmd_eval_policy(cfg) -> int:
     return 0
 
 
+def cmd_refit_head(cfg) -> int:
+    from .policies.selection_fit import HEAD_FIT_FILE, refit_selection_head
+    from .robot.episodes import load_episodes
+
+    out = refit_selection_head(
+        cfg.policy, cfg.output_dir, load_episodes(cfg.episodes, root=cfg.episodes_root), cfg.fit, progress=True
+    )
+    record = json.loads((out / HEAD_FIT_FILE).read_text())
+    print(
+        f"policy with its head refitted saved to {out}: {record['demo_frames']} demo frames and "
+        f"{record['scenes']} labelled scenes, held-out accuracy {100 * record['holdout_accuracy']:.1f} %"
+    )
+    return 0
+
+
 # ---------------------------------------------------------------------------------------------------------
 # Dispatch
 
@@ -576,6 +591,12 @@ COMMANDS: dict[str, Command] = {
             "videos": "eval.n_videos",
             "seed": "eval.seed",
         },
+    ),
+    "refit-head": Command(
+        "refit a trained relation policy's selection head on its demos and labelled arm-camera scenes",
+        cmd_refit_head,
+        "advae_hub.policies.selection_fit:RefitHeadConfig",
+        positional=("policy",),
     ),
     "zoo": Command(
         "list, build (train and install locally) or push zoo models", cmd_zoo, ZooConfig, positional=("action", "name")

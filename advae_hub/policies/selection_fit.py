@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import json
 import shutil
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -54,6 +54,25 @@ class SelectionFitConfig:
             raise ConfigError("scenes must be >= 0; frames_per_episode, epochs and batch_scenes >= 1")
         if not 0 < self.holdout < 1:
             raise ConfigError(f"holdout must be in (0, 1), got {self.holdout}")
+
+
+@dataclass
+class RefitHeadConfig:
+    """``advae-hub refit-head``: a copy of a trained relation policy with its head refitted.
+
+    policy: the trained policy's directory (``train-policy`` or the study wrote it).
+    output_dir: where the copy goes (written atomically).
+    episodes: the demo set the policy was trained on (``name`` or ``name@version``): its frames, and the object
+        family its labelled scenes are drawn from.
+    episodes_root: that demo set's directory (default: the advae_hub cache).
+    fit: the head's fit.
+    """
+
+    policy: str
+    output_dir: str
+    episodes: str
+    episodes_root: str | None = None
+    fit: SelectionFitConfig = field(default_factory=SelectionFitConfig)
 
 
 def _embeddings(policy, pre, frame: dict) -> tuple[torch.Tensor, torch.Tensor]:

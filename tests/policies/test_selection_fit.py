@@ -89,3 +89,13 @@ def test_a_policy_trained_on_its_own_picks_is_refused(pick_mini, tmp_path):
         fit_selection_head(policy, pre, pick_mini, FIT)
     with pytest.raises(ConfigError, match="holdout"):
         SelectionFitConfig(holdout=1.0)
+
+
+def test_refit_head_command(displacement_policy, pick_mini, tmp_path, capsys):
+    from advae_hub.cli import main
+
+    out = tmp_path / "cli"
+    args = ["refit-head", str(displacement_policy), "--output_dir", str(out), "--episodes", pick_mini.recipe.name]
+    assert main(args + ["--episodes_root", str(pick_mini.root), "--fit.scenes", "4", "--fit.epochs", "2"]) == 0
+    assert json.loads((out / HEAD_FIT_FILE).read_text())["config"]["scenes"] == 4
+    assert "held-out accuracy" in capsys.readouterr().out
