@@ -307,8 +307,8 @@ def trained_policy(variant: str, pixels_backbone: str) -> tuple[str, str, str]:
     """The policy a variant's row rolls out: (the variant it is trained as, its pixels backbone, its folder name).
 
     An oracle row reuses its relation policy (``oracle``: ``relation``'s, ``oracle-embedding``:
-    ``relation-embedding``'s), and so does ``relation-scenes`` (rolled out with its head refitted); ``pixels`` is the study's baseline on ``pixels_backbone``;
-    ``pixels-BACKBONE`` the same policy on a named image stream (the baseline's own folder when it names it)."""
+    ``relation-embedding``'s), and so does ``relation-scenes`` (rolled out with its head refitted); ``pixels`` is
+    the study's baseline on ``pixels_backbone``; ``pixels-BACKBONE`` the same policy on a named image stream (the baseline's own folder when it names it)."""
     if variant.startswith("oracle"):
         relation = "relation" + variant.removeprefix("oracle")
         return relation, pixels_backbone, relation
