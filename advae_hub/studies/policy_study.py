@@ -702,7 +702,7 @@ def study_jobs(a, out: Path, encoder_of) -> list[dict]:
                                 "name": evaluated,
                                 # the policy it rolls out: the job's, or (relation-scenes) its copy with the head refitted
                                 "refitted": str(out / f"c{c}" / evaluated) if variant == HEAD_SCENES else None,
-                                "head_fit": SelectionFitConfig(scenes=a.head_scenes),
+                                "head_fit": SelectionFitConfig(scenes=a.head_scenes, seed=seed),  # the head: its own seed too
                                 "config": PolicyEvalConfig(
                                     condition=c,
                                     split=split,
