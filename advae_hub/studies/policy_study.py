@@ -702,7 +702,8 @@ def study_jobs(a, out: Path, encoder_of) -> list[dict]:
                                 "name": evaluated,
                                 # the policy it rolls out: the job's, or (relation-scenes) its copy with the head refitted
                                 "refitted": str(out / f"c{c}" / evaluated) if variant == HEAD_SCENES else None,
-                                "head_fit": SelectionFitConfig(scenes=a.head_scenes, seed=seed),  # the head: its own seed too
+                                # the refitted head gets the policy's seed too
+                                "head_fit": SelectionFitConfig(scenes=a.head_scenes, seed=seed),
                                 "config": PolicyEvalConfig(
                                     condition=c,
                                     split=split,
