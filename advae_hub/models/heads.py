@@ -20,5 +20,12 @@ class RelationSelectionHead(nn.Module):
             nn.Linear(in_dim, hidden), nn.ReLU(), nn.Linear(hidden, hidden), nn.ReLU(), nn.Linear(hidden, 1)
         )
 
+    @torch.no_grad()
+    def standardize_on(self, features: torch.Tensor) -> None:
+        """Standardise the first ``features.shape[1]`` inputs with the mean and standard deviation of ``features``
+        (rows, d); inputs after them (an instruction's one-hot) stay as they are."""
+        d = features.shape[1]
+        self.mean[:d], self.std[:d] = features.mean(0), features.std(0).clamp_min(1e-6)
+
     def forward(self, feats: torch.Tensor) -> torch.Tensor:
         return self.mlp((feats - self.mean) / self.std).squeeze(-1)

@@ -308,8 +308,7 @@ class RelationPathwayMixin:
         x = torch.cat(feats)
         if len(x) < 2:
             raise ValueError("calibrate_selection needs at least two visible reference-object pairs")
-        head, d = self.selection_head, x.shape[1]
-        head.mean[:d], head.std[:d] = x.mean(0), x.std(0).clamp_min(1e-6)  # the instruction's one-hot stays as is
+        self.selection_head.standardize_on(x)  # the instruction's one-hot stays as is
         self.selection_calibrated = True
 
     def _frames(self, batch) -> dict:

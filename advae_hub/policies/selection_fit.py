@@ -163,12 +163,9 @@ def fit_selection_head(
     x = torch.cat([feats, F.one_hot(torch.as_tensor(rels), n_rel).float()[:, None].expand(-1, feats.shape[1], -1)], -1)
     held = np.random.default_rng(cfg.seed).random(int(groups.max()) + 1) < cfg.holdout
     fit_rows, stop_rows = np.flatnonzero(~held[groups]), np.flatnonzero(held[groups])
-    d = feats.shape[-1]
-    fit_feats = feats[torch.as_tensor(fit_rows)].flatten(0, 1)
-    mean, std = torch.zeros(d + n_rel), torch.ones(d + n_rel)
-    mean[:d], std[:d] = fit_feats.mean(0), fit_feats.std(0).clamp_min(1e-6)  # the one-hot stays as is
     torch.manual_seed(cfg.seed)
-    head = RelationSelectionHead(d + n_rel, policy.config.head_hidden, mean, std)
+    head = RelationSelectionHead(feats.shape[-1] + n_rel, policy.config.head_hidden)
+    head.standardize_on(feats[torch.as_tensor(fit_rows)].flatten(0, 1))  # the one-hot stays as is
     fit = FitConfig(epochs=cfg.epochs, batch_scenes=cfg.batch_scenes, lr=cfg.lr, weight_decay=cfg.weight_decay)
     model, info = fit_selector(FrozenSelector(head), lambda rows: x[rows], targets, fit_rows, stop_rows, fit, cfg.seed)
     policy.selection_head.load_state_dict(model.head.state_dict())

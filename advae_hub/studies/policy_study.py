@@ -308,7 +308,8 @@ def trained_policy(variant: str, pixels_backbone: str) -> tuple[str, str, str]:
 
     An oracle row reuses its relation policy (``oracle``: ``relation``'s, ``oracle-embedding``:
     ``relation-embedding``'s), and so does ``relation-scenes`` (rolled out with its head refitted); ``pixels`` is
-    the study's baseline on ``pixels_backbone``; ``pixels-BACKBONE`` the same policy on a named image stream (the baseline's own folder when it names it)."""
+    the study's baseline on ``pixels_backbone``; ``pixels-BACKBONE`` the same policy on a named image stream (the
+    baseline's own folder when it names it)."""
     if variant.startswith("oracle"):
         relation = "relation" + variant.removeprefix("oracle")
         return relation, pixels_backbone, relation
@@ -647,7 +648,8 @@ ARM_ENV = "tabletop-arm-env"  # advae_hub.utils.executor.per_process key: one ar
 
 
 def evaluated_name(variant: str, seed: int, pixels_backbone: str) -> str:
-    """The name a variant's evaluation records carry: an oracle row its own, every other row its policy's folder."""
+    """The name a variant's evaluation records carry: an oracle or ``relation-scenes`` row its own, every other row
+    its policy's folder."""
     return (
         f"{variant}-s{seed}"
         if variant.startswith("oracle") or variant == HEAD_SCENES
@@ -700,10 +702,14 @@ def study_jobs(a, out: Path, encoder_of) -> list[dict]:
                             {
                                 "record": str(rec),
                                 "name": evaluated,
-                                # the policy it rolls out: the job's, or (relation-scenes) its copy with the head refitted
-                                "refitted": str(out / f"c{c}" / evaluated) if variant == HEAD_SCENES else None,
-                                # the refitted head gets the policy's seed too
-                                "head_fit": SelectionFitConfig(scenes=a.head_scenes, seed=seed),
+                                # relation-scenes rolls out the job's policy copied with its head refitted (with
+                                # the policy's seed); every other row the job's policy itself
+                                "refit": {
+                                    "policy": str(out / f"c{c}" / evaluated),
+                                    "fit": SelectionFitConfig(scenes=a.head_scenes, seed=seed),
+                                }
+                                if variant == HEAD_SCENES
+                                else None,
                                 "config": PolicyEvalConfig(
                                     condition=c,
                                     split=split,
@@ -726,11 +732,15 @@ def policy_job(job: dict) -> None:
 
     env = per_process(ARM_ENV, TabletopArmEnv)
     pol = Path(job["policy"])
-    if job["train"] is not None and not (pol / "train_history.json").exists():
-        demos = per_process(
+
+    def job_demos():  # loaded once per process, and only by a job that trains or refits
+        return per_process(
             ("episodes", job["demos"], job["demos_version"]),
             lambda: load_episodes(job["demos"], job["demos_version"], env=env),
         )
+
+    if job["train"] is not None and not (pol / "train_history.json").exists():
+        demos = job_demos()
         t = time.perf_counter()
         train_policy(
             demos,
@@ -746,18 +756,15 @@ def policy_job(job: dict) -> None:
         rec = Path(e["record"])
         if not rec.exists():
             target = pol
-            if e.get("refitted"):
-                target = Path(e["refitted"])
+            if e["refit"] is not None:
+                target = Path(e["refit"]["policy"])
                 if not (target / HEAD_FIT_FILE).exists():
-                    demos = per_process(
-                        ("episodes", job["demos"], job["demos_version"]),
-                        lambda: load_episodes(job["demos"], job["demos_version"], env=env),
-                    )
+                    demos = job_demos()
                     scene_env = per_process(
                         ("selection-scenes-env", job["demos"]), lambda d=demos: TabletopArmEnv(d.recipe.env)
                     )
                     t = time.perf_counter()
-                    refit_selection_head(pol, target, demos, e["head_fit"], env=scene_env)
+                    refit_selection_head(pol, target, demos, e["refit"]["fit"], env=scene_env)
                     print(f"refitted the head of {pol} as {target} in {time.perf_counter() - t:.0f} s", flush=True)
             t = time.perf_counter()
             evaluate_policy(

@@ -358,9 +358,9 @@ def test_relation_scenes_rolls_out_the_relation_policy_with_its_head_refitted(
     cfg = study.PolicyStudyConfig(conditions=(1,), seeds=(0,), variants=("relation", "relation-scenes"), head_scenes=8)
     jobs = study.study_jobs(cfg, tmp_path, lambda variant: "advae-tabletop")
     assert [Path(j["policy"]).name for j in jobs] == ["relation-s0"]  # one trained policy, two rows
-    refits = [e for e in jobs[0]["evals"] if e["refitted"]]
+    refits = [e for e in jobs[0]["evals"] if e["refit"]]
     assert [e["name"] for e in refits] == ["relation-scenes-s0"] * 2
-    assert {e["head_fit"].scenes for e in refits} == {8}
+    assert {e["refit"]["fit"].scenes for e in refits} == {8}
 
     torch.manual_seed(0)
     encoder = ADVAE(**NARROW).eval().save_pretrained(tmp_path / "encoder")
