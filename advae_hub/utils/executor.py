@@ -6,7 +6,8 @@
 - ``InlineExecutor``: in this process, one job after another (``local`` with ``workers=1``; the calling
   process's torch threads apply, and per-process state such as a renderer is shared between jobs);
 - ``LocalExecutor``: ``workers`` fresh interpreters (spawn: no forked OpenMP, CUDA or SAPIEN state) of
-  ``threads`` torch threads each, because two torch processes of two threads each collapse on two cores;
+  ``threads`` torch threads each, because two torch processes of two threads each collapse on two cores; on
+  Linux each ends when its caller ends, however it was killed;
 - ``RayExecutor``: Ray tasks of ``threads`` CPUs (and ``gpus`` GPUs) each, on a local Ray instance or the
   cluster at ``address`` (``pip install 'advae-hub[ray]'``).
 
@@ -23,6 +24,7 @@ from a file path) runs in workers too.
 from __future__ import annotations
 
 import os
+import sys
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -217,6 +219,22 @@ def _call(payload: bytes, env: dict[str, str], threads: int):
     return fn(job)
 
 
+def _die_with_caller(caller_pid: int) -> None:
+    """A local worker's initializer: end the worker when the process that started it ends. Without it, a caller
+    killed by a signal (``kill``, ``pkill``, a scheduler's time limit) leaves its workers running their job and
+    the ones queued behind it, writing into outputs nobody reads."""
+    import signal
+
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        PR_SET_PDEATHSIG = 1  # prctl(2): the signal this process gets when its parent exits
+        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+    # the caller may have ended before prctl took effect: then this worker was handed to another parent already
+    if os.getppid() != caller_pid:
+        os._exit(1)
+
+
 def _pack(fn, job) -> bytes:
     import cloudpickle
 
@@ -240,7 +258,12 @@ class LocalExecutor(Executor):
 
         env = _forwarded_env()
         ctx = mp.get_context("spawn")  # a fresh interpreter per worker: no forked OpenMP or SAPIEN state
-        pool = ProcessPoolExecutor(min(self.workers, max(1, len(jobs))), mp_context=ctx)
+        pool = ProcessPoolExecutor(
+            min(self.workers, max(1, len(jobs))),
+            mp_context=ctx,
+            initializer=_die_with_caller,
+            initargs=(os.getpid(),),
+        )
         try:
             futures = {pool.submit(_call, _pack(fn, job), env, self.threads): i for i, job in enumerate(jobs)}
             for f in as_completed(futures):

@@ -1,7 +1,11 @@
 """advae_hub.utils.executor: inline, local processes and Ray run the same jobs to the same results."""
 
 import os
+import signal
+import subprocess
 import sys
+import time
+from pathlib import Path
 
 import pytest
 
@@ -72,3 +76,49 @@ def test_local_processes_and_ray_match_inline(ray_cluster, tmp_path, monkeypatch
         ex.run(_job, [1, -1], progress=False)
     with pytest.raises(ValueError, match="negative job -1"):
         InlineExecutor().run(_job, [1, -1], progress=False)
+
+
+_CALLER = """
+import os, sys, time
+from pathlib import Path
+from advae_hub.utils.executor import LocalExecutor
+
+def job(k):
+    Path(sys.argv[1], f"worker-{k}").write_text(str(os.getpid()))
+    time.sleep(300)
+
+with LocalExecutor(2) as ex:
+    ex.run(job, [0, 1, 2, 3], progress=False)
+"""
+
+
+def _alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except FileNotFoundError:
+        return False
+    return state not in ("Z", "X")  # a zombie has ended; only its parent's wait is missing
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="the worker's parent-death signal is Linux's")
+def test_local_workers_end_when_their_caller_is_killed(tmp_path):
+    caller = subprocess.Popen([sys.executable, "-c", _CALLER, str(tmp_path)])
+    try:
+        deadline = time.monotonic() + 120
+        while len(list(tmp_path.glob("worker-*"))) < 2:
+            assert caller.poll() is None and time.monotonic() < deadline, "the workers never started their jobs"
+            time.sleep(0.2)
+        time.sleep(0.5)  # the pid files are written; let both workers reach their sleep
+        workers = [int(p.read_text()) for p in tmp_path.glob("worker-*")]
+        assert all(_alive(pid) for pid in workers)
+    finally:
+        caller.send_signal(signal.SIGKILL)  # no clean-up runs in the caller: only the workers' own signal helps
+        caller.wait()
+    deadline = time.monotonic() + 30
+    while any(_alive(pid) for pid in workers) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    left = [pid for pid in workers if _alive(pid)]
+    for pid in left:
+        os.kill(pid, signal.SIGKILL)  # the failing case must not leave them running either
+    assert not left, "a killed caller left its workers running"
+    assert sorted(p.name for p in tmp_path.glob("worker-*")) == ["worker-0", "worker-1"]  # no queued job started
