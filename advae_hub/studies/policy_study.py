@@ -33,8 +33,9 @@ instructed object is a seen or an unseen one:
 - ``relation-dp`` / ``oracle-dp`` / ``relation-dp-ee`` / ``oracle-dp-ee``: the same rows for the Diffusion Policy
   family (``advae_diffusion``).
 
-``--demo-set shapes`` trains on the shape-diverse demonstrations (a procedural shape family beside the paper's
-objects, without the condition's unseen shapes) instead of the paper-object demos.
+By default the policies train on the shape-diverse demonstrations (``--demo-set shapes``: a procedural shape
+family beside the paper's objects, without the condition's unseen shapes); ``--demo-set paper`` trains on the
+paper-object demos (the studies up to v1.3).
 
 Every seed gets its own held-out layouts (layout seed 1000 + 100 * seed; ``--layouts-from validation``: 5000 +
 100 * seed, the layouts settings are chosen on, which no study uses) and every variant of a seed the same ones,
@@ -51,7 +52,7 @@ results per instructed object) and ``rollouts.jsonl`` (one line per rollout: see
 layout, instructed and picked object, success, reach error) to ``--out``, and rollout videos of the first seed.
 ``summary_table`` makes the README's table from ``summary.json``.
 
-    advae-hub study policy --conditions 1 2 --seeds 0 1 2 --demos-version v1.3   # the defaults
+    advae-hub study policy --conditions 1 2 --seeds 0 1 2 --demo-set shapes --demos-version v1.1   # the defaults
     .venv/bin/python scripts/policy_study.py --conditions 1 2 --seeds 0 1 2      # the same (a thin wrapper)
 
 ``PolicyStudyConfig`` holds the settings and ``run_policy_study`` runs them; the rest is the study's
@@ -201,10 +202,10 @@ class PolicyStudyConfig:
 
     conditions: tuple[int, ...] = (1, 2)
     seeds: tuple[int, ...] = (0, 1, 2)
-    variants: tuple[str, ...] = ("relation", "oracle", "pixels")
+    variants: tuple[str, ...] = ("relation", "relation-scenes", "oracle", "pixels")
     encoder: str = "advae-tabletop"
     pixels_backbone: str = "encoder"
-    demo_set: str = "paper"
+    demo_set: str = "shapes"
     demos_version: str | None = None
     adapt_epochs: int = 3
     adapt_lr: float = 5e-4

@@ -92,7 +92,9 @@ def test_policy_study_flags_give_its_config():
     )
     assert parse_config("study policy", old) == want
     assert parse_config("study policy", []) == PolicyStudyConfig()
-    assert PolicyStudyConfig().variants == ("relation", "oracle", "pixels") and PolicyStudyConfig().hold_selection
+    default = PolicyStudyConfig()  # the README's study
+    assert default.variants == ("relation", "relation-scenes", "oracle", "pixels") and default.hold_selection
+    assert default.demo_set == "shapes" and default.head_scenes == 1500
 
 
 def test_study_reproduce_is_reproduce():
@@ -105,7 +107,7 @@ def test_study_reproduce_is_reproduce():
     "args, message",
     [
         (["--variants", "relation", "nonesuch"], "unknown variants ['nonesuch']"),
-        (["--conditions", "7"], "conditions of demo_set 'paper' must be some of"),
+        (["--conditions", "7"], "conditions of demo_set 'shapes' must be some of"),
         (["--pixels-backbone", "vgg"], "pixels_backbone must be one of"),
         (["--address", "auto"], "pass --executor ray"),
     ],
