@@ -495,10 +495,22 @@ def summarize_study(rows: list[dict]) -> list[dict]:
 SEEN_GOAL, UNSEEN_GOAL, UNSEEN_RATIO_GOAL, ORACLE_UNSEEN_GOAL = 0.90, 0.80, 0.9, 0.85  # the policy issue's targets
 
 
+def oracle_of(policy: str) -> str:
+    """The oracle row of a relation policy's family: the same low-level policy given the instructed object
+    (``relation``, ``relation-scenes`` and the noise floor: ``oracle``; ``relation-dp``: ``oracle-dp``)."""
+    return "oracle" if policy in (NOISE_FLOOR, HEAD_SCENES) else "oracle" + policy.removeprefix("relation")
+
+
+# the relation policies whose targets a report checks, each against its family's oracle
+TARGET_POLICIES = ("relation", HEAD_SCENES, "relation-dp", "relation-ee", "relation-dp-ee")
+
+
 def check_targets(summary: list[dict], policy: str = "relation") -> list[tuple[str, bool | None, str]]:
-    """The issue's targets for a frozen-encoder relation policy (``relation`` or ``relation-scenes``): (target,
-    met (None: not measured), evidence)."""
+    """The issue's targets for a frozen-encoder relation policy (``relation``, ``relation-scenes``, or another
+    family's or action space's, checked with that family's oracle): (target, met (None: not measured),
+    evidence)."""
     get = {(r["condition"], r["split"], r["variant"]): r for r in summary}
+    oracle_row = oracle_of(policy)
 
     def rate(row) -> str:
         lo, hi = row["wilson95"]
@@ -507,11 +519,11 @@ def check_targets(summary: list[dict], policy: str = "relation") -> list[tuple[s
     checks = []
     for c in sorted({r["condition"] for r in summary if r["condition"] in (1, 2)}):
         seen, unseen = get.get((c, "seen", policy)), get.get((c, "unseen", policy))
-        oracle = get.get((c, "unseen", "oracle"))
+        oracle = get.get((c, "unseen", oracle_row))
         for row, goal, what in (
             (seen, SEEN_GOAL, policy),
             (unseen, UNSEEN_GOAL, policy),
-            (oracle, ORACLE_UNSEEN_GOAL, "oracle"),
+            (oracle, ORACLE_UNSEEN_GOAL, oracle_row),
         ):
             if row:
                 checks.append(
@@ -600,7 +612,7 @@ def report(rows: list[dict], header: str) -> str:
                 f"{_pct(rel['success_rate'])} % | {100 * r['diff_vs_relation']:+.1f} [{100 * lo:+.1f}, {100 * hi:+.1f}] | "
                 f"{r['p_vs_relation_two_sided']:.2g} |"
             )
-    for policy in ("relation", HEAD_SCENES):
+    for policy in TARGET_POLICIES:
         checks = check_targets(summary, policy) if any(r["variant"] == policy for r in summary) else []
         if checks:
             lines += ["", f"Targets ({VARIANTS[policy]}):", "", "| target | met | measured |", "|---|---|---|"]

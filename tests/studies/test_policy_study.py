@@ -142,6 +142,15 @@ def test_summary_pairs_by_seed_and_layout_and_corrects_for_every_comparison(stud
     assert checks["condition 1 unseen: oracle >= 85 %"] is True  # 48 / 48
     assert checks["condition 1: unseen >= 0.9 x seen"] is False  # 0.625 / 1.0
     assert "condition 1 unseen: relation beats pixels-only, layout-paired p < 0.01 (Holm)" in checks
+    # another family's policy is read against its own oracle, never the ACT one
+    dp = [
+        r | {"variant": r["variant"].replace("relation", "relation-dp").replace("oracle", "oracle-dp")} for r in summary
+    ]
+    dp_checks = {t: ok for t, ok, _ in study.check_targets(summary + dp, "relation-dp")}
+    assert (
+        "condition 1 unseen: oracle-dp >= 85 %" in dp_checks and "condition 1 unseen: oracle >= 85 %" not in dp_checks
+    )
+    assert study.oracle_of("relation-scenes") == "oracle" and study.oracle_of("relation-dp-ee") == "oracle-dp-ee"
 
 
 def test_layouts_differ_by_seed_and_stay_clear_of_the_demos(study):
