@@ -31,7 +31,11 @@ instructed object is a seen or an unseen one:
   (``action_space="object_ee"``: end-effector targets relative to the object's place, reached by inverse
   kinematics), and that policy given the instructed object;
 - ``relation-dp`` / ``oracle-dp`` / ``relation-dp-ee`` / ``oracle-dp-ee``: the same rows for the Diffusion Policy
-  family (``advae_diffusion``).
+  family (``advae_diffusion``);
+- ``relation-scenes`` / ``relation-dp-scenes``: the relation policy (ACT / Diffusion Policy) rolled out with its
+  selection head refitted on its demos' frames plus ``--head_scenes`` labelled arm-camera scenes of the demo set's
+  objects (``policies.selection_fit``; the low-level policy stays as trained, so it is part of that policy's job),
+  read against that policy on the same layouts.
 
 By default the policies train on the shape-diverse demonstrations (``--demo-set shapes``: a procedural shape
 family beside the paper's objects, without the condition's unseen shapes); ``--demo-set paper`` trains on the
@@ -99,7 +103,8 @@ NOISE_FLOOR = "relation-retrained"
 # the relation policy with its selection head refitted on its demos' frames and labelled scenes of their objects
 # (policies.selection_fit); ACT is the relation policy's own, so the row comes from that policy's job
 HEAD_SCENES = "relation-scenes"
-PAIRED_WITH_RELATION = (NOISE_FLOOR, HEAD_SCENES)  # rows read against the relation policy on the same layouts
+# every head-refit row and the relation policy it refits (and rolls out with its own low-level policy)
+HEAD_REFITS = {HEAD_SCENES: "relation", "relation-dp-scenes": "relation-dp"}
 
 VARIANTS = {
     "relation": "advae_act, frozen zoo encoder",
@@ -115,6 +120,7 @@ VARIANTS = {
     "relation-ee": "advae_act in the selected object's frame (end-effector actions)",
     "oracle-ee": "oracle of the object-frame ACT: given the instructed object",
     "relation-dp": "advae_diffusion (Diffusion Policy), frozen zoo encoder",
+    "relation-dp-scenes": "advae_diffusion, frozen zoo encoder, its head refitted on labelled arm-camera scenes too",
     "oracle-dp": "oracle of advae_diffusion: given the instructed object",
     "relation-dp-ee": "advae_diffusion in the selected object's frame",
     "oracle-dp-ee": "oracle of the object-frame advae_diffusion",
@@ -179,8 +185,8 @@ class PolicyStudyConfig:
             the README's 3-seed study used v1.1).
         adapt_epochs: epochs of the relation-adapted variant's encoder adaptation.
         adapt_lr: learning rate of that adaptation.
-        head_scenes: labelled arm-camera scenes of the demos' objects that ``relation-scenes`` refits the relation
-            policy's head on, beside the demos' frames (``policies.selection_fit``).
+        head_scenes: labelled arm-camera scenes of the demos' objects that ``relation-scenes`` and
+            ``relation-dp-scenes`` refit their relation policy's head on, beside the demos' frames (``policies.selection_fit``).
         act_images: the relation policy's ACT also gets the image (slower).
         act_reads_pair_features: relation policies' ACT also reads the selected object's embedding (the
             studies up to v1.2).
@@ -308,7 +314,8 @@ def trained_policy(variant: str, pixels_backbone: str) -> tuple[str, str, str]:
     """The policy a variant's row rolls out: (the variant it is trained as, its pixels backbone, its folder name).
 
     An oracle row reuses its relation policy (``oracle``: ``relation``'s, ``oracle-embedding``:
-    ``relation-embedding``'s), and so does ``relation-scenes`` (rolled out with its head refitted); ``pixels`` is
+    ``relation-embedding``'s), and so does a head refit (``relation-scenes``: ``relation``'s; rolled out with its head
+    refitted); ``pixels`` is
     the study's baseline on ``pixels_backbone``; ``pixels-BACKBONE`` the same policy on a named image stream (the
     baseline's own folder when it names it)."""
     if variant.startswith("oracle"):
@@ -319,9 +326,15 @@ def trained_policy(variant: str, pixels_backbone: str) -> tuple[str, str, str]:
         return "pixels", backbone, f"pixels-{backbone}"
     if variant == NOISE_FLOOR:
         return "relation", pixels_backbone, variant
-    if variant == HEAD_SCENES:
-        return "relation", pixels_backbone, "relation"
+    if variant in HEAD_REFITS:
+        return HEAD_REFITS[variant], pixels_backbone, HEAD_REFITS[variant]
     return variant, pixels_backbone, variant
+
+
+def relation_of(variant: str) -> str | None:
+    """The relation policy a row is read against on the same layouts: the noise floor's ``relation``, a head
+    refit's own policy (``relation-dp-scenes``: ``relation-dp``); None for every other row."""
+    return "relation" if variant == NOISE_FLOOR else HEAD_REFITS.get(variant)
 
 
 def training_seed(variant: str, seed: int) -> int:
@@ -478,8 +491,10 @@ def summarize_study(rows: list[dict]) -> list[dict]:
             row["diff_ci95"] = list(cluster_bootstrap_difference(a, b, seeds))
             row["p_vs_pixels"] = layout_paired_test(a, b)
         # the same policy retrained (how far two trainings differ on the same layouts), or its head refitted
-        if variant in PAIRED_WITH_RELATION:
-            relation = [r for r in rows if (r["condition"], r["split"], r["variant"]) == (c, split, "relation")]
+        if relation_of(variant) is not None:
+            relation = [
+                r for r in rows if (r["condition"], r["split"], r["variant"]) == (c, split, relation_of(variant))
+            ]
             paired = _paired(sel, relation) if relation else None
             if paired is not None:
                 a, b, seeds = paired
@@ -498,11 +513,11 @@ SEEN_GOAL, UNSEEN_GOAL, UNSEEN_RATIO_GOAL, ORACLE_UNSEEN_GOAL = 0.90, 0.80, 0.9,
 def oracle_of(policy: str) -> str:
     """The oracle row of a relation policy's family: the same low-level policy given the instructed object
     (``relation``, ``relation-scenes`` and the noise floor: ``oracle``; ``relation-dp``: ``oracle-dp``)."""
-    return "oracle" if policy in (NOISE_FLOOR, HEAD_SCENES) else "oracle" + policy.removeprefix("relation")
+    return "oracle" + (relation_of(policy) or policy).removeprefix("relation")
 
 
 # the relation policies whose targets a report checks, each against its family's oracle
-TARGET_POLICIES = ("relation", HEAD_SCENES, "relation-dp", "relation-ee", "relation-dp-ee")
+TARGET_POLICIES = ("relation", *HEAD_REFITS, "relation-dp", "relation-ee", "relation-dp-ee")
 
 
 def check_targets(summary: list[dict], policy: str = "relation") -> list[tuple[str, bool | None, str]]:
@@ -590,12 +605,12 @@ def report(rows: list[dict], header: str) -> str:
     if floor:
         lines += [
             "",
-            "Against the relation policy on the same layouts (mean per-layout difference, 95 % cluster-bootstrap "
+            "Against its relation policy on the same layouts (mean per-layout difference, 95 % cluster-bootstrap "
             "interval, two-sided exact paired p, not Holm-adjusted). The seed-level noise floor is the relation "
             "policy retrained with another training seed: a difference between rows smaller than it is not a "
             "finding.",
             "",
-            "| condition | instructed objects | policy | seeds | success | relation | difference (points) | "
+            "| condition | instructed objects | policy | seeds | success | its relation policy | difference (points) | "
             "p (two-sided) |",
             "|---|---|---|---|---|---|---|---|",
         ]
@@ -603,7 +618,7 @@ def report(rows: list[dict], header: str) -> str:
             rel = next(
                 x
                 for x in summary
-                if (x["condition"], x["split"], x["variant"]) == (r["condition"], r["split"], "relation")
+                if (x["condition"], x["split"], x["variant"]) == (r["condition"], r["split"], relation_of(r["variant"]))
             )
             lo, hi = r["diff_vs_relation_ci95"]
             lines.append(
@@ -661,11 +676,11 @@ ARM_ENV = "tabletop-arm-env"  # advae_hub.utils.executor.per_process key: one ar
 
 
 def evaluated_name(variant: str, seed: int, pixels_backbone: str) -> str:
-    """The name a variant's evaluation records carry: an oracle or ``relation-scenes`` row its own, every other row
+    """The name a variant's evaluation records carry: an oracle or head-refit row its own, every other row
     its policy's folder."""
     return (
         f"{variant}-s{seed}"
-        if variant.startswith("oracle") or variant == HEAD_SCENES
+        if variant.startswith("oracle") or variant in HEAD_REFITS
         else f"{trained_policy(variant, pixels_backbone)[2]}-s{seed}"
     )
 
@@ -715,13 +730,13 @@ def study_jobs(a, out: Path, encoder_of) -> list[dict]:
                             {
                                 "record": str(rec),
                                 "name": evaluated,
-                                # relation-scenes rolls out the job's policy copied with its head refitted (with
+                                # a head-refit row rolls out the job's policy copied with its head refitted (with
                                 # the policy's seed); every other row the job's policy itself
                                 "refit": {
                                     "policy": str(out / f"c{c}" / evaluated),
                                     "fit": SelectionFitConfig(scenes=a.head_scenes, seed=seed),
                                 }
-                                if variant == HEAD_SCENES
+                                if variant in HEAD_REFITS
                                 else None,
                                 "config": PolicyEvalConfig(
                                     condition=c,

@@ -99,3 +99,20 @@ def test_refit_head_command(displacement_policy, pick_mini, tmp_path, capsys):
     assert main(args + ["--episodes_root", str(pick_mini.root), "--fit.scenes", "4", "--fit.epochs", "2"]) == 0
     assert json.loads((out / HEAD_FIT_FILE).read_text())["config"]["scenes"] == 4
     assert "held-out accuracy" in capsys.readouterr().out
+
+
+def test_a_diffusion_policys_head_is_refitted_and_its_denoiser_left_alone(pick_mini, arm_env, tmp_path):
+    from advae_hub.policies.advae_diffusion import ADVAEDiffusionConfig
+
+    small = dict(down_dims=(16, 32), diffusion_step_embed_dim=16, horizon=8, n_action_steps=4, drop_n_last_frames=3)
+    cfg = ADVAEDiffusionConfig(encoder=None, pair_features="box_displacement", **small)
+    trained = train_policy(pick_mini, cfg, tmp_path / "dp", steps=2, batch_size=4, progress=False)
+    policy, pre, _ = load_policy(trained)
+    before = _accuracy(policy, pre, arm_env, 7300, n=30)
+    out = refit_selection_head(trained, tmp_path / "refit", pick_mini, FIT, env=arm_env)
+    refit, pre2, _ = load_policy(out)
+    after = _accuracy(refit, pre2, arm_env, 7300, n=30)
+    assert after > 0.75 and after > before + 0.3, (before, after)
+    old, new = policy.state_dict(), refit.state_dict()
+    changed = {k for k in old if not torch.equal(old[k], new[k])}
+    assert changed and all(k.startswith("selection_head.") for k in changed)

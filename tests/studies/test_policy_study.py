@@ -342,6 +342,30 @@ def test_the_noise_floor_retrains_the_relation_policy_with_another_seed_on_the_s
     assert floor["lifted_then_dropped"] is None  # records without lifted_during: unknown, not zero
 
 
+def test_a_diffusion_head_refit_is_read_against_its_own_policy(study, tmp_path):
+    variants = ("relation", "relation-dp", "oracle-dp", "relation-dp-scenes")
+    cfg = study.PolicyStudyConfig(conditions=(1,), seeds=(0,), variants=variants)
+    jobs = {Path(j["policy"]).name: j for j in study.study_jobs(cfg, tmp_path, lambda variant: "advae-tabletop")}
+    assert sorted(jobs) == ["relation-dp-s0", "relation-s0"]  # the oracle and the refit roll out relation-dp's
+    dp = jobs["relation-dp-s0"]
+    assert [e["name"] for e in dp["evals"]] == ["relation-dp-s0"] * 2 + ["oracle-dp-s0"] * 2 + [
+        "relation-dp-scenes-s0"
+    ] * 2
+    assert [e["refit"]["policy"] for e in dp["evals"] if e["refit"]] == [
+        str(tmp_path / "c1" / "relation-dp-scenes-s0")
+    ] * 2
+    assert study.variant_family("relation-dp-scenes") == ("diffusion", "joint")
+    assert study.oracle_of("relation-dp-scenes") == "oracle-dp"
+
+    act, diffusion, refit = [i < 8 for i in range(16)], [i < 4 for i in range(16)], [i < 6 for i in range(16)]
+    rows = [
+        study.run_row(1, 0, v, "unseen", _report(_rollouts(o, selected=1)), TRAINING)
+        for v, o in (("relation", act), ("relation-dp", diffusion), ("relation-dp-scenes", refit))
+    ]
+    row = next(r for r in study.summarize_study(rows) if r["variant"] == "relation-dp-scenes")
+    assert row["diff_vs_relation"] == pytest.approx(2 / 16)  # against relation-dp (4 / 16), not relation (8 / 16)
+
+
 def test_the_summary_counts_failures_that_lifted_the_object_and_let_it_go(study):
     rolls = _rollouts([True, False, False, False], selected=1)
     for x, during in zip(rolls, ([1], [1], [], [2])):
