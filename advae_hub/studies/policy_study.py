@@ -56,8 +56,8 @@ results per instructed object) and ``rollouts.jsonl`` (one line per rollout: see
 layout, instructed and picked object, success, reach error) to ``--out``, and rollout videos of the first seed.
 ``summary_table`` makes the README's table from ``summary.json``.
 
-    advae-hub study policy --conditions 1 2 --seeds 0 1 2 --demo-set shapes --demos-version v1.1   # the defaults
-    .venv/bin/python scripts/policy_study.py --conditions 1 2 --seeds 0 1 2      # the same (a thin wrapper)
+    advae-hub study policy --conditions 1 2 --seeds 0 1 2 --demo-set shapes   # the defaults (newest demos)
+    .venv/bin/python scripts/policy_study.py --conditions 1 2 --seeds 0 1 2   # the same (a thin wrapper)
 
 ``PolicyStudyConfig`` holds the settings and ``run_policy_study`` runs them; the rest is the study's
 bookkeeping (rows, the paired summary, the report), tested on its own (tests/studies/).
@@ -186,7 +186,8 @@ class PolicyStudyConfig:
         adapt_epochs: epochs of the relation-adapted variant's encoder adaptation.
         adapt_lr: learning rate of that adaptation.
         head_scenes: labelled arm-camera scenes of the demos' objects that ``relation-scenes`` and
-            ``relation-dp-scenes`` refit their relation policy's head on, beside the demos' frames (``policies.selection_fit``).
+            ``relation-dp-scenes`` refit their relation policy's head on, beside the demos' frames
+            (``policies.selection_fit``).
         act_images: the relation policy's ACT also gets the image (slower).
         act_reads_pair_features: relation policies' ACT also reads the selected object's embedding (the
             studies up to v1.2).
@@ -314,10 +315,9 @@ def trained_policy(variant: str, pixels_backbone: str) -> tuple[str, str, str]:
     """The policy a variant's row rolls out: (the variant it is trained as, its pixels backbone, its folder name).
 
     An oracle row reuses its relation policy (``oracle``: ``relation``'s, ``oracle-embedding``:
-    ``relation-embedding``'s), and so does a head refit (``relation-scenes``: ``relation``'s; rolled out with its head
-    refitted); ``pixels`` is
-    the study's baseline on ``pixels_backbone``; ``pixels-BACKBONE`` the same policy on a named image stream (the
-    baseline's own folder when it names it)."""
+    ``relation-embedding``'s), and so does a head refit (``relation-scenes``: ``relation``'s, rolled out with its
+    head refitted); ``pixels`` is the study's baseline on ``pixels_backbone``; ``pixels-BACKBONE`` the same policy
+    on a named image stream (the baseline's own folder when it names it)."""
     if variant.startswith("oracle"):
         relation = "relation" + variant.removeprefix("oracle")
         return relation, pixels_backbone, relation
@@ -610,16 +610,13 @@ def report(rows: list[dict], header: str) -> str:
             "policy retrained with another training seed: a difference between rows smaller than it is not a "
             "finding.",
             "",
-            "| condition | instructed objects | policy | seeds | success | its relation policy | difference (points) | "
-            "p (two-sided) |",
+            "| condition | instructed objects | policy | seeds | success | its relation policy | "
+            "difference (points) | p (two-sided) |",
             "|---|---|---|---|---|---|---|---|",
         ]
         for r in floor:
-            rel = next(
-                x
-                for x in summary
-                if (x["condition"], x["split"], x["variant"]) == (r["condition"], r["split"], relation_of(r["variant"]))
-            )
+            key = (r["condition"], r["split"], relation_of(r["variant"]))
+            rel = next(x for x in summary if (x["condition"], x["split"], x["variant"]) == key)
             lo, hi = r["diff_vs_relation_ci95"]
             lines.append(
                 f"| {r['condition']} | {r['split']} | {VARIANTS[r['variant']]} | {len(r['seeds'])} | "
