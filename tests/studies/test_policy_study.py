@@ -222,7 +222,8 @@ def test_a_tiny_study_on_ray_matches_the_study_in_this_process(
     link.parent.mkdir(parents=True)
     link.symlink_to(pick_mini.root, target_is_directory=True)
     monkeypatch.setenv("ADVAE_HUB_CACHE", str(cache))
-    monkeypatch.setitem(study.DEMOS, 1, pick_mini.recipe.name)
+    for demo_set in study.DEMO_SETS.values():  # the study's demos, whichever set is the default
+        monkeypatch.setitem(demo_set, 1, pick_mini.recipe.name)
     torch.manual_seed(0)
     encoder = ADVAE(**NARROW).eval().save_pretrained(tmp_path / "encoder")
     # relation and oracle share one policy (one job), pixels is the other job
@@ -387,7 +388,8 @@ def test_relation_scenes_rolls_out_the_relation_policy_with_its_head_refitted(
     from advae_hub.policies.selection_fit import HEAD_FIT_FILE
     from advae_hub.utils.executor import per_process
 
-    monkeypatch.setitem(study.DEMOS, 1, pick_mini.recipe.name)
+    for demo_set in study.DEMO_SETS.values():  # the study's demos, whichever set is the default
+        monkeypatch.setitem(demo_set, 1, pick_mini.recipe.name)
     cfg = study.PolicyStudyConfig(conditions=(1,), seeds=(0,), variants=("relation", "relation-scenes"), head_scenes=8)
     jobs = study.study_jobs(cfg, tmp_path, lambda variant: "advae-tabletop")
     assert [Path(j["policy"]).name for j in jobs] == ["relation-s0"]  # one trained policy, two rows
