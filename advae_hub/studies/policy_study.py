@@ -491,10 +491,9 @@ def summarize_study(rows: list[dict]) -> list[dict]:
             row["diff_ci95"] = list(cluster_bootstrap_difference(a, b, seeds))
             row["p_vs_pixels"] = layout_paired_test(a, b)
         # the same policy retrained (how far two trainings differ on the same layouts), or its head refitted
-        if relation_of(variant) is not None:
-            relation = [
-                r for r in rows if (r["condition"], r["split"], r["variant"]) == (c, split, relation_of(variant))
-            ]
+        own_policy = relation_of(variant)
+        if own_policy is not None:
+            relation = [r for r in rows if (r["condition"], r["split"], r["variant"]) == (c, split, own_policy)]
             paired = _paired(sel, relation) if relation else None
             if paired is not None:
                 a, b, seeds = paired
