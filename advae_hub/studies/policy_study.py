@@ -331,10 +331,16 @@ def trained_policy(variant: str, pixels_backbone: str) -> tuple[str, str, str]:
     return variant, pixels_backbone, variant
 
 
+# rows read against another relation policy on the same layouts, beside the noise floor and the head refits:
+# the object-frame action space against its family's joint actions, the Diffusion family against ACT's
+PAIRED_WITH = {"relation-ee": "relation", "relation-dp": "relation", "relation-dp-ee": "relation-dp"}
+
+
 def relation_of(variant: str) -> str | None:
     """The relation policy a row is read against on the same layouts: the noise floor's ``relation``, a head
-    refit's own policy (``relation-dp-scenes``: ``relation-dp``); None for every other row."""
-    return "relation" if variant == NOISE_FLOOR else HEAD_REFITS.get(variant)
+    refit's own policy (``relation-dp-scenes``: ``relation-dp``), or ``PAIRED_WITH``'s; None for every other
+    row."""
+    return "relation" if variant == NOISE_FLOOR else HEAD_REFITS.get(variant) or PAIRED_WITH.get(variant)
 
 
 def training_seed(variant: str, seed: int) -> int:
@@ -490,7 +496,8 @@ def summarize_study(rows: list[dict]) -> list[dict]:
             row["diff_vs_pixels"] = float(np.mean(a - b))
             row["diff_ci95"] = list(cluster_bootstrap_difference(a, b, seeds))
             row["p_vs_pixels"] = layout_paired_test(a, b)
-        # the same policy retrained (how far two trainings differ on the same layouts), or its head refitted
+        # the same policy retrained (how far two trainings differ on the same layouts), its head refitted, or its
+        # other action space or family
         own_policy = relation_of(variant)
         if own_policy is not None:
             relation = [r for r in rows if (r["condition"], r["split"], r["variant"]) == (c, split, own_policy)]
@@ -512,7 +519,8 @@ SEEN_GOAL, UNSEEN_GOAL, UNSEEN_RATIO_GOAL, ORACLE_UNSEEN_GOAL = 0.90, 0.80, 0.9,
 def oracle_of(policy: str) -> str:
     """The oracle row of a relation policy's family: the same low-level policy given the instructed object
     (``relation``, ``relation-scenes`` and the noise floor: ``oracle``; ``relation-dp``: ``oracle-dp``)."""
-    return "oracle" + (relation_of(policy) or policy).removeprefix("relation")
+    trained = "relation" if policy == NOISE_FLOOR else HEAD_REFITS.get(policy, policy)
+    return "oracle" + trained.removeprefix("relation")
 
 
 # the relation policies whose targets a report checks, each against its family's oracle
@@ -605,9 +613,10 @@ def report(rows: list[dict], header: str) -> str:
         lines += [
             "",
             "Against its relation policy on the same layouts (mean per-layout difference, 95 % cluster-bootstrap "
-            "interval, two-sided exact paired p, not Holm-adjusted). The seed-level noise floor is the relation "
-            "policy retrained with another training seed: a difference between rows smaller than it is not a "
-            "finding.",
+            "interval, two-sided exact paired p, not Holm-adjusted): a head refit against the policy it refits, "
+            "object-frame actions against the same family's joint actions, the Diffusion family against ACT. "
+            "The seed-level noise floor is the relation policy retrained with another training seed: a "
+            "difference between rows smaller than it is not a finding.",
             "",
             "| condition | instructed objects | policy | seeds | success | its relation policy | "
             "difference (points) | p (two-sided) |",

@@ -363,8 +363,27 @@ def test_a_diffusion_head_refit_is_read_against_its_own_policy(study, tmp_path):
         study.run_row(1, 0, v, "unseen", _report(_rollouts(o, selected=1)), TRAINING)
         for v, o in (("relation", act), ("relation-dp", diffusion), ("relation-dp-scenes", refit))
     ]
-    row = next(r for r in study.summarize_study(rows) if r["variant"] == "relation-dp-scenes")
-    assert row["diff_vs_relation"] == pytest.approx(2 / 16)  # against relation-dp (4 / 16), not relation (8 / 16)
+    summary = {r["variant"]: r for r in study.summarize_study(rows)}
+    # against relation-dp (4 / 16), not relation (8 / 16)
+    assert summary["relation-dp-scenes"]["diff_vs_relation"] == pytest.approx(2 / 16)
+    assert summary["relation-dp"]["diff_vs_relation"] == pytest.approx(-4 / 16)  # the family against ACT's
+    assert summary["relation"]["diff_vs_relation"] is None
+
+
+def test_object_frame_rows_are_read_against_their_family_joint_actions(study):
+    joint, ee, dp, dp_ee = ([i < k for i in range(16)] for k in (10, 7, 5, 9))
+    rows = [
+        study.run_row(1, 0, v, "seen", _report(_rollouts(o, selected=1)), TRAINING)
+        for v, o in (("relation", joint), ("relation-ee", ee), ("relation-dp", dp), ("relation-dp-ee", dp_ee))
+    ]
+    summary = {r["variant"]: r for r in study.summarize_study(rows)}
+    assert summary["relation-ee"]["diff_vs_relation"] == pytest.approx(-3 / 16)
+    assert summary["relation-dp-ee"]["diff_vs_relation"] == pytest.approx(4 / 16)  # against relation-dp
+    # the object frame keeps its own oracle, whatever it is paired with
+    assert study.oracle_of("relation-ee") == "oracle-ee" and study.oracle_of("relation-dp") == "oracle-dp"
+    assert study.oracle_of(study.NOISE_FLOOR) == "oracle"
+    text = study.report(rows, "# study")
+    assert "object-frame actions against the same family's joint actions" in text
 
 
 def test_the_summary_counts_failures_that_lifted_the_object_and_let_it_go(study):
