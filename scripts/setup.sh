@@ -5,6 +5,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 ROOT=$(pwd)
+UV_VERSION=0.13.15
 log() { printf '[setup] %s\n' "$*" >&2; }
 
 SUDO=""
@@ -85,9 +86,18 @@ python_env() {
     log "creating .venv with $py"
     "$py" -m venv .venv
   fi
-  log "installing the package, its LeRobot plugins and pinned dependencies (first time: a few minutes, ~5 GB)"
-  .venv/bin/python -m pip install -q --upgrade pip >&2
-  .venv/bin/python -m pip install -q -c constraints.txt -e ".[dev]" "${plugins[@]}" >&2
+  log "installing the package, its LeRobot plugins and pinned dependencies (first time: a minute or more, ~5 GB)"
+  # uv installs the same pinned set as pip, downloading and unpacking in parallel; pip stays the fallback
+  # (ADVAE_INSTALLER=pip, or no uv wheel reachable). Bytecode is compiled at install, as pip does, so that no
+  # process pays for compiling torch's sources at import.
+  if [ "${ADVAE_INSTALLER:-uv}" = uv ] && .venv/bin/python -m pip install -q "uv==$UV_VERSION" >&2; then
+    .venv/bin/uv pip install -q --python .venv/bin/python --compile-bytecode \
+      -c constraints.txt -e ".[dev]" "${plugins[@]}" >&2
+  else
+    log "installing with pip"
+    .venv/bin/python -m pip install -q --upgrade pip >&2
+    .venv/bin/python -m pip install -q -c constraints.txt -e ".[dev]" "${plugins[@]}" >&2
+  fi
   echo "$want" > "$stamp"
   log "venv ready"
 }
