@@ -519,8 +519,8 @@ SEEN_GOAL, UNSEEN_GOAL, UNSEEN_RATIO_GOAL, ORACLE_UNSEEN_GOAL = 0.90, 0.80, 0.9,
 def oracle_of(policy: str) -> str:
     """The oracle row of a relation policy's family: the same low-level policy given the instructed object
     (``relation``, ``relation-scenes`` and the noise floor: ``oracle``; ``relation-dp``: ``oracle-dp``)."""
-    trained = "relation" if policy == NOISE_FLOOR else HEAD_REFITS.get(policy, policy)
-    return "oracle" + trained.removeprefix("relation")
+    trained_as = trained_policy(policy, pixels_backbone=BASELINE)[0]  # the backbone names pixels rows only
+    return "oracle" + trained_as.removeprefix("relation")
 
 
 # the relation policies whose targets a report checks, each against its family's oracle
