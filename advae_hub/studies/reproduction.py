@@ -124,6 +124,9 @@ REPRODUCE_RECIPES = {
             transfer_adapt_epochs=0,
         ),
         model_overrides=QUICK_ARCHITECTURE,
+        # A quick encoder trains in about a minute: a checkpoint at each epoch end and every 20 s bounds what an
+        # interruption loses; one every 50 steps as well cost 2 % of its training time.
+        train_overrides={"checkpoint_every": None, "checkpoint_every_s": 20.0},
         # the HSIC variant (superseded by advae-invariant as the zoo's default) is left out to stay in the budget
         variants=("vae", "dvae", "advae", "advae-invariant", "dvae-noise"),
     ),

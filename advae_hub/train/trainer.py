@@ -195,6 +195,10 @@ def _dist():
     return 0, 1
 
 
+def _optimized(opt: torch.optim.Optimizer) -> list[torch.nn.Parameter]:
+    return [p for group in opt.param_groups for p in group["params"]]
+
+
 def _average_grads(params, world: int) -> None:
     if world == 1:
         return
@@ -280,9 +284,13 @@ def _value(v: torch.Tensor):
 def _gen_step(model, batch, opts, world, amp_dtype=None, step: int = 0, noise: NoiseStreams | None = None):
     o_i, o_j, p_ij, *counterfactual = batch  # the counterfactual render's pair crops, with invariance_weight
     advae = model.config.model_type == "advae"
+    # The parameter lists the optimizers hold: walking the model's named parameters at every step (twice for the
+    # adversary, once for the gradient averaging) cost about 3 % of a quick-recipe step on one CPU thread.
+    gen_params = _optimized(opts["gen"])
+    adv_params = _optimized(opts["adv"]) if advae else []
     # Adversary weights are frozen for the generator step; their outputs still carry gradients to e_ij, and
     # reusing the forward pass's adv_recon saves a decoder pass per step.
-    for p in model.adversary_parameters():
+    for p in adv_params:
         p.requires_grad_(False)
     with autocast(o_i.device.type, amp_dtype):
         out = model(o_i, o_j, p_ij, noise=noise)
@@ -297,11 +305,11 @@ def _gen_step(model, batch, opts, world, amp_dtype=None, step: int = 0, noise: N
             labels = terms.pop("pseudo_labels", None)
             total = total + terms.pop("penalty")
             losses.update({k: v.detach() for k, v in terms.items()})
-    for p in model.adversary_parameters():
+    for p in adv_params:
         p.requires_grad_(True)
     opts["gen"].zero_grad(set_to_none=True)
     total.sum().backward()  # a group's seeds own disjoint parameters: the sum gives each its own gradient
-    _average_grads(model.generator_parameters(), world)
+    _average_grads(gen_params, world)
     opts["gen"].step()
     losses["gen"] = total.detach()
     if advae:
@@ -311,7 +319,7 @@ def _gen_step(model, batch, opts, world, amp_dtype=None, step: int = 0, noise: N
                 adv_losses = model.adversary_step_loss(e_ij, o_i, o_j, labels, mu_p=out["mu_p"].detach())
             opts["adv"].zero_grad(set_to_none=True)
             sum(adv_losses.values()).sum().backward()
-            _average_grads(model.adversary_parameters(), world)
+            _average_grads(adv_params, world)
             opts["adv"].step()
         losses.update({k: v.detach() for k, v in adv_losses.items()})
         losses["adv_over_blind"] = adv_losses["adv"].detach() / losses["blind"].clamp_min(1e-12)
@@ -511,9 +519,11 @@ class TrainingSession:
         if rank == 0:
             log.info("precision %s (%s: %s)", precision.used, precision.requested, precision.reason)
         model = model.to(device=device, memory_format=fmt).train()
-        opts = {"gen": torch.optim.Adam(model.generator_parameters(), lr=lr)}
+        # foreach: the per-tensor loop's arithmetic over all tensors at once, the same weights bit for bit (not so
+        # the fused kernel, whose rounding differs); CPUs otherwise get the per-tensor loop.
+        opts = {"gen": torch.optim.Adam(model.generator_parameters(), lr=lr, foreach=True)}
         if model.config.model_type == "advae":
-            opts["adv"] = torch.optim.Adam(model.adversary_parameters(), lr=lr)
+            opts["adv"] = torch.optim.Adam(model.adversary_parameters(), lr=lr, foreach=True)
         scheds = {k: torch.optim.lr_scheduler.ExponentialLR(o, gamma=recipe.gamma) for k, o in opts.items()}
         steps_per_epoch = n // batch_size
         if steps_per_epoch == 0:

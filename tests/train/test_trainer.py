@@ -102,6 +102,24 @@ def _spy_on_start(monkeypatch) -> list:
 
 
 @pytest.mark.slow
+def test_the_optimizers_step_every_tensor_at_once_and_give_the_per_tensor_loops_weights(tmp_path, mini, monkeypatch):
+    """The trainer's Adam steps all tensors at once (``foreach``, fewer passes on a CPU) and trains the weights
+    that the per-tensor loop, what CPUs get by default, trains: bit for bit, generator and adversary."""
+    cfg = dict(max_steps=4, checkpoint_every=None)
+    session = trainer.TrainingSession.setup([_cfg(tmp_path / "foreach", **cfg)], dataset=mini)
+    assert {k: [g["foreach"] for g in o.param_groups] for k, o in session.optimizers.items()} == {
+        "gen": [True],
+        "adv": [True],
+    }
+    session.run()
+    adam = torch.optim.Adam
+    monkeypatch.setattr(torch.optim, "Adam", lambda params, **kw: adam(params, **{**kw, "foreach": False}))
+    loop = trainer.TrainingSession.setup([_cfg(tmp_path / "loop", **cfg)], dataset=mini)
+    loop.run()
+    a, b = session.model.state_dict(), loop.model.state_dict()
+    assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+
+
 def test_exact_resume_after_kill_9(tmp_path, mini, monkeypatch):
     steps = 60
     ref = train(_cfg(tmp_path / "ref", max_steps=steps, epochs=10), dataset=mini)
