@@ -72,6 +72,12 @@ find_python312() {
   return 1
 }
 
+install_with_uv() {
+  .venv/bin/python -m pip install -q "uv==$UV_VERSION" >&2 &&
+    .venv/bin/uv pip install -q --python .venv/bin/python --compile-bytecode \
+      -c constraints.txt -e ".[dev]" "$@" >&2
+}
+
 python_env() {
   local stamp=.venv/.advae-setup-stamp want plugin plugins=()
   # The LeRobot plugin distributions (plugins/lerobot_*): lerobot-train/-eval import them by name.
@@ -88,12 +94,10 @@ python_env() {
   fi
   log "installing the package, its LeRobot plugins and pinned dependencies (first time: a minute or more, ~5 GB)"
   # uv installs the same pinned set as pip, downloading and unpacking in parallel; pip stays the fallback
-  # (ADVAE_INSTALLER=pip, or no uv wheel reachable). Bytecode is compiled at install, as pip does, so that no
-  # process pays for compiling torch's sources at import.
-  if [ "${ADVAE_INSTALLER:-uv}" = uv ] && .venv/bin/python -m pip install -q "uv==$UV_VERSION" >&2; then
-    .venv/bin/uv pip install -q --python .venv/bin/python --compile-bytecode \
-      -c constraints.txt -e ".[dev]" "${plugins[@]}" >&2
-  else
+  # (ADVAE_INSTALLER=pip, no uv wheel reachable, or a uv install that fails). Bytecode is compiled at install, as
+  # pip does, so that no process pays for compiling torch's sources at import.
+  if [ "${ADVAE_INSTALLER:-uv}" != uv ] || ! install_with_uv "${plugins[@]}"; then
+    [ "${ADVAE_INSTALLER:-uv}" != uv ] || log "uv could not be installed or could not install the venv (see above)"
     log "installing with pip"
     .venv/bin/python -m pip install -q --upgrade pip >&2
     .venv/bin/python -m pip install -q -c constraints.txt -e ".[dev]" "${plugins[@]}" >&2

@@ -229,7 +229,15 @@ def _die_with_caller(caller_pid: int) -> None:
         import ctypes
 
         PR_SET_PDEATHSIG = 1  # prctl(2): the signal this process gets when its parent exits
-        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+        if ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM) != 0:
+            import warnings
+
+            warnings.warn(
+                f"local worker {os.getpid()}: prctl(PR_SET_PDEATHSIG) failed ({os.strerror(ctypes.get_errno())}); "
+                "if its caller is killed, end this worker yourself (kill it by process group)",
+                RuntimeWarning,
+                stacklevel=1,
+            )
     # the caller may have ended before prctl took effect: then this worker was handed to another parent already
     if os.getppid() != caller_pid:
         os._exit(1)

@@ -122,3 +122,23 @@ def test_local_workers_end_when_their_caller_is_killed(tmp_path):
         os.kill(pid, signal.SIGKILL)  # the failing case must not leave them running either
     assert not left, "a killed caller left its workers running"
     assert sorted(p.name for p in tmp_path.glob("worker-*")) == ["worker-0", "worker-1"]  # no queued job started
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="PR_SET_PDEATHSIG is Linux's")
+def test_a_worker_that_cannot_tie_itself_to_its_caller_says_so(monkeypatch):
+    """Where prctl refuses (a seccomp filter, an emulator), the worker warns, naming the call and what to do,
+    and keeps running: its caller is alive."""
+    import ctypes
+
+    from advae_hub.utils.executor import _die_with_caller
+
+    class RefusingLibc:
+        def __init__(self, *args, **kwargs):
+            pass
+
+        def prctl(self, *args):
+            return -1
+
+    monkeypatch.setattr(ctypes, "CDLL", RefusingLibc)
+    with pytest.warns(RuntimeWarning, match=r"prctl\(PR_SET_PDEATHSIG\) failed .*kill it by process group"):
+        _die_with_caller(os.getppid())
