@@ -26,4 +26,5 @@ for a, b in PAIRS:
         if a in v and b in v and all(v[x]["picked_object"] == v[x]["instructed_object"] for x in (a, b))
     ]
     differ = sum(x != y for x, y in both)
-    print(f"| {a} / {b} | {len(both)} | {differ} ({100 * differ / len(both):.0f} %) |")
+    share = f"{100 * differ / len(both):.0f} %" if both else "no common layout"
+    print(f"| {a} / {b} | {len(both)} | {differ} ({share}) |")
