@@ -120,6 +120,7 @@ def test_the_optimizers_step_every_tensor_at_once_and_give_the_per_tensor_loops_
     assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
 
 
+@pytest.mark.slow
 def test_exact_resume_after_kill_9(tmp_path, mini, monkeypatch):
     steps = 60
     ref = train(_cfg(tmp_path / "ref", max_steps=steps, epochs=10), dataset=mini)
