@@ -34,6 +34,9 @@ ACTION_SPACES = ("joint", "object_ee")
 OBJECT_SELECTIONS = ("head", "oracle", "none")
 PAIR_FEATURES = ("encoder_embedding", "box_displacement")
 EE_ACTION_DIM = 5  # end-effector target: x, y, z, top-down yaw, gripper (robot.env.EE_DIM)
+# A frozen pair encoder's e_ij of a frame, computed once and carried in the batch (``pair_embeddings``): a policy
+# reads them instead of cutting and encoding the pair crops again at every training step.
+PAIR_EMBEDDINGS = "observation.pair_embeddings"
 
 
 @dataclass
@@ -270,11 +273,15 @@ class RelationPathwayMixin:
         return F.one_hot(torch.tensor([relation_of_task(t) for t in tasks], device=device), len(RELATIONS)).float()
 
     def _pair_features(self, batch) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, float]:
-        """(pair features (B, N - 1, d), boxes (B, N, 4), visible (B, N), image side in pixels) of a batch."""
+        """(pair features (B, N - 1, d), boxes (B, N, 4), visible (B, N), image side in pixels) of a batch; a frozen
+        encoder's features come from ``batch[PAIR_EMBEDDINGS]`` where ``pair_embeddings`` put them."""
         cfg = self.config
         images = batch[cfg.image_key]
         b, size = images.shape[0], float(images.shape[-1])
         boxes = batch[cfg.boxes_feature].reshape(b, cfg.n_objects, 4).float()
+        if cfg.pair_features == "encoder_embedding" and cfg.freeze_encoder and PAIR_EMBEDDINGS in batch:
+            # the boxes were checked when the embeddings were computed; hidden objects carry the marker
+            return batch[PAIR_EMBEDDINGS].view(b, cfg.n_objects - 1, -1), boxes, ~(boxes == -1).all(-1), size
         if cfg.pair_features == "encoder_embedding":
             # On the batch's device. An object the arm hides has the box (-1, -1, -1, -1): its pair crop is zero.
             _, pairs, visible = scene_crops(images.float(), boxes, self.crop, allow_hidden=True)
@@ -289,6 +296,19 @@ class RelationPathwayMixin:
             visible,
             size,
         )  # hidden: zeros, as crops
+
+    @torch.no_grad()
+    def pair_embeddings(self, batch) -> torch.Tensor | None:
+        """The frozen pair encoder's e_ij of a preprocessed batch, shaped as its frames ((B, N - 1, d), or
+        (B, T, N - 1, d) for windows of T frames), to store beside the frames as ``PAIR_EMBEDDINGS``; None where
+        the features are not a frozen encoder's (a fine-tuned encoder's change at every step)."""
+        cfg = self.config
+        if cfg.pair_features != "encoder_embedding" or not cfg.freeze_encoder:
+            return None
+        frames = self._frames({k: v for k, v in batch.items() if k != PAIR_EMBEDDINGS})
+        e = self._pair_features(frames)[0]
+        lead = batch[cfg.image_key].shape[: batch[cfg.image_key].ndim - 3]  # (B,) or (B, T)
+        return e.reshape(*lead, *e.shape[1:])
 
     @torch.no_grad()
     def calibrate_selection(self, batches) -> None:

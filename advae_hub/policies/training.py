@@ -27,6 +27,7 @@ from ..train.state import ShuffledBatches, TrainingRun, TrainObjects
 from ..utils.io import atomic_dir_write
 from ..utils.progress import progress_bar, quiet_libraries
 from .advae_act.configuration_advae_act import DEPRECATED_FIELDS, OLD_PAIR_FEATURES, ADVAEACTConfig
+from .relation_pathway import PAIR_EMBEDDINGS
 
 # Config fields that are filled in while the policy is built or do not change training.
 _UNTRAINED_FIELDS = (
@@ -76,8 +77,8 @@ class TrainPolicyConfig:
     seed: seeds the policy's initialisation and the order of the frames.
     successful_only: drop the demos in which the scripted expert failed.
     lr_schedule: ``cosine`` (decay to zero over ``steps``) or ``constant``.
-    cache_frames: decode every frame of the videos once, into memory, before training (False: decode each
-        frame when a batch needs it).
+    cache_frames: decode every frame of the videos once, into memory, before training, with a frozen pair
+        encoder's embeddings of each frame (False: decode and encode each frame when a batch needs it).
     num_workers: DataLoader processes that decode the frames when ``cache_frames`` is off.
     resume: continue an interrupted run from its newest checkpoint in ``OUTPUT_DIR-training`` (False: delete
         those checkpoints and start over).
@@ -113,9 +114,14 @@ class TrainPolicyConfig:
 class FrameCache(torch.utils.data.Dataset):
     """Every item of a LeRobotDataset decoded once and kept in memory, images as uint8 (49 kB per 128 px
     frame: the 80-demo set is ~140 MB). Random access into the videos costs a seek and a GOP decode per
-    frame, which on a CPU dominates a small policy's training step; after one pass it costs nothing."""
+    frame, which on a CPU dominates a small policy's training step; after one pass it costs nothing.
 
-    def __init__(self, dataset, progress: bool = True):
+    ``embed`` (a function of a list of items, such as a policy's ``pair_embeddings`` after its preprocessor)
+    computes features once per item, in chunks of ``embed_chunk`` items (the last chunk takes the remainder), and
+    stores them under ``PAIR_EMBEDDINGS``: a frozen pair encoder then runs once per frame instead of once per
+    frame and training step, the most expensive part of a relation policy's step on a CPU."""
+
+    def __init__(self, dataset, progress: bool = True, embed=None, embed_chunk: int = 64):
         self.image_keys = list(dataset.meta.camera_keys)
         self.items = []
         for i in progress_bar(range(len(dataset)), desc="decode frames", unit="frame", disable=not progress):
@@ -123,6 +129,18 @@ class FrameCache(torch.utils.data.Dataset):
             for k in self.image_keys:
                 item[k] = (item[k] * 255.0 + 0.5).clamp(0, 255).to(torch.uint8)
             self.items.append(item)
+        if embed is None:
+            return
+        starts = list(range(0, len(self.items), embed_chunk))
+        if len(starts) > 1 and len(self.items) - starts[-1] < embed_chunk:
+            starts.pop()  # the remainder joins the last full chunk: the encoder never sees a tiny batch
+        ends = starts[1:] + [len(self.items)]
+        for a, b in progress_bar(list(zip(starts, ends)), desc="embed pairs", unit="chunk", disable=not progress):
+            features = embed([self[i] for i in range(a, b)])
+            if features is None:
+                return
+            for i, f in zip(range(a, b), features.cpu()):
+                self.items[i][PAIR_EMBEDDINGS] = f
 
     def __len__(self) -> int:
         return len(self.items)
@@ -156,8 +174,8 @@ def train_policy(
     and its processors (``from_pretrained``-loadable) to ``output_dir`` (atomically) and returns it.
 
     ``successful_only`` drops the demos in which the scripted expert failed to lift its target (a few percent;
-    they would teach the policy to miss). ``cache_frames`` decodes the videos once into memory (``FrameCache``);
-    without it, ``num_workers`` processes decode video in the background. ``lr_schedule``: ``cosine`` (decay to
+    they would teach the policy to miss). ``cache_frames`` decodes the videos once into memory (``FrameCache``),
+    and a policy with a frozen pair encoder gets each frame's pair embeddings computed once there; without it, ``num_workers`` processes decode video in the background. ``lr_schedule``: ``cosine`` (decay to
     zero over ``steps``: the last steps refine the reach, which matters for grasping) or ``constant``.
 
     Checkpoints and the per-step loss history (``history.jsonl``) go to ``training_dir`` (default: a sibling
@@ -219,7 +237,14 @@ def train_policy(
     sched = torch.optim.lr_scheduler.LambdaLR(
         opt, (lambda k: 0.5 * (1 + math.cos(math.pi * k / steps))) if lr_schedule == "cosine" else (lambda k: 1.0)
     )
-    data = FrameCache(ds, progress) if cache_frames else ds
+    collate = torch.utils.data.default_collate
+    embed = None
+    if hasattr(policy, "pair_embeddings"):
+
+        def embed(items):
+            return policy.pair_embeddings(pre(collate(items)))
+
+    data = FrameCache(ds, progress, embed=embed) if cache_frames else ds
     num_workers = 0 if cache_frames else num_workers
     # The order of DataLoader(shuffle=True, generator=Generator().manual_seed(seed)), with its place saved; the
     # loader's own generator only seeds workers (that have no randomness to draw).
@@ -235,7 +260,6 @@ def train_policy(
         # The selection head's feature statistics from up to 1024 training frames, drawn with their own generator
         # (the data order and the global RNG are untouched; a resumed run recomputes them, then loads its own).
         pick = torch.randperm(len(data), generator=torch.Generator().manual_seed(seed))[:1024].tolist()
-        collate = torch.utils.data.default_collate
         policy.calibrate_selection(pre(collate([data[i] for i in pick[j : j + 64]])) for j in range(0, len(pick), 64))
     objects = TrainObjects(
         modules={"policy": policy},

@@ -13,7 +13,7 @@ from lerobot.configs.types import FeatureType, PolicyFeature
 from lerobot.policies.diffusion.modeling_diffusion import DiffusionPolicy
 from lerobot.utils.constants import ACTION, OBS_ENV_STATE
 
-from ..relation_pathway import RelationPathwayMixin
+from ..relation_pathway import PAIR_EMBEDDINGS, RelationPathwayMixin
 from .configuration_advae_diffusion import ADVAEDiffusionConfig
 
 
@@ -45,7 +45,7 @@ class ADVAEDiffusionPolicy(RelationPathwayMixin, DiffusionPolicy):
         if bt is None:
             return batch
         cfg, batch = self.config, dict(batch)
-        for key in (cfg.image_key, cfg.boxes_feature, cfg.target_feature):
+        for key in (cfg.image_key, cfg.boxes_feature, cfg.target_feature, PAIR_EMBEDDINGS):
             if key in batch:
                 batch[key] = batch[key].flatten(0, 1)
         return batch
