@@ -107,6 +107,7 @@ nav:
           - Overview: reports/benchmarks/README.md
           - Rendering: reports/benchmarks/rendering.md
           - Training: reports/benchmarks/training.md
+          - Policy training: reports/benchmarks/policy-training.md
       - Test suite: reports/test-suite/README.md
   - Dataset cards:
       - tabletop-relations: dataset_cards/tabletop-relations.md
