@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import warnings
+import weakref
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
@@ -187,13 +188,23 @@ class PolicyEvalRunConfig:
         return [replace(self.eval, split=s) for s in self.split]
 
 
+# env -> {(condition, split, seed, n_layouts, relations): tasks}: every policy evaluated in one process on the
+# same layouts (a study's variants of one seed) draws them once; sampling one plans the expert's reach (~1 s).
+_HELD_OUT_TASKS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
 def held_out_tasks(env, cfg: PolicyEvalConfig) -> list[tuple[object, str]]:
-    """(layout, relation) pairs whose instructed object belongs to the split and that the expert can reach."""
+    """(layout, relation) pairs whose instructed object belongs to the split and that the expert can reach; drawn
+    once per env and (condition, split, seed, n_layouts, relations)."""
     from ..robot.episodes import held_out_task
 
     cfg.validate()
-    tasks = (held_out_task(env, cfg.condition, cfg.split, i, cfg.seed, cfg.relations) for i in range(cfg.n_layouts))
-    return [(t.layout, t.relation) for t in tasks]
+    key = (cfg.condition, cfg.split, cfg.seed, cfg.n_layouts, tuple(cfg.relations))
+    drawn = _HELD_OUT_TASKS.setdefault(env, {})
+    if key not in drawn:
+        tasks = (held_out_task(env, cfg.condition, cfg.split, i, cfg.seed, cfg.relations) for i in range(cfg.n_layouts))
+        drawn[key] = tuple((t.layout, t.relation) for t in tasks)
+    return list(drawn[key])
 
 
 def save_video(frames: list[np.ndarray], path: str | Path, fps: int = 10) -> Path:

@@ -3,7 +3,7 @@
 import numpy as np
 import torch
 
-from advae_hub.policies.evaluation import rollout, summarize_rollouts
+from advae_hub.policies.evaluation import PolicyEvalConfig, held_out_tasks, rollout, summarize_rollouts
 from advae_hub.robot import episodes as E
 
 
@@ -39,3 +39,17 @@ def test_a_rollout_that_lifts_the_object_and_lets_go_is_a_drop_not_a_miss(arm_en
     assert held.success and held.lifted == held.lifted_during == [target]
     summary = summarize_rollouts([dropped, held])
     assert summary["success_rate"] == 0.5 and summary["lifted_then_dropped_rate"] == 0.5
+
+
+def test_held_out_tasks_are_drawn_once_per_env_and_equal_a_fresh_draw(arm_env):
+    cfg = PolicyEvalConfig(condition=1, split="seen", n_layouts=2, seed=777)
+    first = held_out_tasks(arm_env, cfg)
+    again = held_out_tasks(arm_env, cfg)
+    assert len(again) == 2 and all(a is b for (a, _), (b, _) in zip(first, again))  # not drawn again
+    for i, (layout, relation) in enumerate(first):
+        fresh = E.held_out_task(arm_env, 1, "seen", i, 777)
+        assert fresh.relation == relation
+        for field in ("object_ids", "positions", "yaws"):
+            np.testing.assert_array_equal(getattr(fresh.layout, field), getattr(layout, field))
+    other = held_out_tasks(arm_env, PolicyEvalConfig(condition=1, split="unseen", n_layouts=2, seed=777))
+    assert not any(a is b for (a, _), (b, _) in zip(first, other))
