@@ -301,9 +301,10 @@ class RelationPathwayMixin:
     def pair_embeddings(self, batch) -> torch.Tensor | None:
         """The frozen pair encoder's e_ij of a preprocessed batch, shaped as its frames ((B, N - 1, d), or
         (B, T, N - 1, d) for windows of T frames), to store beside the frames as ``PAIR_EMBEDDINGS``; None where
-        the features are not a frozen encoder's (a fine-tuned encoder's change at every step)."""
+        the features are not a frozen encoder's (no encoder, as the pixels-only baseline; a fine-tuned encoder's
+        change at every step)."""
         cfg = self.config
-        if cfg.pair_features != "encoder_embedding" or not cfg.freeze_encoder:
+        if getattr(self, "pair_encoder", None) is None or not cfg.freeze_encoder:
             return None
         frames = self._frames({k: v for k, v in batch.items() if k != PAIR_EMBEDDINGS})
         e = self._pair_features(frames)[0]

@@ -81,10 +81,15 @@ def test_cached_pair_embeddings_replace_the_encoder_in_training_steps_and_train_
     torch.testing.assert_close(losses[True], losses[False], rtol=1e-5, atol=1e-6)
 
 
-def test_a_finetuned_encoder_gets_no_cached_embeddings(pick_mini, encoder_dir):
+def test_a_finetuned_encoder_and_the_pixels_only_baseline_get_no_cached_embeddings(pick_mini, encoder_dir):
     from lerobot.policies.factory import make_policy
 
     cfg = ADVAEACTConfig(encoder=str(encoder_dir), freeze_encoder=False, dim_model=32, dim_feedforward=64, n_heads=2)
     policy = make_policy(cfg, ds_meta=pick_mini.lerobot.meta)
     batch = torch.utils.data.default_collate([pick_mini.lerobot[i] for i in range(4)])
     assert policy.pair_embeddings(batch) is None  # its features change at every step
+    pixels = make_policy(
+        ADVAEACTConfig(object_selection="none", dim_model=32, dim_feedforward=64, n_heads=2),
+        ds_meta=pick_mini.lerobot.meta,
+    )
+    assert pixels.pair_embeddings(batch) is None  # no pair encoder at all
