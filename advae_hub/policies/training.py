@@ -175,8 +175,9 @@ def train_policy(
 
     ``successful_only`` drops the demos in which the scripted expert failed to lift its target (a few percent;
     they would teach the policy to miss). ``cache_frames`` decodes the videos once into memory (``FrameCache``),
-    and a policy with a frozen pair encoder gets each frame's pair embeddings computed once there; without it, ``num_workers`` processes decode video in the background. ``lr_schedule``: ``cosine`` (decay to
-    zero over ``steps``: the last steps refine the reach, which matters for grasping) or ``constant``.
+    and a policy with a frozen pair encoder gets each frame's pair embeddings computed once there; without it,
+    ``num_workers`` processes decode video in the background. ``lr_schedule``: ``cosine`` (decay to zero over
+    ``steps``: the last steps refine the reach, which matters for grasping) or ``constant``.
 
     Checkpoints and the per-step loss history (``history.jsonl``) go to ``training_dir`` (default: a sibling
     ``OUTPUT-training``): after every ``checkpoint_every`` steps, or after the first step that ends
