@@ -132,6 +132,11 @@ def _check_images(images) -> None:
         raise TypeError("images are float64, the encoders' weights float32: convert with images.float()")
 
 
+def visible_boxes(boxes: torch.Tensor) -> torch.Tensor:
+    """(..., 4) pixel boxes -> (...) bool: False where the box is the empty-mask marker ``HIDDEN_BOX``."""
+    return ~(boxes == boxes.new_tensor(HIDDEN_BOX)).all(-1)
+
+
 def _check_pixel_boxes(boxes, images: torch.Tensor, allow_hidden: bool, scene_ids) -> torch.Tensor:
     """Inclusive pixel boxes (B, N, 4) inside the image; returns the (B, N) visible mask."""
     if not isinstance(boxes, torch.Tensor):
@@ -144,7 +149,7 @@ def _check_pixel_boxes(boxes, images: torch.Tensor, allow_hidden: bool, scene_id
         )
     if not torch.isfinite(boxes).all():
         raise ConfigError("boxes contain NaN or Inf values")
-    hidden = (boxes == -1).all(-1)
+    hidden = ~visible_boxes(boxes)
     x1, y1, x2, y2 = boxes.unbind(-1)
     reversed_ = ~hidden & ((x1 > x2) | (y1 > y2))
     outside = ~hidden & ~reversed_ & ((x1 < 0) | (y1 < 0) | (x2 > w - 1) | (y2 > h - 1))

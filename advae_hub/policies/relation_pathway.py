@@ -24,7 +24,7 @@ import torch.nn.functional as F
 from lerobot.configs.types import FeatureType, NormalizationMode, PolicyFeature
 from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_STATE
 
-from ..data.crops import pair_visibility, scene_crops
+from ..data.crops import pair_visibility, scene_crops, visible_boxes
 from ..errors import ConfigError
 from ..models.configuration_advae import ADVAEConfig
 from ..models.heads import RelationSelectionHead
@@ -281,7 +281,7 @@ class RelationPathwayMixin:
         boxes = batch[cfg.boxes_feature].reshape(b, cfg.n_objects, 4).float()
         if cfg.pair_features == "encoder_embedding" and cfg.freeze_encoder and PAIR_EMBEDDINGS in batch:
             # the boxes were checked when the embeddings were computed; hidden objects carry the marker
-            return batch[PAIR_EMBEDDINGS].view(b, cfg.n_objects - 1, -1), boxes, ~(boxes == -1).all(-1), size
+            return batch[PAIR_EMBEDDINGS].view(b, cfg.n_objects - 1, -1), boxes, visible_boxes(boxes), size
         if cfg.pair_features == "encoder_embedding":
             # On the batch's device. An object the arm hides has the box (-1, -1, -1, -1): its pair crop is zero.
             _, pairs, visible = scene_crops(images.float(), boxes, self.crop, allow_hidden=True)
@@ -289,7 +289,7 @@ class RelationPathwayMixin:
             with torch.set_grad_enabled(self.training and not cfg.freeze_encoder):
                 mu, _ = self.pair_encoder(pairs.flatten(0, 1))
             return mu.view(b, cfg.n_objects - 1, -1), boxes, visible, size
-        visible = (boxes >= 0).all(-1)
+        visible = visible_boxes(boxes)
         return (
             displacement_features(boxes, size, cfg.box_frequencies) * pair_visibility(visible)[..., None],
             boxes,
@@ -390,7 +390,7 @@ class RelationPathwayMixin:
         """The selected object's place from its box in this frame; where the arm hides it, the last place seen
         (in training: no place, and that sample's actions are masked out of the loss by ``_object_actions``)."""
         anchor = self.object_frame.anchor(box.double(), size).to(box.dtype)
-        seen = (box >= 0).all(-1)
+        seen = visible_boxes(box)
         if not self.training and self.anchor is not None and self.anchor.shape == anchor.shape:
             anchor = torch.where(seen[:, None], anchor, self.anchor)
         self.anchor, self.anchor_seen = anchor, seen

@@ -1,7 +1,7 @@
 import pytest
 import torch
 
-from advae_hub.data.crops import CropConfig, crop_boxes, pair_boxes, scene_crops
+from advae_hub.data.crops import CropConfig, crop_boxes, pair_boxes, scene_crops, visible_boxes
 
 
 def _image_with_box(h=100, w=120, box=(10, 20, 49, 39)):
@@ -83,6 +83,7 @@ def test_allow_hidden_gives_zero_crops_and_the_visible_mask():
     boxes = torch.tensor([vis, [vis[0], (-1, -1, -1, -1), vis[2]]], dtype=torch.float32)
     o, p, visible = scene_crops(img, boxes, CropConfig(size=16), allow_hidden=True)
     assert visible.tolist() == [[True, True, True], [True, False, True]]
+    assert torch.equal(visible_boxes(boxes), visible)  # the rule the cached-embedding path applies alone
     assert o[1, 1].abs().max() == 0 and p[1, 0].abs().max() == 0  # the hidden object and its pair
     assert o[1, 0].min() > 0 and o[1, 2].min() > 0 and p[1, 1].min() > 0
     # visible objects are cropped exactly as without the option
