@@ -103,6 +103,8 @@ nav:
           - 2026-12-24 v1.7, the study's output: reports/policy-study/2026-12-24-v1.7/results.md
           - 2026-12-24 v1.8: reports/policy-study/2026-12-24-v1.8/README.md
           - 2026-12-24 v1.8, the study's output: reports/policy-study/2026-12-24-v1.8/results.md
+          - 2026-12-24 v1.9: reports/policy-study/2026-12-24-v1.9/README.md
+          - 2026-12-24 v1.9, the study's output: reports/policy-study/2026-12-24-v1.9/results.md
       - Benchmarks:
           - Overview: reports/benchmarks/README.md
           - Rendering: reports/benchmarks/rendering.md
