@@ -72,6 +72,7 @@ nav:
       - Machine kinds and precision: reports/machine-kinds/README.md
       - Zoo reference build: reports/zoo-reference-build/README.md
       - Evaluation speed: reports/evaluation-speed/README.md
+      - Evaluation speed, attacker steps: reports/evaluation-speed/2026-12-24-attacker-steps/README.md
       - Quick encoder on validation scenes: reports/quick-encoder-validation/README.md
       - Identity and invariance:
           - Overview: reports/identity-invariance/README.md
