@@ -25,3 +25,8 @@ def models_dir() -> Path:
 def crops_dir() -> Path:
     """Decoded crops of dataset versions, keyed by geometry checksum and crop settings."""
     return cache_dir() / "crops"
+
+
+def frames_dir() -> Path:
+    """Decoded training frames of demonstration sets, keyed by their stored files and the policy's windows."""
+    return cache_dir() / "frames"

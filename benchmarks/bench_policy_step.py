@@ -5,7 +5,9 @@ side by side in one run, for both policy families of the policy study (advae_act
 
 Both time the same steps (forward, backward, AdamW) of the same policy on the same batches of decoded frames of the
 same demos; only the cached embeddings differ. It also prints the one-off cost of computing them, per frame, and
-the largest difference between the two losses. It ends with ``RATIO policy_step_<family> <uncached / cached>``.
+the largest difference between the two losses, and the time to decode the frames from the videos against loading
+them from the frames ``train_policy`` stores (``FrameCache(store=...)``). It ends with
+``RATIO policy_step_<family> <uncached / cached>`` and ``RATIO frames_<family> <decoded / loaded>``.
 
     .venv/bin/python benchmarks/bench_policy_step.py [--episodes advae-hub/tabletop-pick-c1-shapes] [--demos 12]
         [--steps 60] [--threads 1]
@@ -14,7 +16,9 @@ the largest difference between the two losses. It ends with ``RATIO policy_step_
 from __future__ import annotations
 
 import argparse
+import tempfile
 import time
+from pathlib import Path
 
 import torch
 
@@ -66,7 +70,13 @@ def main() -> None:
         embed_s = time.perf_counter() - t
         t = time.perf_counter()
         FrameCache(ds, progress=False)
-        embed_s -= time.perf_counter() - t  # less the decoding both caches do
+        decode_s = time.perf_counter() - t
+        embed_s -= decode_s  # less the decoding both caches do
+        with tempfile.TemporaryDirectory() as tmp:
+            FrameCache(ds, progress=False, store=Path(tmp) / "frames")  # decoded and stored
+            t = time.perf_counter()
+            FrameCache(ds, progress=False, store=Path(tmp) / "frames")
+            load_s = time.perf_counter() - t
         order = torch.randperm(len(frames), generator=torch.Generator().manual_seed(0))
         batches = [
             order[i : i + args.batch_size].tolist() for i in range(0, args.steps * args.batch_size, args.batch_size)
@@ -97,9 +107,14 @@ def main() -> None:
             f"({1e3 * embed_s / len(frames):.2f} ms/item); last loss {losses['encoded every step']:.6f} vs "
             f"{losses['cached embeddings']:.6f}"
         )
-        ratios[family] = slow / fast
-    for family, r in ratios.items():
-        print(f"RATIO policy_step_{family} {r:.3f}")
+        print(
+            f"{family}: decoding the {len(frames)} items from the videos took {decode_s:.1f} s, loading them from "
+            f"the stored frames {load_s:.2f} s"
+        )
+        ratios[f"policy_step_{family}"] = slow / fast
+        ratios[f"frames_{family}"] = decode_s / load_s
+    for name, r in ratios.items():
+        print(f"RATIO {name} {r:.3f}")
 
 
 if __name__ == "__main__":

@@ -12,9 +12,11 @@ point and started again with the same arguments finishes with the weights of an 
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import time
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -22,9 +24,10 @@ import torch
 
 from ..errors import ConfigError
 from ..models import PretrainedLoadError
+from ..paths import frames_dir
 from ..train.checkpoint import read_checkpoint_meta
 from ..train.state import ShuffledBatches, TrainingRun, TrainObjects
-from ..utils.io import atomic_dir_write
+from ..utils.io import atomic_dir_write, is_disk_full, remove_stale
 from ..utils.progress import progress_bar, quiet_libraries
 from .advae_act.configuration_advae_act import DEPRECATED_FIELDS, OLD_PAIR_FEATURES, ADVAEACTConfig
 from .relation_pathway import PAIR_EMBEDDINGS
@@ -111,24 +114,104 @@ class TrainPolicyConfig:
             raise ConfigError(f"lr_schedule must be one of {LR_SCHEDULES}, got {self.lr_schedule!r}")
 
 
+FRAMES_FILE, ITEMS_FILE = "frames.safetensors", "items.json"
+
+
+def frames_key(root: str | Path, episodes: list[int] | None, delta_timestamps: dict | None) -> str:
+    """The name under ``frames_dir()`` of a demo set's decoded items: its stored files (``image_fingerprint``), the
+    episodes kept and the policy's observation and action windows, and the decoder's versions (another PyAV may
+    decode other pixels)."""
+    import av
+    import lerobot
+
+    from ..data.crop_cache import image_fingerprint
+
+    settings = json.dumps(
+        {
+            "episodes": episodes,
+            "delta_timestamps": delta_timestamps,
+            "av": av.__version__,
+            "lerobot": lerobot.__version__,
+        },
+        sort_keys=True,
+    )
+    return f"{image_fingerprint(Path(root))}-{hashlib.sha256(settings.encode()).hexdigest()[:12]}"
+
+
+def _load_items(folder: Path) -> list[dict] | None:
+    if not (folder / ITEMS_FILE).is_file() or not (folder / FRAMES_FILE).is_file():
+        return None
+    from safetensors.torch import load_file
+
+    meta = json.loads((folder / ITEMS_FILE).read_text())
+    tensors = load_file(folder / FRAMES_FILE)
+    return [
+        {k: tensors[k][i] if k in tensors else meta["values"][k][i] for k in meta["keys"]} for i in range(meta["n"])
+    ]
+
+
+def _store_items(folder: Path, items: list[dict]) -> None:
+    """Stack every key's values into one tensor (strings and numbers go to ``items.json``) and write both into
+    ``folder`` atomically; items of another kind or of unequal shapes are not stored."""
+    from safetensors.torch import save_file
+
+    keys = list(items[0]) if items else []
+    if not items or any(list(it) != keys for it in items):
+        return
+    tensors, values = {}, {}
+    try:
+        for k in keys:
+            if torch.is_tensor(items[0][k]):
+                tensors[k] = torch.stack([it[k] for it in items])
+            elif all(isinstance(it[k], (str, int, float, bool)) for it in items):
+                values[k] = [it[k] for it in items]
+            else:
+                return
+    except RuntimeError:  # unequal shapes
+        return
+    meta = {"keys": keys, "n": len(items), "values": values}
+
+    def write(tmp: Path) -> None:
+        save_file(tensors, tmp / FRAMES_FILE)
+        (tmp / ITEMS_FILE).write_text(json.dumps(meta))
+
+    remove_stale(folder.parent, f".{folder.name}.tmp-*")  # left by a killed writer
+    try:
+        atomic_dir_write(folder, write, replace=False)  # another process may have stored the same frames first
+    except OSError as exc:
+        if not is_disk_full(exc):
+            raise
+        warnings.warn(
+            f"decoded frames not stored in {folder.parent}: the disk is full (training goes on)", stacklevel=3
+        )
+
+
 class FrameCache(torch.utils.data.Dataset):
     """Every item of a LeRobotDataset decoded once and kept in memory, images as uint8 (49 kB per 128 px
     frame: the 80-demo set is ~140 MB). Random access into the videos costs a seek and a GOP decode per
     frame, which on a CPU dominates a small policy's training step; after one pass it costs nothing.
+
+    ``store`` (a folder, ``frames_dir() / frames_key(...)`` in ``train_policy``) keeps the decoded items on disk as
+    safetensors: the next policy trained on the same demos with the same windows (another seed, another variant)
+    loads them instead of decoding the videos again. The folder appears complete or not at all.
 
     ``embed`` (a function of a list of items, such as a policy's ``pair_embeddings`` after its preprocessor)
     computes features once per item, in chunks of ``embed_chunk`` items (the last chunk takes the remainder), and
     stores them under ``PAIR_EMBEDDINGS``: a frozen pair encoder then runs once per frame instead of once per
     frame and training step, the most expensive part of a relation policy's step on a CPU."""
 
-    def __init__(self, dataset, progress: bool = True, embed=None, embed_chunk: int = 64):
+    def __init__(self, dataset, progress: bool = True, embed=None, embed_chunk: int = 64, store: Path | None = None):
         self.image_keys = list(dataset.meta.camera_keys)
-        self.items = []
-        for i in progress_bar(range(len(dataset)), desc="decode frames", unit="frame", disable=not progress):
-            item = dict(dataset[i])
-            for k in self.image_keys:
-                item[k] = (item[k] * 255.0 + 0.5).clamp(0, 255).to(torch.uint8)
-            self.items.append(item)
+        self.items = _load_items(Path(store)) if store is not None else None
+        if self.items is None or len(self.items) != len(dataset):
+            self.items = []
+            for i in progress_bar(range(len(dataset)), desc="decode frames", unit="frame", disable=not progress):
+                item = dict(dataset[i])
+                for k in self.image_keys:
+                    item[k] = (item[k] * 255.0 + 0.5).clamp(0, 255).to(torch.uint8)
+                self.items.append(item)
+            if store is not None and self.items:
+                _store_items(Path(store), self.items)
         if embed is None:
             return
         starts = list(range(0, len(self.items), embed_chunk))
@@ -245,7 +328,11 @@ def train_policy(
         def embed(items):
             return policy.pair_embeddings(pre(collate(items)))
 
-    data = FrameCache(ds, progress, embed=embed) if cache_frames else ds
+    if cache_frames:
+        store = frames_dir() / frames_key(episodes.root, chosen, ds.delta_timestamps)
+        data = FrameCache(ds, progress, embed=embed, store=store)
+    else:
+        data = ds
     num_workers = 0 if cache_frames else num_workers
     # The order of DataLoader(shuffle=True, generator=Generator().manual_seed(seed)), with its place saved; the
     # loader's own generator only seeds workers (that have no randomness to draw).

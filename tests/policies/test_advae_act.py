@@ -10,7 +10,7 @@ from advae_hub.models import ADVAE
 from advae_hub.policies.advae_act import ADVAEACTConfig
 from advae_hub.policies.advae_act.modeling_advae_act import relation_of_task
 from advae_hub.policies.evaluation import PolicyEvalConfig, evaluate_policy, held_out_tasks, observation_batch, rollout
-from advae_hub.policies.training import FrameCache, load_policy, train_policy
+from advae_hub.policies.training import FrameCache, frames_key, load_policy, train_policy
 from advae_hub.robot.episodes import task_string
 from advae_hub.sim.layout import sample_layout, scene_rng
 
@@ -171,6 +171,37 @@ def test_training_keeps_only_successful_demos_and_caches_exact_frames(pick_mini)
     assert len(cache) == len(ds)
     for i in (0, len(ds) - 1):
         assert torch.equal(cache[i]["observation.images.front"], ds[i]["observation.images.front"])
+
+
+def test_decoded_frames_are_stored_once_and_loaded_bit_for_bit(pick_mini, tmp_path):
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    class CountingDataset(LeRobotDataset):
+        reads = 0
+
+        def __getitem__(self, i):
+            CountingDataset.reads += 1
+            return super().__getitem__(i)
+
+    windows = {"observation.images.front": [-0.1, 0.0], "action": [0.0, 0.1, 0.2]}  # Diffusion-like windows
+    ds = CountingDataset(
+        pick_mini.recipe.name, root=pick_mini.root, video_backend="pyav", episodes=[0], delta_timestamps=windows
+    )
+    key = frames_key(pick_mini.root, [0], ds.delta_timestamps)
+    assert key == frames_key(pick_mini.root, [0], windows) != frames_key(pick_mini.root, [0, 1], windows)
+    store = tmp_path / "frames" / key
+    (tmp_path / "frames" / f".{key}.tmp-1@host-x").mkdir(parents=True)  # a killed writer's leftover is no cache
+    first = FrameCache(ds, progress=False, store=store)
+    assert CountingDataset.reads == len(ds) and store.is_dir()
+    CountingDataset.reads = 0
+    again = FrameCache(ds, progress=False, store=store)
+    assert CountingDataset.reads == 0  # loaded, not decoded
+    assert len(again) == len(first)
+    for i in range(len(first)):
+        a, b = first[i], again[i]
+        assert list(a) == list(b)
+        for k, v in a.items():
+            assert torch.equal(v, b[k]) and v.dtype == b[k].dtype if torch.is_tensor(v) else v == b[k], k
 
 
 def test_instruction_must_name_one_relation():
