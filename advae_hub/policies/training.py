@@ -153,6 +153,7 @@ def _load_items(folder: Path) -> list[dict] | None:
 def _store_items(folder: Path, items: list[dict]) -> None:
     """Stack every key's values into one tensor (strings and numbers go to ``items.json``) and write both into
     ``folder`` atomically; items of another kind or of unequal shapes are not stored."""
+    from safetensors import SafetensorError
     from safetensors.torch import save_file
 
     keys = list(items[0]) if items else []
@@ -178,7 +179,7 @@ def _store_items(folder: Path, items: list[dict]) -> None:
     remove_stale(folder.parent, f".{folder.name}.tmp-*")  # left by a killed writer
     try:
         atomic_dir_write(folder, write, replace=False)  # another process may have stored the same frames first
-    except OSError as exc:
+    except (OSError, SafetensorError) as exc:  # safetensors reports a full disk in its own error
         if not is_disk_full(exc):
             raise
         warnings.warn(

@@ -14,6 +14,9 @@ from advae_hub.policies.training import FrameCache, frames_key, load_policy, tra
 from advae_hub.robot.episodes import task_string
 from advae_hub.sim.layout import sample_layout, scene_rng
 
+from ..data.test_full_disk import _fill
+from ..utils.chunked_worker import small_tmpfs
+
 # training and rolling out policies (a recorded demo set, ACT steps): the slow tier
 pytestmark = pytest.mark.slow
 
@@ -202,6 +205,12 @@ def test_decoded_frames_are_stored_once_and_loaded_bit_for_bit(pick_mini, tmp_pa
         assert list(a) == list(b)
         for k, v in a.items():
             assert torch.equal(v, b[k]) and v.dtype == b[k].dtype if torch.is_tensor(v) else v == b[k], k
+    with small_tmpfs(tmp_path / "full", "64k") as mnt:
+        _fill(mnt)
+        with pytest.warns(UserWarning, match="disk is full"):
+            on_full_disk = FrameCache(ds, progress=False, store=mnt / "frames" / key)
+        assert len(on_full_disk) == len(ds) and not (mnt / "frames" / key).exists()  # no half-written store
+        assert torch.equal(on_full_disk[3]["observation.images.front"], first[3]["observation.images.front"])
 
 
 def test_instruction_must_name_one_relation():
