@@ -1,29 +1,14 @@
 """`advae-hub render` and `advae-hub summary` into a root on a filesystem that is full (a real small tmpfs)."""
 
-import errno
-import os
-
 from advae_hub.cli import main
 
 from ..helpers import MINI
-from ..utils.chunked_worker import small_tmpfs
-
-
-def _fill(folder) -> None:
-    """Write a file until the filesystem holding ``folder`` has no space left."""
-    fd = os.open(folder / "filler", os.O_WRONLY | os.O_CREAT)
-    try:
-        while True:
-            os.write(fd, b"\0" * 4096)
-    except OSError as e:
-        assert e.errno == errno.ENOSPC
-    finally:
-        os.close(fd)
+from ..utils.chunked_worker import fill_up, small_tmpfs
 
 
 def test_render_and_summary_on_a_full_disk_say_so_in_one_line(tmp_path, capsys):
     with small_tmpfs(tmp_path / "full", "64k") as mnt:
-        _fill(mnt)
+        fill_up(mnt)
         root = mnt / "mini"
         for command in ("render", "summary"):
             assert main([command, MINI, "--root", str(root)]) == 2

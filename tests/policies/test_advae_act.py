@@ -14,8 +14,7 @@ from advae_hub.policies.training import FrameCache, frames_key, load_policy, tra
 from advae_hub.robot.episodes import task_string
 from advae_hub.sim.layout import sample_layout, scene_rng
 
-from ..data.test_full_disk import _fill
-from ..utils.chunked_worker import small_tmpfs
+from ..utils.chunked_worker import fill_up, small_tmpfs
 
 # training and rolling out policies (a recorded demo set, ACT steps): the slow tier
 pytestmark = pytest.mark.slow
@@ -206,7 +205,7 @@ def test_decoded_frames_are_stored_once_and_loaded_bit_for_bit(pick_mini, tmp_pa
         for k, v in a.items():
             assert torch.equal(v, b[k]) and v.dtype == b[k].dtype if torch.is_tensor(v) else v == b[k], k
     with small_tmpfs(tmp_path / "full", "64k") as mnt:
-        _fill(mnt)
+        fill_up(mnt)
         with pytest.warns(UserWarning, match="disk is full"):
             on_full_disk = FrameCache(ds, progress=False, store=mnt / "frames" / key)
         assert len(on_full_disk) == len(ds) and not (mnt / "frames" / key).exists()  # no half-written store

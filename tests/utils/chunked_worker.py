@@ -15,6 +15,7 @@ any two builds of it compare byte for byte (``tree_digest``).
 from __future__ import annotations
 
 import argparse
+import errno
 import hashlib
 import json
 import os
@@ -136,6 +137,18 @@ def small_tmpfs(path: Path, size: str):
         yield path
     finally:
         subprocess.run(["umount", "-l", str(path)], capture_output=True)
+
+
+def fill_up(folder: Path) -> None:
+    """Write a file until the filesystem holding ``folder`` has no space left."""
+    fd = os.open(folder / "filler", os.O_WRONLY | os.O_CREAT)
+    try:
+        while True:
+            os.write(fd, b"\0" * 4096)
+    except OSError as e:
+        assert e.errno == errno.ENOSPC
+    finally:
+        os.close(fd)
 
 
 def resize_tmpfs(path: Path, size: str) -> None:
