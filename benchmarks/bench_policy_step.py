@@ -49,6 +49,7 @@ def main() -> None:
     collate = torch.utils.data.default_collate
     print(f"CPU kind {cpu_kind().label}, {args.threads} thread(s), batch {args.batch_size}, {args.steps} steps each")
     ratios = {}
+    stores = tempfile.TemporaryDirectory()  # the frames each family stores, removed at exit
     for family, variant in (("act", "relation"), ("diffusion", "relation-dp")):
         cfg = variant_config(variant, args.encoder, act_images=False)
         cfg.device = "cpu"
@@ -62,7 +63,7 @@ def main() -> None:
         torch.manual_seed(0)
         policy = make_policy(cfg, ds_meta=ds.meta)
         pre, _ = make_pre_post_processors(cfg, dataset_stats=ds.meta.stats)
-        frames = FrameCache(ds, progress=False)
+        frames = FrameCache(ds, progress=False, store=Path(stores.name) / family)  # decoded and stored
         t = time.perf_counter()
         cached = FrameCache(
             ds, progress=False, embed=lambda items, p=policy, f=pre: p.pair_embeddings(f(collate(items)))
@@ -72,11 +73,9 @@ def main() -> None:
         FrameCache(ds, progress=False)
         decode_s = time.perf_counter() - t
         embed_s -= decode_s  # less the decoding both caches do
-        with tempfile.TemporaryDirectory() as tmp:
-            FrameCache(ds, progress=False, store=Path(tmp) / "frames")  # decoded and stored
-            t = time.perf_counter()
-            FrameCache(ds, progress=False, store=Path(tmp) / "frames")
-            load_s = time.perf_counter() - t
+        t = time.perf_counter()
+        FrameCache(ds, progress=False, store=Path(stores.name) / family)
+        load_s = time.perf_counter() - t
         order = torch.randperm(len(frames), generator=torch.Generator().manual_seed(0))
         batches = [
             order[i : i + args.batch_size].tolist() for i in range(0, args.steps * args.batch_size, args.batch_size)

@@ -151,13 +151,14 @@ def _load_items(folder: Path) -> list[dict] | None:
 
 
 def _store_items(folder: Path, items: list[dict]) -> None:
-    """Stack every key's values into one tensor (strings and numbers go to ``items.json``) and write both into
-    ``folder`` atomically; items of another kind or of unequal shapes are not stored."""
+    """Stack every key's values of the (non-empty) ``items`` into one tensor (strings and numbers go to
+    ``items.json``) and write both into ``folder`` atomically; items of another kind or of unequal shapes are not
+    stored."""
     from safetensors import SafetensorError
     from safetensors.torch import save_file
 
-    keys = list(items[0]) if items else []
-    if not items or any(list(it) != keys for it in items):
+    keys = list(items[0])
+    if any(list(it) != keys for it in items):
         return
     tensors, values = {}, {}
     try:
